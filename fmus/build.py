@@ -1,0 +1,84 @@
+"""Build the plant FMU from source: generate, compile with gcc (warnings are errors), zip.
+
+The archive is reproducible: entries in a fixed order with a fixed timestamp, and the shared
+library compiled from generated C that depends only on :mod:`fmus.model`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from pathlib import Path
+
+from fmus import generate
+from fmus.fmi3 import header_dir
+
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+          "-ffp-contract=off", "-fvisibility=default")
+_EPOCH = (1980, 1, 1, 0, 0, 0)
+
+
+class BuildError(RuntimeError):
+    """The C compiler rejected the generated source (its output is in the message)."""
+
+
+def _platform_dir(fmi_version: int) -> str:
+    import fmpy
+
+    return fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
+
+
+def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
+              cc: str | None = None) -> Path:
+    """Generate, compile and package the plant FMU; return the path of the ``.fmu``.
+
+    ``fmi_version`` is 2 or 3; the file is ``ShipPlant.fmu`` (FMI 2.0) or
+    ``ShipPlant-fmi3.fmu`` (FMI 3.0) in ``out_dir``.  The archive is written next to its final
+    name and renamed into place, so a failed build leaves no half-written FMU.
+    """
+    if fmi_version not in (2, 3):
+        raise ValueError(f"fmi_version must be 2 or 3, not {fmi_version!r}")
+    cc = cc or os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        raise BuildError(f"C compiler {cc!r} not found on PATH (set CC or install gcc)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = "ShipPlant.fmu" if fmi_version == 2 else "ShipPlant-fmi3.fmu"
+    target = out / name
+    with tempfile.TemporaryDirectory(prefix="shipfmu-") as tmp:
+        src = Path(tmp)
+        md, c = generate.write_sources(src, fmi_version)
+        lib = src / f"{generate.MODEL_IDENTIFIER}.so"
+        cmd = [cc, *CFLAGS, "-I", str(header_dir()), "-o", str(lib), str(c), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise BuildError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
+        files = [
+            ("modelDescription.xml", md),
+            (f"binaries/{_platform_dir(fmi_version)}/{lib.name}", lib),
+            (f"sources/{c.name}", c),
+        ]
+        if fmi_version == 3:
+            bd = src / "buildDescription.xml"
+            bd.write_text(
+                '<?xml version="1.0" encoding="UTF-8"?>\n'
+                '<fmiBuildDescription fmiVersion="3.0">\n'
+                f'  <BuildConfiguration modelIdentifier="{generate.MODEL_IDENTIFIER}">\n'
+                '    <SourceFileSet language="C99">\n'
+                f'      <SourceFile name="{c.name}"/>\n'
+                "    </SourceFileSet>\n"
+                "  </BuildConfiguration>\n"
+                "</fmiBuildDescription>\n")
+            files.append(("sources/buildDescription.xml", bd))
+        partial = out / (name + ".part")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            for arc, path in files:
+                info = zipfile.ZipInfo(arc, date_time=_EPOCH)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                z.writestr(info, path.read_bytes())
+        os.replace(partial, target)
+    return target

@@ -1,0 +1,890 @@
+"""Render the plant of :mod:`fmus.model` into FMI 2.0 / 3.0 Co-Simulation sources.
+
+One typed variable table (:func:`variables`) renders ``modelDescription.xml``, the C value
+reference tables and the equations.  The C has three parts: the model core (equations,
+integrators, checks; FMI-version independent), the API of the chosen FMI version, and — for
+FMI 3.0 — stubs for the optional functions this FMU does not support, generated from the
+function-type header that FMPy ships so that every signature is the standard's.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import re
+import xml.sax.saxutils as sx
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmus import model
+
+MODEL_NAME = "ShipPlant"
+MODEL_IDENTIFIER = "ShipPlant"
+GENERATOR = "shipcosim fmus.generate"
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A variable with its value reference."""
+
+    vr: int
+    var: model.Var
+
+
+def variables() -> list[Entry]:
+    """All variables in model-description order; value reference = position (0 is time)."""
+    time = model.Var("time", "independent", 0.0, "s", "simulation time")  # type: ignore[arg-type]
+    allv = [time, *model.PARAMETERS, *model.INPUTS, *model.OUTPUTS]
+    return [Entry(i, v) for i, v in enumerate(allv)]
+
+
+def _cnum(x: float) -> str:
+    return repr(float(x))
+
+
+def _used(expr: str) -> set[str]:
+    return {n.id for n in ast.walk(ast.parse(expr, mode="eval")) if isinstance(n, ast.Name)}
+
+
+def guid() -> str:
+    """A token derived from the model definition: changes whenever the interface changes."""
+    text = repr([(e.vr, e.var) for e in variables()]) + repr(model.EQUATIONS)
+    h = hashlib.sha1(text.encode()).hexdigest()
+    return "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
+
+
+# ---------------------------------------------------------------------------------------------
+# modelDescription.xml
+# ---------------------------------------------------------------------------------------------
+def _q(s: str) -> str:
+    return sx.quoteattr(s)
+
+
+def _units(entries: list[Entry]) -> list[str]:
+    return sorted({e.var.unit for e in entries if e.var.unit})
+
+
+def _feedthrough_inputs() -> dict[str, list[str]]:
+    """For each output, the inputs it depends on directly (within one communication point)."""
+    deps: dict[str, set[str]] = {}
+    inputs = {v.name for v in model.INPUTS}
+    for name, expr in model.EQUATIONS:
+        d: set[str] = set()
+        for n in _used(expr):
+            if n in inputs:
+                d.add(n)
+            elif n in deps:
+                d |= deps[n]
+        deps[name] = d
+    return {v.name: sorted(deps.get(v.name, set())) for v in model.OUTPUTS}
+
+
+def model_description(fmi_version: int) -> str:
+    """``modelDescription.xml`` for FMI ``fmi_version`` (2 or 3)."""
+    ents = variables()
+    index = {e.var.name: i + 1 for i, e in enumerate(ents)}  # FMI 2 indices are 1-based
+    vr = {e.var.name: e.vr for e in ents}
+    fdeps = _feedthrough_inputs()
+    out = ['<?xml version="1.0" encoding="UTF-8"?>']
+    desc = "3-DOF own-ship maneuvering model with current, Munk moment, linear + quadratic damping"
+    if fmi_version == 2:
+        out.append(
+            f'<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_NAME}" guid="{guid()}" '
+            f'description={_q(desc)} generationTool="{GENERATOR}" '
+            'variableNamingConvention="flat" numberOfEventIndicators="0">')
+        out.append(
+            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
+            'canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true" '
+            'canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true" '
+            'canInterpolateInputs="false" maxOutputDerivativeOrder="0">')
+        out.append('    <SourceFiles><File name="ShipPlant.c"/></SourceFiles>')
+        out.append("  </CoSimulation>")
+    else:
+        out.append(
+            f'<fmiModelDescription fmiVersion="3.0" modelName="{MODEL_NAME}" '
+            f'instantiationToken="{guid()}" description={_q(desc)} '
+            f'generationTool="{GENERATOR}" variableNamingConvention="flat">')
+        out.append(
+            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
+            'canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" '
+            'canSerializeFMUState="true" providesIntermediateUpdate="false" '
+            'canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" '
+            'maxOutputDerivativeOrder="0"/>')
+    out.append("  <UnitDefinitions>")
+    for u in _units(ents):
+        out.append(f"    <Unit name={_q(u)}/>")
+    out.append("  </UnitDefinitions>")
+    out.append("  <LogCategories>")
+    out.append('    <Category name="logStatusError" description="errors"/>')
+    out.append('    <Category name="logStatusWarning" description="warnings"/>')
+    out.append("  </LogCategories>")
+    out.append('  <DefaultExperiment startTime="0" stopTime="100" stepSize="0.1"/>')
+    out.append("  <ModelVariables>")
+    for e in ents:
+        v = e.var
+        if fmi_version == 2:
+            out.append(_var2(e))
+        else:
+            out.append(_var3(e))
+        del v
+    out.append("  </ModelVariables>")
+    out.append("  <ModelStructure>")
+    outputs = [v.name for v in model.OUTPUTS]
+    if fmi_version == 2:
+        out.append("    <Outputs>")
+        for n in outputs:
+            d = " ".join(str(index[i]) for i in fdeps[n])
+            kinds = " ".join("dependent" for _ in fdeps[n])
+            extra = f' dependenciesKind="{kinds}"' if d else ""
+            out.append(f'      <Unknown index="{index[n]}" dependencies="{d}"{extra}/>')
+        out.append("    </Outputs>")
+        out.append("    <InitialUnknowns>")
+        for n in outputs:
+            out.append(f'      <Unknown index="{index[n]}"/>')
+        out.append("    </InitialUnknowns>")
+    else:
+        for n in outputs:
+            d = " ".join(str(vr[i]) for i in fdeps[n])
+            kinds = " ".join("dependent" for _ in fdeps[n])
+            extra = f' dependenciesKind="{kinds}"' if d else ""
+            out.append(f'    <Output valueReference="{vr[n]}" dependencies="{d}"{extra}/>')
+        for n in outputs:
+            out.append(f'    <InitialUnknown valueReference="{vr[n]}"/>')
+    out.append("  </ModelStructure>")
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
+def _var2(e: Entry) -> str:
+    v = e.var
+    head = f'    <ScalarVariable name={_q(v.name)} valueReference="{e.vr}" description={_q(v.description)}'
+    unit = f" unit={_q(v.unit)}" if v.unit and v.type == "Real" else ""
+    if v.causality == "independent":
+        return head + ' causality="independent" variability="continuous"><Real unit="s"/></ScalarVariable>'
+    if v.causality == "parameter":
+        head += ' causality="parameter" variability="fixed" initial="exact">'
+        if v.type == "Real":
+            body = f"<Real{unit} start={_q(_cnum(v.start))}/>"
+        elif v.type == "Integer":
+            body = f'<Integer start="{int(v.start)}"/>'
+        else:
+            body = f'<Boolean start="{"true" if v.start else "false"}"/>'
+    elif v.causality == "input":
+        head += ' causality="input" variability="continuous">'
+        body = f"<Real{unit} start={_q(_cnum(v.start))}/>"
+    else:
+        head += ' causality="output" variability="continuous" initial="calculated">'
+        body = f"<Real{unit}/>"
+    return head + body + "</ScalarVariable>"
+
+
+def _var3(e: Entry) -> str:
+    v = e.var
+    common = f'name={_q(v.name)} valueReference="{e.vr}" description={_q(v.description)}'
+    unit = f" unit={_q(v.unit)}" if v.unit and v.type == "Real" else ""
+    if v.causality == "independent":
+        return f'    <Float64 {common} causality="independent" variability="continuous" unit="s"/>'
+    if v.causality == "parameter":
+        tag = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}[v.type]
+        if v.type == "Boolean":
+            start = "true" if v.start else "false"
+        elif v.type == "Integer":
+            start = str(int(v.start))
+        else:
+            start = _cnum(v.start)
+        return (f'    <{tag} {common} causality="parameter" variability="fixed" '
+                f'initial="exact"{unit} start="{start}"/>')
+    if v.causality == "input":
+        return (f'    <Float64 {common} causality="input" variability="continuous"{unit} '
+                f'start="{_cnum(v.start)}"/>')
+    return f'    <Float64 {common} causality="output" variability="continuous" initial="calculated"{unit}/>'
+
+
+# ---------------------------------------------------------------------------------------------
+# C source
+# ---------------------------------------------------------------------------------------------
+def _core_c() -> str:
+    ents = variables()
+    nv = len(ents)
+    vr = {e.var.name: e.vr for e in ents}
+    lines: list[str] = []
+    a = lines.append
+    a(f"#define NV {nv}")
+    a(f"#define NS {len(model.STATES)}")
+    a("static const char *const VNAME[NV] = {" + ", ".join(f'"{e.var.name}"' for e in ents) + "};")
+    tcode = {"Real": "'R'", "Integer": "'I'", "Boolean": "'B'"}
+    a("static const char VTYPE[NV] = {" + ", ".join(tcode[e.var.type] for e in ents) + "};")
+    ccode = {"independent": "'t'", "parameter": "'p'", "input": "'i'", "output": "'o'"}
+    a("static const char VCAUS[NV] = {" + ", ".join(ccode[e.var.causality] for e in ents) + "};")
+    a("static const double VSTART[NV] = {" + ", ".join(_cnum(e.var.start) for e in ents) + "};")
+    for e in ents:
+        a(f"#define VR_{e.var.name} {e.vr}")
+    a("static const int STATE_VR[NS] = {" + ", ".join(f"VR_{s}" for s in model.STATES) + "};")
+    a("static const int STATE_START_VR[NS] = {"
+      + ", ".join(f"VR_{model.STATE_START[s]}" for s in model.STATES) + "};")
+    a("")
+    # parameter checks
+    a("/* Returns the name of the first non-physical parameter and writes why into msg. */")
+    a("static int core_check_parameters(const double *v, char *msg, size_t n)")
+    a("{")
+    for p in model.PARAMETERS:
+        if p.check:
+            cond = p.check
+            for q in sorted({x.name for x in model.PARAMETERS}, key=len, reverse=True):
+                cond = re.sub(rf"\b{q}\b", f"v[VR_{q}]", cond)
+            a(f"    if (!(isfinite(v[VR_{p.name}]) && ({cond}))) {{")
+            a(f'        snprintf(msg, n, "parameter {p.name} = %g {p.check_text} ({p.check})", v[VR_{p.name}]);')
+            a("        return 0;")
+            a("    }")
+    a("    for (int i = 0; i < NV; i++) {")
+    a("        if (VCAUS[i] == 'p' && !isfinite(v[i])) {")
+    a('            snprintf(msg, n, "parameter %s = %g is not finite", VNAME[i], v[i]);')
+    a("            return 0;")
+    a("        }")
+    a("    }")
+    a("    return 1;")
+    a("}")
+    a("")
+    # rhs
+    used = set().union(*(_used(e) for _, e in model.EQUATIONS))
+    alg = [v.name for v in model.OUTPUTS if v.name not in model.STATES]
+    a("/* SPEC section 1, thesis (6.13): state derivatives ds and, if out != NULL, the algebraic")
+    a("   outputs written into v by value reference.  Generated from fmus/model.py. */")
+    a("static void core_rhs(const double *V_, const double *S_, double *DS_, double *OUT_)")
+    a("{")
+    for i, st in enumerate(model.STATES):
+        if st in used:
+            a(f"    const double {st} = S_[{i}];")
+    for p in model.PARAMETERS:
+        if p.name in used:
+            a(f"    const double {p.name} = V_[VR_{p.name}];")
+    for inp in model.INPUTS:
+        if inp.name in used:
+            a(f"    const double {inp.name} = V_[VR_{inp.name}];")
+    for name, expr in model.EQUATIONS:
+        a(f"    const double {name} = {expr};")
+    for i, st in enumerate(model.STATES):
+        a(f"    DS_[{i}] = {model.DERIVATIVES[st]};")
+    a("    if (OUT_) {")
+    for n in alg:
+        a(f"        OUT_[VR_{n}] = {n};")
+    a("    }")
+    a("}")
+    return "\n".join(lines) + "\n"
+
+
+_CORE_COMMON = r"""
+/* ------------------------------------------------------------------------------------------
+   Model core shared by every FMI version: no global state, everything lives in ShipData.
+   ------------------------------------------------------------------------------------------ */
+typedef struct {
+    double v[NV];   /* every variable by value reference (Integer/Boolean stored as double) */
+    double s[NS];   /* states x, y, psi, u, v, r */
+    double time;
+    int outputs_valid;
+} ShipData;
+
+static void core_reset(ShipData *d)
+{
+    memcpy(d->v, VSTART, sizeof(d->v));
+    for (int i = 0; i < NS; i++) d->s[i] = d->v[STATE_START_VR[i]];
+    d->time = 0.0;
+    d->outputs_valid = 0;
+}
+
+static void core_states_from_parameters(ShipData *d)
+{
+    for (int i = 0; i < NS; i++) d->s[i] = d->v[STATE_START_VR[i]];
+    d->outputs_valid = 0;
+}
+
+static void core_update_outputs(ShipData *d)
+{
+    double ds[NS];
+    if (d->outputs_valid) return;
+    for (int i = 0; i < NS; i++) d->v[STATE_VR[i]] = d->s[i];
+    core_rhs(d->v, d->s, ds, d->v);
+    d->v[VR_time] = d->time;
+    d->outputs_valid = 1;
+}
+
+/* Fixed-step integration over a communication step h: n = ceil(h/h_int) equal sub-steps of
+   classic RK4 (integrator = 0) or explicit Euler (integrator = 1), inputs held constant.
+   Returns 0 and a message if the state becomes non-finite. */
+static int core_step(ShipData *d, double h, char *msg, size_t nmsg)
+{
+    const double h_int = d->v[VR_h_int];
+    int n = (int)ceil(h / h_int - 1e-9);
+    const int euler = d->v[VR_integrator] == 1.0;
+    double x[NS], k1[NS], k2[NS], k3[NS], k4[NS], t[NS];
+    if (n < 1) n = 1;
+    const double dt = h / n;
+    memcpy(x, d->s, sizeof(x));
+    for (int k = 0; k < n; k++) {
+        core_rhs(d->v, x, k1, NULL);
+        if (euler) {
+            for (int i = 0; i < NS; i++) x[i] = x[i] + dt * k1[i];
+            continue;
+        }
+        for (int i = 0; i < NS; i++) t[i] = x[i] + 0.5 * dt * k1[i];
+        core_rhs(d->v, t, k2, NULL);
+        for (int i = 0; i < NS; i++) t[i] = x[i] + 0.5 * dt * k2[i];
+        core_rhs(d->v, t, k3, NULL);
+        for (int i = 0; i < NS; i++) t[i] = x[i] + dt * k3[i];
+        core_rhs(d->v, t, k4, NULL);
+        for (int i = 0; i < NS; i++)
+            x[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    for (int i = 0; i < NS; i++) {
+        if (!isfinite(x[i])) {
+            snprintf(msg, nmsg, "state %s became non-finite (%g) in the step from t = %g "
+                     "with h = %g", VNAME[STATE_VR[i]], x[i], d->time, h);
+            return 0;
+        }
+    }
+    memcpy(d->s, x, sizeof(x));
+    d->time += h;
+    d->outputs_valid = 0;
+    return 1;
+}
+
+/* Checks a set of variable values; returns 0 and a message when it may not be set. */
+enum { MODE_INSTANTIATED, MODE_INIT, MODE_STEP, MODE_TERMINATED, MODE_ERROR };
+static const char *const MODE_NAME[] = {"instantiated", "initialization mode", "step mode",
+                                        "terminated", "error"};
+
+static int core_check_vr(unsigned int vr, char type, int setting, int mode, char *msg, size_t n)
+{
+    if (vr >= NV) {
+        snprintf(msg, n, "unknown value reference %u", vr);
+        return 0;
+    }
+    if (VTYPE[vr] != type) {
+        snprintf(msg, n, "variable %s (value reference %u) is not of type %s", VNAME[vr], vr,
+                 type == 'R' ? "Real/Float64" : type == 'I' ? "Integer/Int32" : "Boolean");
+        return 0;
+    }
+    if (setting) {
+        if (VCAUS[vr] == 'o' || VCAUS[vr] == 't') {
+            snprintf(msg, n, "variable %s is an output and cannot be set", VNAME[vr]);
+            return 0;
+        }
+        if (VCAUS[vr] == 'p' && mode != MODE_INSTANTIATED && mode != MODE_INIT) {
+            snprintf(msg, n, "parameter %s is fixed and cannot be set in %s", VNAME[vr],
+                     MODE_NAME[mode]);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int core_check_value(unsigned int vr, double value, char *msg, size_t n)
+{
+    if (!isfinite(value)) {
+        snprintf(msg, n, "%s %s = %g is not finite", VCAUS[vr] == 'p' ? "parameter" : "input",
+                 VNAME[vr], value);
+        return 0;
+    }
+    return 1;
+}
+"""
+
+
+_FMI2_API = r"""
+/* ------------------------------------------------------------------------------------------
+   FMI 2.0 Co-Simulation API
+   ------------------------------------------------------------------------------------------ */
+typedef struct {
+    ShipData d;
+    int mode;
+    int logging;
+    char *name;
+    fmi2CallbackFunctions cb;
+    char msg[512];
+} Instance2;
+
+/* The message is passed as the format string with every '%' doubled: an importer that
+   formats it (as the standard asks) and one that does not (as ctypes callbacks) both show
+   the same text. */
+static void escape_percent(const char *msg, char *out, size_t n)
+{
+    size_t j = 0;
+    for (size_t i = 0; msg[i] && j + 2 < n; i++) {
+        if (msg[i] == '%') out[j++] = '%';
+        out[j++] = msg[i];
+    }
+    out[j] = '\0';
+}
+
+static void log_msg2(Instance2 *in, fmi2Status status, const char *category, const char *msg)
+{
+    char buf[1100];
+    if (!in->cb.logger || (status < fmi2Error && !in->logging)) return;
+    escape_percent(msg, buf, sizeof(buf));
+    in->cb.logger(in->cb.componentEnvironment, in->name, status, category, buf);
+}
+
+static fmi2Status fail2(Instance2 *in, const char *msg)
+{
+    log_msg2(in, fmi2Error, "logStatusError", msg);
+    return fmi2Error;
+}
+
+static fmi2Status wrong_mode2(Instance2 *in, const char *fn)
+{
+    snprintf(in->msg, sizeof(in->msg), "%s may not be called in %s", fn, MODE_NAME[in->mode]);
+    return fail2(in, in->msg);
+}
+
+#define MODES(...) do { const int ok_[] = {__VA_ARGS__}; int ok = 0; \
+    for (size_t i_ = 0; i_ < sizeof(ok_) / sizeof(ok_[0]); i_++) ok |= ok_[i_] == in->mode; \
+    if (!ok) return wrong_mode2(in, __func__); } while (0)
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn)
+{
+    (void)fmuResourceLocation;
+    (void)visible;
+    if (!functions) return NULL;
+    if (!instanceName) instanceName = "";
+    if (fmuType != fmi2CoSimulation) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
+                              "logStatusError",
+                              "this FMU supports Co-Simulation only");
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, GUID) != 0) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
+                              "logStatusError", "wrong GUID, expected " GUID);
+        return NULL;
+    }
+    Instance2 *in = (Instance2 *)calloc(1, sizeof(Instance2));
+    if (!in) return NULL;
+    in->name = (char *)malloc(strlen(instanceName) + 1);
+    if (!in->name) { free(in); return NULL; }
+    strcpy(in->name, instanceName);
+    in->cb = *functions;
+    in->logging = loggingOn;
+    in->mode = MODE_INSTANTIATED;
+    core_reset(&in->d);
+    return in;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return;
+    free(in->name);
+    free(in);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)nCategories;
+    (void)categories;
+    if (!in) return fmi2Error;
+    in->logging = loggingOn;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)toleranceDefined;
+    (void)tolerance;
+    (void)stopTimeDefined;
+    (void)stopTime;
+    if (!in) return fmi2Error;
+    MODES(MODE_INSTANTIATED);
+    if (!isfinite(startTime)) return fail2(in, "startTime is not finite");
+    in->d.time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    MODES(MODE_INSTANTIATED);
+    in->mode = MODE_INIT;
+    core_states_from_parameters(&in->d);
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    MODES(MODE_INIT);
+    if (!core_check_parameters(in->d.v, in->msg, sizeof(in->msg))) {
+        in->mode = MODE_ERROR;
+        return fail2(in, in->msg);
+    }
+    core_states_from_parameters(&in->d);
+    in->mode = MODE_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    MODES(MODE_STEP, MODE_INIT, MODE_ERROR);
+    in->mode = MODE_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    core_reset(&in->d);
+    in->mode = MODE_INSTANTIATED;
+    return fmi2OK;
+}
+
+static fmi2Status get2(Instance2 *in, const fmi2ValueReference vr[], size_t nvr, char type,
+                       double *dst_r, fmi2Integer *dst_i, fmi2Boolean *dst_b)
+{
+    if (nvr > 0 && !vr) return fail2(in, "null value reference array");
+    if (in->mode == MODE_INIT || in->mode == MODE_INSTANTIATED)
+        core_states_from_parameters(&in->d);
+    core_update_outputs(&in->d);
+    for (size_t i = 0; i < nvr; i++) {
+        if (!core_check_vr(vr[i], type, 0, in->mode, in->msg, sizeof(in->msg)))
+            return fail2(in, in->msg);
+        const double x = in->d.v[vr[i]];
+        if (dst_r) dst_r[i] = x;
+        if (dst_i) dst_i[i] = (fmi2Integer)x;
+        if (dst_b) dst_b[i] = x != 0.0;
+    }
+    return fmi2OK;
+}
+
+static fmi2Status set2(Instance2 *in, const fmi2ValueReference vr[], size_t nvr, char type,
+                       const double *src_r, const fmi2Integer *src_i,
+                       const fmi2Boolean *src_b)
+{
+    if (nvr > 0 && !vr) return fail2(in, "null value reference array");
+    if (in->mode != MODE_INSTANTIATED && in->mode != MODE_INIT && in->mode != MODE_STEP)
+        return wrong_mode2(in, "fmi2Set*");
+    /* check everything first: a rejected call changes nothing */
+    for (size_t i = 0; i < nvr; i++) {
+        const double x = src_r ? src_r[i] : src_i ? (double)src_i[i] : (src_b[i] ? 1.0 : 0.0);
+        if (!core_check_vr(vr[i], type, 1, in->mode, in->msg, sizeof(in->msg)) ||
+            !core_check_value(vr[i], x, in->msg, sizeof(in->msg)))
+            return fail2(in, in->msg);
+    }
+    for (size_t i = 0; i < nvr; i++) {
+        const double x = src_r ? src_r[i] : src_i ? (double)src_i[i] : (src_b[i] ? 1.0 : 0.0);
+        in->d.v[vr[i]] = x;
+    }
+    in->d.outputs_valid = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                       fmi2Real value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (nvr > 0 && !value) return fail2(in, "null value array");
+    return get2(in, vr, nvr, 'R', value, NULL, NULL);
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Integer value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (nvr > 0 && !value) return fail2(in, "null value array");
+    return get2(in, vr, nvr, 'I', NULL, value, NULL);
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Boolean value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (nvr > 0 && !value) return fail2(in, "null value array");
+    return get2(in, vr, nvr, 'B', NULL, NULL, value);
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)vr;
+    (void)value;
+    if (!in) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    return fail2(in, "this FMU has no String variables");
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                       const fmi2Real value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (nvr > 0 && !value) return fail2(in, "null value array");
+    return set2(in, vr, nvr, 'R', value, NULL, NULL);
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (nvr > 0 && !value) return fail2(in, "null value array");
+    return set2(in, vr, nvr, 'I', NULL, value, NULL);
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (nvr > 0 && !value) return fail2(in, "null value array");
+    return set2(in, vr, nvr, 'B', NULL, NULL, value);
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)vr;
+    (void)value;
+    if (!in) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    return fail2(in, "this FMU has no String variables");
+}
+
+/* FMU state: a heap copy of ShipData and the mode. */
+typedef struct { ShipData d; int mode; } State2;
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (!FMUstate) return fail2(in, "null FMUstate pointer");
+    State2 *s = (State2 *)(*FMUstate ? *FMUstate : malloc(sizeof(State2)));
+    if (!s) return fail2(in, "out of memory");
+    s->d = in->d;
+    s->mode = in->mode;
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (!FMUstate) return fail2(in, "null FMUstate");
+    const State2 *s = (const State2 *)FMUstate;
+    in->d = s->d;
+    in->mode = s->mode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (FMUstate) {
+        free(*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)FMUstate;
+    if (!in) return fmi2Error;
+    if (!size) return fail2(in, "null size pointer");
+    *size = sizeof(State2) + sizeof(GUID);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
+                                 size_t size)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (!FMUstate || !data) return fail2(in, "null FMUstate or buffer");
+    if (size < sizeof(State2) + sizeof(GUID)) return fail2(in, "serialization buffer too small");
+    memcpy(data, GUID, sizeof(GUID));
+    memcpy(data + sizeof(GUID), FMUstate, sizeof(State2));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *FMUstate)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    if (!serializedState || !FMUstate) return fail2(in, "null buffer or FMUstate pointer");
+    if (size != sizeof(State2) + sizeof(GUID) || memcmp(serializedState, GUID, sizeof(GUID)))
+        return fail2(in, "serialized state is not from this FMU");
+    State2 *s = (State2 *)(*FMUstate ? *FMUstate : malloc(sizeof(State2)));
+    if (!s) return fail2(in, "out of memory");
+    memcpy(s, serializedState + sizeof(GUID), sizeof(State2));
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown[],
+                                        size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[])
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown; (void)dvUnknown;
+    if (!in) return fmi2Error;
+    return fail2(in, "fmi2GetDirectionalDerivative is not supported "
+                     "(providesDirectionalDerivative=false)");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)vr; (void)nvr; (void)order; (void)value;
+    if (!in) return fmi2Error;
+    return fail2(in, "fmi2SetRealInputDerivatives is not supported (canInterpolateInputs=false)");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                        size_t nvr, const fmi2Integer order[],
+                                        fmi2Real value[])
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)vr; (void)nvr; (void)order; (void)value;
+    if (!in) return fmi2Error;
+    return fail2(in, "fmi2GetRealOutputDerivatives is not supported "
+                     "(maxOutputDerivativeOrder=0)");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!in) return fmi2Error;
+    MODES(MODE_STEP);
+    if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize)) {
+        snprintf(in->msg, sizeof(in->msg),
+                 "communication step size %g must be positive and finite", communicationStepSize);
+        return fail2(in, in->msg);
+    }
+    if (!isfinite(currentCommunicationPoint)) return fail2(in, "communication point is not finite");
+    in->d.time = currentCommunicationPoint;
+    if (!core_step(&in->d, communicationStepSize, in->msg, sizeof(in->msg))) {
+        in->mode = MODE_ERROR;
+        return fail2(in, in->msg);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in) return fmi2Error;
+    return fail2(in, "fmi2CancelStep: steps are never asynchronous in this FMU");
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)s;
+    if (!in || !value) return fmi2Error;
+    *value = in->mode == MODE_ERROR ? fmi2Error : fmi2OK;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in || !value) return fmi2Error;
+    if (s == fmi2LastSuccessfulTime) {
+        *value = in->d.time;
+        return fmi2OK;
+    }
+    return fail2(in, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)s; (void)value;
+    if (!in) return fmi2Error;
+    return fail2(in, "fmi2GetIntegerStatus: no integer status is defined");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    Instance2 *in = (Instance2 *)c;
+    if (!in || !value) return fmi2Error;
+    if (s == fmi2Terminated) {
+        *value = in->mode == MODE_TERMINATED;
+        return fmi2OK;
+    }
+    return fail2(in, "fmi2GetBooleanStatus: only fmi2Terminated is available");
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    Instance2 *in = (Instance2 *)c;
+    (void)s; (void)value;
+    if (!in) return fmi2Error;
+    return fail2(in, "fmi2GetStringStatus: no string status is defined");
+}
+"""
+
+
+def c_source(fmi_version: int) -> str:
+    """The complete C source of the FMU for FMI ``fmi_version`` (2 or 3)."""
+    head = [
+        f"/* Generated by {GENERATOR} from fmus/model.py: do not edit. */",
+        "#include <math.h>",
+        "#include <stdio.h>",
+        "#include <stdlib.h>",
+        "#include <string.h>",
+    ]
+    if fmi_version == 2:
+        head.append('#include "fmi2Functions.h"')
+    else:
+        head.append('#include "fmi3Functions.h"')
+    head.append(f'#define GUID "{guid()}"')
+    parts = ["\n".join(head), _core_c(), _CORE_COMMON]
+    if fmi_version == 2:
+        parts.append(_FMI2_API)
+    else:
+        from fmus.fmi3 import FMI3_API, fmi3_stubs
+
+        parts.append(FMI3_API)
+        parts.append(fmi3_stubs())
+    return "\n".join(parts)
+
+
+def write_sources(dest: Path, fmi_version: int) -> tuple[Path, Path]:
+    """Write ``modelDescription.xml`` and ``ShipPlant.c`` into ``dest``."""
+    dest.mkdir(parents=True, exist_ok=True)
+    md = dest / "modelDescription.xml"
+    md.write_text(model_description(fmi_version))
+    c = dest / "ShipPlant.c"
+    c.write_text(c_source(fmi_version))
+    return md, c
