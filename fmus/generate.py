@@ -121,12 +121,7 @@ def model_description(fmi_version: int) -> str:
     out.append('  <DefaultExperiment startTime="0" stopTime="100" stepSize="0.1"/>')
     out.append("  <ModelVariables>")
     for e in ents:
-        v = e.var
-        if fmi_version == 2:
-            out.append(_var2(e))
-        else:
-            out.append(_var3(e))
-        del v
+        out.append(_var2(e) if fmi_version == 2 else _var3(e))
     out.append("  </ModelVariables>")
     out.append("  <ModelStructure>")
     outputs = [v.name for v in model.OUTPUTS]
@@ -157,10 +152,12 @@ def model_description(fmi_version: int) -> str:
 
 def _var2(e: Entry) -> str:
     v = e.var
-    head = f'    <ScalarVariable name={_q(v.name)} valueReference="{e.vr}" description={_q(v.description)}'
+    head = (f'    <ScalarVariable name={_q(v.name)} valueReference="{e.vr}" '
+            f'description={_q(v.description)}')
     unit = f" unit={_q(v.unit)}" if v.unit and v.type == "Real" else ""
     if v.causality == "independent":
-        return head + ' causality="independent" variability="continuous"><Real unit="s"/></ScalarVariable>'
+        return (head + ' causality="independent" variability="continuous">'
+                '<Real unit="s"/></ScalarVariable>')
     if v.causality == "parameter":
         head += ' causality="parameter" variability="fixed" initial="exact">'
         if v.type == "Real":
@@ -197,7 +194,8 @@ def _var3(e: Entry) -> str:
     if v.causality == "input":
         return (f'    <Float64 {common} causality="input" variability="continuous"{unit} '
                 f'start="{_cnum(v.start)}"/>')
-    return f'    <Float64 {common} causality="output" variability="continuous" initial="calculated"{unit}/>'
+    return (f'    <Float64 {common} causality="output" variability="continuous" '
+            f'initial="calculated"{unit}/>')
 
 
 # ---------------------------------------------------------------------------------------------
@@ -206,7 +204,6 @@ def _var3(e: Entry) -> str:
 def _core_c() -> str:
     ents = variables()
     nv = len(ents)
-    vr = {e.var.name: e.vr for e in ents}
     lines: list[str] = []
     a = lines.append
     a(f"#define NV {nv}")
@@ -233,7 +230,8 @@ def _core_c() -> str:
             for q in sorted({x.name for x in model.PARAMETERS}, key=len, reverse=True):
                 cond = re.sub(rf"\b{q}\b", f"v[VR_{q}]", cond)
             a(f"    if (!(isfinite(v[VR_{p.name}]) && ({cond}))) {{")
-            a(f'        snprintf(msg, n, "parameter {p.name} = %g {p.check_text} ({p.check})", v[VR_{p.name}]);')
+            a(f'        snprintf(msg, n, "parameter {p.name} = %g {p.check_text} ({p.check})",')
+            a(f"                 v[VR_{p.name}]);")
             a("        return 0;")
             a("    }")
     a("    for (int i = 0; i < NV; i++) {")

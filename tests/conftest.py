@@ -1,0 +1,24 @@
+"""Shared fixtures: the plant FMUs are built from source once per test session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from fmus.build import build_fmu
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fmu")
+
+
+@pytest.fixture(scope="session")
+def fmu2(fmu_dir: Path) -> Path:
+    return build_fmu(fmu_dir, 2)
+
+
+@pytest.fixture(scope="session")
+def fmu3(fmu_dir: Path) -> Path:
+    return build_fmu(fmu_dir, 3)
