@@ -1,0 +1,322 @@
+"""FMU slaves on FMPy: FMI 1.0, 2.0 and 3.0 Co-Simulation.
+
+Value references are resolved once at construction; the inner loop calls the bound C
+functions with preallocated ctypes arrays.  Every FMI status is checked: anything worse than
+a warning becomes an :class:`FMUError` naming the FMU instance, the call and the messages the
+FMU logged during it.
+
+Direct feedthrough is read from ``ModelStructure`` (FMI 2.0/3.0): an output depends on an input
+when the input is among its ``dependencies``; an output without the attribute depends on
+every input, as the standard says.  FMI 1.0 Co-Simulation has no such information and its
+outputs are defined at communication points only, so FMI 1.0 slaves count as having no
+feedthrough.  ``feedthrough=False`` overrides the model description for FMUs known to have
+none that do not say so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+
+from cosim.slave import Slave, Variable
+
+_REAL_TYPES = ("Real", "Float64", "Float32")
+_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class FMUError(RuntimeError):
+    """An FMI call failed: names the FMU instance, the call, its status and logged text."""
+
+
+class FMUSlave(Slave):
+    """A Co-Simulation FMU as a slave.
+
+    Parameters
+    ----------
+    path: the ``.fmu`` file.
+    name: the slave (and FMU instance) name.
+    start: values set before initialization, by FMU variable name (parameters, inputs).
+    feedthrough: ``None`` to read it from the model description, ``False`` to assume none.
+    outputs: restrict the slave's outputs to these FMU variables (default: all Real outputs).
+    """
+
+    def __init__(self, path: str | Path, name: str,
+                 start: Mapping[str, float] | None = None,
+                 feedthrough: bool | None = None,
+                 outputs: Sequence[str] | None = None) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"FMU {self.path} does not exist")
+        self.md = read_model_description(str(self.path))
+        if self.md.coSimulation is None:
+            raise FMUError(f"FMU {self.path.name} has no Co-Simulation interface")
+        self.fmi_version = int(self.md.fmiVersion.split(".")[0])
+        self.by_name = {v.name: v for v in self.md.modelVariables}
+        self.start = dict(start or {})
+        for k in self.start:
+            if k not in self.by_name:
+                raise KeyError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
+        in_vars = [v for v in self.md.modelVariables
+                   if v.causality == "input" and v.type in _REAL_TYPES]
+        out_vars = [v for v in self.md.modelVariables
+                    if v.causality == "output" and v.type in _REAL_TYPES]
+        if outputs is not None:
+            missing = [o for o in outputs if o not in {v.name for v in out_vars}]
+            if missing:
+                raise KeyError(f"FMU {self.path.name} has no Real output {missing[0]!r}")
+            out_vars = [v for v in out_vars if v.name in outputs]
+
+        def unit(v: Any) -> str:
+            return (v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+                    or "")
+
+        def start_of(v: Any) -> float | None:
+            if v.start is None:
+                return None
+            try:
+                return float(v.start)
+            except (TypeError, ValueError):
+                return None
+
+        params = [v for v in self.md.modelVariables if v.causality == "parameter"]
+        decl = [Variable(v.name, "input", unit(v), start_of(v), v.description or "")
+                for v in in_vars]
+        decl += [Variable(v.name, "output", unit(v), start_of(v), v.description or "")
+                 for v in out_vars]
+        decl += [Variable(v.name, "parameter", unit(v), start_of(v), v.description or "")
+                 for v in params]
+        super().__init__(name, decl)
+        self._ft_override = feedthrough
+        self._ft_in, self._ft_out = self._read_feedthrough(in_vars, out_vars)
+        self._in_vr = (ctypes.c_uint * max(len(in_vars), 1))(
+            *(v.valueReference for v in in_vars))
+        self._out_vr = (ctypes.c_uint * max(len(out_vars), 1))(
+            *(v.valueReference for v in out_vars))
+        self._in_val = (ctypes.c_double * max(len(in_vars), 1))()
+        self._out_val = (ctypes.c_double * max(len(out_vars), 1))()
+        ft_idx = [i for i, v in enumerate(out_vars) if v.name in self._ft_out]
+        self._ft_vr = (ctypes.c_uint * max(len(ft_idx), 1))(
+            *(out_vars[i].valueReference for i in ft_idx))
+        self._ft_val = (ctypes.c_double * max(len(ft_idx), 1))()
+        self._ft_idx = tuple(ft_idx)
+        self.messages: list[str] = []
+        self._fmu: Any = None
+        self._dir: str | None = None
+
+    @staticmethod
+    def variable_names(path: str | Path) -> frozenset[str]:
+        """The names of all variables of the FMU at ``path``."""
+        return frozenset(v.name for v in read_model_description(str(path)).modelVariables)
+
+    # ------------------------------------------------------------------ structure
+    def _read_feedthrough(self, in_vars: list[Any], out_vars: list[Any]
+                          ) -> tuple[frozenset[str], frozenset[str]]:
+        if self._ft_override is False or self.fmi_version == 1:
+            return frozenset(), frozenset()
+        ins = {v.name for v in in_vars}
+        deps: dict[str, set[str]] = {v.name: set(ins) for v in out_vars}
+        for u in self.md.outputs:
+            if u.variable is None or u.variable.name not in deps:
+                continue
+            if u.dependencies is not None:
+                deps[u.variable.name] = {d.name for d in u.dependencies} & ins
+        ft_out = frozenset(k for k, d in deps.items() if d)
+        ft_in = frozenset(set().union(*deps.values()) if deps else set())
+        return ft_in, ft_out
+
+    @property
+    def feedthrough_inputs(self) -> frozenset[str]:
+        return self._ft_in
+
+    @property
+    def feedthrough_outputs(self) -> frozenset[str]:
+        return self._ft_out
+
+    # ------------------------------------------------------------------ FMI plumbing
+    def _fail(self, call: str, status: int | None, n0: int, extra: str = "") -> FMUError:
+        logged = "; ".join(self.messages[n0:]) or "(the FMU logged nothing)"
+        st = f" returned {_STATUS.get(status, status)}" if status is not None else " failed"
+        return FMUError(f"FMU {self.path.name} (instance {self.name!r}): {call}{st}: "
+                        f"{logged}{extra}")
+
+    def _checked(self, call: str, fn: Callable[..., Any], *args: Any) -> Any:
+        n0 = len(self.messages)
+        try:
+            return fn(*args)
+        except FMICallException as e:
+            raise self._fail(call, getattr(e, "status", None), n0) from None
+        except Exception as e:  # instantiate failures raise plain Exception in FMPy
+            raise self._fail(call, None, n0, f" ({e})") from None
+
+    def _log(self, *args: Any) -> None:
+        message = args[-1]
+        self.messages.append(message.decode(errors="replace") if message else "")
+
+    def _setup(self, t0: float) -> None:
+        self._dir = extract(str(self.path))
+        mi = self.md.coSimulation.modelIdentifier
+        kw = {"guid": self.md.guid, "unzipDirectory": self._dir, "modelIdentifier": mi,
+              "instanceName": self.name}
+        v = self.fmi_version
+        if v == 1:
+            from fmpy.fmi1 import FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE
+            from fmpy.fmi1 import defaultCallbacks as defaults1  # noqa: N813
+
+            self._fmu = FMU1Slave(**kw)
+            cb = fmi1CallbackFunctions()
+            self._logger_ref = fmi1CallbackLoggerTYPE(self._log)
+            cb.logger = self._logger_ref
+            cb.allocateMemory, cb.freeMemory = defaults1.allocateMemory, defaults1.freeMemory
+            cb.stepFinished = None
+            self._checked("fmiInstantiateSlave", self._fmu.instantiate,
+                          "application/x-fmu-sharedlibrary", 0, 0, 0, cb)
+            if not self._fmu.component:
+                raise self._fail("fmiInstantiateSlave", None, 0)
+            self._set_start(self.start)
+            self._checked("fmiInitializeSlave", self._fmu.initialize, t0)
+            prefix = "fmi1"
+        elif v == 2:
+            from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+            from fmpy.fmi2 import defaultCallbacks as defaults2  # noqa: N813
+
+            self._fmu = FMU2Slave(**kw)
+            cb = fmi2CallbackFunctions()
+            self._logger_ref = fmi2CallbackLoggerTYPE(self._log)
+            cb.logger = self._logger_ref
+            cb.allocateMemory, cb.freeMemory = defaults2.allocateMemory, defaults2.freeMemory
+            self._cb = cb
+            self._checked("fmi2Instantiate", self._fmu.instantiate, False, cb)
+            self._checked("fmi2SetupExperiment", self._fmu.setupExperiment, None, t0)
+            self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+            self._set_start(self.start)
+            self._checked("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+            prefix = "fmi2"
+        else:
+            from fmpy.fmi3 import FMU3Slave
+
+            self._fmu = FMU3Slave(**kw)
+            self._checked("fmi3InstantiateCoSimulation", self._fmu.instantiate, False, False,
+                          False, False, self._log)
+            self._checked("fmi3EnterInitializationMode", self._fmu.enterInitializationMode,
+                          None, t0)
+            self._set_start(self.start)
+            self._checked("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
+            prefix = "fmi3"
+        f = self._fmu._functions
+        self._prefix = prefix
+        self._comp = self._fmu.component
+        if v == 3:
+            self._get_f, self._set_f = f["fmi3GetFloat64"], f["fmi3SetFloat64"]
+            self._step_f = f["fmi3DoStep"]
+            self._b1, self._b2, self._b3 = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
+            self._last = ctypes.c_double()
+            self._step_args = (ctypes.byref(self._b1), ctypes.byref(self._b2),
+                               ctypes.byref(self._b3), ctypes.byref(self._last))
+        else:
+            self._get_f, self._set_f = f[prefix + "GetReal"], f[prefix + "SetReal"]
+            self._step_f = f[prefix + "DoStep"]
+        # inputs start at their start values (or what the FMU holds); outputs at t0
+        for i, var in enumerate(self.inputs):
+            if var.name in self.start:
+                self.u[i] = float(self.start[var.name])
+            elif self.u[i] != self.u[i]:
+                self.u[i] = self._get_one(var.name)
+        self._read_outputs()
+
+    def _get_one(self, name: str) -> float:
+        vr = (ctypes.c_uint * 1)(self.by_name[name].valueReference)
+        val = (ctypes.c_double * 1)()
+        self._call_get(vr, 1, val, f"{self._prefix}Get {name}")
+        return float(val[0])
+
+    def _set_start(self, values: Mapping[str, float]) -> None:
+        for k, x in values.items():
+            var = self.by_name[k]
+            t = var.type
+            f = self._fmu
+            if t in _REAL_TYPES:
+                fn = f.setFloat64 if self.fmi_version == 3 else f.setReal
+                self._checked(f"set {k} = {x!r}", fn, [var.valueReference], [float(x)])
+            elif t in ("Integer", "Int32", "Enumeration"):
+                fn = f.setInt32 if self.fmi_version == 3 else f.setInteger
+                self._checked(f"set {k} = {x!r}", fn, [var.valueReference], [int(x)])
+            elif t == "Boolean":
+                self._checked(f"set {k} = {x!r}", f.setBoolean, [var.valueReference],
+                              [bool(x)])
+            else:
+                raise FMUError(f"FMU {self.path.name}: cannot set {k} of type {t}")
+
+    def _call_get(self, vr: Any, n: int, val: Any, what: str) -> None:
+        n0 = len(self.messages)
+        if self.fmi_version == 3:
+            st = self._get_f(self._comp, vr, n, val, n)
+        else:
+            st = self._get_f(self._comp, vr, n, val)
+        if st > 1:
+            raise self._fail(what, st, n0)
+
+    def _read_outputs(self) -> None:
+        n = len(self.outputs)
+        if n:
+            self._call_get(self._out_vr, n, self._out_val, f"{self._prefix}Get(outputs)")
+            self.y[:] = self._out_val[:n]
+
+    def _write_inputs(self) -> None:
+        n = len(self.inputs)
+        if not n:
+            return
+        self._in_val[:n] = self.u
+        n0 = len(self.messages)
+        if self.fmi_version == 3:
+            st = self._set_f(self._comp, self._in_vr, n, self._in_val, n)
+        else:
+            st = self._set_f(self._comp, self._in_vr, n, self._in_val)
+        if st > 1:
+            raise self._fail(f"{self._prefix}Set(inputs {self.u})", st, n0)
+
+    # ------------------------------------------------------------------ the loop
+    def _publish(self, t: float) -> None:
+        self._write_inputs()
+        nft = len(self._ft_idx)
+        if nft:
+            n0 = len(self.messages)
+            if self.fmi_version == 3:
+                st = self._get_f(self._comp, self._ft_vr, nft, self._ft_val, nft)
+            else:
+                st = self._get_f(self._comp, self._ft_vr, nft, self._ft_val)
+            if st > 1:
+                raise self._fail(f"{self._prefix}Get(outputs)", st, n0)
+            y, val = self.y, self._ft_val
+            for j, i in enumerate(self._ft_idx):
+                y[i] = val[j]
+
+    def _do_step(self, t: float, h: float) -> None:
+        self._write_inputs()
+        n0 = len(self.messages)
+        if self.fmi_version == 3:
+            st = self._step_f(self._comp, t, h, True, *self._step_args)
+        else:
+            st = self._step_f(self._comp, t, h, 1)
+        if st > 1:
+            raise self._fail(f"{self._prefix}DoStep(t={t:g}, h={h:g})", st, n0)
+        self._read_outputs()
+
+    def _terminate(self) -> None:
+        if self._fmu is not None:
+            try:
+                self._fmu.terminate()
+            except Exception:  # noqa: BLE001 - an instance in error may refuse terminate
+                pass
+            try:
+                self._fmu.freeInstance()
+            finally:
+                self._fmu = None
+        if self._dir:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None

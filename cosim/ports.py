@@ -1,0 +1,266 @@
+"""Port maps: the guidance/controller side speaks logical ship ports, a small TOML file maps
+them onto a given FMU's variables (format: ``docs/ports.md``).
+
+Logical ports (SI units, radians, {n} = North-East, {b} = body):
+
+* inputs  ``X, Y, N``  — generalized force in {b} [N, N, N·m];
+* outputs ``x, y, psi`` — pose in {n} [m, m, rad]; ``u, v, r`` — velocity in {b}
+  [m/s, m/s, rad/s].
+
+Each mapped variable may carry ``scale`` and ``offset`` with ``SI = scale * fmu + offset``
+(``scale = 0.017453292519943295`` for degrees, ``1000`` for kN).  ``frame = "ned"`` forces
+are the body forces rotated by ``psi``: ``[F_north, F_east] = R(psi) [X, Y]``, ``N`` as is.
+Without a ``[velocity]`` section the velocities are estimated from the pose by a backward
+difference over the last communication step, rotated into {b}:
+``[u, v] = R(psi_k)^T (p_k - p_{k-1}) / h`` and ``r = wrap(psi_k - psi_{k-1}) / h``
+(at ``t0`` they are the ``initial_velocity`` given to :class:`ShipPlant`, zero by default).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cosim.fmu import FMUSlave
+from cosim.slave import Slave, Variable
+
+DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
+FORCES = ("X", "Y", "N")
+POSE = ("x", "y", "psi")
+VELOCITY = ("u", "v", "r")
+UNITS = {"X": "N", "Y": "N", "N": "N.m", "x": "m", "y": "m", "psi": "rad",
+         "u": "m/s", "v": "m/s", "r": "rad/s"}
+
+
+class PortMapError(ValueError):
+    """A port map is malformed or does not fit the FMU; names file, section and key."""
+
+
+@dataclass(frozen=True)
+class Port:
+    """One logical port mapped to an FMU variable with ``SI = scale * fmu + offset``."""
+
+    name: str
+    scale: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class PortMap:
+    """A parsed port map."""
+
+    forces: dict[str, Port]
+    forces_frame: str
+    pose: dict[str, Port]
+    velocity: dict[str, Port] | None
+    velocity_frame: str
+    start: dict[str, float] = field(default_factory=dict)
+    feedthrough: bool | None = None
+    source: str = "<port map>"
+
+    @classmethod
+    def load(cls, path: str | Path) -> PortMap:
+        """Read a port map TOML file."""
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise PortMapError(f"port map {p} does not exist") from None
+        except tomllib.TOMLDecodeError as e:
+            raise PortMapError(f"{p}: not valid TOML: {e}") from None
+        return cls.from_dict(data, str(p))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
+        """Build from the TOML structure; every problem names ``source``, section and key."""
+        known = {"forces", "pose", "velocity", "start", "options"}
+        for k in data:
+            if k not in known:
+                raise PortMapError(f"{source}: unknown section [{k}] (sections: "
+                                   f"{', '.join(sorted(known))})")
+
+        def section(name: str, keys: tuple[str, ...], frame: bool) -> tuple[dict[str, Port],
+                                                                                str]:
+            sec = data.get(name)
+            if not isinstance(sec, Mapping):
+                raise PortMapError(f"{source}: missing section [{name}] with keys "
+                                   f"{', '.join(keys)}")
+            fr = "body"
+            ports: dict[str, Port] = {}
+            for k, v in sec.items():
+                if k == "frame" and frame:
+                    if v not in ("body", "ned"):
+                        raise PortMapError(f"{source}: [{name}] frame = {v!r}: must be "
+                                           "'body' or 'ned'")
+                    fr = v
+                elif k in keys:
+                    ports[k] = _port(source, name, k, v)
+                else:
+                    raise PortMapError(f"{source}: [{name}] unknown key {k!r} (keys: "
+                                       f"{', '.join(keys)}{', frame' if frame else ''})")
+            for k in keys:
+                if k not in ports:
+                    raise PortMapError(f"{source}: [{name}] is missing {k!r}")
+            return ports, fr
+
+        forces, ff = section("forces", FORCES, True)
+        pose, _ = section("pose", POSE, False)
+        vel, vf = (section("velocity", VELOCITY, True) if "velocity" in data
+                   else (None, "body"))
+        start = data.get("start", {})
+        if not isinstance(start, Mapping):
+            raise PortMapError(f"{source}: [start] must be a table of name = value")
+        for k, v in start.items():
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise PortMapError(f"{source}: [start] {k!r} = {v!r} is not a number")
+        opts = data.get("options", {})
+        ft = opts.get("feedthrough")
+        if ft is not None and not isinstance(ft, bool):
+            raise PortMapError(f"{source}: [options] feedthrough must be true or false")
+        for k in opts:
+            if k != "feedthrough":
+                raise PortMapError(f"{source}: [options] unknown key {k!r} (keys: feedthrough)")
+        return cls(forces, ff, pose, vel, vf, dict(start), ft, source)
+
+
+def _port(source: str, section: str, key: str, v: Any) -> Port:
+    if isinstance(v, str):
+        return Port(v)
+    if isinstance(v, Mapping):
+        extra = set(v) - {"name", "scale", "offset"}
+        if "name" not in v or extra:
+            raise PortMapError(f"{source}: [{section}] {key}: write a variable name or "
+                               "{ name = ..., scale = ..., offset = ... }")
+        scale, offset = v.get("scale", 1.0), v.get("offset", 0.0)
+        for what, x in (("scale", scale), ("offset", offset)):
+            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+                raise PortMapError(f"{source}: [{section}] {key}: {what} = {x!r} is not a "
+                                   "finite number")
+        if scale == 0:
+            raise PortMapError(f"{source}: [{section}] {key}: scale must not be zero")
+        return Port(str(v["name"]), float(scale), float(offset))
+    raise PortMapError(f"{source}: [{section}] {key} = {v!r}: expected a variable name")
+
+
+class ShipPlant(Slave):
+    """A ship FMU behind a port map: logical ports in, logical ports out (SI, {b} and {n}).
+
+    ``start`` adds FMU start values to the port map's ``[start]`` (scenario settings such as
+    the current or the initial state).
+    """
+
+    def __init__(self, fmu_path: str | Path, ports: PortMap | str | Path | None = None,
+                 name: str = "plant", start: Mapping[str, float] | None = None,
+                 initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
+        self.ports = pm
+        starts = dict(pm.start) | dict(start or {})
+        fmu = FMUSlave(fmu_path, name, feedthrough=pm.feedthrough)
+        ins = set(fmu.input_index)
+        for k, p in pm.forces.items():
+            if p.name not in ins:
+                raise PortMapError(f"{pm.source}: [forces] {k} = {p.name!r}: FMU "
+                                   f"{Path(fmu_path).name} has no Real input {p.name!r} "
+                                   f"(inputs: {', '.join(ins) or 'none'})")
+        outs = set(fmu.output_index)
+        for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {})):
+            for k, p in ports_.items():
+                if p.name not in outs:
+                    raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU "
+                                       f"{Path(fmu_path).name} has no Real output {p.name!r}"
+                                       f" (outputs: {', '.join(sorted(outs)) or 'none'})")
+        for k in starts:
+            if k not in fmu.by_name:
+                where = f"{pm.source}: [start]" if k in pm.start else "start values:"
+                raise PortMapError(f"{where} {k!r}: FMU {Path(fmu_path).name} has no such "
+                                   "variable")
+        fmu.start = starts
+        self.fmu = fmu
+        decl = [Variable(k, "input", UNITS[k], 0.0) for k in FORCES]
+        decl += [Variable(k, "output", UNITS[k], None) for k in (*POSE, *VELOCITY)]
+        super().__init__(name, decl)
+        f = self.fmu
+        self._fin = [(f.input_index[pm.forces[k].name], pm.forces[k]) for k in FORCES]
+        self._pose = [(f.output_index[pm.pose[k].name], pm.pose[k]) for k in POSE]
+        self._vel = ([(f.output_index[pm.velocity[k].name], pm.velocity[k]) for k in VELOCITY]
+                     if pm.velocity else None)
+        self._ned_forces = pm.forces_frame == "ned"
+        self._ned_vel = pm.velocity_frame == "ned"
+        self._v0 = tuple(float(x) for x in initial_velocity)
+        self._prev = (0.0, 0.0, 0.0)
+        self._h = 0.0
+        ft_in = f.feedthrough_inputs
+        ft_out = f.feedthrough_outputs
+        self._ft_in = frozenset(k for k in FORCES if pm.forces[k].name in ft_in)
+        mapped = [(k, pm.pose[k]) for k in POSE] + [(k, p) for k, p in
+                                                   (pm.velocity or {}).items()]
+        self._ft_out = frozenset(k for k, p in mapped if p.name in ft_out)
+        if not pm.velocity and any(pm.pose[k].name in ft_out for k in POSE):
+            self._ft_out |= frozenset(VELOCITY)
+
+    @property
+    def feedthrough_inputs(self) -> frozenset[str]:
+        return self._ft_in
+
+    @property
+    def feedthrough_outputs(self) -> frozenset[str]:
+        return self._ft_out
+
+    def _forces_to_fmu(self) -> None:
+        X, Y, N = self.u
+        if self._ned_forces:
+            psi = self.y[2]
+            c, s = math.cos(psi), math.sin(psi)
+            X, Y = c * X - s * Y, s * X + c * Y
+        fu = self.fmu.u
+        for (i, p), val in zip(self._fin, (X, Y, N)):
+            fu[i] = (val - p.offset) / p.scale
+
+    def _read(self, mode: str) -> None:
+        """Logical outputs from the FMU's; ``mode`` is ``init`` (at t0), ``step`` (after a
+        step: the backward difference advances) or ``refresh`` (feedthrough re-read)."""
+        fy = self.fmu.y
+        x, y, psi = (fy[i] * p.scale + p.offset for i, p in self._pose)
+        out = self.y
+        if self._vel is not None:
+            a, b, r = (fy[i] * p.scale + p.offset for i, p in self._vel)
+            if self._ned_vel:
+                c, s = math.cos(psi), math.sin(psi)
+                a, b = c * a + s * b, -s * a + c * b
+        elif mode == "init":
+            a, b, r = self._v0
+        elif mode == "refresh":
+            out[0], out[1], out[2] = x, y, psi
+            return
+        else:
+            px, py, ppsi = self._prev
+            h = self._h
+            dx, dy = (x - px) / h, (y - py) / h
+            c, s = math.cos(psi), math.sin(psi)
+            a, b = c * dx + s * dy, -s * dx + c * dy
+            r = math.remainder(psi - ppsi, 2.0 * math.pi) / h
+        self._prev = (x, y, psi)
+        out[0], out[1], out[2], out[3], out[4], out[5] = x, y, psi, a, b, r
+
+    def _setup(self, t0: float) -> None:
+        self.fmu.setup(t0)
+        self._read("init")
+
+    def _publish(self, t: float) -> None:
+        self._forces_to_fmu()
+        self.fmu._publish(t)
+        if self._ft_out:
+            self._read("refresh")
+
+    def _do_step(self, t: float, h: float) -> None:
+        self._forces_to_fmu()
+        self.fmu._do_step(t, h)
+        self._h = h
+        self._read("step")
+
+    def _terminate(self) -> None:
+        self.fmu.terminate()

@@ -1,0 +1,200 @@
+"""The slave protocol of the co-simulation master.
+
+A slave declares its variables (:class:`Variable`: name, causality, unit, start) and follows one
+lifecycle, written here once and enforced by :class:`Slave`::
+
+    created --setup(t0)--> ready --publish(t) / do_step(t, h) ...--> ready --terminate()--> done
+
+Within one communication step at time ``t`` the master first sets each slave's inputs and calls
+``publish(t)`` (in dependency order for Gauss–Seidel), so that outputs with *direct
+feedthrough* are computed from the inputs at ``t``; then it calls ``do_step(t, h)`` on every
+slave, which advances the slave's state to ``t + h`` with the inputs held, after which the
+outputs *without* feedthrough are those at ``t + h``.
+
+Values move through two plain lists: ``u`` (inputs, in declaration order) and ``y`` (outputs).
+The master resolves names to indices once; the inner loop never looks up a string.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+Causality = Literal["input", "output", "parameter"]
+
+
+class SlaveStateError(RuntimeError):
+    """A slave method was called out of the lifecycle order."""
+
+
+class SlaveError(RuntimeError):
+    """A slave failed inside a step; the message names the slave, the call and the time."""
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A declared slave variable.  ``start`` is ``None`` when the variable has no default."""
+
+    name: str
+    causality: Causality
+    unit: str = ""
+    start: float | None = None
+    description: str = ""
+
+
+_CREATED, _READY, _DONE = "created", "ready", "terminated"
+
+
+class Slave(ABC):
+    """Base of every co-simulation slave (Python or FMU).
+
+    Subclasses implement :meth:`_setup`, :meth:`_publish` and :meth:`_do_step`; the public
+    methods check the lifecycle and call them.  ``feedthrough_inputs`` names the inputs that
+    act on some output within the same instant, ``feedthrough_outputs`` the outputs that
+    depend on some input within the instant.
+    """
+
+    def __init__(self, name: str, variables: Iterable[Variable]) -> None:
+        if not name or "." in name:
+            raise ValueError(f"slave name {name!r} must be non-empty and contain no '.'")
+        self.name = name
+        self.variables: tuple[Variable, ...] = tuple(variables)
+        seen: set[str] = set()
+        for v in self.variables:
+            if v.name in seen:
+                raise ValueError(f"slave {name!r} declares variable {v.name!r} twice")
+            seen.add(v.name)
+        self.inputs = tuple(v for v in self.variables if v.causality == "input")
+        self.outputs = tuple(v for v in self.variables if v.causality == "output")
+        self.parameters = {v.name: v for v in self.variables if v.causality == "parameter"}
+        self.input_index = {v.name: i for i, v in enumerate(self.inputs)}
+        self.output_index = {v.name: i for i, v in enumerate(self.outputs)}
+        self.u: list[float] = [math.nan if v.start is None else float(v.start)
+                               for v in self.inputs]
+        self.y: list[float] = [math.nan if v.start is None else float(v.start)
+                               for v in self.outputs]
+        self.param_values: dict[str, float] = {
+            k: (math.nan if v.start is None else float(v.start))
+            for k, v in self.parameters.items()}
+        self._state = _CREATED
+
+    # --- declared structure ---------------------------------------------------------------
+    @property
+    def feedthrough_inputs(self) -> frozenset[str]:
+        """Inputs that act on an output within the same instant (default: all)."""
+        return frozenset(self.input_index)
+
+    @property
+    def feedthrough_outputs(self) -> frozenset[str]:
+        """Outputs that depend on an input within the same instant (default: all, if any
+        input feeds through)."""
+        return frozenset(self.output_index) if self.feedthrough_inputs else frozenset()
+
+    def variable(self, name: str) -> Variable:
+        """The declared variable ``name``; ``KeyError`` naming the slave otherwise."""
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise KeyError(f"slave {self.name!r} has no variable {name!r}; it has "
+                       f"{', '.join(v.name for v in self.variables)}")
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def _require(self, state: str, call: str) -> None:
+        if self._state != state:
+            raise SlaveStateError(f"{self.name}.{call}() called while {self._state}; "
+                                  f"allowed only when {state}")
+
+    def setup(self, t0: float) -> None:
+        """Apply parameters and initialize at ``t0``; outputs then hold their values at t0."""
+        self._require(_CREATED, "setup")
+        self._setup(t0)
+        self._state = _READY
+
+    def publish(self, t: float) -> None:
+        """Compute the outputs at ``t`` from the current inputs (direct feedthrough)."""
+        self._require(_READY, "publish")
+        self._publish(t)
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from ``t`` to ``t + h`` with the current inputs held."""
+        self._require(_READY, "do_step")
+        if not h > 0.0:
+            raise ValueError(f"{self.name}.do_step: step size {h} must be positive")
+        self._do_step(t, h)
+
+    def terminate(self) -> None:
+        """End the slave's life; releases what it holds.  Idempotent."""
+        if self._state != _DONE:
+            self._terminate()
+            self._state = _DONE
+
+    @property
+    def state(self) -> str:
+        """``created``, ``ready`` or ``terminated``."""
+        return self._state
+
+    # --- values by name -------------------------------------------------------------------
+    def get(self, name: str) -> float:
+        """The current value of an input, output or parameter."""
+        if name in self.output_index:
+            return self.y[self.output_index[name]]
+        if name in self.input_index:
+            return self.u[self.input_index[name]]
+        if name in self.param_values:
+            return self.param_values[name]
+        self.variable(name)
+        raise AssertionError  # pragma: no cover - variable() raised
+
+    def set(self, name: str, value: float) -> None:
+        """Set an input (any time before terminate) or a parameter (before setup)."""
+        if name in self.input_index:
+            self.u[self.input_index[name]] = float(value)
+        elif name in self.param_values:
+            if self._state != _CREATED:
+                raise SlaveStateError(f"{self.name}: parameter {name!r} can only be set "
+                                      f"before setup (the slave is {self._state})")
+            self.param_values[name] = float(value)
+        elif name in self.output_index:
+            raise ValueError(f"{self.name}.{name} is an output and cannot be set")
+        else:
+            self.variable(name)
+
+    def set_many(self, values: Mapping[str, float]) -> None:
+        """:meth:`set` for each item."""
+        for k, x in values.items():
+            self.set(k, x)
+
+    # --- to implement ---------------------------------------------------------------------
+    @abstractmethod
+    def _setup(self, t0: float) -> None: ...
+
+    def _publish(self, t: float) -> None:  # noqa: B027 - a slave without feedthrough
+        """Default: nothing to compute (no direct feedthrough)."""
+
+    @abstractmethod
+    def _do_step(self, t: float, h: float) -> None: ...
+
+    def _terminate(self) -> None:  # noqa: B027 - nothing held by default
+        """Default: nothing to release."""
+
+
+class PythonSlave(Slave):
+    """Base class for slaves written in Python (guidance, safety filters, controllers).
+
+    Declare ``feedthrough = True`` (the default) when outputs depend on inputs within the
+    instant (a controller, a guidance law) and ``False`` for slaves whose outputs are a
+    function of their state only (a virtual vessel).  A slave without feedthrough must leave
+    its outputs at ``t + h`` at the end of :meth:`_do_step` and at ``t0`` after :meth:`_setup`.
+    """
+
+    feedthrough: bool = True
+
+    @property
+    def feedthrough_inputs(self) -> frozenset[str]:
+        return frozenset(self.input_index) if self.feedthrough else frozenset()
+
+    def _setup(self, t0: float) -> None:
+        """Default: nothing to initialize."""

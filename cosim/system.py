@@ -1,0 +1,167 @@
+"""A system of slaves and connections, checked when built (after Drake's DiagramBuilder).
+
+``SystemBuilder.connect("a.y", "b.u")`` records a connection; :meth:`SystemBuilder.build`
+rejects unknown names, wrong causalities, an input driven twice, an unconnected input without
+a start value, unit mismatches and algebraic loops, each with a message naming the variables,
+and derives the Gauss–Seidel order from the slaves' direct feedthrough.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from cosim.slave import Slave
+
+
+class ConnectionError(ValueError):  # noqa: A001 - the domain's word, a ValueError
+    """A connection or the wiring as a whole is invalid."""
+
+
+class AlgebraicLoopError(ConnectionError):
+    """Connections between direct-feedthrough ports form a cycle."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``src`` output of one slave drives ``dst`` input of another."""
+
+    src_slave: str
+    src: str
+    dst_slave: str
+    dst: str
+
+    def __str__(self) -> str:
+        return f"{self.src_slave}.{self.src} -> {self.dst_slave}.{self.dst}"
+
+
+def split_signal(signal: str) -> tuple[str, str]:
+    """``"slave.variable"`` -> ``("slave", "variable")``; the variable may contain dots."""
+    if not isinstance(signal, str) or "." not in signal:
+        raise ConnectionError(f"signal {signal!r} must be written 'slave.variable'")
+    slave, var = signal.split(".", 1)
+    return slave, var
+
+
+class SystemBuilder:
+    """Collects slaves and connections; :meth:`build` checks them."""
+
+    def __init__(self) -> None:
+        self._slaves: dict[str, Slave] = {}
+        self._connections: list[Connection] = []
+
+    def add(self, slave: Slave) -> Slave:
+        """Add a slave; names are unique."""
+        if slave.name in self._slaves:
+            raise ConnectionError(f"a slave named {slave.name!r} was already added")
+        self._slaves[slave.name] = slave
+        return slave
+
+    def connect(self, src: str, dst: str) -> None:
+        """Connect output ``"slave.output"`` to input ``"slave.input"``."""
+        s, y = split_signal(src)
+        d, u = split_signal(dst)
+        self._connections.append(Connection(s, y, d, u))
+
+    def _slave(self, name: str, conn: Connection) -> Slave:
+        if name not in self._slaves:
+            raise ConnectionError(f"connection {conn}: unknown slave {name!r} (slaves: "
+                                  f"{', '.join(self._slaves) or 'none'})")
+        return self._slaves[name]
+
+    def build(self) -> System:
+        """Check the wiring and return the :class:`System`."""
+        driven: dict[tuple[str, str], Connection] = {}
+        for c in self._connections:
+            src, dst = self._slave(c.src_slave, c), self._slave(c.dst_slave, c)
+            if c.src not in src.output_index:
+                kind = ("an input" if c.src in src.input_index else "a parameter"
+                        if c.src in src.parameters else "not a variable")
+                raise ConnectionError(f"connection {c}: {c.src_slave}.{c.src} is {kind} of "
+                                      f"{c.src_slave}; outputs: "
+                                      f"{', '.join(src.output_index) or 'none'}")
+            if c.dst not in dst.input_index:
+                kind = ("an output" if c.dst in dst.output_index else "a parameter"
+                        if c.dst in dst.parameters else "not a variable")
+                raise ConnectionError(f"connection {c}: {c.dst_slave}.{c.dst} is {kind} of "
+                                      f"{c.dst_slave}; inputs: "
+                                      f"{', '.join(dst.input_index) or 'none'}")
+            key = (c.dst_slave, c.dst)
+            if key in driven:
+                raise ConnectionError(f"input {c.dst_slave}.{c.dst} is driven twice: by "
+                                      f"{driven[key].src_slave}.{driven[key].src} and by "
+                                      f"{c.src_slave}.{c.src}")
+            driven[key] = c
+            us, ud = src.variable(c.src).unit, dst.variable(c.dst).unit
+            if us and ud and us != ud:
+                raise ConnectionError(f"connection {c}: unit mismatch, {c.src_slave}.{c.src} "
+                                      f"is in {us!r} but {c.dst_slave}.{c.dst} expects {ud!r}")
+        for s in self._slaves.values():
+            for i, v in enumerate(s.inputs):
+                if (s.name, v.name) not in driven and v.start is None \
+                        and math.isnan(s.u[i]):
+                    raise ConnectionError(f"input {s.name}.{v.name} is not connected and has "
+                                          "no start value")
+        order = self._order()
+        return System(dict(self._slaves), list(self._connections), order)
+
+    def _order(self) -> list[str]:
+        """Topological order over the feedthrough graph; a cycle is an algebraic loop.
+
+        Slave B must publish after slave A when an output of A with direct feedthrough drives
+        an input of B with direct feedthrough.
+        """
+        edges: dict[str, list[Connection]] = {n: [] for n in self._slaves}
+        for c in self._connections:
+            a, b = self._slaves[c.src_slave], self._slaves[c.dst_slave]
+            if c.src in a.feedthrough_outputs and c.dst in b.feedthrough_inputs:
+                edges[c.src_slave].append(c)
+        order: list[str] = []
+        mark: dict[str, int] = {}
+        path: list[Connection] = []
+
+        def visit(n: str) -> None:
+            mark[n] = 1
+            for c in edges[n]:
+                m = c.dst_slave
+                if mark.get(m) == 1:
+                    i = next((k for k, p in enumerate(path) if p.src_slave == m), len(path))
+                    cyc = [*path[i:], c]
+                    text = " -> ".join(f"{p.src_slave}.{p.src} -> {p.dst_slave}.{p.dst}"
+                                       for p in cyc)
+                    raise AlgebraicLoopError(
+                        f"algebraic loop: {text} (every link has direct feedthrough; break it "
+                        "with a slave without feedthrough, or declare an FMU's outputs free "
+                        "of feedthrough with feedthrough=False if it has none)")
+                if m not in mark:
+                    path.append(c)
+                    visit(m)
+                    path.pop()
+            mark[n] = 2
+            order.append(n)
+
+        for n in self._slaves:
+            if n not in mark:
+                visit(n)
+        return order[::-1]
+
+
+@dataclass
+class System:
+    """A checked system: slaves, connections and the Gauss–Seidel publish order."""
+
+    slaves: dict[str, Slave]
+    connections: list[Connection]
+    order: list[str]
+
+    def signal(self, signal: str) -> tuple[Slave, str, int]:
+        """Resolve ``"slave.variable"`` to ``(slave, "u"|"y", index)``."""
+        s, v = split_signal(signal)
+        if s not in self.slaves:
+            raise KeyError(f"signal {signal!r}: unknown slave {s!r}")
+        sl = self.slaves[s]
+        if v in sl.output_index:
+            return sl, "y", sl.output_index[v]
+        if v in sl.input_index:
+            return sl, "u", sl.input_index[v]
+        raise KeyError(f"signal {signal!r}: slave {s!r} has no input or output {v!r}")

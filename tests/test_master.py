@@ -1,0 +1,365 @@
+"""The co-simulation master (issue 3): algorithms, recording, swappable plant, errors."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cosim.execution import Execution, SimulationError, StopCondition
+from cosim.fmu import FMUError, FMUSlave
+from cosim.ports import PortMap, PortMapError, ShipPlant
+from cosim.slave import PythonSlave, SlaveStateError, Variable
+from cosim.system import AlgebraicLoopError, ConnectionError, SystemBuilder
+from tests.fmu_raw import RawFMU
+
+H = 0.1
+U_REF, PSI_REF = 3.0, 0.5
+
+
+def control_law(psi: float, u: float, r: float) -> tuple[float, float, float]:
+    """A simple speed + heading controller (the fixture of these tests)."""
+    X = 2e5 * (U_REF - u) + 7.5e4 * U_REF
+    N = -5e7 * math.remainder(psi - PSI_REF, 2 * math.pi) - 2e9 * r
+    return X, 0.0, N
+
+
+class Ctrl(PythonSlave):
+    def __init__(self, name: str = "ctrl") -> None:
+        super().__init__(name, [
+            Variable("psi", "input", "rad", 0.0), Variable("u", "input", "m/s", 0.0),
+            Variable("r", "input", "rad/s", 0.0),
+            Variable("X", "output", "N", 0.0), Variable("Y", "output", "N", 0.0),
+            Variable("N", "output", "N.m", 0.0)])
+
+    def _publish(self, t: float) -> None:
+        self.y[:] = control_law(*self.u)
+
+    def _do_step(self, t: float, h: float) -> None:
+        pass
+
+
+def closed_loop(plant, algorithm: str = "gauss-seidel", t_end: float = 60.0,
+                record: dict | None = None, stop=()):  # noqa: ANN001, ANN202
+    b = SystemBuilder()
+    b.add(plant)
+    b.add(Ctrl())
+    for a in ("psi", "u", "r"):
+        b.connect(f"plant.{a}", f"ctrl.{a}")
+    for a in ("X", "Y", "N"):
+        b.connect(f"ctrl.{a}", f"plant.{a}")
+    rec = record or {"x": "plant.x", "y": "plant.y", "psi": "plant.psi", "u": "plant.u",
+                     "v": "plant.v", "r": "plant.r", "X": "plant.X", "N": "plant.N"}
+    return Execution(b.build(), H, algorithm=algorithm, record=rec, stop=stop).run(t_end)
+
+
+def hand_loop(fmu: Path, delay: bool, n: int = 600) -> np.ndarray:
+    """The same loop written directly over FMPy calls: row k = [x, y, psi, u, v, r, X, N]."""
+    f = RawFMU(fmu)
+    try:
+        f.init()
+        rows = []
+        tau_prev = (0.0, 0.0, 0.0)
+        for k in range(n + 1):
+            s = f.get(["x", "y", "psi", "u", "v", "r"])
+            tau_now = control_law(s[2], s[3], s[5])
+            tau = tau_prev if delay else tau_now
+            tau_prev = tau_now
+            rows.append([*s, tau[0], tau[2]])
+            if k == n:
+                break
+            f.set({"tau_X": tau[0], "tau_Y": tau[1], "tau_N": tau[2]})
+            f.step(k * H, H)
+        return np.array(rows)
+    finally:
+        f.close()
+
+
+COLS = ["x", "y", "psi", "u", "v", "r", "X", "N"]
+
+
+def test_gauss_seidel_matches_a_hand_written_fmpy_loop_exactly(fmu2: Path) -> None:
+    res = closed_loop(ShipPlant(fmu2))
+    assert res.stop_reason == "end_time" and res.steps == 600
+    assert np.array_equal(res.df[COLS].to_numpy(), hand_loop(fmu2, delay=False))
+
+
+def test_jacobi_is_gauss_seidel_with_one_step_delay_and_matches_by_hand(fmu2: Path) -> None:
+    jac = closed_loop(ShipPlant(fmu2), algorithm="jacobi")
+    assert np.array_equal(jac.df[COLS].to_numpy(), hand_loop(fmu2, delay=True))
+    gs = closed_loop(ShipPlant(fmu2))
+    # the documented difference: the force applied at t_k is the controller's output at t_{k-1}
+    assert jac.df["X"].iloc[0] == 0.0
+    assert not np.allclose(jac.df["x"], gs.df["x"])
+
+
+def test_the_order_follows_feedthrough(fmu2: Path) -> None:
+    b = SystemBuilder()
+    b.add(Ctrl())
+    b.add(ShipPlant(fmu2))  # tau -> u_dot feeds through inside the FMU, pose does not
+    for a in ("psi", "u", "r"):
+        b.connect(f"plant.{a}", f"ctrl.{a}")
+    for a in ("X", "Y", "N"):
+        b.connect(f"ctrl.{a}", f"plant.{a}")
+    assert b.build().order == ["ctrl", "plant"]
+    assert FMUSlave(fmu2, "p").feedthrough_outputs == {"u_dot", "v_dot", "r_dot"}
+
+
+def test_recording_dataframe_units_and_exports(fmu2: Path, tmp_path: Path) -> None:
+    res = closed_loop(ShipPlant(fmu2), t_end=5.0)
+    df = res.df
+    assert df.index.name == "t"
+    assert df.index[1] - df.index[0] == pytest.approx(H)
+    assert df.index[-1] == pytest.approx(5.0)
+    assert df.attrs["units"]["psi"] == "rad" and df.attrs["units"]["N"] == "N.m"
+    csv = pd.read_csv(res.to_csv(tmp_path / "ts.csv"), index_col="t")
+    assert np.allclose(csv.to_numpy(), df.to_numpy(), rtol=1e-15)
+    pq = pd.read_parquet(res.to_parquet(tmp_path / "ts.parquet"))
+    assert pq.equals(df)
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_integer_time_has_no_drift(fmu2: Path) -> None:
+    res = closed_loop(ShipPlant(fmu2), t_end=100.0)
+    k = np.arange(1001)
+    assert np.array_equal(res.df.index.to_numpy(), 0.0 + k * H)  # t = t0 + k h, not t += h
+    acc = np.cumsum(np.full(1000, H))
+    assert not np.array_equal(res.df.index.to_numpy()[1:], acc)  # which would drift
+
+
+def test_stop_condition_ends_the_run_with_its_reason(fmu2: Path) -> None:
+    stop = [StopCondition("far_enough", ("plant.x",), lambda x: x > 50.0)]
+    res = closed_loop(ShipPlant(fmu2), stop=stop)
+    assert res.stop_reason == "far_enough"
+    assert res.df["x"].iloc[-1] > 50.0 >= res.df["x"].iloc[-2]
+
+
+# ------------------------------------------------------------------ swappable plant
+PORTS = """
+[forces]
+frame = "ned"
+X = { name = "Thrust_d[1]", scale = 1000.0 }
+Y = { name = "Thrust_d[2]", scale = 1000.0 }
+N = { name = "Thrust_d[3]", scale = 1000.0 }
+[pose]
+x = "q[1]"
+y = "q[2]"
+psi = { name = "q[3]", scale = 0.017453292519943295 }
+[velocity]
+frame = "body"
+u = "nu[1]"
+v = "nu[2]"
+r = { name = "nu[3]", scale = 0.017453292519943295 }
+[start]
+u_start = 2.0
+U_c = 1.0
+beta_c = 0.7853981633974483
+[options]
+feedthrough = false
+"""
+
+
+@pytest.fixture(scope="module")
+def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from pythonfmu.builder import FmuBuilder
+
+    dest = tmp_path_factory.mktemp("other")
+    return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "othership.py", dest=dest,
+                                needsExecutionTool="false")
+
+
+def test_third_party_fmu_swaps_in_through_a_port_map(fmu2: Path, other_fmu: Path,
+                                                     tmp_path: Path) -> None:
+    (tmp_path / "other.toml").write_text(PORTS)
+    other = closed_loop(ShipPlant(other_fmu, tmp_path / "other.toml"), t_end=120.0)
+    ours = closed_loop(ShipPlant(fmu2, start={"u0": 2.0, "U_c": 1.0,
+                                              "beta_c": math.pi / 4}), t_end=120.0)
+    # stated tolerance: 1e-9 relative to the signal's range (the two ships integrate the same
+    # model with RK4 at h = 0.1; the port map's kN and degree conversions cost rounding only)
+    for c in COLS:
+        span = float(np.ptp(ours.df[c])) or 1.0
+        assert np.max(np.abs(other.df[c] - ours.df[c])) / span < 1e-9, c
+    assert ours.df["x"].iloc[-1] > 200.0
+
+
+def test_velocity_estimated_from_pose_when_the_map_has_none(fmu2: Path) -> None:
+    pm = PortMap.load(ShipPlant.__init__.__globals__["DEFAULT_PORTS"])
+    no_vel = PortMap(pm.forces, pm.forces_frame, pm.pose, None, "body")
+    est = closed_loop(ShipPlant(fmu2, no_vel, initial_velocity=(0.0, 0.0, 0.0)), t_end=200.0)
+    true = closed_loop(ShipPlant(fmu2), t_end=200.0)
+    # backward difference: first-order accurate, so it lags half a step behind the truth
+    assert np.max(np.abs(est.df["u"] - true.df["u"]).iloc[50:]) < 0.02
+    assert abs(est.df["u"].iloc[-1] - true.df["u"].iloc[-1]) < 1e-3  # steady: exact but O(h)
+    assert np.max(np.abs(est.df["x"] - true.df["x"])) < 1.0
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[pose]\nx='x'\ny='y'\npsi='psi'\n", "missing section [forces] with keys X, Y, N"),
+    (PORTS.replace('frame = "ned"', 'frame = "nedd"'),
+     "[forces] frame = 'nedd': must be 'body' or 'ned'"),
+    (PORTS.replace('x = "q[1]"', 'x = "q[1]"\nz = "q[4]"'),
+     "[pose] unknown key 'z' (keys: x, y, psi)"),
+    (PORTS.replace("scale = 1000.0 }\nY", "scale = 0.0 }\nY"),
+     "[forces] X: scale must not be zero"),
+    (PORTS + "[extra]\n",
+     "unknown section [extra] (sections: forces, options, pose, start, velocity)"),
+])
+def test_port_map_errors_name_file_section_and_key(tmp_path: Path, text: str,
+                                                   message: str) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(PortMapError) as e:
+        PortMap.load(p)
+    assert str(e.value) == f"{p}: {message}"
+
+
+def test_port_map_naming_a_missing_fmu_variable(fmu2: Path, tmp_path: Path) -> None:
+    p = tmp_path / "m.toml"
+    p.write_text(PORTS)
+    with pytest.raises(PortMapError, match=r"\[forces\] X = 'Thrust_d\[1\]': FMU ShipPlant.fmu "
+                                           r"has no Real input 'Thrust_d\[1\]'"):
+        ShipPlant(fmu2, p)
+
+
+# ------------------------------------------------------------------ other FMI versions
+def test_fmi3_fmu_loads_steps_and_records(fmu2: Path, fmu3: Path) -> None:
+    r3 = closed_loop(ShipPlant(fmu3), t_end=30.0)
+    r2 = closed_loop(ShipPlant(fmu2), t_end=30.0)
+    assert r3.steps == 300
+    assert r3.df.equals(r2.df)
+
+
+# ------------------------------------------------------------------ errors
+class Src(PythonSlave):
+    feedthrough = False
+
+    def __init__(self, name: str = "src", unit: str = "m", value: float = 1.0) -> None:
+        super().__init__(name, [Variable("y", "output", unit, value)])
+
+    def _do_step(self, t: float, h: float) -> None:
+        pass
+
+
+class Gain(PythonSlave):
+    def __init__(self, name: str, unit: str = "m", start: float | None = 0.0) -> None:
+        super().__init__(name, [Variable("u", "input", unit, start),
+                                Variable("y", "output", unit, 0.0)])
+
+    def _publish(self, t: float) -> None:
+        self.y[0] = 2.0 * self.u[0]
+
+    def _do_step(self, t: float, h: float) -> None:
+        pass
+
+
+def _build(*conns: tuple[str, str], slaves=None):  # noqa: ANN001, ANN202
+    b = SystemBuilder()
+    for s in slaves or [Src(), Gain("a"), Gain("b")]:
+        b.add(s)
+    for c in conns:
+        b.connect(*c)
+    return b.build()
+
+
+@pytest.mark.parametrize(("conns", "message"), [
+    ([("nope.y", "a.u")], "connection nope.y -> a.u: unknown slave 'nope' (slaves: src, a, b)"),
+    ([("src.z", "a.u")], "connection src.z -> a.u: src.z is not a variable of src; outputs: y"),
+    ([("src.y", "a.y")], "connection src.y -> a.y: a.y is an output of a; inputs: u"),
+    ([("src.y", "a.u"), ("b.y", "a.u")],
+     "input a.u is driven twice: by src.y and by b.y"),
+    (["src.y"], "signal 'src.y' must be written 'slave.variable'"),
+])
+def test_wiring_errors_name_the_variables(conns: list, message: str) -> None:
+    with pytest.raises(ConnectionError) as e:
+        if conns == ["src.y"]:
+            SystemBuilder().connect("src", "a.u")
+        else:
+            _build(*conns)
+    assert str(e.value) == message.replace("'src.y'", "'src'")
+
+
+def test_unconnected_input_without_start_is_an_error() -> None:
+    with pytest.raises(ConnectionError, match=r"^input c.u is not connected and has no start "
+                                              r"value$"):
+        _build(slaves=[Src(), Gain("c", start=None)])
+
+
+def test_unit_mismatch_is_an_error() -> None:
+    with pytest.raises(ConnectionError) as e:
+        _build(("src.y", "a.u"), slaves=[Src(unit="rad"), Gain("a")])
+    assert str(e.value) == ("connection src.y -> a.u: unit mismatch, src.y is in 'rad' but a.u "
+                            "expects 'm'")
+
+
+def test_algebraic_loop_names_the_cycle() -> None:
+    with pytest.raises(AlgebraicLoopError) as e:
+        _build(("a.y", "b.u"), ("b.y", "a.u"))
+    assert str(e.value).startswith("algebraic loop: a.y -> b.u -> b.y -> a.u")
+
+
+class Blow(PythonSlave):
+    feedthrough = False
+
+    def __init__(self) -> None:
+        super().__init__("blow", [Variable("y", "output", "m", 1.0)])
+
+    def _do_step(self, t: float, h: float) -> None:
+        if t >= 0.25:
+            self.y[0] = math.inf
+
+
+def test_non_finite_signal_stops_with_error_and_keeps_partial_results() -> None:
+    sys_ = _build(("blow.y", "a.u"), slaves=[Blow(), Gain("a")])
+    with pytest.raises(SimulationError) as e:
+        Execution(sys_, H, record=["blow.y", "a.y"]).run(10.0)
+    assert "signal blow.y = inf is not finite at t = 0.4 s (slave 'blow')" in str(e.value)
+    part = e.value.result
+    assert part.partial and part.stop_reason == "error"
+    assert part.df.attrs["partial"] is True
+    assert list(part.df["a.y"]) == [2.0, 2.0, 2.0, 2.0]
+
+
+def test_fmu_error_status_becomes_an_exception_naming_fmu_call_and_message(fmu2: Path) -> None:
+    s = FMUSlave(fmu2, "ship", start={"m": -1.0})
+    with pytest.raises(FMUError) as e:
+        s.setup(0.0)
+    assert str(e.value) == ("FMU ShipPlant.fmu (instance 'ship'): fmi2ExitInitializationMode "
+                            "returned Error: parameter m = -1 must be positive (m > 0)")
+    s.terminate()
+
+
+def test_fmu_error_in_the_loop_keeps_partial_results(fmu2: Path) -> None:
+    class Bad(Ctrl):
+        def _publish(self, t: float) -> None:
+            super()._publish(t)
+            if t > 1.0:
+                self.y[1] = math.nan
+
+    b = SystemBuilder()
+    b.add(ShipPlant(fmu2))
+    b.add(Bad())
+    for a in ("psi", "u", "r"):
+        b.connect(f"plant.{a}", f"ctrl.{a}")
+    for a in ("X", "Y", "N"):
+        b.connect(f"ctrl.{a}", f"plant.{a}")
+    with pytest.raises(SimulationError) as e:
+        Execution(b.build(), H, record=["plant.x"]).run(10.0)
+    assert "FMU ShipPlant.fmu (instance 'plant'): fmi2Set(inputs" in str(e.value)
+    assert "input tau_Y = nan is not finite" in str(e.value)
+    assert len(e.value.result.df) == 11
+
+
+def test_lifecycle_is_enforced() -> None:
+    g = Gain("g")
+    with pytest.raises(SlaveStateError, match=r"g.do_step\(\) called while created; allowed "
+                                              r"only when ready"):
+        g.do_step(0.0, 0.1)
+    g.setup(0.0)
+    with pytest.raises(SlaveStateError, match="g.setup"):
+        g.setup(0.0)
+    g.terminate()
+    with pytest.raises(SlaveStateError, match="terminated"):
+        g.publish(0.0)
