@@ -188,6 +188,9 @@ class ShipPlant(Slave):
         self._pose = [(f.output_index[pm.pose[k].name], pm.pose[k]) for k in POSE]
         self._vel = ([(f.output_index[pm.velocity[k].name], pm.velocity[k]) for k in VELOCITY]
                      if pm.velocity else None)
+        self._fin_fast = tuple((i, p.scale, p.offset) for i, p in self._fin)
+        self._pose_fast = tuple((i, p.scale, p.offset) for i, p in self._pose)
+        self._vel_fast = tuple((i, p.scale, p.offset) for i, p in (self._vel or ()))
         self._ned_forces = pm.forces_frame == "ned"
         self._ned_vel = pm.velocity_frame == "ned"
         self._v0 = tuple(float(x) for x in initial_velocity)
@@ -217,17 +220,21 @@ class ShipPlant(Slave):
             c, s = math.cos(psi), math.sin(psi)
             X, Y = c * X - s * Y, s * X + c * Y
         fu = self.fmu.u
-        for (i, p), val in zip(self._fin, (X, Y, N)):
-            fu[i] = (val - p.offset) / p.scale
+        (iX, sX, oX), (iY, sY, oY), (iN, sN, oN) = self._fin_fast
+        fu[iX] = (X - oX) / sX
+        fu[iY] = (Y - oY) / sY
+        fu[iN] = (N - oN) / sN
 
     def _read(self, mode: str) -> None:
         """Logical outputs from the FMU's; ``mode`` is ``init`` (at t0), ``step`` (after a
         step: the backward difference advances) or ``refresh`` (feedthrough re-read)."""
         fy = self.fmu.y
-        x, y, psi = (fy[i] * p.scale + p.offset for i, p in self._pose)
+        (ix, sx, ox), (iy, sy, oy), (ip, sp, op) = self._pose_fast
+        x, y, psi = fy[ix] * sx + ox, fy[iy] * sy + oy, fy[ip] * sp + op
         out = self.y
         if self._vel is not None:
-            a, b, r = (fy[i] * p.scale + p.offset for i, p in self._vel)
+            (iu, su, ou), (iv, sv, ov), (ir, sr, o_r) = self._vel_fast
+            a, b, r = fy[iu] * su + ou, fy[iv] * sv + ov, fy[ir] * sr + o_r
             if self._ned_vel:
                 c, s = math.cos(psi), math.sin(psi)
                 a, b = c * a + s * b, -s * a + c * b
