@@ -17,9 +17,10 @@ defined fallback in both: the CBF rows become soft, each unit of normalized viol
     minimize 1/2 (U - V)^T Q (U - V) + rho/2 sum_i v_i^2   subject to  lo <= U <= hi,
 
 a strictly convex problem with a unique, well-conditioned answer close to the bounded input of
-least squared violation (in 1-D with one row: the bound that violates least, moved towards
-``V`` by ``1/rho`` of the violation).  The result is flagged ``feasible = False`` (with the
-largest violation in ``margin``) and published by the virtual vessels; never a silent zero.
+least squared violation (in 1-D with one row: the bound that violates least, unless moving
+towards ``V`` costs less than ``rho`` times the added violation).  The result is flagged
+``feasible = False`` (with the largest violation in ``margin``) and published by the virtual
+vessels; never a silent zero.
 """
 
 from __future__ import annotations

@@ -1,0 +1,522 @@
+"""The virtual vessels (VS) of SPEC §3 as co-simulation slaves.
+
+A VS has no inputs (trajectory tracking: it does not read the own-ship) and no direct
+feedthrough: after :meth:`setup` and after each step its outputs describe the VS at the
+current communication point, including the input ``U`` that the next step applies.  Each
+evaluation at ``t_k`` does, in this order (SPEC §3b): the jump (if the state is in the jump
+set, apply the jump map), the nominal input and the safety-filter QP with the logic after the
+jump; the step then applies the flow with ``U_k`` (explicit Euler, as the thesis).
+
+Outputs common to every VS (SI units, radians; ``S Z = (-Z2, Z1)``):
+
+===============  =====================================================================
+``x, y``         position ``q`` in {n}
+``psi``          heading of ``Z`` (``atan2(Z2, Z1)``); ``Z1, Z2`` the unit heading
+``x_dot, y_dot`` ``q_dot``
+``x_ddot, ...``  ``q_ddot``: ``u_d S Z omega`` for the unicycles; a backward difference of
+                 ``q_dot`` over the last step for the particle and the potential VS
+``omega``        heading rate, ``Z_dot = S Z omega`` (the input for the unicycles; a wrapped
+                 backward difference of ``psi`` otherwise)
+``xi1, xi2``     path variable; ``s`` along-path distance, ``s_dot = T^T q_dot``;
+                 ``goal_dist = |q - d2|``
+``U1, U2``       input applied; ``V1, V2`` nominal input
+``B``            barrier value (first obstacle; ``B_2``, ... for more)
+``clearance``    ``min_i |q - p_i| - r_i`` (original obstacles; negative = violation)
+``l0, l1``       logic state of the first obstacle (``l0_2``, ...); 0 where unused
+``qp_active``    1 when the filter changed the nominal input; ``qp_feasible`` 0 when the
+                 QP fell back (module :mod:`guidance.qp`)
+``jumps``        number of logic jumps so far (one taken at t0 counts)
+===============  =====================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from cosim.slave import PythonSlave, Variable
+from fmus.model import u_crit
+from guidance import barriers
+from guidance.path import Path
+from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
+
+U_D = 0.5 * u_crit()  #: desired VS speed, 0.5 u_crit (Table 7.1; SPEC §3)
+OMEGA_SAT = 2.0 * math.pi / 180.0
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static circular obstacle: centre ``(x, y)`` [m] and safety radius ``r`` [m]."""
+
+    x: float
+    y: float
+    r: float
+
+    def __post_init__(self) -> None:
+        if not self.r > 0.0:
+            raise ValueError(f"obstacle radius {self.r} must be positive")
+
+
+_COMMON = [
+    ("x", "m"), ("y", "m"), ("psi", "rad"), ("Z1", ""), ("Z2", ""),
+    ("x_dot", "m/s"), ("y_dot", "m/s"), ("x_ddot", "m/s2"), ("y_ddot", "m/s2"),
+    ("omega", "rad/s"), ("xi1", "m"), ("xi2", "m"), ("s", "m"), ("s_dot", "m/s"),
+    ("goal_dist", "m"), ("U1", ""), ("U2", ""), ("V1", ""), ("V2", ""),
+    ("clearance", "m"), ("qp_active", ""), ("qp_feasible", ""), ("jumps", ""),
+]
+
+
+def _suffix(i: int) -> str:
+    return "" if i == 0 else f"_{i + 1}"
+
+
+class VirtualVessel(PythonSlave):
+    """Common machinery; subclasses implement :meth:`_init_state`, :meth:`_evaluate` and
+    :meth:`_flow`.  ``solver`` is ``"fast"`` (the exact fast path, default) or ``"cvxpy"``."""
+
+    feedthrough = False
+    input_units: tuple[str, str] = ("", "")
+
+    def __init__(self, name: str, path: Path, obstacles: Sequence[Obstacle],
+                 u_d: float, T_B: float, solver: str = "fast") -> None:
+        if not obstacles:
+            raise ValueError("a virtual vessel needs at least one obstacle")
+        if not u_d > 0.0:
+            raise ValueError(f"u_d = {u_d} must be positive")
+        if not T_B > 0.0:
+            raise ValueError(f"T_B = {T_B} must be positive")
+        if solver not in ("fast", "cvxpy"):
+            raise ValueError(f"solver {solver!r}: choose 'fast' or 'cvxpy'")
+        self.path = path
+        self.obstacles = tuple(obstacles)
+        self.u_d = float(u_d)
+        self.T_B = float(T_B)
+        self.gamma = 1.0 / self.T_B
+        self.solver = solver
+        names = list(_COMMON)
+        for i in range(len(self.obstacles)):
+            sx = _suffix(i)
+            names += [("B" + sx, "m"), ("l0" + sx, ""), ("l1" + sx, "")]
+        units = dict(names)
+        units["U1"], units["U2"] = self.input_units
+        units["V1"], units["V2"] = self.input_units
+        super().__init__(name, [Variable(n, "output", units[n], 0.0) for n, _ in names])
+        self._idx = {n: i for i, (n, _) in enumerate(names)}
+        self.jumps = 0
+        self.jump_times: list[float] = []
+        self._t = 0.0
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _clearance(self, qx: float, qy: float) -> float:
+        return min(math.hypot(qx - o.x, qy - o.y) - o.r for o in self.obstacles)
+
+    def _publish_common(self, qx: float, qy: float, Zx: float, Zy: float, qdx: float,
+                        qdy: float, qddx: float, qddy: float, omega: float, U: Sequence[float],
+                        V: Sequence[float], res: QPResult | None) -> None:
+        p = self.path
+        y = self.y
+        (T1, T2), (N1, N2) = p.T, p.N
+        ex, ey = qx - p.d1[0], qy - p.d1[1]
+        y[0], y[1], y[2], y[3], y[4] = qx, qy, math.atan2(Zy, Zx), Zx, Zy
+        y[5], y[6], y[7], y[8], y[9] = qdx, qdy, qddx, qddy, omega
+        y[10], y[11] = (T1 * ex + T2 * ey) / p.L_p, (N1 * ex + N2 * ey) / p.L_p
+        y[12], y[13] = T1 * ex + T2 * ey, T1 * qdx + T2 * qdy
+        y[14] = math.hypot(qx - p.d2[0], qy - p.d2[1])
+        y[15], y[16], y[17], y[18] = U[0], U[1], V[0], V[1]
+        y[19] = self._clearance(qx, qy)
+        y[20] = 1.0 if res is not None and res.active else 0.0
+        y[21] = 0.0 if res is not None and not res.feasible else 1.0
+        y[22] = float(self.jumps)
+
+    def _count_jump(self) -> None:
+        self.jumps += 1
+        self.jump_times.append(self._t)
+
+    def _setup(self, t0: float) -> None:
+        self._t = t0
+        self.jumps = 0
+        self.jump_times = []
+        self._init_state()
+        self._evaluate(None)
+
+    def _do_step(self, t: float, h: float) -> None:
+        self._flow(h)
+        self._t = t + h
+        self._evaluate(h)
+
+    def _init_state(self) -> None:
+        raise NotImplementedError
+
+    def _evaluate(self, h: float | None) -> None:
+        raise NotImplementedError
+
+    def _flow(self, h: float) -> None:
+        raise NotImplementedError
+
+
+# =============================================================================== 3a
+class ParticleVS(VirtualVessel):
+    """First-order particle + simple CBF (SPEC §3a; thesis 4.1–4.5, 5.2–5.17).
+
+    Nominal ``V = [sqrt((u_d/L_p)^2 - V2^2), -k tanh(xi2)]`` with ``k = 0.1 u_d/L_p`` ((5.3),
+    typo fixed); CBF ``B = |q - p| - r_s >= 0``; QP ``min 1/2 (U-V)^T Q (U-V)`` s.t.
+    ``-n^T q_xi U <= gamma B`` (5.13), ``Q = diag(Q11, Q22)``; ``xi += U dt`` (5.16);
+    ``Z = q_dot/|q_dot|`` or ``T`` (5.17).
+    """
+
+    input_units = ("m/s", "m/s")  # xi rates (xi in metres with L_p = 1 m)
+
+    def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
+                 u_d: float = U_D, T_B: float = 50.0, k: float | None = None,
+                 Q11: float = 7.0, Q22: float = 1.0, name: str = "vs",
+                 solver: str = "fast") -> None:
+        super().__init__(name, path, obstacles, u_d, T_B, solver)
+        if not (Q11 > 0 and Q22 > 0):
+            raise ValueError(f"Q = diag({Q11}, {Q22}) must be positive definite")
+        self.k = 0.1 * self.u_d / path.L_p if k is None else float(k)
+        self.Q = ((float(Q11), 0.0), (0.0, float(Q22)))
+        self.start = (float(start[0]), float(start[1]))
+        self._cvx = (CvxpyFilter(2, len(self.obstacles), [[Q11, 0.0], [0.0, Q22]])
+                     if solver == "cvxpy" else None)
+
+    def _init_state(self) -> None:
+        self.xi = list(self.path.xi(self.start))
+        self._U = (0.0, 0.0)
+        self._prev_qd: tuple[float, float] | None = None
+        self._prev_psi: float | None = None
+
+    def _evaluate(self, h: float | None) -> None:
+        p = self.path
+        L = p.L_p
+        xi1, xi2 = self.xi
+        qx, qy = p.q(xi1, xi2)
+        ud = self.u_d / L
+        V2 = -self.k * math.tanh(xi2)
+        V1 = math.sqrt(max(ud * ud - V2 * V2, 0.0))
+        (T1, T2), (N1, N2) = p.T, p.N
+        rows = []
+        Bs = []
+        for o in self.obstacles:
+            B, (nx, ny) = barriers.simple_cbf((qx, qy), (o.x, o.y), o.r)
+            Bs.append(B)
+            # -n^T q_xi U <= gamma B,  q_xi = L [T N]
+            rows.append((-L * (nx * T1 + ny * T2), -L * (nx * N1 + ny * N2), self.gamma * B))
+        if self._cvx is None:
+            res = solve_2d((V1, V2), self.Q, rows)
+        else:
+            res = self._cvx.solve((V1, V2), [r[:2] for r in rows], [r[2] for r in rows])
+        U1, U2 = res.u
+        self._U = (U1, U2)
+        qdx, qdy = p.q_dot(U1, U2)
+        sp = math.hypot(qdx, qdy)
+        Zx, Zy = (qdx / sp, qdy / sp) if sp > 0.0 else p.T
+        psi = math.atan2(Zy, Zx)
+        if h is None or self._prev_qd is None:
+            qddx = qddy = omega = 0.0
+        else:
+            qddx, qddy = (qdx - self._prev_qd[0]) / h, (qdy - self._prev_qd[1]) / h
+            omega = math.remainder(psi - self._prev_psi, TWO_PI) / h  # type: ignore[operator]
+        self._prev_qd, self._prev_psi = (qdx, qdy), psi
+        self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (U1, U2), (V1, V2),
+                             res)
+        y, base = self.y, len(_COMMON)
+        for i, B in enumerate(Bs):
+            y[base + 3 * i] = B
+
+    def _flow(self, h: float) -> None:
+        self.xi[0] += self._U[0] * h
+        self.xi[1] += self._U[1] * h
+
+
+# =============================================================================== unicycles
+class _Unicycle(VirtualVessel):
+    """Unicycle ``q_dot = Z u_d``, ``Z_dot = S Z omega`` (5.18–5.20) with a 1-D QP on omega:
+    ``min (omega - V1)^2`` s.t. ``L_g B omega <= -gamma B - L_f B``, ``|omega| <= omega_sat``
+    (5.22–5.39).  Nominal V1: ``"los"`` — method 1 (5.34–5.37, typo fixed):
+    ``Z_LOS = [Delta, -e2]/sqrt(Delta^2 + e2^2)``, ``Z_d = [T N] Z_LOS``,
+    ``Ztilde = [Z_d^T Z, (S Z_d)^T Z]``, ``V1 = -omega_sat Ztilde2/sqrt(1 - lambda^2 Ztilde1^2)``;
+    ``"heading"`` — method 2 (5.33): ``V1 = -N^T Z``.
+    """
+
+    input_units = ("rad/s", "")
+
+    def __init__(self, name: str, path: Path, obstacles: Sequence[Obstacle],
+                 start: Sequence[float], nominal: str, u_d: float, T_B: float,
+                 omega_sat: float, Delta: float, lam: float, psi0: float | None,
+                 solver: str) -> None:
+        super().__init__(name, path, obstacles, u_d, T_B, solver)
+        if nominal not in ("los", "heading"):
+            raise ValueError(f"nominal {nominal!r}: the unicycle takes 'los' or 'heading'")
+        if not omega_sat > 0.0:
+            raise ValueError(f"omega_sat = {omega_sat} must be positive")
+        if not Delta > 0.0:
+            raise ValueError(f"Delta = {Delta} must be positive")
+        if not 0.0 < lam < 1.0:
+            raise ValueError(f"lambda = {lam} must lie in (0, 1)")
+        self.nominal = nominal
+        self.omega_sat = float(omega_sat)
+        self.Delta = float(Delta)
+        self.lam = float(lam)
+        self.start = (float(start[0]), float(start[1]))
+        self.psi0 = math.atan2(path.T[1], path.T[0]) if psi0 is None else float(psi0)
+        self._cvx = (CvxpyFilter(1, len(self.obstacles), [[1.0]], [-omega_sat], [omega_sat])
+                     if solver == "cvxpy" else None)
+
+    def _nominal(self, qx: float, qy: float, Zx: float, Zy: float) -> float:
+        p = self.path
+        (T1, T2), (N1, N2) = p.T, p.N
+        if self.nominal == "heading":
+            return -(N1 * Zx + N2 * Zy)
+        e2 = N1 * (qx - p.d1[0]) + N2 * (qy - p.d1[1])
+        D = self.Delta
+        r = math.sqrt(D * D + e2 * e2)
+        zl1, zl2 = D / r, -e2 / r
+        Zdx, Zdy = T1 * zl1 + N1 * zl2, T2 * zl1 + N2 * zl2
+        zt1 = Zdx * Zx + Zdy * Zy
+        zt2 = -Zdy * Zx + Zdx * Zy  # (S Z_d)^T Z
+        return -self.omega_sat * zt2 / math.sqrt(1.0 - self.lam * self.lam * zt1 * zt1)
+
+    def _init_state(self) -> None:
+        self.q = list(self.start)
+        self.Z = [math.cos(self.psi0), math.sin(self.psi0)]
+        self.omega = 0.0
+        self._init_logic()
+
+    def _init_logic(self) -> None:
+        raise NotImplementedError
+
+    def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
+        raise NotImplementedError
+
+    def _barrier(self, i: int, q: tuple[float, float],
+                 Z: tuple[float, float]) -> tuple[float, float, float]:
+        raise NotImplementedError
+
+    def _logic_out(self, i: int) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def _evaluate(self, h: float | None) -> None:
+        qx, qy = self.q
+        Zx, Zy = self.Z
+        q, Z = (qx, qy), (Zx, Zy)
+        n = len(self.obstacles)
+        for i in range(n):
+            self._jump(i, q, Z)
+        V1 = self._nominal(qx, qy, Zx, Zy)
+        rows = []
+        Bs = []
+        g = self.gamma
+        for i in range(n):
+            B, LfB, LgB = self._barrier(i, q, Z)
+            Bs.append(B)
+            rows.append((LgB, -g * B - LfB))
+        ws = self.omega_sat
+        if self._cvx is None:
+            res = solve_1d(V1, rows, -ws, ws)
+        else:
+            res = self._cvx.solve((V1,), [[a] for a, _ in rows], [b for _, b in rows])
+        w = res.u[0]
+        self.omega = w
+        ud = self.u_d
+        self._publish_common(qx, qy, Zx, Zy, ud * Zx, ud * Zy, -ud * Zy * w, ud * Zx * w, w,
+                             (w, 0.0), (V1, 0.0), res)
+        y, base = self.y, len(_COMMON)
+        for i, B in enumerate(Bs):
+            y[base + 3 * i] = B
+            y[base + 3 * i + 1], y[base + 3 * i + 2] = self._logic_out(i)
+
+    def _flow(self, h: float) -> None:
+        Zx, Zy = self.Z
+        w, ud = self.omega, self.u_d
+        self.q[0] += ud * Zx * h
+        self.q[1] += ud * Zy * h
+        zx, zy = Zx - Zy * w * h, Zy + Zx * w * h
+        nz = math.hypot(zx, zy)
+        self.Z[0], self.Z[1] = zx / nz, zy / nz
+
+
+class SynergisticVS(_Unicycle):
+    """Unicycle + synergistic hybrid CBF (SPEC §3b; thesis 4.18–4.42, 5.18–5.39).
+
+    ``t1 = 1/omega_sat``, ``t0 = t1 (sin k1 + 1)``, ``delta = mu/4``,
+    ``mu = t1 u_d (1 - cos k1)``; initial logic ``l = (l0, l1)`` (default ``(0, +1)``).
+    """
+
+    def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
+                 nominal: str = "los", u_d: float = U_D, T_B: float = 50.0,
+                 omega_sat: float = OMEGA_SAT, k1: float = math.pi / 2.5,
+                 Delta: float = 500.0, lam: float = 0.9,
+                 initial_logic: tuple[int, int] = (0, 1), psi0: float | None = None,
+                 name: str = "vs", solver: str = "fast") -> None:
+        super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
+                         lam, psi0, solver)
+        if not 0.0 < k1 < math.pi / 2:
+            raise ValueError(f"k1 = {k1} must lie in (0, pi/2)")
+        l0, l1 = initial_logic
+        if l0 not in (0, 1) or l1 not in (-1, 1):
+            raise ValueError(f"initial logic {initial_logic}: l0 in {{0, 1}}, l1 in {{-1, 1}}")
+        self.initial_logic = (int(l0), int(l1))
+        self.k1 = float(k1)
+        self.cbfs = [barriers.Synergistic((o.x, o.y), o.r, self.u_d, self.omega_sat, self.k1)
+                     for o in self.obstacles]
+
+    def _init_logic(self) -> None:
+        self.l = [list(self.initial_logic) for _ in self.obstacles]
+
+    def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
+        l0, l1 = self.l[i]
+        new = self.cbfs[i].jump(q, Z, l0, l1)
+        if new is not None and new != (l0, l1):
+            self.l[i] = list(new)
+            self._count_jump()
+
+    def _barrier(self, i: int, q: tuple[float, float],
+                 Z: tuple[float, float]) -> tuple[float, float, float]:
+        l0, l1 = self.l[i]
+        return self.cbfs[i].value(q, Z, l0, l1)
+
+    def _logic_out(self, i: int) -> tuple[float, float]:
+        return float(self.l[i][0]), float(self.l[i][1])
+
+
+class ModifiedObstacleVS(_Unicycle):
+    """Unicycle + CBF with modified obstacle (SPEC §3c; thesis 4.48, 4.51–4.54, 5.30–5.32).
+
+    ``p_m(l) = p_obs + l sigma N``, ``r_m = r_s + sigma`` (sigma default ``0.4 r_s``),
+    ``B0`` of §3b on ``p_m, r_m`` with ``t0 = 1/omega_sat``; jump ``l+ = -l`` when
+    ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m``, ``delta_m = Delta_m/2``,
+    ``Delta_m = sqrt(beta^2 + (2 sigma)^2) - beta``, ``beta = d_beta (r_m + t0 u_d)``.
+    """
+
+    def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
+                 nominal: str = "los", u_d: float = U_D, T_B: float = 50.0,
+                 omega_sat: float = OMEGA_SAT, Delta: float = 500.0, lam: float = 0.9,
+                 sigma: float | None = None, d_beta: float = 10.0, initial_logic: int = 1,
+                 t0: float | None = None, psi0: float | None = None, name: str = "vs",
+                 solver: str = "fast") -> None:
+        super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
+                         lam, psi0, solver)
+        if initial_logic not in (-1, 1):
+            raise ValueError(f"initial logic {initial_logic} must be -1 or +1")
+        if not d_beta > 0.0:
+            raise ValueError(f"d_beta = {d_beta} must be positive")
+        self.initial_logic = int(initial_logic)
+        self.t0 = 1.0 / self.omega_sat if t0 is None else float(t0)
+        self.sigmas = [0.4 * o.r if sigma is None else float(sigma) for o in self.obstacles]
+        for s_ in self.sigmas:
+            if not s_ > 0.0:
+                raise ValueError(f"sigma = {s_} must be positive")
+        self.d_beta = float(d_beta)
+        self.deltas = [barriers.modified_delta(o.r, s_, self.t0, self.u_d, self.d_beta)
+                       for o, s_ in zip(self.obstacles, self.sigmas)]
+
+    def _init_logic(self) -> None:
+        self.l = [self.initial_logic for _ in self.obstacles]
+
+    def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
+        o = self.obstacles[i]
+        if barriers.modified_switch(q, (o.x, o.y), self.path.N, self.sigmas[i], self.l[i],
+                                    self.deltas[i]):
+            self.l[i] = -self.l[i]
+            self._count_jump()
+
+    def _barrier(self, i: int, q: tuple[float, float],
+                 Z: tuple[float, float]) -> tuple[float, float, float]:
+        o = self.obstacles[i]
+        pm = barriers.modified_obstacle((o.x, o.y), self.path.N, self.sigmas[i], self.l[i])
+        return barriers.b0(q, Z, pm, o.r + self.sigmas[i], self.t0, self.u_d)
+
+    def _logic_out(self, i: int) -> tuple[float, float]:
+        return 0.0, float(self.l[i])
+
+
+# =============================================================================== 3d
+class PotentialVS(VirtualVessel):
+    """Potential function + log barrier with modified obstacle (SPEC §3d; thesis 4.43–4.50,
+    5.40–5.48).  The goal is the path end ``d2``; ``q_dot = -grad P_m``, ``q += q_dot dt``.
+
+    ``P_m = 1/2 |q - d2|^2 + sum_i B(d_m,i)``; ``p_m = p_obs + l sigma N_p`` with
+    ``N_p = S (d1 - d2)/|d1 - d2|`` (``= -N``); ``d_lim = 2 r_s``; switch ``l+ = -l`` when
+    ``|q| > |p_m|`` and ``l q2 > mu_P |q|`` (from the goal), ``mu_P = beta_P sigma/|p_m|``.
+    Reaching ``d_m = 0`` stops the run with an error.  ``V = -grad P_0`` (no barrier) and
+    ``U = q_dot`` are in m/s.
+    """
+
+    input_units = ("m/s", "m/s")
+
+    def __init__(self, path: Path, obstacles: Sequence[Obstacle],
+                 start: Sequence[float] | None = None, u_d: float = U_D, T_B: float = 50.0,
+                 sigma: float | None = None, d_lim: float | None = None,
+                 beta_P: float = 0.001, initial_logic: int = 1, name: str = "vs") -> None:
+        super().__init__(name, path, obstacles, u_d, T_B, "fast")
+        if initial_logic not in (-1, 1):
+            raise ValueError(f"initial logic {initial_logic} must be -1 or +1")
+        self.start = path.d1 if start is None else (float(start[0]), float(start[1]))
+        self.goal = path.d2
+        self.Np = (-path.N[0], -path.N[1])
+        self.sigmas = [0.4 * o.r if sigma is None else float(sigma) for o in self.obstacles]
+        self.d_lims = [2.0 * o.r if d_lim is None else float(d_lim) for o in self.obstacles]
+        self.beta_P = float(beta_P)
+        self.initial_logic = int(initial_logic)
+
+    def _pm(self, i: int) -> tuple[float, float]:
+        o = self.obstacles[i]
+        return barriers.modified_obstacle((o.x, o.y), self.Np, self.sigmas[i], self.l[i])
+
+    def _init_state(self) -> None:
+        self.q = list(self.start)
+        self.l = [self.initial_logic for _ in self.obstacles]
+        self._qd = (0.0, 0.0)
+        self._prev_qd: tuple[float, float] | None = None
+        self._prev_psi: float | None = None
+
+    def _evaluate(self, h: float | None) -> None:
+        qx, qy = self.q
+        q = (qx, qy)
+        gx, gy = self.goal
+        for i in range(len(self.obstacles)):
+            pm = self._pm(i)
+            mu_P = self.beta_P * self.sigmas[i] / math.hypot(pm[0] - gx, pm[1] - gy)
+            if barriers.potential_switch(q, self.goal, pm, self.Np, self.l[i], mu_P):
+                self.l[i] = -self.l[i]
+                self._count_jump()
+        grad_x, grad_y = qx - gx, qy - gy
+        Bs = []
+        for i, o in enumerate(self.obstacles):
+            pm = self._pm(i)
+            dx, dy = qx - pm[0], qy - pm[1]
+            rho = math.hypot(dx, dy)
+            d = rho - (o.r + self.sigmas[i])
+            if not d > 0.0:
+                raise RuntimeError(
+                    f"potential VS reached the modified obstacle {i + 1} (d_m = {d:.6g} m at "
+                    f"q = ({qx:.6g}, {qy:.6g})): the log barrier is undefined there")
+            B, dB = barriers.log_barrier(d, self.d_lims[i])
+            grad_x += dB * dx / rho
+            grad_y += dB * dy / rho
+            Bs.append(B)
+        qdx, qdy = -grad_x, -grad_y
+        self._qd = (qdx, qdy)
+        sp = math.hypot(qdx, qdy)
+        Zx, Zy = (qdx / sp, qdy / sp) if sp > 0.0 else self.path.T
+        psi = math.atan2(Zy, Zx)
+        if h is None or self._prev_qd is None:
+            qddx = qddy = omega = 0.0
+        else:
+            qddx, qddy = (qdx - self._prev_qd[0]) / h, (qdy - self._prev_qd[1]) / h
+            omega = math.remainder(psi - self._prev_psi, TWO_PI) / h  # type: ignore[operator]
+        self._prev_qd, self._prev_psi = (qdx, qdy), psi
+        active = any(B > 0.0 for B in Bs)
+        res = QPResult((qdx, qdy), True, active)
+        self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (qdx, qdy),
+                             (gx - qx, gy - qy), res)
+        y, base = self.y, len(_COMMON)
+        for i, B in enumerate(Bs):
+            y[base + 3 * i] = B
+            y[base + 3 * i + 2] = float(self.l[i])
+
+    def _flow(self, h: float) -> None:
+        self.q[0] += self._qd[0] * h
+        self.q[1] += self._qd[1] * h
