@@ -26,6 +26,7 @@ vessels; never a silent zero.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -298,9 +299,11 @@ class CvxpyFilter:
             self.Lk.value = math.sqrt(0.5 * k) * self.L.T
             self.c.value = self.Lk.value @ self.V.value
             try:
-                prob.solve(solver=cp.CLARABEL, tol_gap_abs=t,  # type: ignore[attr-defined]
-                           tol_gap_rel=t, tol_feas=t, tol_infeas_abs=t, tol_infeas_rel=t,
-                           max_iter=500)
+                with warnings.catch_warnings():  # an inaccurate try is retried, not reported
+                    warnings.simplefilter("ignore", UserWarning)
+                    prob.solve(solver=cp.CLARABEL,  # type: ignore[attr-defined]
+                               tol_gap_abs=t, tol_gap_rel=t, tol_feas=t, tol_infeas_abs=t,
+                               tol_infeas_rel=t, max_iter=500)
             except cp.error.SolverError:
                 continue
             status = prob.status  # type: ignore[attr-defined]

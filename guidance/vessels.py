@@ -520,3 +520,37 @@ class PotentialVS(VirtualVessel):
     def _flow(self, h: float) -> None:
         self.q[0] += self._qd[0] * h
         self.q[1] += self._qd[1] * h
+
+
+# =============================================================================== stop rules
+STAGNATION_SPEED = 1e-5  #: along-path speed below which the VS has stagnated [m/s] (SPEC §6)
+GOAL_RADIUS = 1.0  #: the potential VS has arrived within this distance of the goal [m]
+
+
+def stop_conditions(vs: VirtualVessel) -> list:  # list[StopCondition]
+    """The stop rules of SPEC §6 for a VS published under ``vs.name``: the end of the path
+    (along-path distance), the goal (potential VS, within 1 m), stagnation
+    (``|T^T q_dot| < 1e-5``)."""
+    from cosim.execution import StopCondition
+
+    n = vs.name
+    if isinstance(vs, PotentialVS):
+        return [StopCondition("goal_reached", (f"{n}.goal_dist",),
+                              lambda d: d < GOAL_RADIUS)]
+    length = vs.path.length
+    return [StopCondition("end_of_path", (f"{n}.s",), lambda s: s >= length),
+            StopCondition("stagnation", (f"{n}.s_dot",),
+                          lambda v: abs(v) < STAGNATION_SPEED)]
+
+
+def run_alone(vs: VirtualVessel, h: float, t_end: float = 5000.0,
+              record: Sequence[str] = ("x", "y", "psi", "clearance", "U1", "U2", "l0", "l1",
+                                       "jumps", "s_dot")):  # -> RunResult
+    """Run a VS by itself through the master (no own-ship) with the SPEC §6 stop rules."""
+    from cosim.execution import Execution
+    from cosim.system import SystemBuilder
+
+    b = SystemBuilder()
+    b.add(vs)
+    rec = {k: f"{vs.name}.{k}" for k in record}
+    return Execution(b.build(), h, record=rec, stop=stop_conditions(vs)).run(t_end)
