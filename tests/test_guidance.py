@@ -81,8 +81,8 @@ def test_modified_obstacle_b0_lie_derivatives_match_finite_differences() -> None
         assert pm == (1000.0, l * sigma)
         for q, Z in _random_states(100, 3 + l):
             B, Lf, Lg = barriers.b0(q, Z, pm, R_S + sigma, T1, U_D)
-            fLf, fLg = _lie_fd(lambda q_, Z_: barriers.b0(q_, Z_, pm, R_S + sigma, T1, U_D)[0],
-                               q, Z)
+            fLf, fLg = _lie_fd(lambda q_, Z_, pm=pm: barriers.b0(q_, Z_, pm, R_S + sigma, T1,
+                                                                 U_D)[0], q, Z)
             assert (Lf, Lg) == (pytest.approx(fLf, rel=1e-6, abs=1e-7),
                                 pytest.approx(fLg, rel=1e-6, abs=1e-7))
 
