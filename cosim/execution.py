@@ -131,8 +131,11 @@ class Execution:
                 out.append((slave.u, slave.input_index[c.dst], src.y, src.output_index[c.src]))
         return out
 
-    def run(self, t_end: float) -> RunResult:
-        """Set up every slave, run to ``t_end`` (or a stop condition) and terminate them."""
+    def run(self, t_end: float, progress: Callable[[float], None] | None = None,
+            progress_every: int = 2000) -> RunResult:
+        """Set up every slave, run to ``t_end`` (or a stop condition) and terminate them.
+
+        ``progress(t)`` is called every ``progress_every`` steps (for a progress bar)."""
         sys_ = self.system
         h, t0 = self.h, self.t0
         n_steps = max(0, math.ceil((t_end - t0) / h - 1e-9))
@@ -198,6 +201,8 @@ class Execution:
                     break
                 if k >= n_steps:
                     break
+                if progress is not None and k % progress_every == 0:
+                    progress(t)
                 phase = "do_step"
                 for s in slaves:
                     current = s

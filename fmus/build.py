@@ -82,3 +82,27 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
                 z.writestr(info, path.read_bytes())
         os.replace(partial, target)
     return target
+
+
+def cache_dir() -> Path:
+    """Where built FMUs are kept between runs: ``$SHIPCOSIM_CACHE`` or
+    ``~/.cache/shipcosim``."""
+    env = os.environ.get("SHIPCOSIM_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "shipcosim"
+
+
+def cached_fmu(fmi_version: int = 2) -> Path:
+    """The plant FMU built from the current model definition, built once and reused.
+
+    The cache key hashes the generated sources and the compiler flags, so a change to
+    :mod:`fmus.model` or the generator builds a fresh FMU."""
+    import hashlib
+
+    key = hashlib.sha256((generate.model_description(fmi_version)
+                          + generate.c_source(fmi_version) + " ".join(CFLAGS))
+                         .encode()).hexdigest()[:16]
+    d = cache_dir() / f"fmi{fmi_version}-{key}"
+    name = "ShipPlant.fmu" if fmi_version == 2 else "ShipPlant-fmi3.fmu"
+    if not (d / name).is_file():
+        build_fmu(d, fmi_version)
+    return d / name

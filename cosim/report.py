@@ -1,0 +1,214 @@
+"""Writing a study: per case ``<out>/<id>/timeseries.{parquet,csv}`` and ``figures/*.png``
+(after the thesis' Ch. 7 figures), then ``<out>/summary.csv`` — each written aside and moved
+into place, so an interrupted run never leaves a half-written case behind."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cosim.scenario import SUMMARY_COLUMNS, SUMMARY_EXTRA, Result
+
+FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
+           "vs_inputs")
+
+
+def write_case(res: Result, out: Path, figures: bool = True) -> Path:
+    """Write one case's files into ``out/<id>`` (replacing an older run of it whole)."""
+    out.mkdir(parents=True, exist_ok=True)
+    final = out / res.scenario.id
+    tmp = out / f".{res.scenario.id}.part"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        df = res.df
+        df.attrs.clear()  # units go in the parquet schema metadata below, not pandas attrs
+        df.to_parquet(tmp / "timeseries.parquet", index=True)
+        df.to_csv(tmp / "timeseries.csv", index=True)
+        if figures:
+            plot_case(res, tmp / "figures")
+        old = out / f".{res.scenario.id}.old"
+        if final.exists():
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return final
+
+
+def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
+    """One row per case with :data:`SUMMARY_COLUMNS` then :data:`SUMMARY_EXTRA`."""
+    cols = list(SUMMARY_COLUMNS) + list(SUMMARY_EXTRA)
+    return pd.DataFrame([{c: r.metrics.get(c) for c in cols} for r in results], columns=cols)
+
+
+def write_summary(results: Sequence[Result], out: Path) -> Path:
+    """``out/summary.csv``, written aside and renamed."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "summary.csv"
+    tmp = out / ".summary.csv.part"
+    summary_frame(results).to_csv(tmp, index=False)
+    os.replace(tmp, path)
+    return path
+
+
+def format_summary(results: Sequence[Result]) -> str:
+    """The summary as a text table for the terminal."""
+    df = summary_frame(results).drop(columns=["error"])
+    with pd.option_context("display.max_columns", None, "display.width", 250,
+                           "display.float_format", lambda x: f"{x:.4g}"):
+        text = df.set_index("id").T.to_string()
+    errs = [f"{r.scenario.id}: {r.error}" for r in results if r.error]
+    return text + ("\n\nerrors:\n" + "\n".join(errs) if errs else "")
+
+
+# ================================================================================ figures
+def _ship(ax, x: float, y: float, psi: float, L: float, color: str) -> None:  # noqa: ANN001
+    """A ship outline (bow at +L/2) at north ``x``, east ``y``; plotted east right, north up."""
+    b = L / 10.0
+    body = np.array([[L / 2, 0], [L / 4, b / 2], [-L / 2, b / 2], [-L / 2, -b / 2],
+                     [L / 4, -b / 2], [L / 2, 0]])
+    c, s = math.cos(psi), math.sin(psi)
+    n = x + c * body[:, 0] - s * body[:, 1]
+    e = y + s * body[:, 0] + c * body[:, 1]
+    ax.fill(e, n, facecolor="none", edgecolor=color, linewidth=0.8)
+
+
+def _obstacles(ax, res: Result) -> None:  # noqa: ANN001
+    from matplotlib.patches import Circle
+
+    sc = res.scenario
+    ox, oy, r = sc.obstacle
+    ax.add_patch(Circle((oy, ox), r, facecolor="0.85", edgecolor="k", label="obstacle r_s"))
+    if sc.barrier in ("modified_obstacle", "log_barrier"):
+        sigma = float(sc.opts.get("sigma", 0.4 * r))
+        dx, dy = sc.end[0] - sc.start[0], sc.end[1] - sc.start[1]
+        n = math.hypot(dx, dy)
+        N = (-dy / n, dx / n)
+        if sc.barrier == "log_barrier":
+            N = (-N[0], -N[1])
+        for l, ls in ((1, "--"), (-1, ":")):
+            ax.add_patch(Circle((oy + l * sigma * N[1], ox + l * sigma * N[0]), r + sigma,
+                                facecolor="none", edgecolor="tab:red", linestyle=ls,
+                                label=f"modified obstacle l = {l:+d}"))
+
+
+def plot_case(res: Result, folder: Path) -> list[Path]:
+    """The thesis-style figures of one case into ``folder``; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    df, sc = res.df, res.scenario
+    t = df.index.to_numpy()
+    paths = []
+
+    def save(fig, name: str) -> None:  # noqa: ANN001
+        fig.tight_layout()
+        p = folder / f"{name}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    def traj(ax, zoom: bool) -> None:  # noqa: ANN001
+        _obstacles(ax, res)
+        ax.plot(df["vs_y"], df["vs_x"], "tab:blue", lw=1.2, label="VS q")
+        ax.plot(df["os_y"], df["os_x"], "tab:orange", lw=1.0, ls="--", label="OS p")
+        n = len(df)
+        for k in np.linspace(0, n - 1, 12 if not zoom else 40).astype(int):
+            _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k], 100.0,
+                  "tab:orange")
+        ax.set_xlabel("East y [m]")
+        ax.set_ylabel("North x [m]")
+        ax.set_aspect("equal", adjustable="box" if zoom else "datalim")
+        if zoom:
+            ox, oy, r = sc.obstacle
+            ax.set_xlim(oy - 3 * r, oy + 3 * r)
+            ax.set_ylim(ox - 3 * r, ox + 3 * r)
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+
+    fig, ax = plt.subplots(figsize=(6, 8))
+    traj(ax, False)
+    ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal}), stop: {res.stop_reason}")
+    save(fig, "trajectory")
+    fig, ax = plt.subplots(figsize=(7, 7))
+    traj(ax, True)
+    ax.set_title(f"{sc.id}: close-up")
+    save(fig, "closeup")
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for a, c, lab in zip(axs, ("x_e", "y_e"), ("along-track x_e [m]", "cross-track y_e [m]")):
+        a.plot(t, df[c])
+        a.set_ylabel(lab)
+        a.grid(alpha=0.3)
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(f"{sc.id}: tracking errors")
+    save(fig, "tracking_errors")
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for a, c, lab in zip(axs, ("tau_X", "tau_Y", "tau_N"), ("X [N]", "Y [N]", "N [N·m]")):
+        a.plot(t, df[c])
+        a.set_ylabel(lab)
+        a.grid(alpha=0.3)
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(f"{sc.id}: OS control forces")
+    save(fig, "forces")
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    axs[0].plot(t, df["os_u"], label="u")
+    axs[0].axhline(sc.get("u_d", float(np.hypot(df["vs_x_dot"].iloc[0],
+                                                df["vs_y_dot"].iloc[0]))),
+                   color="k", ls=":", label="u_d")
+    axs[0].set_ylabel("surge u [m/s]")
+    axs[1].plot(t, df["os_v"], label="v")
+    axs[1].set_ylabel("sway v [m/s]")
+    for a in axs:
+        a.legend(fontsize=8)
+        a.grid(alpha=0.3)
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(f"{sc.id}: OS velocities")
+    save(fig, "velocities")
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="psi")
+    axs[0].plot(t, np.degrees(np.unwrap(df["chi_d"])), ls="--", label="chi_d")
+    axs[0].set_ylabel("[deg]")
+    axs[1].plot(t, np.degrees(df["os_r"]), label="r")
+    axs[1].plot(t, np.degrees(df["chi_d_dot"]), ls="--", label="chi_d_dot")
+    axs[1].set_ylabel("[deg/s]")
+    for a in axs:
+        a.legend(fontsize=8)
+        a.grid(alpha=0.3)
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(f"{sc.id}: yaw and course")
+    save(fig, "yaw_course")
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axs[0].plot(t, df["vs_U1"], label="U1 applied")
+    axs[0].plot(t, df["vs_V1"], ls="--", label="V1 nominal")
+    axs[1].plot(t, df["vs_U2"], label="U2 applied")
+    axs[1].plot(t, df["vs_V2"], ls="--", label="V2 nominal")
+    axs[2].step(t, df["vs_l0"], where="post", label="l0")
+    axs[2].step(t, df["vs_l1"], where="post", label="l1 / l")
+    axs[2].set_ylabel("logic")
+    for tj in res.jump_times:
+        for a in axs:
+            a.axvline(tj, color="tab:red", lw=0.8, alpha=0.6)
+    for a in axs:
+        a.legend(fontsize=8)
+        a.grid(alpha=0.3)
+    axs[-1].set_xlabel("t [s]  (red: logic jumps)")
+    axs[0].set_title(f"{sc.id}: VS inputs")
+    save(fig, "vs_inputs")
+    return paths

@@ -1,0 +1,469 @@
+"""Scenario CSVs (``docs/scenarios.md``): parsing with errors that name file, row and column,
+and the runner that turns one row into a co-simulation of the thesis loop (SPEC §6–8).
+
+One row per case.  Required columns: :data:`REQUIRED`; optional columns (blank = SPEC
+default): :data:`OPTIONAL`, plus ``fmu:NAME`` columns that set any variable of the plant FMU
+before initialization.  The whole file is checked before anything runs or is written.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+
+import numpy as np
+import pandas as pd
+
+from cosim.execution import Execution, SimulationError
+from cosim.ports import PortMap, ShipPlant
+
+REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y",
+            "obstacle_x", "obstacle_y", "obstacle_r", "dt")
+ENUMS = {
+    "vessel": ("particle", "unicycle", "potential"),
+    "barrier": ("cbf", "synergistic", "modified_obstacle", "log_barrier"),
+    "nominal": ("tanh_return", "los", "heading", "gradient"),
+    "integrator": ("rk4", "euler"),
+}
+#: the (vessel, barrier) pairs that exist, with the nominal laws each takes
+COMBINATIONS = {
+    ("particle", "cbf"): ("tanh_return",),
+    ("unicycle", "synergistic"): ("los", "heading"),
+    ("unicycle", "modified_obstacle"): ("los", "heading"),
+    ("potential", "log_barrier"): ("gradient",),
+}
+
+
+@dataclass(frozen=True)
+class Option:
+    """An optional scenario column: unit, meaning and the SPEC default (as text)."""
+
+    unit: str
+    meaning: str
+    default: str
+    kind: str = "float"  # float | int | enum | path
+    positive: bool = False
+
+
+OPTIONAL: dict[str, Option] = {
+    "t_end": Option("s", "longest simulated time", "3 x path length / u_d + 100", positive=True),
+    "u_d": Option("m/s", "VS speed", "0.5 u_crit = 2.27913", positive=True),
+    "T_B": Option("s", "CBF time constant, gamma = 1/T_B", "50", positive=True),
+    "L_p": Option("m", "path scale of (3.4)", "1", positive=True),
+    "k": Option("m/s", "particle's return gain in -k tanh(xi2)", "0.1 u_d / L_p"),
+    "Q11": Option("", "particle QP weight on U1", "7", positive=True),
+    "Q22": Option("", "particle QP weight on U2", "1", positive=True),
+    "omega_sat": Option("rad/s", "unicycle heading-rate limit", "2 pi/180", positive=True),
+    "k1": Option("rad", "synergistic shift of the critical orientations", "pi/2.5",
+                 positive=True),
+    "vs_lookahead": Option("m", "VS LOS look-ahead Delta of (5.34)", "500", positive=True),
+    "lambda": Option("", "regularization of the LOS nominal (5.36)", "0.9", positive=True),
+    "sigma": Option("m", "modified-obstacle shift and extra radius", "0.4 r_s", positive=True),
+    "d_beta": Option("", "modified-obstacle switching distance factor", "10", positive=True),
+    "d_lim": Option("m", "log-barrier activation distance", "2 r_s", positive=True),
+    "beta_P": Option("", "potential VS switching tuning", "0.001", positive=True),
+    "initial_logic": Option("", "initial l1 (synergistic) or l (modified obstacle, potential)",
+                            "+1", kind="int"),
+    "initial_l0": Option("", "initial l0 of the synergistic CBF", "0", kind="int"),
+    "os_lookahead": Option("m", "OS LOS look-ahead Delta_LOS", "100", positive=True),
+    "current_speed": Option("m/s", "current speed U_c", "1"),
+    "current_direction": Option("rad", "direction the current flows towards, from north",
+                                "pi/4"),
+    "os_x0": Option("m", "OS initial north position", "start_x"),
+    "os_y0": Option("m", "OS initial east position", "start_y"),
+    "os_psi0": Option("rad", "OS initial heading", "along the path"),
+    "os_u0": Option("m/s", "OS initial surge velocity", "u_d"),
+    "os_v0": Option("m/s", "OS initial sway velocity", "0"),
+    "os_r0": Option("rad/s", "OS initial yaw rate", "0"),
+    "integrator": Option("", "plant integrator", "rk4", kind="enum"),
+    "h_int": Option("s", "plant internal step", "dt", positive=True),
+    "T1_x": Option("s", "controller time constant T1 (x)", "30", positive=True),
+    "T1_y": Option("s", "controller time constant T1 (y)", "10", positive=True),
+    "T1_psi": Option("s", "controller time constant T1 (psi)", "15", positive=True),
+    "T2_u": Option("s", "controller time constant T2 (u)", "15", positive=True),
+    "T2_v": Option("s", "controller time constant T2 (v)", "5", positive=True),
+    "T2_r": Option("s", "controller time constant T2 (r)", "12", positive=True),
+    "KI_x": Option("N/(m.s)", "integral gain on the along-track error", "0"),
+    "KI_y": Option("N/(m.s)", "integral gain on the cross-track error", "500"),
+    "KI_psi": Option("N.m/(rad.s)", "integral gain on the heading error", "0"),
+    "ctrl_M11": Option("kg", "controller's design-model mass M11", "5.25e6", positive=True),
+    "ctrl_M22": Option("kg", "controller's design-model mass M22", "6.5e6", positive=True),
+    "ctrl_M33": Option("kg.m2", "controller's design-model inertia M33", "4.0625e9",
+                       positive=True),
+    "ctrl_D11": Option("kg/s", "controller's linear damping D11", "7.5e4"),
+    "ctrl_D22": Option("kg/s", "controller's linear damping D22", "5.0e5"),
+    "ctrl_D33": Option("kg.m2/s", "controller's linear damping D33", "2.72708e8"),
+    "ship_fmu": Option("", "another plant FMU (path relative to the CSV)", "the project's",
+                       kind="path"),
+    "ports": Option("", "its port map TOML (path relative to the CSV)", "cosim/ports/"
+                    "shipplant.toml", kind="path"),
+}
+#: optional columns that configure the project's own plant FMU (not a swapped-in ship)
+OWN_PLANT = ("current_speed", "current_direction", "os_x0", "os_y0", "os_psi0", "os_u0",
+             "os_v0", "os_r0", "integrator", "h_int")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is invalid: the message names the file, the row (id) and the column."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One parsed, checked row.  ``opts`` holds the optional columns that were given."""
+
+    id: str
+    vessel: str
+    barrier: str
+    nominal: str
+    start: tuple[float, float]
+    end: tuple[float, float]
+    obstacle: tuple[float, float, float]
+    dt: float
+    opts: dict[str, float | str] = field(default_factory=dict)
+    fmu_start: dict[str, float] = field(default_factory=dict)
+    source: str = "<scenario>"
+    line: int = 0
+
+    def get(self, name: str, default: float) -> float:
+        """The optional value ``name`` or ``default``."""
+        v = self.opts.get(name)
+        return default if v is None else float(v)
+
+
+# ================================================================================ parsing
+def _where(path: str, line: int, rid: str | None) -> str:
+    return f"{path}: row {line}" + (f" (id {rid})" if rid else "")
+
+
+def load(path: str | FsPath) -> list[Scenario]:
+    """Parse and check a scenario CSV; raise :class:`ScenarioError` on the first problem."""
+    p = FsPath(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: no such scenario file") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{p}: not a UTF-8 text file ({e})") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows:
+        raise ScenarioError(f"{p}: the file is empty (expected a header row)")
+    header = [h.strip() for h in rows[0]]
+    for col in header:
+        if col not in REQUIRED and col not in OPTIONAL and not col.startswith("fmu:"):
+            raise ScenarioError(f"{p}: header: unknown column {col!r} (required: "
+                                f"{', '.join(REQUIRED)}; optional: see docs/scenarios.md)")
+        if col.startswith("fmu:") and len(col) == 4:
+            raise ScenarioError(f"{p}: header: column 'fmu:' needs an FMU variable name")
+    seen_cols: set[str] = set()
+    for col in header:
+        if col in seen_cols:
+            raise ScenarioError(f"{p}: header: column {col!r} appears twice")
+        seen_cols.add(col)
+    for col in REQUIRED:
+        if col not in header:
+            raise ScenarioError(f"{p}: header: required column {col!r} is missing")
+    out: list[Scenario] = []
+    ids: dict[str, int] = {}
+    for line, raw in enumerate(rows[1:], start=2):
+        if not raw or all(not c.strip() for c in raw):
+            continue
+        if len(raw) > len(header):
+            raise ScenarioError(f"{_where(str(p), line, None)}: {len(raw)} fields but the "
+                                f"header has {len(header)}")
+        cells = {h: (raw[i].strip() if i < len(raw) else "") for i, h in enumerate(header)}
+        rid = cells["id"] or None
+        where = _where(str(p), line, rid)
+        for col in REQUIRED:
+            if not cells[col]:
+                raise ScenarioError(f"{where}: column {col}: missing required value")
+        if rid in ids:
+            raise ScenarioError(f"{where}: column id: duplicate id {rid!r} (first on row "
+                                f"{ids[rid]})")  # type: ignore[index]
+        ids[rid] = line  # type: ignore[index]
+        out.append(_row(p, line, rid, cells))  # type: ignore[arg-type]
+    if not out:
+        raise ScenarioError(f"{p}: no scenario rows below the header")
+    return out
+
+
+def _num(where: str, col: str, text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise ScenarioError(f"{where}: column {col}: cannot parse {text!r} as a number") \
+            from None
+    if not math.isfinite(x):
+        raise ScenarioError(f"{where}: column {col}: {text!r} is not a finite number")
+    return x
+
+
+def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
+    where = _where(str(p), line, rid)
+    for col in ("vessel", "barrier", "nominal"):
+        if cells[col] not in ENUMS[col]:
+            raise ScenarioError(f"{where}: column {col}: unknown value {cells[col]!r} "
+                                f"(allowed: {', '.join(ENUMS[col])})")
+    key = (cells["vessel"], cells["barrier"])
+    if key not in COMBINATIONS:
+        ok = ", ".join(f"{v}+{b}" for v, b in COMBINATIONS)
+        raise ScenarioError(f"{where}: columns vessel, barrier: {key[0]} with {key[1]} is not "
+                            f"a virtual vessel (choose one of {ok})")
+    if cells["nominal"] not in COMBINATIONS[key]:
+        raise ScenarioError(f"{where}: column nominal: {cells['nominal']!r} does not go with "
+                            f"{key[0]}+{key[1]} (allowed: {', '.join(COMBINATIONS[key])})")
+    num = {c: _num(where, c, cells[c]) for c in REQUIRED[4:]}
+    if num["dt"] <= 0:
+        raise ScenarioError(f"{where}: column dt: {cells['dt']} must be positive")
+    if num["obstacle_r"] <= 0:
+        raise ScenarioError(f"{where}: column obstacle_r: {cells['obstacle_r']} must be "
+                            "positive")
+    start, end = (num["start_x"], num["start_y"]), (num["end_x"], num["end_y"])
+    if start == end:
+        raise ScenarioError(f"{where}: columns start_x, start_y, end_x, end_y: the path "
+                            "start and end coincide")
+    ox, oy, r = num["obstacle_x"], num["obstacle_y"], num["obstacle_r"]
+    dist = math.hypot(start[0] - ox, start[1] - oy)
+    if dist <= r:
+        raise ScenarioError(f"{where}: columns start_x, start_y: the start ({start[0]:g}, "
+                            f"{start[1]:g}) is inside the obstacle (distance {dist:g} m <= "
+                            f"r = {r:g} m)")
+    opts: dict[str, float | str] = {}
+    fmu_start: dict[str, float] = {}
+    for col, text in cells.items():
+        if col in REQUIRED or not text:
+            continue
+        if col.startswith("fmu:"):
+            fmu_start[col[4:]] = _num(where, col, text)
+            continue
+        o = OPTIONAL[col]
+        if o.kind == "path":
+            opts[col] = text
+        elif o.kind == "enum":
+            if text not in ENUMS[col]:
+                raise ScenarioError(f"{where}: column {col}: unknown value {text!r} "
+                                    f"(allowed: {', '.join(ENUMS[col])})")
+            opts[col] = text
+        else:
+            x = _num(where, col, text)
+            if o.positive and x <= 0:
+                raise ScenarioError(f"{where}: column {col}: {text} must be positive")
+            if o.kind == "int":
+                if x != int(x):
+                    raise ScenarioError(f"{where}: column {col}: {text} is not an integer")
+                allowed = (0, 1) if col == "initial_l0" else (-1, 1)
+                if int(x) not in allowed:
+                    raise ScenarioError(f"{where}: column {col}: {text} must be one of "
+                                        f"{', '.join(str(a) for a in allowed)}")
+            opts[col] = x
+    if "ports" in opts and "ship_fmu" not in opts:
+        raise ScenarioError(f"{where}: column ports: given without ship_fmu")
+    if "ship_fmu" in opts:
+        for col in OWN_PLANT:
+            if col in opts:
+                raise ScenarioError(
+                    f"{where}: column {col}: applies to the project's own plant FMU only; with "
+                    "ship_fmu set the ship's own variables with fmu:NAME columns or in the "
+                    "port map's [start]")
+    return Scenario(rid, cells["vessel"], cells["barrier"], cells["nominal"], start, end,
+                    (ox, oy, r), num["dt"], opts, fmu_start, str(p), line)
+
+
+# ================================================================================ running
+@dataclass
+class Result:
+    """A finished case: the time series (one row per communication point), the metrics
+    (SPEC §8, the columns of ``summary.csv``), how it ended and when the logic jumped."""
+
+    scenario: Scenario
+    df: pd.DataFrame
+    metrics: dict[str, object]
+    stop_reason: str
+    error: str | None
+    jump_times: list[float]
+
+
+SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
+                   "min_clearance_os", "max_abs_x_e", "rms_x_e", "max_abs_y_e", "rms_y_e",
+                   "max_abs_tau_X", "max_abs_tau_Y", "max_abs_tau_N", "tv_tau_X", "tv_tau_Y",
+                   "tv_tau_N", "max_abs_r", "jumps", "wall_s", "steps_per_s")
+#: further columns of summary.csv (SPEC §8)
+SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error")
+
+#: time-series columns -> signals
+RECORD = {
+    "vs_x": "vs.x", "vs_y": "vs.y", "vs_psi": "vs.psi",
+    "os_x": "plant.x", "os_y": "plant.y", "os_psi": "plant.psi",
+    "os_u": "plant.u", "os_v": "plant.v", "os_r": "plant.r",
+    "tau_X": "plant.X", "tau_Y": "plant.Y", "tau_N": "plant.N",
+    "x_e": "los.x_e", "y_e": "los.y_e", "chi_d": "los.chi_d",
+    "chi_d_dot": "los.chi_d_dot", "chi_d_ddot": "los.chi_d_ddot",
+    "vs_x_dot": "vs.x_dot", "vs_y_dot": "vs.y_dot", "vs_omega": "vs.omega",
+    "vs_U1": "vs.U1", "vs_U2": "vs.U2", "vs_V1": "vs.V1", "vs_V2": "vs.V2",
+    "vs_B": "vs.B", "vs_l0": "vs.l0", "vs_l1": "vs.l1",
+    "vs_qp_active": "vs.qp_active", "vs_qp_feasible": "vs.qp_feasible",
+    "vs_jumps": "vs.jumps", "vs_clearance": "vs.clearance", "vs_s": "vs.s",
+    "z1_psi": "ctrl.z1_psi", "V2": "ctrl.V2",
+}
+
+
+def _resolve(sc: Scenario, name: str) -> FsPath:
+    p = FsPath(str(sc.opts[name]))
+    return p if p.is_absolute() else FsPath(sc.source).parent / p
+
+
+def build(sc: Scenario, fmu: str | FsPath | None = None,
+          ports: str | FsPath | PortMap | None = None):  # -> tuple[System, VirtualVessel]
+    """The checked closed-loop system for a scenario and its VS.  ``fmu``/``ports`` (the CLI's
+    ``--ship``/``--ports``) override the row's ``ship_fmu``/``ports``."""
+    from fmus.build import cached_fmu
+    from guidance.loop import ship_loop
+    from guidance.path import Path
+    from guidance.tracking import BacksteppingController, ControllerParams, LOSGuidance
+    from guidance.vessels import (
+        U_D,
+        ModifiedObstacleVS,
+        Obstacle,
+        ParticleVS,
+        PotentialVS,
+        SynergisticVS,
+    )
+
+    g = sc.get
+    ox, oy, r = sc.obstacle
+    obs = [Obstacle(ox, oy, r)]
+    path = Path(sc.start, sc.end, g("L_p", 1.0))
+    u_d, T_B = g("u_d", U_D), g("T_B", 50.0)
+    ws = g("omega_sat", 2 * math.pi / 180)
+    il = int(g("initial_logic", 1))
+    if sc.vessel == "particle":
+        vs = ParticleVS(path, obs, sc.start, u_d, T_B, sc.opts.get("k"),  # type: ignore[arg-type]
+                        g("Q11", 7.0), g("Q22", 1.0))
+    elif sc.barrier == "synergistic":
+        vs = SynergisticVS(path, obs, sc.start, sc.nominal, u_d, T_B, ws, g("k1", math.pi / 2.5),
+                           g("vs_lookahead", 500.0), g("lambda", 0.9),
+                           (int(g("initial_l0", 0)), il))
+    elif sc.barrier == "modified_obstacle":
+        vs = ModifiedObstacleVS(path, obs, sc.start, sc.nominal, u_d, T_B, ws,
+                                g("vs_lookahead", 500.0), g("lambda", 0.9),
+                                sc.opts.get("sigma"), g("d_beta", 10.0), il)  # type: ignore[arg-type]
+    else:
+        vs = PotentialVS(path, obs, sc.start, u_d, T_B, sc.opts.get("sigma"),  # type: ignore[arg-type]
+                         sc.opts.get("d_lim"), g("beta_P", 0.001), il)  # type: ignore[arg-type]
+    psi_path = math.atan2(path.T[1], path.T[0])
+    init_vel = (g("os_u0", u_d), g("os_v0", 0.0), g("os_r0", 0.0))
+    ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
+                                        else None)
+    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
+                                          else None)
+    if ship is None:
+        start = {
+            "U_c": g("current_speed", 1.0), "beta_c": g("current_direction", math.pi / 4),
+            "x0": g("os_x0", sc.start[0]), "y0": g("os_y0", sc.start[1]),
+            "psi0": g("os_psi0", psi_path), "u0": init_vel[0], "v0": init_vel[1],
+            "r0": init_vel[2], "h_int": g("h_int", sc.dt),
+            "integrator": 1 if sc.opts.get("integrator") == "euler" else 0,
+        } | sc.fmu_start
+        plant = ShipPlant(cached_fmu(), pm, "plant", start, init_vel)
+    else:
+        plant = ShipPlant(ship, pm, "plant", sc.fmu_start, init_vel)
+    params = ControllerParams(
+        M=(g("ctrl_M11", 5.25e6), g("ctrl_M22", 6.5e6), g("ctrl_M33", 4.0625e9)),
+        D_l=tuple(g(f"ctrl_D{i}{i}", d) for i, d in
+                  zip((1, 2, 3), ControllerParams().D_l)),  # type: ignore[arg-type]
+        T1=(g("T1_x", 30.0), g("T1_y", 10.0), g("T1_psi", 15.0)),
+        T2=(g("T2_u", 15.0), g("T2_v", 5.0), g("T2_r", 12.0)),
+        K_I=(g("KI_x", 0.0), g("KI_y", 500.0), g("KI_psi", 0.0)))
+    system = ship_loop(vs, plant, LOSGuidance(g("os_lookahead", 100.0)),
+                       BacksteppingController(params))
+    return system, vs
+
+
+def t_end_of(sc: Scenario) -> float:
+    """The longest simulated time: ``t_end`` or 3 x path length / u_d + 100 s."""
+    from guidance.vessels import U_D
+
+    if "t_end" in sc.opts:
+        return float(sc.opts["t_end"])
+    length = math.hypot(sc.end[0] - sc.start[0], sc.end[1] - sc.start[1])
+    return 3.0 * length / sc.get("u_d", U_D) + 100.0
+
+
+def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
+                 ports: str | FsPath | PortMap | None = None,
+                 progress: Callable[[float], None] | None = None) -> Result:
+    """Run one case through the co-simulation and compute its metrics (SPEC §8).  A run that
+    stops on an error returns its partial time series with ``stop_reason = "error"``."""
+    from guidance.vessels import stop_conditions
+
+    t0 = time.perf_counter()
+    system, vs = build(sc, fmu, ports)
+    ex = Execution(system, sc.dt, record=RECORD, stop=stop_conditions(vs))
+    error = None
+    try:
+        res = ex.run(t_end_of(sc), progress=progress)
+    except SimulationError as e:
+        res = e.result
+        error = res.error
+    df, reason = res.df, res.stop_reason
+    wall = time.perf_counter() - t0
+    ox, oy, r = sc.obstacle
+    df.insert(6, "os_clearance", np.hypot(df["os_x"] - ox, df["os_y"] - oy) - r)
+    m = metrics(sc, df, reason, vs.jumps, wall, res.wall_s)
+    m["error"] = error or ""
+    return Result(sc, df, m, reason, error, list(vs.jump_times))
+
+
+def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
+            wall_s: float, loop_s: float) -> dict[str, object]:
+    """The summary row of one case (SPEC §8).  Clearance = distance to the obstacle minus its
+    radius (negative is a violation); ``tv_`` is total variation; ``wall_s`` is the whole case
+    (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the co-simulation loop's
+    rate (steps over the execution's wall time, set-up included); ``max_abs_u_err`` is
+    ``max |u - u_d|`` of the OS; ``stagnation_x/_y`` the VS position where it stagnated."""
+    from guidance.vessels import U_D
+
+    steps = max(len(df) - 1, 0)
+
+    def mx(c: str) -> float:
+        return float(df[c].abs().max()) if len(df) else math.nan
+
+    def rms(c: str) -> float:
+        return float(np.sqrt(np.mean(df[c].to_numpy() ** 2))) if len(df) else math.nan
+
+    def tv(c: str) -> float:
+        return float(np.abs(np.diff(df[c].to_numpy())).sum()) if len(df) else math.nan
+
+    last = df.iloc[-1] if len(df) else None
+    return {
+        "id": sc.id, "stop_reason": reason,
+        "t_end": float(df.index[-1]) if len(df) else math.nan, "steps": steps,
+        "min_clearance_vs": float(df["vs_clearance"].min()),
+        "min_clearance_os": float(df["os_clearance"].min()),
+        "max_abs_x_e": mx("x_e"), "rms_x_e": rms("x_e"),
+        "max_abs_y_e": mx("y_e"), "rms_y_e": rms("y_e"),
+        "max_abs_tau_X": mx("tau_X"), "max_abs_tau_Y": mx("tau_Y"), "max_abs_tau_N": mx("tau_N"),
+        "tv_tau_X": tv("tau_X"), "tv_tau_Y": tv("tau_Y"), "tv_tau_N": tv("tau_N"),
+        "max_abs_r": mx("os_r"), "jumps": int(jumps), "wall_s": wall_s,
+        "steps_per_s": steps / loop_s if loop_s > 0 else math.nan,
+        "max_abs_u_err": float((df["os_u"] - sc.get("u_d", U_D)).abs().max()),
+        "stagnation_x": float(last["vs_x"]) if reason == "stagnation" else math.nan,
+        "stagnation_y": float(last["vs_y"]) if reason == "stagnation" else math.nan,
+    }
+
+
+def select(scenarios: Sequence[Scenario], cases: Iterable[str] | None,
+           source: str) -> list[Scenario]:
+    """The scenarios whose ids are in ``cases`` (all when ``None``), in file order."""
+    if not cases:
+        return list(scenarios)
+    want = list(cases)
+    have = {s.id for s in scenarios}
+    for c in want:
+        if c not in have:
+            raise ScenarioError(f"{source}: --case {c!r}: no such id (ids: "
+                                f"{', '.join(s.id for s in scenarios)})")
+    return [s for s in scenarios if s.id in want]
