@@ -142,8 +142,9 @@ class Execution:
         order = [sys_.slaves[n] for n in sys_.order]
         slaves = list(sys_.slaves.values())
         gs = self.algorithm == "gauss-seidel"
-        plan = [(s, self._transfers(s), s._publish) for s in order]
-        all_transfers = [tr for _, trs, _ in plan for tr in trs]
+        plan = [(s, _compile_transfers(self._transfers(s)),
+                 s._publish if s.needs_publish else _no_publish) for s in order]
+        all_transfers = _compile_transfers([tr for s in order for tr in self._transfers(s)])
         # recording: whole u / y lists of the slaves that hold a recorded signal
         lists: dict[tuple[str, str], list[float]] = {}
         for s, kind, _ in self._resolved.values():
@@ -151,8 +152,7 @@ class Execution:
         keys = list(lists)
         arrays = [np.full((n_steps + 1, len(lists[k])), np.nan) for k in keys]
         rec = [(arrays[i], lists[k]) for i, k in enumerate(keys)]
-        stops = [(c.reason, [self._getter(s) for s in c.signals], c.predicate)
-                 for c in self.stop]
+        stops = [(c.reason, self._argument_list(c.signals), c.predicate) for c in self.stop]
         finite_checks = [(s, s.y) for s in slaves if s.y]
         wall0 = time.perf_counter()
         k = 0
@@ -169,14 +169,12 @@ class Execution:
                 t = t0 + k * h
                 phase = "publish"
                 if gs:
-                    for s, trs, pub in plan:
+                    for s, transfer, pub in plan:
                         current = s
-                        for du, di, sy, si in trs:
-                            du[di] = sy[si]
+                        transfer()
                         pub(t)
                 else:
-                    for du, di, sy, si in all_transfers:
-                        du[di] = sy[si]
+                    all_transfers()
                     for s, _, pub in plan:
                         current = s
                         pub(t)
@@ -192,8 +190,8 @@ class Execution:
                     arr[k] = lst
                 rows = k + 1
                 hit = None
-                for why, getters, pred in stops:
-                    if pred(*[g() for g in getters]):
+                for why, args, pred in stops:
+                    if pred(*args()):
                         hit = why
                         break
                 if hit is not None:
@@ -232,10 +230,18 @@ class Execution:
                                   result) from None
         return result
 
-    def _getter(self, signal: str) -> Callable[[], float]:
-        s, kind, i = self.system.signal(signal)
-        lst = s.u if kind == "u" else s.y
-        return lambda: lst[i]
+    def _argument_list(self, signals: Sequence[str]) -> Callable[[], tuple[float, ...]]:
+        """A compiled function returning the current values of ``signals`` as a tuple."""
+        env: dict[str, object] = {}
+        parts = []
+        for j, sig in enumerate(signals):
+            s, kind, i = self.system.signal(sig)
+            env[f"l{j}"] = s.u if kind == "u" else s.y
+            parts.append(f"l{j}[{i}]")
+        src = "def args():\n    return (" + ", ".join(parts) + ("," if len(parts) == 1 else "") \
+            + ")\n"
+        exec(src, env)  # noqa: S102 - generated from resolved indices only
+        return env["args"]  # type: ignore[return-value]
 
     def _frame(self, keys: list[tuple[str, str]], arrays: list[np.ndarray],
                rows: int) -> pd.DataFrame:
@@ -254,3 +260,26 @@ class Execution:
 
 class _NonFiniteError(SlaveError):
     pass
+
+
+def _no_publish(t: float) -> None:
+    """Stands in for the publish of a slave that has nothing to publish."""
+
+
+def _compile_transfers(transfers: list[tuple[list[float], int, list[float], int]]
+                       ) -> Callable[[], None]:
+    """Straight-line code for a list of value transfers ``dst[i] = src[j]`` (names at the
+    edge, indices inside: the loop runs no Python loop over connections)."""
+    env: dict[str, object] = {}
+    ids: dict[int, str] = {}
+
+    def name(lst: list[float]) -> str:
+        if id(lst) not in ids:
+            ids[id(lst)] = f"b{len(ids)}"
+            env[ids[id(lst)]] = lst
+        return ids[id(lst)]
+
+    body = [f"    {name(du)}[{di}] = {name(sy)}[{si}]" for du, di, sy, si in transfers]
+    src = "def transfer():\n" + ("\n".join(body) if body else "    pass") + "\n"
+    exec(src, env)  # noqa: S102 - generated from resolved indices only
+    return env["transfer"]  # type: ignore[return-value]

@@ -44,16 +44,18 @@ class FMUSlave(Slave):
     start: values set before initialization, by FMU variable name (parameters, inputs).
     feedthrough: ``None`` to read it from the model description, ``False`` to assume none.
     outputs: restrict the slave's outputs to these FMU variables (default: all Real outputs).
+    model_description: FMPy's parsed model description of ``path``, if already read.
     """
 
     def __init__(self, path: str | Path, name: str,
                  start: Mapping[str, float] | None = None,
                  feedthrough: bool | None = None,
-                 outputs: Sequence[str] | None = None) -> None:
+                 outputs: Sequence[str] | None = None,
+                 model_description: Any = None) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"FMU {self.path} does not exist")
-        self.md = read_model_description(str(self.path))
+        self.md = model_description or read_model_description(str(self.path))
         if self.md.coSimulation is None:
             raise FMUError(f"FMU {self.path.name} has no Co-Simulation interface")
         self.fmi_version = int(self.md.fmiVersion.split(".")[0])

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fmpy import read_model_description
+
 from cosim.fmu import FMUSlave
 from cosim.slave import Slave, Variable
 
@@ -159,26 +161,32 @@ class ShipPlant(Slave):
         pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
         self.ports = pm
         starts = dict(pm.start) | dict(start or {})
-        fmu = FMUSlave(fmu_path, name, feedthrough=pm.feedthrough)
-        ins = set(fmu.input_index)
+        md = read_model_description(str(fmu_path))
+        real = ("Real", "Float64", "Float32")
+        ins = [v.name for v in md.modelVariables if v.causality == "input" and v.type in real]
+        outs = [v.name for v in md.modelVariables if v.causality == "output"
+                and v.type in real]
+        fname = Path(fmu_path).name
         for k, p in pm.forces.items():
             if p.name not in ins:
-                raise PortMapError(f"{pm.source}: [forces] {k} = {p.name!r}: FMU "
-                                   f"{Path(fmu_path).name} has no Real input {p.name!r} "
-                                   f"(inputs: {', '.join(ins) or 'none'})")
-        outs = set(fmu.output_index)
+                raise PortMapError(f"{pm.source}: [forces] {k} = {p.name!r}: FMU {fname} has "
+                                   f"no Real input {p.name!r} (inputs: "
+                                   f"{', '.join(ins) or 'none'})")
         for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {})):
             for k, p in ports_.items():
                 if p.name not in outs:
-                    raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU "
-                                       f"{Path(fmu_path).name} has no Real output {p.name!r}"
-                                       f" (outputs: {', '.join(sorted(outs)) or 'none'})")
+                    raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} "
+                                       f"has no Real output {p.name!r} (outputs: "
+                                       f"{', '.join(sorted(outs)) or 'none'})")
+        names = {v.name for v in md.modelVariables}
         for k in starts:
-            if k not in fmu.by_name:
+            if k not in names:
                 where = f"{pm.source}: [start]" if k in pm.start else "start values:"
-                raise PortMapError(f"{where} {k!r}: FMU {Path(fmu_path).name} has no such "
-                                   "variable")
-        fmu.start = starts
+                raise PortMapError(f"{where} {k!r}: FMU {fname} has no such variable")
+        wanted = {p.name for p in pm.pose.values()}
+        wanted |= {p.name for p in (pm.velocity or {}).values()}
+        fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
+                       outputs=sorted(wanted), model_description=md)  # only what the map uses
         self.fmu = fmu
         decl = [Variable(k, "input", UNITS[k], 0.0) for k in FORCES]
         decl += [Variable(k, "output", UNITS[k], None) for k in (*POSE, *VELOCITY)]
@@ -208,6 +216,11 @@ class ShipPlant(Slave):
     @property
     def feedthrough_inputs(self) -> frozenset[str]:
         return self._ft_in
+
+    @property
+    def needs_publish(self) -> bool:
+        """Only when a logical output has feedthrough (the forces are written in the step)."""
+        return bool(self._ft_out)
 
     @property
     def feedthrough_outputs(self) -> frozenset[str]:

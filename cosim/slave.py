@@ -93,6 +93,11 @@ class Slave(ABC):
         input feeds through)."""
         return frozenset(self.output_index) if self.feedthrough_inputs else frozenset()
 
+    @property
+    def needs_publish(self) -> bool:
+        """Whether :meth:`publish` does anything (the master skips it otherwise)."""
+        return type(self)._publish is not Slave._publish
+
     def variable(self, name: str) -> Variable:
         """The declared variable ``name``; ``KeyError`` naming the slave otherwise."""
         for v in self.variables:

@@ -97,15 +97,19 @@ def test_jacobi_is_gauss_seidel_with_one_step_delay_and_matches_by_hand(fmu2: Pa
 
 
 def test_the_order_follows_feedthrough(fmu2: Path) -> None:
+    raw = FMUSlave(fmu2, "plant")  # all outputs: tau -> u_dot feeds through, pose does not
+    assert raw.feedthrough_outputs == {"u_dot", "v_dot", "r_dot"}
+    assert raw.feedthrough_inputs == {"tau_X", "tau_Y", "tau_N"}
     b = SystemBuilder()
+    b.add(raw)
     b.add(Ctrl())
-    b.add(ShipPlant(fmu2))  # tau -> u_dot feeds through inside the FMU, pose does not
     for a in ("psi", "u", "r"):
         b.connect(f"plant.{a}", f"ctrl.{a}")
-    for a in ("X", "Y", "N"):
-        b.connect(f"ctrl.{a}", f"plant.{a}")
-    assert b.build().order == ["ctrl", "plant"]
-    assert FMUSlave(fmu2, "p").feedthrough_outputs == {"u_dot", "v_dot", "r_dot"}
+    for a, f in (("X", "tau_X"), ("Y", "tau_Y"), ("N", "tau_N")):
+        b.connect(f"ctrl.{a}", f"plant.{f}")
+    assert b.build().order == ["ctrl", "plant"]  # the plant publishes u_dot after the forces
+    # behind the port map only pose and velocity are read: no feedthrough is left
+    assert ShipPlant(fmu2).feedthrough_outputs == frozenset()
 
 
 def test_recording_dataframe_units_and_exports(fmu2: Path, tmp_path: Path) -> None:
@@ -332,11 +336,11 @@ def test_fmu_error_status_becomes_an_exception_naming_fmu_call_and_message(fmu2:
 
 
 def test_fmu_error_in_the_loop_keeps_partial_results(fmu2: Path) -> None:
-    class Bad(Ctrl):
+    class Bad(Ctrl):  # finite but absurd forces: the FMU's state overflows inside a step
         def _publish(self, t: float) -> None:
             super()._publish(t)
             if t > 1.0:
-                self.y[1] = math.nan
+                self.y[:] = (1e308, 1e308, 1e308)
 
     b = SystemBuilder()
     b.add(ShipPlant(fmu2))
@@ -347,9 +351,11 @@ def test_fmu_error_in_the_loop_keeps_partial_results(fmu2: Path) -> None:
         b.connect(f"ctrl.{a}", f"plant.{a}")
     with pytest.raises(SimulationError) as e:
         Execution(b.build(), H, record=["plant.x"]).run(10.0)
-    assert "FMU ShipPlant.fmu (instance 'plant'): fmi2Set(inputs" in str(e.value)
-    assert "input tau_Y = nan is not finite" in str(e.value)
-    assert len(e.value.result.df) == 11
+    msg = str(e.value)
+    assert "plant.do_step at t = 1.1 s: FMUError: FMU ShipPlant.fmu (instance 'plant'): " \
+           "fmi2DoStep(t=1.1, h=0.1) returned Error: state " in msg
+    assert "became non-finite" in msg
+    assert len(e.value.result.df) == 12  # rows 0 .. 1.1 s were recorded before the step
 
 
 def test_lifecycle_is_enforced() -> None:
