@@ -22,3 +22,13 @@ def fmu2(fmu_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def fmu3(fmu_dir: Path) -> Path:
     return build_fmu(fmu_dir, 3)
+
+
+@pytest.fixture(scope="session")
+def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A ship FMU made by another exporter (PythonFMU), with its own names and units."""
+    from pythonfmu.builder import FmuBuilder
+
+    dest = tmp_path_factory.mktemp("other")
+    return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "othership.py", dest=dest,
+                                needsExecutionTool="false")

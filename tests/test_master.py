@@ -142,39 +142,7 @@ def test_stop_condition_ends_the_run_with_its_reason(fmu2: Path) -> None:
 
 
 # ------------------------------------------------------------------ swappable plant
-PORTS = """
-[forces]
-frame = "ned"
-X = { name = "Thrust_d[1]", scale = 1000.0 }
-Y = { name = "Thrust_d[2]", scale = 1000.0 }
-N = { name = "Thrust_d[3]", scale = 1000.0 }
-[pose]
-x = "q[1]"
-y = "q[2]"
-psi = { name = "q[3]", scale = 0.017453292519943295 }
-[velocity]
-frame = "body"
-u = "nu[1]"
-v = "nu[2]"
-r = { name = "nu[3]", scale = 0.017453292519943295 }
-[start]
-u_start = 2.0
-U_c = 1.0
-beta_c = 0.7853981633974483
-[options]
-feedthrough = false
-"""
-
-
-@pytest.fixture(scope="module")
-def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from pythonfmu.builder import FmuBuilder
-
-    dest = tmp_path_factory.mktemp("other")
-    return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "othership.py", dest=dest,
-                                needsExecutionTool="false")
-
-
+PORTS = (Path(__file__).parent / "data" / "othership.toml").read_text()
 def test_third_party_fmu_swaps_in_through_a_port_map(fmu2: Path, other_fmu: Path,
                                                      tmp_path: Path) -> None:
     (tmp_path / "other.toml").write_text(PORTS)
