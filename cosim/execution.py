@@ -7,7 +7,8 @@ Per communication step at ``t_k = t0 + k h`` (integer step counter, never ``t +=
 
    * Gauss–Seidel (default): slave by slave in the order derived from feedthrough, each
      slave's inputs are set just before it publishes, so a chain of feedthrough links is
-     resolved within the instant.
+     resolved within the instant; after the last publish every input is set once more, so
+     that each holds its source's value at ``t_k`` whatever the order (no delay anywhere).
    * Jacobi: every input is set first, from the outputs as they stand, then every slave
      publishes.  Outputs without feedthrough are already those at ``t_k``; an output with
      feedthrough still holds its value from ``t_{k-1}``: a **one-step delay on every link
@@ -173,6 +174,7 @@ class Execution:
                         current = s
                         transfer()
                         pub(t)
+                    all_transfers()  # every input now holds its source's value at t_k
                 else:
                     all_transfers()
                     for s, _, pub in plan:

@@ -43,10 +43,10 @@ class Ctrl(PythonSlave):
 
 
 def closed_loop(plant, algorithm: str = "gauss-seidel", t_end: float = 60.0,
-                record: dict | None = None, stop=()):  # noqa: ANN001, ANN202
+                record: dict | None = None, stop=(), ctrl_first: bool = False):  # noqa: ANN001, ANN202
     b = SystemBuilder()
-    b.add(plant)
-    b.add(Ctrl())
+    for s in ((Ctrl(), plant) if ctrl_first else (plant, Ctrl())):
+        b.add(s)
     for a in ("psi", "u", "r"):
         b.connect(f"plant.{a}", f"ctrl.{a}")
     for a in ("X", "Y", "N"):
@@ -81,14 +81,20 @@ def hand_loop(fmu: Path, delay: bool, n: int = 600) -> np.ndarray:
 COLS = ["x", "y", "psi", "u", "v", "r", "X", "N"]
 
 
-def test_gauss_seidel_matches_a_hand_written_fmpy_loop_exactly(fmu2: Path) -> None:
-    res = closed_loop(ShipPlant(fmu2))
+@pytest.mark.parametrize("ctrl_first", [False, True])
+def test_gauss_seidel_matches_a_hand_written_fmpy_loop_exactly(fmu2: Path,
+                                                               ctrl_first: bool) -> None:
+    # the plant has no feedthrough behind its port map, so either publish order is valid:
+    # both must give the loop without delay
+    res = closed_loop(ShipPlant(fmu2), ctrl_first=ctrl_first)
     assert res.stop_reason == "end_time" and res.steps == 600
     assert np.array_equal(res.df[COLS].to_numpy(), hand_loop(fmu2, delay=False))
 
 
-def test_jacobi_is_gauss_seidel_with_one_step_delay_and_matches_by_hand(fmu2: Path) -> None:
-    jac = closed_loop(ShipPlant(fmu2), algorithm="jacobi")
+@pytest.mark.parametrize("ctrl_first", [False, True])
+def test_jacobi_is_gauss_seidel_with_one_step_delay_and_matches_by_hand(
+        fmu2: Path, ctrl_first: bool) -> None:
+    jac = closed_loop(ShipPlant(fmu2), algorithm="jacobi", ctrl_first=ctrl_first)
     assert np.array_equal(jac.df[COLS].to_numpy(), hand_loop(fmu2, delay=True))
     gs = closed_loop(ShipPlant(fmu2))
     # the documented difference: the force applied at t_k is the controller's output at t_{k-1}

@@ -105,6 +105,9 @@ def test_timeseries_rows_are_communication_points(thesis: dict) -> None:
     assert df.index[0] == 0.0
     assert np.allclose(np.diff(df.index), 0.1)
     assert df.attrs["units"]["tau_N"] == "N.m"
+    # the forces of row k are those applied over [t_k, t_k+1): the controller's answer at t_k,
+    # here the surge feedforward d11 u_d at t = 0 (no delay)
+    assert df["tau_X"].iloc[0] == pytest.approx(7.5e4 * U_D, rel=0.01)
 
 
 # ------------------------------------------------------------------ bad input
