@@ -152,125 +152,80 @@ fmi3Status fmi3Reset(fmi3Instance instance)
     return fmi3OK;
 }
 
-static fmi3Status get3(Instance3 *in, const fmi3ValueReference vr[], size_t nvr, char type,
-                       double *dst_r, fmi3Int32 *dst_i, fmi3Boolean *dst_b, size_t nValues)
+static void put_int32(void *dst, size_t i, double x) { ((fmi3Int32 *)dst)[i] = (fmi3Int32)x; }
+static double take_int32(const void *src, size_t i)
 {
-    if (nvr != nValues) return fail3(in, "nValues must equal nValueReferences (no arrays)");
-    if (nvr > 0 && !vr) return fail3(in, "null value reference array");
-    if (in->mode == MODE_INIT || in->mode == MODE_INSTANTIATED)
-        core_states_from_parameters(&in->d);
-    core_update_outputs(&in->d);
-    for (size_t i = 0; i < nvr; i++) {
-        if (!core_check_vr(vr[i], type, 0, in->mode, in->msg, sizeof(in->msg)))
-            return fail3(in, in->msg);
-        const double x = in->d.v[vr[i]];
-        if (dst_r) dst_r[i] = x;
-        if (dst_i) dst_i[i] = (fmi3Int32)x;
-        if (dst_b) dst_b[i] = x != 0.0;
-    }
-    return fmi3OK;
+    return (double)((const fmi3Int32 *)src)[i];
+}
+static void put_bool3(void *dst, size_t i, double x) { ((fmi3Boolean *)dst)[i] = x != 0.0; }
+static double take_bool3(const void *src, size_t i)
+{
+    return ((const fmi3Boolean *)src)[i] ? 1.0 : 0.0;
 }
 
-static fmi3Status set3(Instance3 *in, const fmi3ValueReference vr[], size_t nvr, char type,
-                       const double *src_r, const fmi3Int32 *src_i, const fmi3Boolean *src_b,
-                       size_t nValues)
-{
-    if (nvr != nValues) return fail3(in, "nValues must equal nValueReferences (no arrays)");
-    if (nvr > 0 && !vr) return fail3(in, "null value reference array");
-    if (in->mode != MODE_INSTANTIATED && in->mode != MODE_INIT && in->mode != MODE_STEP)
-        return wrong_mode3(in, "fmi3Set*");
-    for (size_t i = 0; i < nvr; i++) {
-        const double x = src_r ? src_r[i] : src_i ? (double)src_i[i] : (src_b[i] ? 1.0 : 0.0);
-        if (!core_check_vr(vr[i], type, 1, in->mode, in->msg, sizeof(in->msg)) ||
-            !core_check_value(vr[i], x, in->msg, sizeof(in->msg)))
-            return fail3(in, in->msg);
-    }
-    for (size_t i = 0; i < nvr; i++) {
-        const double x = src_r ? src_r[i] : src_i ? (double)src_i[i] : (src_b[i] ? 1.0 : 0.0);
-        in->d.v[vr[i]] = x;
-    }
-    in->d.outputs_valid = 0;
-    return fmi3OK;
-}
+#define CHECKED3(call) do { Instance3 *in = (Instance3 *)instance; \
+    if (!in) return fmi3Error; \
+    return (call) ? fmi3OK : fail3(in, in->msg); } while (0)
+/* scalar variables only: nValues must equal nValueReferences */
+#define SCALARS3(n, nv) ((n) == (nv) || (snprintf(in->msg, sizeof(in->msg), \
+    "nValues must equal nValueReferences (no arrays)"), 0))
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (nValues > 0 && !values) return fail3(in, "null value array");
-    return get3(in, valueReferences, nValueReferences, 'R', values, NULL, NULL, nValues);
+    CHECKED3(SCALARS3(nValueReferences, nValues) &&
+             core_get(&in->d, in->mode, valueReferences, nValueReferences, 'R', values,
+                      put_double, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3Int32 values[], size_t nValues)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (nValues > 0 && !values) return fail3(in, "null value array");
-    return get3(in, valueReferences, nValueReferences, 'I', NULL, values, NULL, nValues);
+    CHECKED3(SCALARS3(nValueReferences, nValues) &&
+             core_get(&in->d, in->mode, valueReferences, nValueReferences, 'I', values,
+                      put_int32, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (nValues > 0 && !values) return fail3(in, "null value array");
-    return get3(in, valueReferences, nValueReferences, 'B', NULL, NULL, values, nValues);
+    CHECKED3(SCALARS3(nValueReferences, nValues) &&
+             core_get(&in->d, in->mode, valueReferences, nValueReferences, 'B', values,
+                      put_bool3, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (nValues > 0 && !values) return fail3(in, "null value array");
-    return set3(in, valueReferences, nValueReferences, 'R', values, NULL, NULL, nValues);
+    CHECKED3(SCALARS3(nValueReferences, nValues) &&
+             core_set(&in->d, in->mode, valueReferences, nValueReferences, 'R', values,
+                      take_double, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, const fmi3Int32 values[], size_t nValues)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (nValues > 0 && !values) return fail3(in, "null value array");
-    return set3(in, valueReferences, nValueReferences, 'I', NULL, values, NULL, nValues);
+    CHECKED3(SCALARS3(nValueReferences, nValues) &&
+             core_set(&in->d, in->mode, valueReferences, nValueReferences, 'I', values,
+                      take_int32, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Boolean values[], size_t nValues)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (nValues > 0 && !values) return fail3(in, "null value array");
-    return set3(in, valueReferences, nValueReferences, 'B', NULL, NULL, values, nValues);
+    CHECKED3(SCALARS3(nValueReferences, nValues) &&
+             core_set(&in->d, in->mode, valueReferences, nValueReferences, 'B', values,
+                      take_bool3, in->msg, sizeof(in->msg)));
 }
-
-typedef struct { ShipData d; int mode; } State3;
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (!FMUState) return fail3(in, "null FMUState pointer");
-    State3 *s = (State3 *)(*FMUState ? *FMUState : malloc(sizeof(State3)));
-    if (!s) return fail3(in, "out of memory");
-    s->d = in->d;
-    s->mode = in->mode;
-    *FMUState = s;
-    return fmi3OK;
+    CHECKED3(core_state_get(&in->d, in->mode, FMUState, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (!FMUState) return fail3(in, "null FMUState");
-    const State3 *s = (const State3 *)FMUState;
-    in->d = s->d;
-    in->mode = s->mode;
-    return fmi3OK;
+    CHECKED3(core_state_set(&in->d, &in->mode, FMUState, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
@@ -290,35 +245,20 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
     (void)FMUState;
     if (!in) return fmi3Error;
     if (!size) return fail3(in, "null size pointer");
-    *size = sizeof(State3) + sizeof(GUID);
+    *size = STATE_BYTES;
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (!FMUState || !serializedState) return fail3(in, "null FMUState or buffer");
-    if (size < sizeof(State3) + sizeof(GUID)) return fail3(in, "serialization buffer too small");
-    memcpy(serializedState, GUID, sizeof(GUID));
-    memcpy(serializedState + sizeof(GUID), FMUState, sizeof(State3));
-    return fmi3OK;
+    CHECKED3(core_state_serialize(FMUState, serializedState, size, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState)
 {
-    Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
-    if (!serializedState || !FMUState) return fail3(in, "null buffer or FMUState pointer");
-    if (size != sizeof(State3) + sizeof(GUID) || memcmp(serializedState, GUID, sizeof(GUID)))
-        return fail3(in, "serialized state is not from this FMU");
-    State3 *s = (State3 *)(*FMUState ? *FMUState : malloc(sizeof(State3)));
-    if (!s) return fail3(in, "out of memory");
-    memcpy(s, serializedState + sizeof(GUID), sizeof(State3));
-    *FMUState = s;
-    return fmi3OK;
+    CHECKED3(core_state_deserialize(serializedState, size, FMUState, in->msg, sizeof(in->msg)));
 }
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
@@ -330,20 +270,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     Instance3 *in = (Instance3 *)instance;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!in) return fmi3Error;
-    MODES3(MODE_STEP);
     if (eventHandlingNeeded) *eventHandlingNeeded = false;
     if (terminateSimulation) *terminateSimulation = false;
     if (earlyReturn) *earlyReturn = false;
-    if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize)) {
-        snprintf(in->msg, sizeof(in->msg),
-                 "communication step size %g must be positive and finite", communicationStepSize);
-        return fail3(in, in->msg);
-    }
-    if (!isfinite(currentCommunicationPoint)) return fail3(in, "communication point is not finite");
-    in->d.time = currentCommunicationPoint;
-    if (!core_step(&in->d, communicationStepSize, in->msg, sizeof(in->msg))) {
-        in->mode = MODE_ERROR;
-        if (lastSuccessfulTime) *lastSuccessfulTime = currentCommunicationPoint;
+    if (!core_do_step(&in->d, &in->mode, currentCommunicationPoint, communicationStepSize,
+                      __func__, in->msg, sizeof(in->msg))) {
+        if (lastSuccessfulTime) *lastSuccessfulTime = in->d.time;
         return fail3(in, in->msg);
     }
     if (lastSuccessfulTime) *lastSuccessfulTime = in->d.time;

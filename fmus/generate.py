@@ -385,6 +385,145 @@ static int core_check_value(unsigned int vr, double value, char *msg, size_t n)
     }
     return 1;
 }
+
+/* The values of vr[0..nvr) one by one through get(i, x); 0 and a message on error. */
+static int core_get(ShipData *d, int mode, const unsigned int vr[], size_t nvr, char type,
+                    void *dst, void (*put)(void *, size_t, double), char *msg, size_t n)
+{
+    if (nvr > 0 && (!vr || !dst)) {
+        snprintf(msg, n, "null value reference or value array");
+        return 0;
+    }
+    if (mode == MODE_INIT || mode == MODE_INSTANTIATED) core_states_from_parameters(d);
+    core_update_outputs(d);
+    for (size_t i = 0; i < nvr; i++) {
+        if (!core_check_vr(vr[i], type, 0, mode, msg, n)) return 0;
+        put(dst, i, d->v[vr[i]]);
+    }
+    return 1;
+}
+
+/* Sets vr[0..nvr) from take(src, i); checks everything first: a rejected call changes
+   nothing. */
+static int core_set(ShipData *d, int mode, const unsigned int vr[], size_t nvr, char type,
+                    const void *src, double (*take)(const void *, size_t), char *msg, size_t n)
+{
+    if (nvr > 0 && (!vr || !src)) {
+        snprintf(msg, n, "null value reference or value array");
+        return 0;
+    }
+    if (mode != MODE_INSTANTIATED && mode != MODE_INIT && mode != MODE_STEP) {
+        snprintf(msg, n, "values may not be set in %s", MODE_NAME[mode]);
+        return 0;
+    }
+    for (size_t i = 0; i < nvr; i++)
+        if (!core_check_vr(vr[i], type, 1, mode, msg, n) ||
+            !core_check_value(vr[i], take(src, i), msg, n))
+            return 0;
+    for (size_t i = 0; i < nvr; i++) d->v[vr[i]] = take(src, i);
+    d->outputs_valid = 0;
+    return 1;
+}
+
+static void put_double(void *dst, size_t i, double x) { ((double *)dst)[i] = x; }
+static double take_double(const void *src, size_t i) { return ((const double *)src)[i]; }
+
+/* One communication step from t; on failure the mode becomes MODE_ERROR where the state is
+   lost (a non-finite state), and stays where only the arguments were wrong. */
+static int core_do_step(ShipData *d, int *mode, double t, double h, const char *fn, char *msg,
+                        size_t n)
+{
+    if (*mode != MODE_STEP) {
+        snprintf(msg, n, "%s may not be called in %s", fn, MODE_NAME[*mode]);
+        return 0;
+    }
+    if (!(h > 0.0) || !isfinite(h)) {
+        snprintf(msg, n, "communication step size %g must be positive and finite", h);
+        return 0;
+    }
+    if (!isfinite(t)) {
+        snprintf(msg, n, "communication point %g is not finite", t);
+        return 0;
+    }
+    d->time = t;
+    if (!core_step(d, h, msg, n)) {
+        *mode = MODE_ERROR;
+        return 0;
+    }
+    return 1;
+}
+
+/* FMU state: a heap copy of ShipData and the mode; serialized behind the GUID. */
+typedef struct { ShipData d; int mode; } ShipState;
+#define STATE_BYTES (sizeof(ShipState) + sizeof(GUID))
+
+static int core_state_get(const ShipData *d, int mode, void **state, char *msg, size_t n)
+{
+    ShipState *s;
+    if (!state) {
+        snprintf(msg, n, "null FMU state pointer");
+        return 0;
+    }
+    s = (ShipState *)(*state ? *state : malloc(sizeof(ShipState)));
+    if (!s) {
+        snprintf(msg, n, "out of memory");
+        return 0;
+    }
+    s->d = *d;
+    s->mode = mode;
+    *state = s;
+    return 1;
+}
+
+static int core_state_set(ShipData *d, int *mode, const void *state, char *msg, size_t n)
+{
+    if (!state) {
+        snprintf(msg, n, "null FMU state");
+        return 0;
+    }
+    *d = ((const ShipState *)state)->d;
+    *mode = ((const ShipState *)state)->mode;
+    return 1;
+}
+
+static int core_state_serialize(const void *state, unsigned char *buf, size_t size, char *msg,
+                                size_t n)
+{
+    if (!state || !buf) {
+        snprintf(msg, n, "null FMU state or buffer");
+        return 0;
+    }
+    if (size < STATE_BYTES) {
+        snprintf(msg, n, "serialization buffer too small (%zu < %zu bytes)", size,
+                 (size_t)STATE_BYTES);
+        return 0;
+    }
+    memcpy(buf, GUID, sizeof(GUID));
+    memcpy(buf + sizeof(GUID), state, sizeof(ShipState));
+    return 1;
+}
+
+static int core_state_deserialize(const unsigned char *buf, size_t size, void **state,
+                                  char *msg, size_t n)
+{
+    ShipState *s;
+    if (!buf || !state) {
+        snprintf(msg, n, "null buffer or FMU state pointer");
+        return 0;
+    }
+    if (size != STATE_BYTES || memcmp(buf, GUID, sizeof(GUID)) != 0) {
+        snprintf(msg, n, "serialized state is not from this FMU");
+        return 0;
+    }
+    s = (ShipState *)(*state ? *state : malloc(sizeof(ShipState)));
+    if (!s) {
+        snprintf(msg, n, "out of memory");
+        return 0;
+    }
+    memcpy(s, buf + sizeof(GUID), sizeof(ShipState));
+    *state = s;
+    return 1;
+}
 """
 
 
@@ -552,71 +691,39 @@ fmi2Status fmi2Reset(fmi2Component c)
     return fmi2OK;
 }
 
-static fmi2Status get2(Instance2 *in, const fmi2ValueReference vr[], size_t nvr, char type,
-                       double *dst_r, fmi2Integer *dst_i, fmi2Boolean *dst_b)
+static void put_int(void *dst, size_t i, double x) { ((fmi2Integer *)dst)[i] = (fmi2Integer)x; }
+static double take_int(const void *src, size_t i)
 {
-    if (nvr > 0 && !vr) return fail2(in, "null value reference array");
-    if (in->mode == MODE_INIT || in->mode == MODE_INSTANTIATED)
-        core_states_from_parameters(&in->d);
-    core_update_outputs(&in->d);
-    for (size_t i = 0; i < nvr; i++) {
-        if (!core_check_vr(vr[i], type, 0, in->mode, in->msg, sizeof(in->msg)))
-            return fail2(in, in->msg);
-        const double x = in->d.v[vr[i]];
-        if (dst_r) dst_r[i] = x;
-        if (dst_i) dst_i[i] = (fmi2Integer)x;
-        if (dst_b) dst_b[i] = x != 0.0;
-    }
-    return fmi2OK;
+    return (double)((const fmi2Integer *)src)[i];
+}
+static void put_bool2(void *dst, size_t i, double x) { ((fmi2Boolean *)dst)[i] = x != 0.0; }
+static double take_bool2(const void *src, size_t i)
+{
+    return ((const fmi2Boolean *)src)[i] ? 1.0 : 0.0;
 }
 
-static fmi2Status set2(Instance2 *in, const fmi2ValueReference vr[], size_t nvr, char type,
-                       const double *src_r, const fmi2Integer *src_i,
-                       const fmi2Boolean *src_b)
-{
-    if (nvr > 0 && !vr) return fail2(in, "null value reference array");
-    if (in->mode != MODE_INSTANTIATED && in->mode != MODE_INIT && in->mode != MODE_STEP)
-        return wrong_mode2(in, "fmi2Set*");
-    /* check everything first: a rejected call changes nothing */
-    for (size_t i = 0; i < nvr; i++) {
-        const double x = src_r ? src_r[i] : src_i ? (double)src_i[i] : (src_b[i] ? 1.0 : 0.0);
-        if (!core_check_vr(vr[i], type, 1, in->mode, in->msg, sizeof(in->msg)) ||
-            !core_check_value(vr[i], x, in->msg, sizeof(in->msg)))
-            return fail2(in, in->msg);
-    }
-    for (size_t i = 0; i < nvr; i++) {
-        const double x = src_r ? src_r[i] : src_i ? (double)src_i[i] : (src_b[i] ? 1.0 : 0.0);
-        in->d.v[vr[i]] = x;
-    }
-    in->d.outputs_valid = 0;
-    return fmi2OK;
-}
+#define CHECKED2(call) do { Instance2 *in = (Instance2 *)c; if (!in) return fmi2Error; \
+    return (call) ? fmi2OK : fail2(in, in->msg); } while (0)
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[])
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (nvr > 0 && !value) return fail2(in, "null value array");
-    return get2(in, vr, nvr, 'R', value, NULL, NULL);
+    CHECKED2(core_get(&in->d, in->mode, vr, nvr, 'R', value, put_double, in->msg,
+                      sizeof(in->msg)));
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (nvr > 0 && !value) return fail2(in, "null value array");
-    return get2(in, vr, nvr, 'I', NULL, value, NULL);
+    CHECKED2(core_get(&in->d, in->mode, vr, nvr, 'I', value, put_int, in->msg,
+                      sizeof(in->msg)));
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (nvr > 0 && !value) return fail2(in, "null value array");
-    return get2(in, vr, nvr, 'B', NULL, NULL, value);
+    CHECKED2(core_get(&in->d, in->mode, vr, nvr, 'B', value, put_bool2, in->msg,
+                      sizeof(in->msg)));
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -626,35 +733,28 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     (void)vr;
     (void)value;
     if (!in) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    return fail2(in, "this FMU has no String variables");
+    return nvr == 0 ? fmi2OK : fail2(in, "this FMU has no String variables");
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[])
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (nvr > 0 && !value) return fail2(in, "null value array");
-    return set2(in, vr, nvr, 'R', value, NULL, NULL);
+    CHECKED2(core_set(&in->d, in->mode, vr, nvr, 'R', value, take_double, in->msg,
+                      sizeof(in->msg)));
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (nvr > 0 && !value) return fail2(in, "null value array");
-    return set2(in, vr, nvr, 'I', NULL, value, NULL);
+    CHECKED2(core_set(&in->d, in->mode, vr, nvr, 'I', value, take_int, in->msg,
+                      sizeof(in->msg)));
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (nvr > 0 && !value) return fail2(in, "null value array");
-    return set2(in, vr, nvr, 'B', NULL, NULL, value);
+    CHECKED2(core_set(&in->d, in->mode, vr, nvr, 'B', value, take_bool2, in->msg,
+                      sizeof(in->msg)));
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -664,35 +764,17 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     (void)vr;
     (void)value;
     if (!in) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    return fail2(in, "this FMU has no String variables");
+    return nvr == 0 ? fmi2OK : fail2(in, "this FMU has no String variables");
 }
-
-/* FMU state: a heap copy of ShipData and the mode. */
-typedef struct { ShipData d; int mode; } State2;
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (!FMUstate) return fail2(in, "null FMUstate pointer");
-    State2 *s = (State2 *)(*FMUstate ? *FMUstate : malloc(sizeof(State2)));
-    if (!s) return fail2(in, "out of memory");
-    s->d = in->d;
-    s->mode = in->mode;
-    *FMUstate = s;
-    return fmi2OK;
+    CHECKED2(core_state_get(&in->d, in->mode, FMUstate, in->msg, sizeof(in->msg)));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (!FMUstate) return fail2(in, "null FMUstate");
-    const State2 *s = (const State2 *)FMUstate;
-    in->d = s->d;
-    in->mode = s->mode;
-    return fmi2OK;
+    CHECKED2(core_state_set(&in->d, &in->mode, FMUstate, in->msg, sizeof(in->msg)));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
@@ -712,35 +794,22 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     (void)FMUstate;
     if (!in) return fmi2Error;
     if (!size) return fail2(in, "null size pointer");
-    *size = sizeof(State2) + sizeof(GUID);
+    *size = STATE_BYTES;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
                                  size_t size)
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (!FMUstate || !data) return fail2(in, "null FMUstate or buffer");
-    if (size < sizeof(State2) + sizeof(GUID)) return fail2(in, "serialization buffer too small");
-    memcpy(data, GUID, sizeof(GUID));
-    memcpy(data + sizeof(GUID), FMUstate, sizeof(State2));
-    return fmi2OK;
+    CHECKED2(core_state_serialize(FMUstate, (unsigned char *)data, size, in->msg,
+                                  sizeof(in->msg)));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
-    Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
-    if (!serializedState || !FMUstate) return fail2(in, "null buffer or FMUstate pointer");
-    if (size != sizeof(State2) + sizeof(GUID) || memcmp(serializedState, GUID, sizeof(GUID)))
-        return fail2(in, "serialized state is not from this FMU");
-    State2 *s = (State2 *)(*FMUstate ? *FMUstate : malloc(sizeof(State2)));
-    if (!s) return fail2(in, "out of memory");
-    memcpy(s, serializedState + sizeof(GUID), sizeof(State2));
-    *FMUstate = s;
-    return fmi2OK;
+    CHECKED2(core_state_deserialize((const unsigned char *)serializedState, size, FMUstate,
+                                    in->msg, sizeof(in->msg)));
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
@@ -779,22 +848,9 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    Instance2 *in = (Instance2 *)c;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!in) return fmi2Error;
-    MODES(MODE_STEP);
-    if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize)) {
-        snprintf(in->msg, sizeof(in->msg),
-                 "communication step size %g must be positive and finite", communicationStepSize);
-        return fail2(in, in->msg);
-    }
-    if (!isfinite(currentCommunicationPoint)) return fail2(in, "communication point is not finite");
-    in->d.time = currentCommunicationPoint;
-    if (!core_step(&in->d, communicationStepSize, in->msg, sizeof(in->msg))) {
-        in->mode = MODE_ERROR;
-        return fail2(in, in->msg);
-    }
-    return fmi2OK;
+    CHECKED2(core_do_step(&in->d, &in->mode, currentCommunicationPoint, communicationStepSize,
+                          __func__, in->msg, sizeof(in->msg)));
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
