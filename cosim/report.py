@@ -147,23 +147,20 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     ax.set_title(f"{sc.id}: close-up")
     save(fig, "closeup")
 
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for a, c, lab in zip(axs, ("x_e", "y_e"), ("along-track x_e [m]", "cross-track y_e [m]")):
-        a.plot(t, df[c])
-        a.set_ylabel(lab)
-        a.grid(alpha=0.3)
-    axs[-1].set_xlabel("t [s]")
-    axs[0].set_title(f"{sc.id}: tracking errors")
-    save(fig, "tracking_errors")
+    def panels(name: str, title: str, cols: tuple[str, ...], labels: tuple[str, ...]) -> None:
+        fig, axs = plt.subplots(len(cols), 1, figsize=(8, 2.4 * len(cols) + 0.5), sharex=True)
+        for a, c, lab in zip(axs, cols, labels):
+            a.plot(t, df[c])
+            a.set_ylabel(lab)
+            a.grid(alpha=0.3)
+        axs[-1].set_xlabel("t [s]")
+        axs[0].set_title(f"{sc.id}: {title}")
+        save(fig, name)
 
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for a, c, lab in zip(axs, ("tau_X", "tau_Y", "tau_N"), ("X [N]", "Y [N]", "N [N·m]")):
-        a.plot(t, df[c])
-        a.set_ylabel(lab)
-        a.grid(alpha=0.3)
-    axs[-1].set_xlabel("t [s]")
-    axs[0].set_title(f"{sc.id}: OS control forces")
-    save(fig, "forces")
+    panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
+           ("along-track x_e [m]", "cross-track y_e [m]"))
+    panels("forces", "OS control forces", ("tau_X", "tau_Y", "tau_N"),
+           ("X [N]", "Y [N]", "N [N·m]"))
 
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     axs[0].plot(t, df["os_u"], label="u")

@@ -104,6 +104,7 @@ class VirtualVessel(PythonSlave):
         units["V1"], units["V2"] = self.input_units
         super().__init__(name, [Variable(n, "output", units[n], 0.0) for n, _ in names])
         self._idx = {n: i for i, (n, _) in enumerate(names)}
+        self._prev_rates: tuple[float, float, float] | None = None
         self.jumps = 0
         self.jump_times: list[float] = []
         self._t = 0.0
@@ -129,6 +130,23 @@ class VirtualVessel(PythonSlave):
         y[20] = 1.0 if res is not None and res.active else 0.0
         y[21] = 0.0 if res is not None and not res.feasible else 1.0
         y[22] = float(self.jumps)
+
+    def _velocity_rates(self, qdx: float, qdy: float,
+                        h: float | None) -> tuple[float, float, float, float, float]:
+        """For a VS given by its velocity (particle, potential): the heading ``Z`` (5.17:
+        ``q_dot/|q_dot|``, or ``T`` at rest) and the backward differences over the last step
+        of ``q_dot`` and of the heading (zero at t0): ``(Z1, Z2, qdd_x, qdd_y, omega)``."""
+        sp = math.hypot(qdx, qdy)
+        Zx, Zy = (qdx / sp, qdy / sp) if sp > 0.0 else self.path.T
+        psi = math.atan2(Zy, Zx)
+        prev = self._prev_rates
+        if h is None or prev is None:
+            qddx = qddy = omega = 0.0
+        else:
+            qddx, qddy = (qdx - prev[0]) / h, (qdy - prev[1]) / h
+            omega = math.remainder(psi - prev[2], TWO_PI) / h
+        self._prev_rates = (qdx, qdy, psi)
+        return Zx, Zy, qddx, qddy, omega
 
     def _count_jump(self) -> None:
         self.jumps += 1
@@ -184,8 +202,7 @@ class ParticleVS(VirtualVessel):
     def _init_state(self) -> None:
         self.xi = list(self.path.xi(self.start))
         self._U = (0.0, 0.0)
-        self._prev_qd: tuple[float, float] | None = None
-        self._prev_psi: float | None = None
+        self._prev_rates = None
 
     def _evaluate(self, h: float | None) -> None:
         p = self.path
@@ -210,15 +227,7 @@ class ParticleVS(VirtualVessel):
         U1, U2 = res.u
         self._U = (U1, U2)
         qdx, qdy = p.q_dot(U1, U2)
-        sp = math.hypot(qdx, qdy)
-        Zx, Zy = (qdx / sp, qdy / sp) if sp > 0.0 else p.T
-        psi = math.atan2(Zy, Zx)
-        if h is None or self._prev_qd is None:
-            qddx = qddy = omega = 0.0
-        else:
-            qddx, qddy = (qdx - self._prev_qd[0]) / h, (qdy - self._prev_qd[1]) / h
-            omega = math.remainder(psi - self._prev_psi, TWO_PI) / h  # type: ignore[operator]
-        self._prev_qd, self._prev_psi = (qdx, qdy), psi
+        Zx, Zy, qddx, qddy, omega = self._velocity_rates(qdx, qdy, h)
         self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (U1, U2), (V1, V2),
                              res)
         y, base = self.y, len(_COMMON)
@@ -469,8 +478,7 @@ class PotentialVS(VirtualVessel):
         self.q = list(self.start)
         self.l = [self.initial_logic for _ in self.obstacles]
         self._qd = (0.0, 0.0)
-        self._prev_qd: tuple[float, float] | None = None
-        self._prev_psi: float | None = None
+        self._prev_rates = None
 
     def _evaluate(self, h: float | None) -> None:
         qx, qy = self.q
@@ -499,15 +507,7 @@ class PotentialVS(VirtualVessel):
             Bs.append(B)
         qdx, qdy = -grad_x, -grad_y
         self._qd = (qdx, qdy)
-        sp = math.hypot(qdx, qdy)
-        Zx, Zy = (qdx / sp, qdy / sp) if sp > 0.0 else self.path.T
-        psi = math.atan2(Zy, Zx)
-        if h is None or self._prev_qd is None:
-            qddx = qddy = omega = 0.0
-        else:
-            qddx, qddy = (qdx - self._prev_qd[0]) / h, (qdy - self._prev_qd[1]) / h
-            omega = math.remainder(psi - self._prev_psi, TWO_PI) / h  # type: ignore[operator]
-        self._prev_qd, self._prev_psi = (qdx, qdy), psi
+        Zx, Zy, qddx, qddy, omega = self._velocity_rates(qdx, qdy, h)
         active = any(B > 0.0 for B in Bs)
         res = QPResult((qdx, qdy), True, active)
         self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (qdx, qdy),
