@@ -38,8 +38,8 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build-fmu", help="build the ship plant FMU from source")
     b.add_argument("--out", required=True, help="directory to write the .fmu into")
-    b.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
-                   help="FMI version of the FMU (default 2)")
+    b.add_argument("--fmi-version", type=int, choices=(1, 2, 3), default=2,
+                   help="FMI version of the FMU (default 2; 1 is Co-Simulation stand-alone)")
     b.set_defaults(func=_build_fmu)
     r = sub.add_parser("run", help="run the cases of a scenario CSV and write the results")
     r.add_argument("scenarios", help="scenario CSV (docs/scenarios.md)")

@@ -27,6 +27,10 @@ from fmpy.fmi1 import FMICallException
 from cosim.slave import Slave, Variable
 
 _REAL_TYPES = ("Real", "Float64", "Float32")
+_FMI1_STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep", "fmi1CancelStep",
+                          "fmi1GetStatus", "fmi1GetRealStatus", "fmi1GetIntegerStatus",
+                          "fmi1GetBooleanStatus", "fmi1GetStringStatus",
+                          "fmi1SetRealInputDerivatives", "fmi1GetRealOutputDerivatives")
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
@@ -171,6 +175,11 @@ class FMUSlave(Slave):
             from fmpy.fmi1 import defaultCallbacks as defaults1  # noqa: N813
 
             self._fmu = FMU1Slave(**kw)
+            # FMPy 0.3.x declares these fmiStatus functions as returning a string: an error
+            # status would then be read as a pointer (a crash) and hidden; the standard's
+            # return type is fmiStatus, an int
+            for fn in _FMI1_STATUS_FUNCTIONS:
+                self._fmu._functions[fn].restype = ctypes.c_int
             cb = fmi1CallbackFunctions()
             self._logger_ref = fmi1CallbackLoggerTYPE(self._log)
             cb.logger = self._logger_ref

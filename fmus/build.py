@@ -19,6 +19,7 @@ from fmus.fmi3 import header_dir
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
           "-ffp-contract=off", "-fvisibility=default")
 _EPOCH = (1980, 1, 1, 0, 0, 0)
+_NAMES = {1: "ShipPlant-fmi1.fmu", 2: "ShipPlant.fmu", 3: "ShipPlant-fmi3.fmu"}
 
 
 class BuildError(RuntimeError):
@@ -28,25 +29,26 @@ class BuildError(RuntimeError):
 def _platform_dir(fmi_version: int) -> str:
     import fmpy
 
-    return fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
+    return fmpy.platform if fmi_version in (1, 2) else fmpy.platform_tuple
 
 
 def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
               cc: str | None = None) -> Path:
     """Generate, compile and package the plant FMU; return the path of the ``.fmu``.
 
-    ``fmi_version`` is 2 or 3; the file is ``ShipPlant.fmu`` (FMI 2.0) or
-    ``ShipPlant-fmi3.fmu`` (FMI 3.0) in ``out_dir``.  The archive is written next to its final
+    ``fmi_version`` is 1, 2 or 3; the file is ``ShipPlant.fmu`` (FMI 2.0),
+    ``ShipPlant-fmi3.fmu`` (FMI 3.0) or ``ShipPlant-fmi1.fmu`` (FMI 1.0 Co-Simulation) in
+    ``out_dir``.  The archive is written next to its final
     name and renamed into place, so a failed build leaves no half-written FMU.
     """
-    if fmi_version not in (2, 3):
-        raise ValueError(f"fmi_version must be 2 or 3, not {fmi_version!r}")
+    if fmi_version not in (1, 2, 3):
+        raise ValueError(f"fmi_version must be 1, 2 or 3, not {fmi_version!r}")
     cc = cc or os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found on PATH (set CC or install gcc)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    name = "ShipPlant.fmu" if fmi_version == 2 else "ShipPlant-fmi3.fmu"
+    name = _NAMES[fmi_version]
     target = out / name
     with tempfile.TemporaryDirectory(prefix="shipfmu-") as tmp:
         src = Path(tmp)
@@ -102,7 +104,7 @@ def cached_fmu(fmi_version: int = 2) -> Path:
                           + generate.c_source(fmi_version) + " ".join(CFLAGS))
                          .encode()).hexdigest()[:16]
     d = cache_dir() / f"fmi{fmi_version}-{key}"
-    name = "ShipPlant.fmu" if fmi_version == 2 else "ShipPlant-fmi3.fmu"
+    name = _NAMES[fmi_version]
     if not (d / name).is_file():
         build_fmu(d, fmi_version)
     return d / name

@@ -32,3 +32,8 @@ def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     dest = tmp_path_factory.mktemp("other")
     return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "othership.py", dest=dest,
                                 needsExecutionTool="false")
+
+
+@pytest.fixture(scope="session")
+def fmu1(fmu_dir: Path) -> Path:
+    return build_fmu(fmu_dir, 1)

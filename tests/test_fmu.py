@@ -199,11 +199,14 @@ def test_substeps_equal_repeated_small_steps(fmu_path: Path) -> None:
 
 
 # ------------------------------------------------------------------ standard compliance
-def test_fmpy_validation_reports_no_problem(fmu_path: Path) -> None:
+def test_fmpy_validation_reports_no_problem(fmu_path: Path, fmu1: Path) -> None:
     assert validate_fmu(str(fmu_path)) == []
+    assert validate_fmu(str(fmu1)) == []  # and the FMI 1.0 Co-Simulation build
 
 
-def test_runs_under_simulate_fmu(fmu_path: Path) -> None:
+@pytest.mark.parametrize("version", [1, 2, 3])
+def test_runs_under_simulate_fmu(version: int, fmu1: Path, fmu2: Path, fmu3: Path) -> None:
+    fmu_path = {1: fmu1, 2: fmu2, 3: fmu3}[version]
     res = simulate_fmu(str(fmu_path), stop_time=20.0, output_interval=0.1,
                        start_values={"u0": 2.0, "tau_X": 4e5},  # 2e5 is steady at 2 m/s
                        output=["x", "u"])

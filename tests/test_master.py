@@ -210,6 +210,25 @@ def test_fmi3_fmu_loads_steps_and_records(fmu2: Path, fmu3: Path) -> None:
     assert r3.df.equals(r2.df)
 
 
+def test_fmi1_fmu_loads_steps_and_records(fmu1: Path, fmu2: Path) -> None:
+    r1 = closed_loop(ShipPlant(fmu1), t_end=30.0)
+    r2 = closed_loop(ShipPlant(fmu2), t_end=30.0)
+    assert r1.steps == 300
+    assert r1.df.equals(r2.df)  # the same model core behind another FMI version
+    s = FMUSlave(fmu1, "ship1")
+    assert s.fmi_version == 1 and s.feedthrough_outputs == frozenset()
+
+
+def test_fmi1_errors_become_exceptions_with_the_logged_message(fmu1: Path) -> None:
+    s = FMUSlave(fmu1, "ship1", start={"d11": -1.0})
+    with pytest.raises(FMUError) as e:
+        s.setup(0.0)
+    assert str(e.value) == ("FMU ShipPlant-fmi1.fmu (instance 'ship1'): fmiInitializeSlave "
+                            "returned Error: parameter d11 = -1 must be non-negative "
+                            "(d11 >= 0)")
+    s.terminate()
+
+
 # ------------------------------------------------------------------ errors
 class Src(PythonSlave):
     feedthrough = False
