@@ -28,8 +28,7 @@ def write_case(res: Result, out: Path, figures: bool = True) -> Path:
     tmp.mkdir()
     try:
         df = res.df
-        df.attrs.clear()  # units go in the parquet schema metadata below, not pandas attrs
-        df.to_parquet(tmp / "timeseries.parquet", index=True)
+        df.to_parquet(tmp / "timeseries.parquet", index=True)  # units etc. in df.attrs
         df.to_csv(tmp / "timeseries.csv", index=True)
         if figures:
             plot_case(res, tmp / "figures")

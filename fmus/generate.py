@@ -356,13 +356,14 @@ static void core_update_outputs(ShipData *d)
     d->outputs_valid = 1;
 }
 
-/* Fixed-step integration over a communication step h: n = ceil(h/h_int) equal sub-steps of
+/* Fixed-step integration over a communication step h: n = ceil(h/h_int) equal sub-steps
+   (one when h_int = 0, the default) of
    classic RK4 (integrator = 0) or explicit Euler (integrator = 1), inputs held constant.
    Returns 0 and a message if the state becomes non-finite. */
 static int core_step(ShipData *d, double h, char *msg, size_t nmsg)
 {
     const double h_int = d->v[VR_h_int];
-    int n = (int)ceil(h / h_int - 1e-9);
+    int n = h_int == 0.0 ? 1 : (int)ceil(h / h_int - 1e-9);
     const int euler = d->v[VR_integrator] == 1.0;
     double x[NS], k1[NS], k2[NS], k3[NS], k4[NS], t[NS];
     if (n < 1) n = 1;

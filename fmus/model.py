@@ -90,9 +90,10 @@ PARAMETERS: tuple[Var, ...] = (
     Var("u0", "parameter", 0.0, "m/s", "initial surge velocity"),
     Var("v0", "parameter", 0.0, "m/s", "initial sway velocity"),
     Var("r0", "parameter", 0.0, "rad/s", "initial yaw rate"),
-    Var("h_int", "parameter", 0.1, "s",
-        "internal integration step; a communication step h is split into ceil(h/h_int) "
-        "equal sub-steps", check="h_int > 0", check_text=_POS),
+    Var("h_int", "parameter", 0.0, "s",
+        "internal integration step; 0 (default) = the communication step; otherwise a "
+        "communication step h is split into ceil(h/h_int) equal sub-steps",
+        check="h_int >= 0", check_text="must be non-negative (0 = the communication step)"),
     Var("integrator", "parameter", 0, "", "0: classic RK4, 1: explicit Euler", type="Integer",
         check="integrator == 0 || integrator == 1", check_text="must be 0 (RK4) or 1 (Euler)"),
     Var("coriolis", "parameter", 1, "", "include rigid-body Coriolis and Munk moment terms",

@@ -60,7 +60,10 @@ def outputs(s: Sequence[float], tau: Sequence[float],
 
 
 def substeps(h: float, h_int: float) -> int:
-    """Number of equal internal steps for a communication step ``h`` (as in the C code)."""
+    """Number of equal internal steps for a communication step ``h`` (as in the C code):
+    one when ``h_int`` is 0 (the default: the communication step)."""
+    if h_int == 0.0:
+        return 1
     n = math.ceil(h / h_int - 1e-9)
     return max(n, 1)
 

@@ -181,6 +181,19 @@ def test_critical_speed_from_the_default_parameters() -> None:
     assert D == pytest.approx((7.5e4, 5.0e5, 2.72708e8), rel=2e-6)  # SPEC rounds to 6 digits
 
 
+def test_default_internal_step_is_the_communication_step(fmu_path: Path) -> None:
+    s = [0, 0, 0.2, 2.0, 0.3, 0.01]
+    f = RawFMU(fmu_path)
+    try:
+        f.init(dict(zip(STATE_PARAMS, s)))
+        f.set({"tau_N": 1e6})
+        f.step(0.0, 0.7)  # one RK4 step of 0.7 s, whatever the step
+        want = oracle.step(s, (0.0, 0.0, 1e6), 0.7, {"h_int": 0.7})
+        assert f.get(list(model.STATES)) == pytest.approx(want, rel=1e-13)
+    finally:
+        f.close()
+
+
 def test_substeps_equal_repeated_small_steps(fmu_path: Path) -> None:
     s = [0, 0, 0.2, 2.0, 0.3, 0.01]
     a, b = RawFMU(fmu_path, "a"), RawFMU(fmu_path, "b")
@@ -322,7 +335,8 @@ def test_call_in_the_wrong_state_is_an_error_with_message(fmu_path: Path) -> Non
 
 @pytest.mark.parametrize(("params", "message"), [
     ({"m": -5e6}, "parameter m = -5e+06 must be positive (m > 0)"),
-    ({"h_int": 0.0}, "parameter h_int = 0 must be positive (h_int > 0)"),
+    ({"h_int": -0.1}, "parameter h_int = -0.1 must be non-negative (0 = the communication "
+                      "step) (h_int >= 0)"),
     ({"d22q": -1.0}, "parameter d22q = -1 must be non-negative (d22q >= 0)"),
     ({"integrator": 2}, "parameter integrator = 2 must be 0 (RK4) or 1 (Euler) "
                         "(integrator == 0 || integrator == 1)"),

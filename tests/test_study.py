@@ -188,6 +188,8 @@ def test_cli_run_of_one_case_writes_every_file(tmp_path: Path,
         assert c in csv.columns, c
     pq = pd.read_parquet(case / "timeseries.parquet")
     assert pq.index.name == "t"
+    assert pq.attrs["units"]["tau_N"] == "N.m" and pq.attrs["units"]["os_psi"] == "rad"
+    assert pq.attrs["stop_reason"] == "end_of_path"
     assert np.allclose(pq.reset_index()[TS_COLUMNS].to_numpy(), csv[TS_COLUMNS].to_numpy())
     assert csv["t"].iloc[0] == 0.0
     for name in FIGURES:
