@@ -14,12 +14,17 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from cosim.execution import Execution, SimulationError
 from cosim.ports import PortMap, ShipPlant
+from cosim.system import System
+
+if TYPE_CHECKING:
+    from guidance.vessels import VirtualVessel
 
 REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y",
             "obstacle_x", "obstacle_y", "obstacle_r", "dt")
@@ -316,7 +321,7 @@ def _resolve(sc: Scenario, name: str) -> FsPath:
 
 
 def build(sc: Scenario, fmu: str | FsPath | None = None,
-          ports: str | FsPath | PortMap | None = None):  # -> tuple[System, VirtualVessel]
+          ports: str | FsPath | PortMap | None = None) -> tuple[System, VirtualVessel]:
     """The checked closed-loop system for a scenario and its VS.  ``fmu``/``ports`` (the CLI's
     ``--ship``/``--ports``) override the row's ``ship_fmu``/``ports``."""
     from fmus.build import cached_fmu

@@ -35,7 +35,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from cosim.execution import Execution, RunResult, StopCondition
 from cosim.slave import PythonSlave, Variable
+from cosim.system import SystemBuilder
 from fmus.model import u_crit
 from guidance import barriers
 from guidance.path import Path
@@ -527,12 +529,10 @@ STAGNATION_SPEED = 1e-5  #: along-path speed below which the VS has stagnated [m
 GOAL_RADIUS = 1.0  #: the potential VS has arrived within this distance of the goal [m]
 
 
-def stop_conditions(vs: VirtualVessel) -> list:  # list[StopCondition]
+def stop_conditions(vs: VirtualVessel) -> list[StopCondition]:
     """The stop rules of SPEC §6 for a VS published under ``vs.name``: the end of the path
     (along-path distance), the goal (potential VS, within 1 m), stagnation
     (``|T^T q_dot| < 1e-5``)."""
-    from cosim.execution import StopCondition
-
     n = vs.name
     if isinstance(vs, PotentialVS):
         return [StopCondition("goal_reached", (f"{n}.goal_dist",),
@@ -545,11 +545,8 @@ def stop_conditions(vs: VirtualVessel) -> list:  # list[StopCondition]
 
 def run_alone(vs: VirtualVessel, h: float, t_end: float = 5000.0,
               record: Sequence[str] = ("x", "y", "psi", "clearance", "U1", "U2", "l0", "l1",
-                                       "jumps", "s_dot")):  # -> RunResult
+                                       "jumps", "s_dot")) -> RunResult:
     """Run a VS by itself through the master (no own-ship) with the SPEC §6 stop rules."""
-    from cosim.execution import Execution
-    from cosim.system import SystemBuilder
-
     b = SystemBuilder()
     b.add(vs)
     rec = {k: f"{vs.name}.{k}" for k in record}
