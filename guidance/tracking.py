@@ -60,6 +60,15 @@ def los(p: Sequence[float], p_dot: Sequence[float], p_ddot: Sequence[float],
     return x_e, y_e, chi_d, chi_d_dot, chi_d_ddot
 
 
+def los_vectors(y_e: float, Z: Sequence[float], Delta: float
+                ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``Z_LOS = [Delta, -y_e]/sqrt(Delta^2 + y_e^2)`` (6.15) and ``Z_d = [Z, S Z] Z_LOS``
+    (6.16) in {n}."""
+    r = math.sqrt(Delta * Delta + y_e * y_e)
+    a, b = Delta / r, -y_e / r
+    return (a, b), (Z[0] * a - Z[1] * b, Z[1] * a + Z[0] * b)
+
+
 VS_PORTS = ("vs_x", "vs_y", "vs_Z1", "vs_Z2", "vs_x_dot", "vs_y_dot", "vs_x_ddot", "vs_y_ddot",
             "vs_omega")
 VS_UNITS = ("m", "m", "", "", "m/s", "m/s", "m/s2", "m/s2", "rad/s")
@@ -84,7 +93,9 @@ class LOSGuidance(PythonSlave):
         outs = [Variable("x_e", "output", "m", 0.0), Variable("y_e", "output", "m", 0.0),
                 Variable("chi_d", "output", "rad", 0.0),
                 Variable("chi_d_dot", "output", "rad/s", 0.0),
-                Variable("chi_d_ddot", "output", "rad/s2", 0.0)]
+                Variable("chi_d_ddot", "output", "rad/s2", 0.0),
+                Variable("Z_LOS1", "output", "", 1.0), Variable("Z_LOS2", "output", "", 0.0),
+                Variable("Z_d1", "output", "", 1.0), Variable("Z_d2", "output", "", 0.0)]
         super().__init__(name, ins + outs)
         self._prev: tuple[float, float] | None = None
         self._acc = (0.0, 0.0)
@@ -98,9 +109,11 @@ class LOSGuidance(PythonSlave):
         c, s = math.cos(psi), math.sin(psi)
         ud, vd = self._acc
         ax, ay = ud - r * v, vd + r * u  # [u_dot, v_dot] + r S [u, v]
-        self.y[:] = los((px, py), (c * u - s * v, s * u + c * v),
-                        (c * ax - s * ay, s * ax + c * ay), (qx, qy), (qdx, qdy),
-                        (qddx, qddy), (Z1, Z2), w, self.Delta)
+        y = self.y
+        y[0], y[1], y[2], y[3], y[4] = los((px, py), (c * u - s * v, s * u + c * v),
+                                           (c * ax - s * ay, s * ax + c * ay), (qx, qy),
+                                           (qdx, qdy), (qddx, qddy), (Z1, Z2), w, self.Delta)
+        (y[5], y[6]), (y[7], y[8]) = los_vectors(y[1], (Z1, Z2), self.Delta)
 
     def _do_step(self, t: float, h: float) -> None:
         u, v = self.u[12], self.u[13]

@@ -125,6 +125,25 @@ def test_log_barrier_and_potential_gradient_match_finite_differences() -> None:
         barriers.log_barrier(0.0, d_lim)
 
 
+def test_path_parametrization_with_two_path_variables() -> None:
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        d1, d2 = tuple(rng.uniform(-1e3, 1e3, 2)), tuple(rng.uniform(-1e3, 1e3, 2))
+        L = float(rng.uniform(0.5, 3.0))
+        p = Path(d1, d2, L)
+        (T1, T2), (N1, N2) = p.T, p.N
+        assert (N1, N2) == pytest.approx((-T2, T1))  # N = S T (3.1)
+        xi = tuple(rng.uniform(-500, 500, 2))
+        q = p.q(*xi)
+        assert p.xi(q) == pytest.approx(xi)
+        # q_dot = q_xi U = L [T N] U (3.5-3.6), against a difference of q(xi)
+        U, eps = tuple(rng.normal(size=2)), 1e-6
+        fd = np.subtract(p.q(xi[0] + eps * U[0], xi[1] + eps * U[1]), q) / eps
+        assert p.q_dot(*U) == pytest.approx(tuple(fd), rel=1e-6, abs=1e-6)
+    with pytest.raises(ValueError, match="coincide"):
+        Path((1.0, 2.0), (1.0, 2.0))
+
+
 # ------------------------------------------------------------------ synergy gap
 def test_synergy_gap_numerical_infimum_matches_mu() -> None:
     cbf = barriers.Synergistic(P_OBS, R_S, U_D, WS, K1)

@@ -19,6 +19,7 @@ from guidance.tracking import (
     GainError,
     LOSGuidance,
     los,
+    los_vectors,
 )
 from guidance.vessels import U_D, Obstacle, SynergisticVS, stop_conditions
 
@@ -49,6 +50,17 @@ def test_os_to_starboard_gets_a_port_turning_course_and_along_track_comes_first(
                               (0.0, 1.0), 0.0, 100.0)
     assert (x_e, y_e) == (pytest.approx(50.0), pytest.approx(20.0))
     assert chi == pytest.approx(math.pi / 2 - math.atan(0.2))
+
+
+def test_los_vectors_point_along_the_desired_course() -> None:
+    for psi, y_e in ((0.0, 20.0), (1.0, -35.0), (-2.5, 0.0)):
+        Z = (math.cos(psi), math.sin(psi))
+        p = (y_e * -Z[1], y_e * Z[0])  # the OS y_e to starboard of a VS at the origin
+        _, ye, chi, _, _ = los(p, (0, 0), (0, 0), (0.0, 0.0), (0, 0), (0, 0), Z, 0.0, 100.0)
+        assert ye == pytest.approx(y_e)
+        (a, b), (d1, d2) = los_vectors(ye, Z, 100.0)
+        assert math.hypot(a, b) == pytest.approx(1.0) and math.hypot(d1, d2) == pytest.approx(1)
+        assert math.atan2(d2, d1) == pytest.approx(chi)  # chi_d = atan2(Z_d2, Z_d1) (6.17)
 
 
 def test_analytic_course_rates_match_finite_differences_on_smooth_motion() -> None:
