@@ -146,15 +146,22 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     ax.set_title(f"{sc.id}: close-up")
     save(fig, "closeup")
 
+    def finish(fig, axs, name: str, title: str, xlabel: str = "t [s]",  # noqa: ANN001
+               legend: bool = True) -> None:
+        for a in axs:
+            if legend:
+                a.legend(fontsize=8)
+            a.grid(alpha=0.3)
+        axs[-1].set_xlabel(xlabel)
+        axs[0].set_title(f"{sc.id}: {title}")
+        save(fig, name)
+
     def panels(name: str, title: str, cols: tuple[str, ...], labels: tuple[str, ...]) -> None:
         fig, axs = plt.subplots(len(cols), 1, figsize=(8, 2.4 * len(cols) + 0.5), sharex=True)
         for a, c, lab in zip(axs, cols, labels):
             a.plot(t, df[c])
             a.set_ylabel(lab)
-            a.grid(alpha=0.3)
-        axs[-1].set_xlabel("t [s]")
-        axs[0].set_title(f"{sc.id}: {title}")
-        save(fig, name)
+        finish(fig, axs, name, title, legend=False)
 
     panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
            ("along-track x_e [m]", "cross-track y_e [m]"))
@@ -169,12 +176,7 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     axs[0].set_ylabel("surge u [m/s]")
     axs[1].plot(t, df["os_v"], label="v")
     axs[1].set_ylabel("sway v [m/s]")
-    for a in axs:
-        a.legend(fontsize=8)
-        a.grid(alpha=0.3)
-    axs[-1].set_xlabel("t [s]")
-    axs[0].set_title(f"{sc.id}: OS velocities")
-    save(fig, "velocities")
+    finish(fig, axs, "velocities", "OS velocities")
 
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="psi")
@@ -183,12 +185,7 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     axs[1].plot(t, np.degrees(df["os_r"]), label="r")
     axs[1].plot(t, np.degrees(df["chi_d_dot"]), ls="--", label="chi_d_dot")
     axs[1].set_ylabel("[deg/s]")
-    for a in axs:
-        a.legend(fontsize=8)
-        a.grid(alpha=0.3)
-    axs[-1].set_xlabel("t [s]")
-    axs[0].set_title(f"{sc.id}: yaw and course")
-    save(fig, "yaw_course")
+    finish(fig, axs, "yaw_course", "yaw and course")
 
     fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     axs[0].plot(t, df["vs_U1"], label="U1 applied")
@@ -201,10 +198,5 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     for tj in res.jump_times:
         for a in axs:
             a.axvline(tj, color="tab:red", lw=0.8, alpha=0.6)
-    for a in axs:
-        a.legend(fontsize=8)
-        a.grid(alpha=0.3)
-    axs[-1].set_xlabel("t [s]  (red: logic jumps)")
-    axs[0].set_title(f"{sc.id}: VS inputs")
-    save(fig, "vs_inputs")
+    finish(fig, axs, "vs_inputs", "VS inputs", "t [s]  (red: logic jumps)")
     return paths
