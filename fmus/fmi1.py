@@ -23,21 +23,11 @@ typedef struct {
     char msg[512];
 } Instance1;
 
-static void escape_percent1(const char *msg, char *out, size_t n)
-{
-    size_t j = 0;
-    for (size_t i = 0; msg[i] && j + 2 < n; i++) {
-        if (msg[i] == '%') out[j++] = '%';
-        out[j++] = msg[i];
-    }
-    out[j] = '\0';
-}
-
 static fmi1Status fail1(Instance1 *in, const char *msg)
 {
     char buf[1100];
     if (in->cb.logger) {
-        escape_percent1(msg, buf, sizeof(buf));
+        escape_percent(msg, buf, sizeof(buf));
         in->cb.logger(in, in->name, fmi1Error, "logStatusError", buf);
     }
     return fmi1Error;
@@ -132,11 +122,6 @@ EXPORT1 fmi1Status F1(fmiSetDebugLogging)(fmi1Component c, fmi1Boolean loggingOn
     return fmi1OK;
 }
 
-static void put_int1(void *dst, size_t i, double x) { ((fmi1Integer *)dst)[i] = (fmi1Integer)x; }
-static double take_int1(const void *src, size_t i)
-{
-    return (double)((const fmi1Integer *)src)[i];
-}
 static void put_bool1(void *dst, size_t i, double x) { ((fmi1Boolean *)dst)[i] = x != 0.0; }
 static double take_bool1(const void *src, size_t i)
 {
@@ -153,7 +138,7 @@ EXPORT1 fmi1Status F1(fmiGetReal)(fmi1Component c, const fmi1ValueReference vr[]
 EXPORT1 fmi1Status F1(fmiGetInteger)(fmi1Component c, const fmi1ValueReference vr[],
                                      size_t nvr, fmi1Integer value[])
 {
-    CHECKED1(core_get(&in->d, in->mode, vr, nvr, 'I', value, put_int1, in->msg,
+    CHECKED1(core_get(&in->d, in->mode, vr, nvr, 'I', value, put_int, in->msg,
                       sizeof(in->msg)));
 }
 
@@ -183,7 +168,7 @@ EXPORT1 fmi1Status F1(fmiSetReal)(fmi1Component c, const fmi1ValueReference vr[]
 EXPORT1 fmi1Status F1(fmiSetInteger)(fmi1Component c, const fmi1ValueReference vr[],
                                      size_t nvr, const fmi1Integer value[])
 {
-    CHECKED1(core_set(&in->d, in->mode, vr, nvr, 'I', value, take_int1, in->msg,
+    CHECKED1(core_set(&in->d, in->mode, vr, nvr, 'I', value, take_int, in->msg,
                       sizeof(in->msg)));
 }
 

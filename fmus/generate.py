@@ -512,6 +512,14 @@ _CORE_STATE = r"""
 typedef struct { ShipData d; int mode; } ShipState;
 #define STATE_BYTES (sizeof(ShipState) + sizeof(GUID))
 
+/* The state object *state names, or a new one when it names none (NULL on no memory). */
+static ShipState *state_slot(void **state, char *msg, size_t n)
+{
+    ShipState *s = (ShipState *)(*state ? *state : malloc(sizeof(ShipState)));
+    if (!s) snprintf(msg, n, "out of memory");
+    return s;
+}
+
 static int core_state_get(const ShipData *d, int mode, void **state, char *msg, size_t n)
 {
     ShipState *s;
@@ -519,11 +527,7 @@ static int core_state_get(const ShipData *d, int mode, void **state, char *msg, 
         snprintf(msg, n, "null FMU state pointer");
         return 0;
     }
-    s = (ShipState *)(*state ? *state : malloc(sizeof(ShipState)));
-    if (!s) {
-        snprintf(msg, n, "out of memory");
-        return 0;
-    }
+    if (!(s = state_slot(state, msg, n))) return 0;
     s->d = *d;
     s->mode = mode;
     *state = s;
@@ -570,15 +574,31 @@ static int core_state_deserialize(const unsigned char *buf, size_t size, void **
         snprintf(msg, n, "serialized state is not from this FMU");
         return 0;
     }
-    s = (ShipState *)(*state ? *state : malloc(sizeof(ShipState)));
-    if (!s) {
-        snprintf(msg, n, "out of memory");
-        return 0;
-    }
+    if (!(s = state_slot(state, msg, n))) return 0;
     memcpy(s, buf + sizeof(GUID), sizeof(ShipState));
     *state = s;
     return 1;
 }
+"""
+
+
+_CORE_FMI12 = r"""
+/* Shared by the FMI 1.0 and 2.0 APIs (their Integer is a C int; their logger is printf-like).
+   The message is passed as the format string with every '%' doubled: an importer that
+   formats it (as the standard asks) and one that does not (as ctypes callbacks) both show
+   the same text. */
+static void escape_percent(const char *msg, char *out, size_t n)
+{
+    size_t j = 0;
+    for (size_t i = 0; msg[i] && j + 2 < n; i++) {
+        if (msg[i] == '%') out[j++] = '%';
+        out[j++] = msg[i];
+    }
+    out[j] = '\0';
+}
+
+static void put_int(void *dst, size_t i, double x) { ((int *)dst)[i] = (int)x; }
+static double take_int(const void *src, size_t i) { return (double)((const int *)src)[i]; }
 """
 
 
@@ -594,19 +614,6 @@ typedef struct {
     fmi2CallbackFunctions cb;
     char msg[512];
 } Instance2;
-
-/* The message is passed as the format string with every '%' doubled: an importer that
-   formats it (as the standard asks) and one that does not (as ctypes callbacks) both show
-   the same text. */
-static void escape_percent(const char *msg, char *out, size_t n)
-{
-    size_t j = 0;
-    for (size_t i = 0; msg[i] && j + 2 < n; i++) {
-        if (msg[i] == '%') out[j++] = '%';
-        out[j++] = msg[i];
-    }
-    out[j] = '\0';
-}
 
 static void log_msg2(Instance2 *in, fmi2Status status, const char *category, const char *msg)
 {
@@ -746,11 +753,6 @@ fmi2Status fmi2Reset(fmi2Component c)
     return fmi2OK;
 }
 
-static void put_int(void *dst, size_t i, double x) { ((fmi2Integer *)dst)[i] = (fmi2Integer)x; }
-static double take_int(const void *src, size_t i)
-{
-    return (double)((const fmi2Integer *)src)[i];
-}
 static void put_bool2(void *dst, size_t i, double x) { ((fmi2Boolean *)dst)[i] = x != 0.0; }
 static double take_bool2(const void *src, size_t i)
 {
@@ -979,6 +981,8 @@ def c_source(fmi_version: int) -> str:
     parts = ["\n".join(head), _core_c(), _CORE_COMMON]
     if fmi_version != 1:  # FMI 1.0 has no FMU state
         parts.append(_CORE_STATE)
+    if fmi_version != 3:
+        parts.append(_CORE_FMI12)
     if fmi_version == 1:
         from fmus.fmi1 import FMI1_API
 
