@@ -42,6 +42,7 @@ from fmus.model import u_crit
 from guidance import barriers
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
+from guidance.tracking import los_vectors
 
 U_D = 0.5 * u_crit()  #: desired VS speed, 0.5 u_crit (Table 7.1; SPEC §3)
 OMEGA_SAT = 2.0 * math.pi / 180.0
@@ -277,14 +278,11 @@ class _Unicycle(VirtualVessel):
 
     def _nominal(self, qx: float, qy: float, Zx: float, Zy: float) -> float:
         p = self.path
-        (T1, T2), (N1, N2) = p.T, p.N
+        N1, N2 = p.N
         if self.nominal == "heading":
             return -(N1 * Zx + N2 * Zy)
         e2 = N1 * (qx - p.d1[0]) + N2 * (qy - p.d1[1])
-        D = self.Delta
-        r = math.sqrt(D * D + e2 * e2)
-        zl1, zl2 = D / r, -e2 / r
-        Zdx, Zdy = T1 * zl1 + N1 * zl2, T2 * zl1 + N2 * zl2
+        _, (Zdx, Zdy) = los_vectors(e2, p.T, self.Delta)  # Z_d = [T N] Z_LOS, N = S T
         zt1 = Zdx * Zx + Zdy * Zy
         zt2 = -Zdy * Zx + Zdx * Zy  # (S Z_d)^T Z
         return -self.omega_sat * zt2 / math.sqrt(1.0 - self.lam * self.lam * zt1 * zt1)
