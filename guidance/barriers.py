@@ -107,22 +107,29 @@ class Synergistic:
             return b0(q, Z, self.p, self.r, self.t0, self.u_d)  # type: ignore[arg-type]
         return b1(q, Z, self.p, self.r, self.t1, self.u_d, self.k1, l1)  # type: ignore[arg-type]
 
-    def all_values(self, q: Vec, Z: Vec) -> dict[tuple[int, int], float]:
-        """``B(l)`` for every ``l`` in ``{0,1} x {-1,1}`` (B0 does not depend on l1)."""
-        B0 = b0(q, Z, self.p, self.r, self.t0, self.u_d)[0]  # type: ignore[arg-type]
-        out = {(0, -1): B0, (0, 1): B0}
+    def evaluate(self, q: Vec, Z: Vec) -> dict[tuple[int, int], tuple[float, float, float]]:
+        """``(B, L_f B, L_g B)`` for every ``l`` in ``{0,1} x {-1,1}``, each computed once
+        (B0 does not depend on l1)."""
+        b = b0(q, Z, self.p, self.r, self.t0, self.u_d)  # type: ignore[arg-type]
+        out = {(0, -1): b, (0, 1): b}
         for l1 in (-1, 1):
-            out[(1, l1)] = b1(q, Z, self.p, self.r, self.t1, self.u_d, self.k1, l1)[0]  # type: ignore[arg-type]
+            out[(1, l1)] = b1(q, Z, self.p, self.r, self.t1, self.u_d, self.k1, l1)  # type: ignore[arg-type]
         return out
 
-    def jump(self, q: Vec, Z: Vec, l0: int, l1: int) -> tuple[int, int] | None:
+    def all_values(self, q: Vec, Z: Vec) -> dict[tuple[int, int], float]:
+        """``B(l)`` for every ``l`` in ``{0,1} x {-1,1}``."""
+        return {k: v[0] for k, v in self.evaluate(q, Z).items()}
+
+    def jump(self, q: Vec, Z: Vec, l0: int, l1: int,
+             values: dict[tuple[int, int], float] | None = None) -> tuple[int, int] | None:
         """The jump map: ``None`` in the flow set; in the jump set (5.28)
-        ``M - B(l) <= -delta`` the new ``l`` in ``argmin_l B(l)`` (4.17).
+        ``M - B(l) <= -delta`` the new ``l`` in ``argmin_l B(l)`` (4.17).  ``values`` are
+        the ``B(l)`` at ``(q, Z)`` if already computed.
 
         Ties in the argmin keep the current ``l1`` if it is among the minimisers, else take
         ``l1 = +1``; between ``l0`` values the lower ``B`` wins, ``l0 = 0`` on a tie.
         """
-        vals = self.all_values(q, Z)
+        vals = self.all_values(q, Z) if values is None else values
         M = min(vals.values())
         if M - vals[(l0, l1)] > -self.delta:  # type: ignore[operator]
             return None

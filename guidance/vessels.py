@@ -373,10 +373,14 @@ class SynergisticVS(_Unicycle):
 
     def _init_logic(self) -> None:
         self.l = [list(self.initial_logic) for _ in self.obstacles]
+        self._vals: list[dict[tuple[int, int], tuple[float, float, float]]] = [
+            {} for _ in self.obstacles]
 
     def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
         l0, l1 = self.l[i]
-        new = self.cbfs[i].jump(q, Z, l0, l1)
+        vals = self.cbfs[i].evaluate(q, Z)  # kept for _barrier at the same (q, Z)
+        self._vals[i] = vals
+        new = self.cbfs[i].jump(q, Z, l0, l1, {k: v[0] for k, v in vals.items()})
         if new is not None and new != (l0, l1):
             self.l[i] = list(new)
             self._count_jump()
@@ -384,7 +388,7 @@ class SynergisticVS(_Unicycle):
     def _barrier(self, i: int, q: tuple[float, float],
                  Z: tuple[float, float]) -> tuple[float, float, float]:
         l0, l1 = self.l[i]
-        return self.cbfs[i].value(q, Z, l0, l1)
+        return self._vals[i][(l0, l1)]
 
     def _logic_out(self, i: int) -> tuple[float, float]:
         return float(self.l[i][0]), float(self.l[i][1])
