@@ -43,6 +43,15 @@ def split_signal(signal: str) -> tuple[str, str]:
     return slave, var
 
 
+def _kind(slave: Slave, name: str) -> str:
+    """What ``name`` is to ``slave``, for error messages."""
+    if name in slave.output_index:
+        return "an output"
+    if name in slave.input_index:
+        return "an input"
+    return "a parameter" if name in slave.parameters else "not a variable"
+
+
 class SystemBuilder:
     """Collects slaves and connections; :meth:`build` checks them."""
 
@@ -75,16 +84,12 @@ class SystemBuilder:
         for c in self._connections:
             src, dst = self._slave(c.src_slave, c), self._slave(c.dst_slave, c)
             if c.src not in src.output_index:
-                kind = ("an input" if c.src in src.input_index else "a parameter"
-                        if c.src in src.parameters else "not a variable")
-                raise ConnectionError(f"connection {c}: {c.src_slave}.{c.src} is {kind} of "
-                                      f"{c.src_slave}; outputs: "
+                raise ConnectionError(f"connection {c}: {c.src_slave}.{c.src} is "
+                                      f"{_kind(src, c.src)} of {c.src_slave}; outputs: "
                                       f"{', '.join(src.output_index) or 'none'}")
             if c.dst not in dst.input_index:
-                kind = ("an output" if c.dst in dst.output_index else "a parameter"
-                        if c.dst in dst.parameters else "not a variable")
-                raise ConnectionError(f"connection {c}: {c.dst_slave}.{c.dst} is {kind} of "
-                                      f"{c.dst_slave}; inputs: "
+                raise ConnectionError(f"connection {c}: {c.dst_slave}.{c.dst} is "
+                                      f"{_kind(dst, c.dst)} of {c.dst_slave}; inputs: "
                                       f"{', '.join(dst.input_index) or 'none'}")
             key = (c.dst_slave, c.dst)
             if key in driven:
