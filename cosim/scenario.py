@@ -399,13 +399,15 @@ def t_end_of(sc: Scenario) -> float:
 
 def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
                  ports: str | FsPath | PortMap | None = None,
-                 progress: Callable[[float], None] | None = None) -> Result:
+                 progress: Callable[[float], None] | None = None,
+                 built: tuple[System, VirtualVessel] | None = None) -> Result:
     """Run one case through the co-simulation and compute its metrics (SPEC §8).  A run that
-    stops on an error returns its partial time series with ``stop_reason = "error"``."""
+    stops on an error returns its partial time series with ``stop_reason = "error"``.
+    ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     from guidance.vessels import stop_conditions
 
     t0 = time.perf_counter()
-    system, vs = build(sc, fmu, ports)
+    system, vs = built if built is not None else build(sc, fmu, ports)
     ex = Execution(system, sc.dt, record=RECORD, stop=stop_conditions(vs))
     error = None
     try:

@@ -28,10 +28,10 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     if ship is not None and not Path(ship).is_file():
         raise ScenarioError(f"--ship {ship}: no such FMU file")
     pm = PortMap.load(ports) if ports is not None else None
-    for sc in scenarios:  # wiring, FMU variables, port maps, gains: all before running
-        build(sc, ship, pm)
+    # wiring, FMU variables, port maps, gains: all checked before anything runs
+    systems = [build(sc, ship, pm) for sc in scenarios]
     results = []
-    for sc in scenarios:
+    for sc, built in zip(scenarios, systems):
         bar = None
         cb = None
         if progress:
@@ -44,7 +44,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
                 bar.n = min(round(t), bar.total)
                 bar.refresh()
 
-        res = run_scenario(sc, ship, pm, cb)
+        res = run_scenario(sc, ship, pm, cb, built)
         if bar is not None:
             bar.n = round(float(res.df.index[-1])) if len(res.df) else 0
             bar.set_postfix_str(res.stop_reason)

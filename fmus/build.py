@@ -6,6 +6,8 @@ library compiled from generated C that depends only on :mod:`fmus.model`.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import shutil
 import subprocess
@@ -93,17 +95,20 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "shipcosim"
 
 
+@functools.cache
+def _source_key(fmi_version: int) -> str:
+    """Hash of the generated sources and the compiler flags (fixed within a process)."""
+    return hashlib.sha256((generate.model_description(fmi_version)
+                           + generate.c_source(fmi_version) + " ".join(CFLAGS))
+                          .encode()).hexdigest()[:16]
+
+
 def cached_fmu(fmi_version: int = 2) -> Path:
     """The plant FMU built from the current model definition, built once and reused.
 
     The cache key hashes the generated sources and the compiler flags, so a change to
     :mod:`fmus.model` or the generator builds a fresh FMU."""
-    import hashlib
-
-    key = hashlib.sha256((generate.model_description(fmi_version)
-                          + generate.c_source(fmi_version) + " ".join(CFLAGS))
-                         .encode()).hexdigest()[:16]
-    d = cache_dir() / f"fmi{fmi_version}-{key}"
+    d = cache_dir() / f"fmi{fmi_version}-{_source_key(fmi_version)}"
     name = _NAMES[fmi_version]
     if not (d / name).is_file():
         build_fmu(d, fmi_version)
