@@ -11,8 +11,7 @@ import ctypes
 import tempfile
 import time
 
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from _fmpy_raw import open_fmu2
 
 from fmus.build import build_fmu
 
@@ -20,15 +19,7 @@ from fmus.build import build_fmu
 def main(n: int = 50_000) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = build_fmu(tmp, 2)
-        md = read_model_description(str(path))
-        d = extract(str(path))
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=d,
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        vr = {v.name: v.valueReference for v in md.modelVariables}
+        fmu, vr = open_fmu2(str(path), "b")
         h = 0.1
 
         t0 = time.perf_counter()

@@ -14,8 +14,7 @@ import tempfile
 import time
 
 import numpy as np
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from _fmpy_raw import open_fmu2
 
 from cosim.execution import Execution
 from cosim.ports import ShipPlant
@@ -27,15 +26,7 @@ H = 0.1
 
 
 def hand_loop(path: str) -> float:
-    md = read_model_description(path)
-    d = extract(path)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="hand")
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu, vr = open_fmu2(path, "hand")
     set_real, get_real = fmu._functions["fmi2SetReal"], fmu._functions["fmi2GetReal"]
     do_step = fmu._functions["fmi2DoStep"]
     comp = fmu.component
