@@ -72,10 +72,7 @@ class RawFMU:
         self.fmu.exitInitializationMode()
 
     def step(self, t: float, h: float) -> None:
-        if self.version == 2:
-            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-        else:
-            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
     def close(self) -> None:
         try:
