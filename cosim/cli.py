@@ -1,10 +1,36 @@
-"""The ``shipcosim`` command line."""
+"""The ``shipcosim`` command line.
+
+exit codes:
+  0    every case ran (a warning may have been printed)
+  1    a case stopped on a simulation error; its partial results are written
+  2    bad input: one line names the file, row, column, variable or path; nothing is written
+  3    a bug in shipcosim: the traceback is printed (please report it)
+  130  interrupted by SIGINT (Ctrl-C); 143 by SIGTERM. The cases completed before stay
+       written and summary.csv describes exactly them
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
-from collections.abc import Sequence
+import traceback
+from collections.abc import Callable, Sequence
+from importlib import metadata
+
+from cosim.errors import (
+    EXIT_BUG,
+    EXIT_CASE_ERROR,
+    EXIT_OK,
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
+    EXIT_USER_ERROR,
+    UserError,
+)
+
+
+def _err(msg: str) -> None:
+    print(f"shipcosim: error: {' '.join(msg.split())}", file=sys.stderr)
 
 
 def _build_fmu(args: argparse.Namespace) -> int:
@@ -12,36 +38,50 @@ def _build_fmu(args: argparse.Namespace) -> int:
 
     path = build_fmu(args.out, fmi_version=args.fmi_version)
     print(path)
-    return 0
+    return EXIT_OK
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim.ports import PortMapError
-    from cosim.study import ScenarioError, print_summary, run_file
-    from guidance.tracking import GainError
+    from cosim.study import parse_size, print_summary, run_file
 
-    try:
-        results = run_file(args.scenarios, args.case, args.out, args.ship, args.ports,
-                           figures=not args.no_figures, progress=not args.no_progress)
-    except (ScenarioError, PortMapError, GainError, FileNotFoundError, KeyError) as e:
-        print(f"shipcosim: error: {e}", file=sys.stderr)
-        return 2
+    results = run_file(args.scenarios, args.case, args.out, args.ship, args.ports,
+                       figures=not args.no_figures, progress=not args.no_progress,
+                       max_memory=parse_size(args.max_memory),
+                       warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
     print_summary(results)
     print(f"\nresults in {args.out}/ (per case: timeseries.parquet, timeseries.csv, "
           "figures/; summary.csv)")
-    return 1 if any(r.error for r in results) else 0
+    for r in results:
+        if not r.metrics.get("vs_safe", True):
+            print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
+                  f"{-float(r.metrics['min_clearance_vs']):.3g} m inside the obstacle: the "
+                  "barrier's promise did not hold (vs_safe = False in summary.csv)",
+                  file=sys.stderr)
+    return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK
+
+
+def _version() -> str:
+    try:
+        return metadata.version("shipcosim")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare tree
+        return "unknown"
 
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``shipcosim``."""
-    p = argparse.ArgumentParser(prog="shipcosim", description=__doc__)
+    p = argparse.ArgumentParser(prog="shipcosim", description=__doc__.split("\n")[0],
+                                epilog=__doc__[__doc__.index("exit codes"):],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"shipcosim {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build-fmu", help="build the ship plant FMU from source")
     b.add_argument("--out", required=True, help="directory to write the .fmu into")
     b.add_argument("--fmi-version", type=int, choices=(1, 2, 3), default=2,
                    help="FMI version of the FMU (default 2; 1 is Co-Simulation stand-alone)")
     b.set_defaults(func=_build_fmu)
-    r = sub.add_parser("run", help="run the cases of a scenario CSV and write the results")
+    r = sub.add_parser("run", help="run the cases of a scenario CSV and write the results",
+                       epilog=__doc__[__doc__.index("exit codes"):],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("scenarios", help="scenario CSV (docs/scenarios.md)")
     r.add_argument("--case", action="append", metavar="ID",
                    help="run only this case (repeatable; default: all)")
@@ -50,14 +90,67 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--ports", metavar="MAP.toml", help="port map of --ship (docs/ports.md)")
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.add_argument("--max-memory", default="4G", metavar="SIZE",
+                   help="refuse a case whose estimated memory exceeds SIZE (default 4G)")
     r.set_defaults(func=_run)
     return p
+
+
+class _Terminated(KeyboardInterrupt):
+    pass
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated("SIGTERM")
+
+
+def _interrupted(e: KeyboardInterrupt) -> int:
+    from cosim.study import RunInterrupted
+
+    name = "SIGTERM" if isinstance(e, _Terminated) or str(e) == "SIGTERM" else "SIGINT"
+    if isinstance(e, RunInterrupted):
+        done = ", ".join(e.completed) or "none"
+        where = f" in {e.out}" if e.out is not None else ""
+        print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} cases; "
+              f"completed{where}: {done}; summary.csv lists exactly these and earlier runs' "
+              "folders", file=sys.stderr)
+    else:
+        print(f"shipcosim: interrupted by {name}; nothing was written", file=sys.stderr)
+    return EXIT_SIGTERM if name == "SIGTERM" else EXIT_SIGINT
+
+
+def boundary(func: Callable[[], int]) -> int:
+    """The one error boundary (``docs/outputs.md``): user errors are one line and exit 2,
+    interruptions exit 130/143 after the cleanup, anything else is a bug: traceback, exit 3."""
+    from fmus.build import BuildError
+
+    try:
+        return int(func())
+    except (UserError, BuildError) as e:
+        _err(str(e))
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt as e:
+        return _interrupted(e)
+    except Exception:  # noqa: BLE001 - the boundary: a bug shows its traceback
+        traceback.print_exc()
+        print("shipcosim: internal error (a bug): please report it with the traceback above",
+              file=sys.stderr)
+        return EXIT_BUG
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``shipcosim`` console script."""
     args = parser().parse_args(argv)
-    return int(args.func(args))
+    old = None
+    try:
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread
+        pass
+    try:
+        return boundary(lambda: args.func(args))
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -151,7 +151,9 @@ class Execution:
         for s, kind, _ in self._resolved.values():
             lists[(s.name, kind)] = s.u if kind == "u" else s.y
         keys = list(lists)
-        arrays = [np.full((n_steps + 1, len(lists[k])), np.nan) for k in keys]
+        # the recorder grows in chunks with the steps actually taken, not with t_end
+        cap = min(n_steps + 1, RECORD_CHUNK)
+        arrays = [np.full((cap, len(lists[k])), np.nan) for k in keys]
         rec = [(arrays[i], lists[k]) for i, k in enumerate(keys)]
         stops = [(c.reason, self._argument_list(c.signals), c.predicate) for c in self.stop]
         finite_checks = [(s, s.y) for s in slaves if s.y]
@@ -188,6 +190,10 @@ class Execution:
                             raise _NonFiniteError(
                                 f"signal {s.name}.{s.outputs[bad[0]].name} = {y[bad[0]]} is "
                                 f"not finite at t = {t:g} s (slave {s.name!r})")
+                if k >= cap:
+                    cap = min(n_steps + 1, 2 * cap)
+                    arrays = [_grown(a, cap) for a in arrays]
+                    rec = [(arrays[i], lists[kk]) for i, kk in enumerate(keys)]
                 for arr, lst in rec:
                     arr[k] = lst
                 rows = k + 1
@@ -262,6 +268,27 @@ class Execution:
 
 class _NonFiniteError(SlaveError):
     pass
+
+
+#: rows the recorder allocates at first; it doubles when full
+RECORD_CHUNK = 65_536
+
+
+def _grown(a: np.ndarray, rows: int) -> np.ndarray:
+    b = np.full((rows, a.shape[1]), np.nan)
+    b[: a.shape[0]] = a
+    return b
+
+
+def record_width(system: System, record: Mapping[str, str] | Sequence[str]) -> int:
+    """How many float64 values one recorded row holds (the u/y lists of every slave that
+    holds a recorded signal): the memory estimate of a run is ``rows x this x 8`` bytes."""
+    rec = dict(record) if isinstance(record, Mapping) else {s: s for s in record}
+    lists: dict[tuple[str, str], int] = {}
+    for sig in rec.values():
+        s, kind, _ = system.signal(sig)
+        lists[(s.name, kind)] = len(s.u if kind == "u" else s.y)
+    return sum(lists.values())
 
 
 def _no_publish(t: float) -> None:

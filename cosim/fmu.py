@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from typing import Any
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
+from cosim.errors import FMULoadError
 from cosim.slave import Slave, Variable
 
 _REAL_TYPES = ("Real", "Float64", "Float32")
@@ -36,6 +38,56 @@ _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pend
 
 class FMUError(RuntimeError):
     """An FMI call failed: names the FMU instance, the call, its status and logged text."""
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def read_description(path: str | Path) -> Any:
+    """FMPy's model description of the Co-Simulation FMU at ``path``, checked for what the
+    master needs: a readable zip with a valid ``modelDescription.xml`` of FMI 1.0, 2.0 or
+    3.0, a Co-Simulation interface and a binary for this platform.  Anything else is an
+    :class:`~cosim.errors.FMULoadError` naming the file."""
+    p = Path(path)
+    if p.is_dir():
+        raise FMULoadError(f"FMU {p}: is a directory, not an .fmu file")
+    if not p.is_file():
+        raise FMULoadError(f"FMU {p}: no such file")
+    try:
+        with zipfile.ZipFile(p) as z:
+            names = z.namelist()
+    except (zipfile.BadZipFile, OSError) as e:
+        raise FMULoadError(f"FMU {p}: not an FMU (zip) archive ({_one_line(e)})") from None
+    if "modelDescription.xml" not in names:
+        raise FMULoadError(f"FMU {p}: the archive has no modelDescription.xml")
+    try:
+        md = read_model_description(str(p))
+    except Exception as e:  # noqa: BLE001 - FMPy raises plain Exception, lxml and more
+        raise FMULoadError(f"FMU {p}: invalid modelDescription.xml: {_one_line(e)}") from None
+    if md.fmiVersion.split(".")[0] not in ("1", "2", "3"):
+        raise FMULoadError(f"FMU {p}: FMI version {md.fmiVersion} is not supported "
+                           "(1.0, 2.0 or 3.0)")
+    if md.coSimulation is None:
+        raise FMULoadError(f"FMU {p}: has no Co-Simulation interface (Model Exchange only); "
+                           "this master steps Co-Simulation FMUs")
+    _check_binary(p, md, names)
+    return md
+
+
+def _check_binary(p: Path, md: Any, names: list[str]) -> None:
+    import fmpy
+
+    v1 = md.fmiVersion.startswith(("1", "2"))
+    plat = fmpy.platform if v1 else fmpy.platform_tuple
+    mi = md.coSimulation.modelIdentifier
+    want = f"binaries/{plat}/{mi}{fmpy.sharedLibraryExtension}"
+    if want not in names:
+        have = sorted({n.split("/")[1] for n in names
+                       if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[1]})
+        raise FMULoadError(f"FMU {p}: no binary for this platform ({want} is missing; the FMU "
+                           f"has binaries for: {', '.join(have) or 'none'})")
 
 
 class FMUSlave(Slave):
@@ -57,11 +109,7 @@ class FMUSlave(Slave):
                  outputs: Sequence[str] | None = None,
                  model_description: Any = None) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"FMU {self.path} does not exist")
-        self.md = model_description or read_model_description(str(self.path))
-        if self.md.coSimulation is None:
-            raise FMUError(f"FMU {self.path.name} has no Co-Simulation interface")
+        self.md = model_description or read_description(self.path)
         self.fmi_version = int(self.md.fmiVersion.split(".")[0])
         self.by_name = {v.name: v for v in self.md.modelVariables}
         self.start = dict(start or {})
@@ -118,7 +166,7 @@ class FMUSlave(Slave):
     @staticmethod
     def variable_names(path: str | Path) -> frozenset[str]:
         """The names of all variables of the FMU at ``path``."""
-        return frozenset(v.name for v in read_model_description(str(path)).modelVariables)
+        return frozenset(v.name for v in read_description(path).modelVariables)
 
     # ------------------------------------------------------------------ structure
     def _read_feedthrough(self, in_vars: list[Any], out_vars: list[Any]

@@ -25,9 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fmpy import read_model_description
-
-from cosim.fmu import FMUSlave
+from cosim.errors import UserError
+from cosim.fmu import FMUSlave, read_description
 from cosim.slave import Slave, Variable
 
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
@@ -38,7 +37,7 @@ UNITS = {"X": "N", "Y": "N", "N": "N.m", "x": "m", "y": "m", "psi": "rad",
          "u": "m/s", "v": "m/s", "r": "rad/s"}
 
 
-class PortMapError(ValueError):
+class PortMapError(UserError):
     """A port map is malformed or does not fit the FMU; names file, section and key."""
 
 
@@ -68,10 +67,17 @@ class PortMap:
     def load(cls, path: str | Path) -> PortMap:
         """Read a port map TOML file."""
         p = Path(path)
+        if p.is_dir():
+            raise PortMapError(f"port map {p}: is a directory, not a TOML file")
         try:
-            data = tomllib.loads(p.read_text())
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise PortMapError(f"port map {p} does not exist") from None
+        except UnicodeDecodeError as e:
+            raise PortMapError(f"{p}: not a UTF-8 text file ({e.reason} at byte "
+                               f"{e.start})") from None
+        except OSError as e:
+            raise PortMapError(f"port map {p}: cannot be read ({e.strerror})") from None
         except tomllib.TOMLDecodeError as e:
             raise PortMapError(f"{p}: not valid TOML: {e}") from None
         return cls.from_dict(data, str(p))
@@ -117,9 +123,12 @@ class PortMap:
         if not isinstance(start, Mapping):
             raise PortMapError(f"{source}: [start] must be a table of name = value")
         for k, v in start.items():
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise PortMapError(f"{source}: [start] {k!r} = {v!r} is not a number")
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise PortMapError(f"{source}: [start] {k!r} = {v!r} is not a finite number")
         opts = data.get("options", {})
+        if not isinstance(opts, Mapping):
+            raise PortMapError(f"{source}: [options] must be a table (keys: feedthrough), not "
+                               f"{opts!r}")
         ft = opts.get("feedthrough")
         if ft is not None and not isinstance(ft, bool):
             raise PortMapError(f"{source}: [options] feedthrough must be true or false")
@@ -134,7 +143,7 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
         return Port(v)
     if isinstance(v, Mapping):
         extra = set(v) - {"name", "scale", "offset"}
-        if "name" not in v or extra:
+        if "name" not in v or extra or not isinstance(v["name"], str):
             raise PortMapError(f"{source}: [{section}] {key}: write a variable name or "
                                "{ name = ..., scale = ..., offset = ... }")
         scale, offset = v.get("scale", 1.0), v.get("offset", 0.0)
@@ -161,7 +170,7 @@ class ShipPlant(Slave):
         pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
         self.ports = pm
         starts = dict(pm.start) | dict(start or {})
-        md = read_model_description(str(fmu_path))
+        md = read_description(fmu_path)
         real = ("Real", "Float64", "Float32")
         ins = [v.name for v in md.modelVariables if v.causality == "input" and v.type in real]
         outs = [v.name for v in md.modelVariables if v.causality == "output"

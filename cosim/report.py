@@ -5,14 +5,13 @@ into place, so an interrupted run never leaves a half-written case behind."""
 from __future__ import annotations
 
 import math
-import os
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from cosim.outputs import write_case_folder, write_summary_file
 from cosim.scenario import SUMMARY_COLUMNS, SUMMARY_EXTRA, Result
 
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
@@ -20,27 +19,20 @@ FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "
 
 
 def write_case(res: Result, out: Path, figures: bool = True) -> Path:
-    """Write one case's files into ``out/<id>`` (replacing an older run of it whole)."""
+    """Write one case's files into ``out/<id>`` (replacing an older run of it whole, and only
+    a folder this project wrote: ``docs/outputs.md``)."""
     out.mkdir(parents=True, exist_ok=True)
-    final = out / res.scenario.id
-    tmp = out / f".{res.scenario.id}.part"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    root = out.resolve()
+    cols = list(SUMMARY_COLUMNS) + list(SUMMARY_EXTRA)
+
+    def fill(tmp: Path) -> None:
         df = res.df
         df.to_parquet(tmp / "timeseries.parquet", index=True)  # units etc. in df.attrs
         df.to_csv(tmp / "timeseries.csv", index=True)
         if figures:
             plot_case(res, tmp / "figures")
-        old = out / f".{res.scenario.id}.old"
-        if final.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return final
+
+    return write_case_folder(root, res.scenario.id, {c: res.metrics.get(c) for c in cols}, fill)
 
 
 def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
@@ -50,13 +42,11 @@ def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
 
 
 def write_summary(results: Sequence[Result], out: Path) -> Path:
-    """``out/summary.csv``, written aside and renamed."""
+    """``out/summary.csv``, rebuilt atomically from the case folders present (this run's cases
+    first, in their order), so it describes exactly what is on disk."""
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "summary.csv"
-    tmp = out / ".summary.csv.part"
-    summary_frame(results).to_csv(tmp, index=False)
-    os.replace(tmp, path)
-    return path
+    cols = list(SUMMARY_COLUMNS) + list(SUMMARY_EXTRA)
+    return write_summary_file(out.resolve(), cols, [r.scenario.id for r in results])
 
 
 def format_summary(results: Sequence[Result]) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
 from cosim.ports import PortMap, ShipPlant
 from cosim.system import System
@@ -52,6 +54,7 @@ class Option:
     default: str
     kind: str = "float"  # float | int | enum | path
     positive: bool = False
+    below: float | None = None  # exclusive upper bound, where the model has one
 
 
 OPTIONAL: dict[str, Option] = {
@@ -64,9 +67,10 @@ OPTIONAL: dict[str, Option] = {
     "Q22": Option("", "particle QP weight on U2", "1", positive=True),
     "omega_sat": Option("rad/s", "unicycle heading-rate limit", "2 pi/180", positive=True),
     "k1": Option("rad", "synergistic shift of the critical orientations", "pi/2.5",
-                 positive=True),
+                 positive=True, below=math.pi / 2),
     "vs_lookahead": Option("m", "VS LOS look-ahead Delta of (5.34)", "500", positive=True),
-    "lambda": Option("", "regularization of the LOS nominal (5.36)", "0.9", positive=True),
+    "lambda": Option("", "regularization of the LOS nominal (5.36)", "0.9", positive=True,
+                     below=1.0),
     "sigma": Option("m", "modified-obstacle shift and extra radius", "0.4 r_s", positive=True),
     "d_beta": Option("", "modified-obstacle switching distance factor", "10", positive=True),
     "d_lim": Option("m", "log-barrier activation distance", "2 r_s", positive=True),
@@ -112,8 +116,40 @@ OWN_PLANT = ("current_speed", "current_direction", "os_x0", "os_y0", "os_psi0", 
              "os_v0", "os_r0", "integrator", "h_int")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError):
     """A scenario file is invalid: the message names the file, the row (id) and the column."""
+
+
+#: a case id is a name, never a path: it becomes the name of the case's output folder
+ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+#: names that the outputs of a run (and of the tools built on it) use beside the case folders
+RESERVED_IDS = frozenset({"summary.csv", "summary", "comparison.png", "comparison.pdf",
+                          "comparison.svg", "report.html", "index.html", "runs",
+                          "sweep.parquet", "sweep.json", "figures"})
+#: names that Windows cannot use for a file, whatever the extension
+_WINDOWS = re.compile(r"(con|prn|aux|nul|com[0-9]|lpt[0-9])(\..*)?", re.IGNORECASE)
+#: at most this many plant sub-steps per communication step (the FMU refuses more)
+MAX_SUBSTEPS = 100_000
+
+
+def check_id(rid: str) -> str | None:
+    """Why ``rid`` cannot be a case id, or ``None`` when it can (``docs/scenarios.md``)."""
+    if "\x00" in rid:
+        return "contains a NUL character"
+    if len(rid) > 100:
+        return f"is {len(rid)} characters long (at most 100)"
+    if rid in (".", "..") or "/" in rid or "\\" in rid:
+        return "is a path, not a name (no '/', '\\', '.' or '..')"
+    if not ID_PATTERN.fullmatch(rid):
+        return ("must match [A-Za-z0-9][A-Za-z0-9._-]* (letters, digits, '.', '_', '-'; "
+                "not starting with '.', '_' or '-')")
+    if rid.lower() in RESERVED_IDS:
+        return "is reserved for an output file of the run"
+    if _WINDOWS.fullmatch(rid):
+        return "is a reserved device name on Windows"
+    if rid.endswith("."):
+        return "ends with '.'"
+    return None
 
 
 @dataclass(frozen=True)
@@ -152,8 +188,16 @@ def load(path: str | FsPath) -> list[Scenario]:
     except FileNotFoundError:
         raise ScenarioError(f"{p}: no such scenario file") from None
     except UnicodeDecodeError as e:
-        raise ScenarioError(f"{p}: not a UTF-8 text file ({e})") from None
-    rows = list(csv.reader(text.splitlines()))
+        raise ScenarioError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") \
+            from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{p}: is a directory, not a scenario file") from None
+    except OSError as e:
+        raise ScenarioError(f"{p}: cannot be read ({e.strerror})") from None
+    try:
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as e:
+        raise ScenarioError(f"{p}: not a readable CSV file ({e})") from None
     if not rows:
         raise ScenarioError(f"{p}: the file is empty (expected a header row)")
     header = [h.strip() for h in rows[0]]
@@ -172,7 +216,7 @@ def load(path: str | FsPath) -> list[Scenario]:
         if col not in header:
             raise ScenarioError(f"{p}: header: required column {col!r} is missing")
     out: list[Scenario] = []
-    ids: dict[str, int] = {}
+    ids: dict[str, tuple[int, str]] = {}
     for line, raw in enumerate(rows[1:], start=2):
         if not raw or all(not c.strip() for c in raw):
             continue
@@ -185,10 +229,16 @@ def load(path: str | FsPath) -> list[Scenario]:
         for col in REQUIRED:
             if not cells[col]:
                 raise ScenarioError(f"{where}: column {col}: missing required value")
-        if rid in ids:
+        why = check_id(rid)  # type: ignore[arg-type]
+        if why is not None:
+            raise ScenarioError(f"{_where(str(p), line, None)}: column id: {rid!r} {why}")
+        if rid.casefold() in ids:  # type: ignore[union-attr]
+            first, other = ids[rid.casefold()]  # type: ignore[union-attr]
+            more = "" if other == rid else (f" as {other!r}; ids that differ only in case "
+                                            "would share a folder on some file systems")
             raise ScenarioError(f"{where}: column id: duplicate id {rid!r} (first on row "
-                                f"{ids[rid]})")  # type: ignore[index]
-        ids[rid] = line  # type: ignore[index]
+                                f"{first}{more})")
+        ids[rid.casefold()] = (line, rid)  # type: ignore[union-attr]
         out.append(_row(p, line, rid, cells))  # type: ignore[arg-type]
     if not out:
         raise ScenarioError(f"{p}: no scenario rows below the header")
@@ -256,6 +306,9 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
             x = _num(where, col, text)
             if o.positive and x <= 0:
                 raise ScenarioError(f"{where}: column {col}: {text} must be positive")
+            if o.below is not None and x >= o.below:
+                raise ScenarioError(f"{where}: column {col}: {text} must be below "
+                                    f"{o.below:.6g}")
             if o.kind == "int":
                 if x != int(x):
                     raise ScenarioError(f"{where}: column {col}: {text} is not an integer")
@@ -264,6 +317,10 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
                     raise ScenarioError(f"{where}: column {col}: {text} must be one of "
                                         f"{', '.join(str(a) for a in allowed)}")
             opts[col] = x
+    if "h_int" in opts and num["dt"] / float(opts["h_int"]) > MAX_SUBSTEPS:
+        raise ScenarioError(f"{where}: column h_int: {cells['h_int']} gives "
+                            f"{num['dt'] / float(opts['h_int']):.3g} plant sub-steps per "
+                            f"communication step dt = {num['dt']:g} s (at most {MAX_SUBSTEPS})")
     if "ports" in opts and "ship_fmu" not in opts:
         raise ScenarioError(f"{where}: column ports: given without ship_fmu")
     if "ship_fmu" in opts:
@@ -296,7 +353,7 @@ SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
                    "max_abs_tau_X", "max_abs_tau_Y", "max_abs_tau_N", "tv_tau_X", "tv_tau_Y",
                    "tv_tau_N", "max_abs_r", "jumps", "wall_s", "steps_per_s")
 #: further columns of summary.csv (SPEC §8)
-SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error")
+SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_safe")
 
 #: time-series columns -> signals
 RECORD = {
@@ -387,6 +444,26 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     return system, vs
 
 
+def prerun_warnings(sc: Scenario) -> list[str]:
+    """What makes the discrete-time safety filter unable to keep its promise for ``sc``
+    (``docs/outputs.md``): the VS moves ``u_d dt`` per step with its input held, so the
+    continuous-time barrier condition holds only up to a second-order term; warn when one
+    step is more than a tenth of the obstacle radius, or ``dt`` more than a tenth of ``T_B``."""
+    from guidance.vessels import U_D
+
+    where = _where(sc.source, sc.line, sc.id)
+    u_d, T_B, r = sc.get("u_d", U_D), sc.get("T_B", 50.0), sc.obstacle[2]
+    out = []
+    if u_d * sc.dt > 0.1 * r:
+        out.append(f"{where}: u_d*dt = {u_d * sc.dt:.4g} m is more than a tenth of the obstacle "
+                   f"radius r = {r:g} m: the discrete-time barrier may not keep the VS outside "
+                   "(reduce dt)")
+    if sc.dt > 0.1 * T_B:
+        out.append(f"{where}: dt = {sc.dt:g} s is more than a tenth of T_B = {T_B:g} s: the "
+                   "discrete-time barrier may not keep the VS outside (reduce dt)")
+    return out
+
+
 def t_end_of(sc: Scenario) -> float:
     """The longest simulated time: ``t_end`` or 3 x path length / u_d + 100 s."""
     from guidance.vessels import U_D
@@ -459,6 +536,8 @@ def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
         "max_abs_u_err": float((df["os_u"] - sc.get("u_d", U_D)).abs().max()),
         "stagnation_x": float(last["vs_x"]) if reason == "stagnation" else math.nan,
         "stagnation_y": float(last["vs_y"]) if reason == "stagnation" else math.nan,
+        # the VS's own promise (docs/outputs.md): its clearance never went negative
+        "vs_safe": bool(df["vs_clearance"].min() >= 0.0) if len(df) else False,
     }
 
 

@@ -6,6 +6,8 @@ library compiled from generated C that depends only on :mod:`fmus.model`.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import functools
 import hashlib
 import os
@@ -13,8 +15,10 @@ import shutil
 import subprocess
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
+from cosim.errors import UserError
 from fmus import generate
 from fmus.fmi3 import header_dir
 
@@ -24,8 +28,9 @@ _EPOCH = (1980, 1, 1, 0, 0, 0)
 _NAMES = {1: "ShipPlant-fmi1.fmu", 2: "ShipPlant.fmu", 3: "ShipPlant-fmi3.fmu"}
 
 
-class BuildError(RuntimeError):
-    """The C compiler rejected the generated source (its output is in the message)."""
+class BuildError(UserError):
+    """The FMU cannot be built here: no C compiler, an output path that cannot be written, or
+    the compiler rejected the generated source (its output is in the message)."""
 
 
 def _platform_dir(fmi_version: int) -> str:
@@ -49,7 +54,14 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found on PATH (set CC or install gcc)")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise BuildError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BuildError(f"--out {out}: cannot create the directory ({e.strerror})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise BuildError(f"--out {out}: the directory is not writable")
     name = _NAMES[fmi_version]
     target = out / name
     with tempfile.TemporaryDirectory(prefix="shipfmu-") as tmp:
@@ -57,9 +69,12 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
         md, c = generate.write_sources(src, fmi_version)
         lib = src / f"{generate.MODEL_IDENTIFIER}.so"
         cmd = [cc, *CFLAGS, "-I", str(header_dir()), "-o", str(lib), str(c), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+        except OSError as e:
+            raise BuildError(f"C compiler {cc!r} cannot be run ({e.strerror})") from None
         if proc.returncode != 0:
-            raise BuildError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
+            raise BuildError(f"{' '.join(cmd)} failed: {proc.stderr.strip()}")
         files = [
             ("modelDescription.xml", md),
             (f"binaries/{_platform_dir(fmi_version)}/{lib.name}", lib),
@@ -77,14 +92,19 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
                 "  </BuildConfiguration>\n"
                 "</fmiBuildDescription>\n")
             files.append(("sources/buildDescription.xml", bd))
-        partial = out / (name + ".part")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-            for arc, path in files:
-                info = zipfile.ZipInfo(arc, date_time=_EPOCH)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                z.writestr(info, path.read_bytes())
-        os.replace(partial, target)
+        fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".part", dir=out)
+        os.close(fd)
+        try:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+                for arc, path in files:
+                    info = zipfile.ZipInfo(arc, date_time=_EPOCH)
+                    info.compress_type = zipfile.ZIP_DEFLATED
+                    info.external_attr = 0o644 << 16
+                    z.writestr(info, path.read_bytes())
+            os.chmod(partial, 0o644)
+            os.replace(partial, target)
+        finally:
+            Path(partial).unlink(missing_ok=True)
     return target
 
 
@@ -103,13 +123,55 @@ def _source_key(fmi_version: int) -> str:
                           .encode()).hexdigest()[:16]
 
 
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@contextlib.contextmanager
+def _locked(d: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``d/.lock``: one process builds, the others wait."""
+    with open(d / ".lock", "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _valid(fmu: Path, sums: Path) -> bool:
+    try:
+        return fmu.is_file() and sums.read_text().split()[0] == _sha256(fmu)
+    except (OSError, IndexError):
+        return False
+
+
 def cached_fmu(fmi_version: int = 2) -> Path:
-    """The plant FMU built from the current model definition, built once and reused.
+    """The plant FMU built from the current model definition, built once and reused
+    (``docs/outputs.md``, *The FMU cache*).
 
     The cache key hashes the generated sources and the compiler flags, so a change to
-    :mod:`fmus.model` or the generator builds a fresh FMU."""
+    :mod:`fmus.model` or the generator builds a fresh FMU.  Beside the FMU lies its SHA-256;
+    an FMU that does not match it (truncated, edited) is rebuilt.  Building happens under a
+    file lock, so concurrent first runs build once and never see a half-written file."""
     d = cache_dir() / f"fmi{fmi_version}-{_source_key(fmi_version)}"
     name = _NAMES[fmi_version]
-    if not (d / name).is_file():
-        build_fmu(d, fmi_version)
-    return d / name
+    fmu, sums = d / name, d / (name + ".sha256")
+    if _valid(fmu, sums):
+        return fmu
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BuildError(f"FMU cache {d}: cannot create it ({e.strerror}); set "
+                         "SHIPCOSIM_CACHE to a writable folder") from None
+    with _locked(d):
+        if not _valid(fmu, sums):
+            build_fmu(d, fmi_version)
+            fd, tmp = tempfile.mkstemp(prefix=".sha256.", suffix=".part", dir=d)
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{_sha256(fmu)}  {name}\n")
+            os.replace(tmp, sums)
+    return fmu

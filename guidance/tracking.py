@@ -30,6 +30,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from cosim.errors import UserError
 from cosim.slave import PythonSlave, Variable
 from fmus import model
 
@@ -127,7 +128,7 @@ _SHIP_M = (model.MASS + model.A11, model.MASS + model.A22, model.IZ + model.A33)
 _SHIP_D = (model.D11, model.D22, model.D33)
 
 
-class GainError(ValueError):
+class GainError(UserError):
     """A controller configuration is invalid; the message names the entry."""
 
 

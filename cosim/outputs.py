@@ -1,0 +1,196 @@
+"""The output folder of a run (``docs/outputs.md``): every write stays inside ``--out``, never
+replaces a file the project did not write, never displaces an input, and is atomic.
+
+A case folder ``<out>/<id>/`` holds a marker ``.shipcosim-case.json`` with the case's summary
+row; ``summary.csv`` is rebuilt from the markers of the case folders present after every case,
+so it always describes exactly the folders that are there, whatever interrupted the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import signal
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from cosim.errors import OutputError
+
+MARKER = ".shipcosim-case.json"
+SUMMARY = "summary.csv"
+#: what a case folder written before the marker existed holds (recognized as ours)
+_LEGACY_FILES = frozenset({"timeseries.parquet", "timeseries.csv", "figures"})
+_LEGACY_FIGURES = frozenset({"trajectory", "closeup", "tracking_errors", "forces",
+                             "velocities", "yaw_course", "vs_inputs"})
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block is done (the few renames that swap a
+    case folder into place are never cut in half)."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    except (AttributeError, ValueError, OSError):  # not the main thread, or no such call
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def prepare(out: str | os.PathLike[str], ids: Sequence[str],
+            inputs: Iterable[str | os.PathLike[str]]) -> Path:
+    """Check, before anything runs, that the cases ``ids`` can be written into ``out``:
+    ``out`` is (or can be made) a directory, no case folder or ``summary.csv`` there is
+    something the project did not write, and no input file lies where an output goes.
+    Creates ``out``; returns it resolved."""
+    o = Path(out)
+    if o.exists() and not o.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a directory")
+    try:
+        o.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"--out {out}: cannot create the directory ({e.strerror})") from None
+    if not os.access(o, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {out}: the directory is not writable")
+    root = o.resolve()
+    ins = [Path(p).resolve() for p in inputs]
+    targets = [root / i for i in ids] + [root / SUMMARY]
+    for t in targets:
+        if t.parent != root:  # ids are checked names; this is the last line of defence
+            raise OutputError(f"--out {out}: {t} would lie outside the output directory")
+        for p in ins:
+            if p == t or t in p.parents:
+                raise OutputError(f"--out {out}: writing {t.name} there would displace the "
+                                  f"input {p}; choose another --out")
+    for i in ids:
+        f = root / i
+        if (f.exists() or f.is_symlink()) and not is_case_folder(f):
+            raise OutputError(f"--out {out}: {f} exists and is not a case folder written by "
+                              "shipcosim; move it away or choose another --out")
+    s = root / SUMMARY
+    if s.is_symlink() or (s.exists() and not s.is_file()):
+        raise OutputError(f"--out {out}: {s} exists and is not a regular file")
+    return root
+
+
+def is_case_folder(f: Path) -> bool:
+    """Whether ``f`` is a case folder this project wrote (a real directory, no symlink, with
+    the marker, or holding only what an older version wrote)."""
+    if f.is_symlink() or not f.is_dir():
+        return False
+    if (f / MARKER).is_file():
+        return True
+    names = {p.name for p in f.iterdir()}
+    if not names or not names <= _LEGACY_FILES:
+        return False
+    fig = f / "figures"
+    if fig.exists():
+        if fig.is_symlink() or not fig.is_dir():
+            return False
+        return all(p.suffix == ".png" and p.stem in _LEGACY_FIGURES and p.is_file()
+                   and not p.is_symlink() for p in fig.iterdir())
+    return True
+
+
+def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object],
+                      fill: Callable[[Path], object]) -> Path:
+    """Write ``root/<case_id>`` atomically: ``fill(folder)`` writes the files into a fresh
+    hidden folder beside it, the marker goes in, then the folder replaces the old one in two
+    renames with SIGINT/SIGTERM held back.  Nothing is left half-written."""
+    final = root / case_id
+    if final.parent != root:
+        raise OutputError(f"{final}: outside the output directory {root}")
+    if (final.exists() or final.is_symlink()) and not is_case_folder(final):
+        raise OutputError(f"{final} exists and is not a case folder written by shipcosim")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{case_id}.", suffix=".part", dir=root))
+    old: Path | None = None
+    try:
+        fill(tmp)
+        (tmp / MARKER).write_text(json.dumps({"id": case_id, "summary": _jsonable(summary_row)},
+                                             indent=1), encoding="utf-8")
+        with signals_deferred():
+            if final.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{case_id}.", suffix=".old", dir=root))
+                os.replace(final, old / "case")
+            os.replace(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def _jsonable(row: Mapping[str, object]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for k, v in row.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None if math.isnan(v) else str(v)
+        elif hasattr(v, "item"):
+            v = v.item()  # numpy scalars
+        out[k] = v
+    return out
+
+
+def _from_json(v: object) -> object:
+    if v is None:
+        return math.nan
+    if v in ("inf", "-inf"):
+        return float(v)  # type: ignore[arg-type]
+    return v
+
+
+def case_rows(root: Path) -> dict[str, dict[str, object]]:
+    """The summary rows of the case folders in ``root``, by id: from their markers, or for a
+    folder an older version wrote, from the ``summary.csv`` beside it."""
+    rows: dict[str, dict[str, object]] = {}
+    legacy: list[str] = []
+    for f in sorted(root.iterdir()):
+        if f.name.startswith(".") or not is_case_folder(f):
+            continue
+        m = f / MARKER
+        if m.is_file():
+            try:
+                data = json.loads(m.read_text(encoding="utf-8"))
+                rows[f.name] = {k: _from_json(v) for k, v in data["summary"].items()}
+            except (ValueError, KeyError, TypeError):
+                continue  # a damaged marker: the folder is left out of the summary
+        else:
+            legacy.append(f.name)
+    s = root / SUMMARY
+    if legacy and s.is_file():
+        try:
+            old = pd.read_csv(s, dtype={"id": str}, keep_default_na=True)
+        except (ValueError, OSError, pd.errors.ParserError):
+            old = None
+        if old is not None and "id" in old:
+            for rec in old.to_dict("records"):
+                if str(rec["id"]) in legacy:
+                    rows[str(rec["id"])] = rec
+    return rows
+
+
+def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str]) -> Path:
+    """Rewrite ``root/summary.csv`` atomically from the case folders present: the cases in
+    ``order`` first, then any others by id."""
+    rows = case_rows(root)
+    ids = [i for i in order if i in rows] + sorted(i for i in rows if i not in order)
+    df = pd.DataFrame([{c: rows[i].get(c) for c in columns} for i in ids], columns=columns)
+    path = root / SUMMARY
+    fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".csv.part", dir=root)
+    os.close(fd)
+    try:
+        df.to_csv(tmp, index=False)
+        with signals_deferred():
+            os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return path
