@@ -24,6 +24,7 @@ from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
 from cosim.ports import PortMap, ShipPlant
 from cosim.system import System
+from fmus.model import MAX_SUBSTEPS
 
 if TYPE_CHECKING:
     from guidance.vessels import VirtualVessel
@@ -128,8 +129,6 @@ RESERVED_IDS = frozenset({"summary.csv", "summary", "comparison.png", "compariso
                           "sweep.parquet", "sweep.json", "figures"})
 #: names that Windows cannot use for a file, whatever the extension
 _WINDOWS = re.compile(r"(con|prn|aux|nul|com[0-9]|lpt[0-9])(\..*)?", re.IGNORECASE)
-#: at most this many plant sub-steps per communication step (the FMU refuses more)
-MAX_SUBSTEPS = 100_000
 
 
 def check_id(rid: str) -> str | None:

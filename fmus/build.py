@@ -22,7 +22,7 @@ from cosim.errors import UserError
 from fmus import generate
 from fmus.fmi3 import header_dir
 
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-pthread", "-Wall", "-Wextra", "-Werror",
           "-ffp-contract=off", "-fvisibility=default")
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 _NAMES = {1: "ShipPlant-fmi1.fmu", 2: "ShipPlant.fmu", 3: "ShipPlant-fmi3.fmu"}

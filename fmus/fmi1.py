@@ -33,7 +33,7 @@ static fmi1Status fail1(Instance1 *in, const char *msg)
     return fmi1Error;
 }
 
-#define CHECKED1(call) do { Instance1 *in = (Instance1 *)c; if (!in) return fmi1Error; \
+#define CHECKED1(call) do { Instance1 *in = (Instance1 *)c; if (!live_has(in)) return fmi1Error; \
     return (call) ? fmi1OK : fail1(in, in->msg); } while (0)
 
 EXPORT1 const char *F1(fmiGetTypesPlatform)(void) { return "standard32"; }
@@ -64,6 +64,7 @@ EXPORT1 fmi1Component F1(fmiInstantiateSlave)(fmi1String instanceName, fmi1Strin
     in->logging = loggingOn;
     in->mode = MODE_INSTANTIATED;
     core_reset(&in->d);
+    if (!live_add(in)) { free(in->name); free(in); return NULL; }
     return in;
 }
 
@@ -72,7 +73,7 @@ EXPORT1 fmi1Status F1(fmiInitializeSlave)(fmi1Component c, fmi1Real tStart,
 {
     Instance1 *in = (Instance1 *)c;
     (void)StopTimeDefined; (void)tStop;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     if (in->mode != MODE_INSTANTIATED) {
         snprintf(in->msg, sizeof(in->msg), "fmiInitializeSlave may not be called in %s",
                  MODE_NAME[in->mode]);
@@ -92,7 +93,7 @@ EXPORT1 fmi1Status F1(fmiInitializeSlave)(fmi1Component c, fmi1Real tStart,
 EXPORT1 fmi1Status F1(fmiTerminateSlave)(fmi1Component c)
 {
     Instance1 *in = (Instance1 *)c;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     in->mode = MODE_TERMINATED;
     return fmi1OK;
 }
@@ -100,7 +101,7 @@ EXPORT1 fmi1Status F1(fmiTerminateSlave)(fmi1Component c)
 EXPORT1 fmi1Status F1(fmiResetSlave)(fmi1Component c)
 {
     Instance1 *in = (Instance1 *)c;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     core_reset(&in->d);
     in->mode = MODE_INSTANTIATED;
     return fmi1OK;
@@ -109,7 +110,7 @@ EXPORT1 fmi1Status F1(fmiResetSlave)(fmi1Component c)
 EXPORT1 void F1(fmiFreeSlaveInstance)(fmi1Component c)
 {
     Instance1 *in = (Instance1 *)c;
-    if (!in) return;
+    if (!live_remove(in)) return;  /* NULL, freed before, or not ours */
     free(in->name);
     free(in);
 }
@@ -117,7 +118,7 @@ EXPORT1 void F1(fmiFreeSlaveInstance)(fmi1Component c)
 EXPORT1 fmi1Status F1(fmiSetDebugLogging)(fmi1Component c, fmi1Boolean loggingOn)
 {
     Instance1 *in = (Instance1 *)c;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     in->logging = loggingOn;
     return fmi1OK;
 }
@@ -154,7 +155,7 @@ EXPORT1 fmi1Status F1(fmiGetString)(fmi1Component c, const fmi1ValueReference vr
 {
     Instance1 *in = (Instance1 *)c;
     (void)vr; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return nvr == 0 ? fmi1OK : fail1(in, "this FMU has no String variables");
 }
 
@@ -184,7 +185,7 @@ EXPORT1 fmi1Status F1(fmiSetString)(fmi1Component c, const fmi1ValueReference vr
 {
     Instance1 *in = (Instance1 *)c;
     (void)vr; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return nvr == 0 ? fmi1OK : fail1(in, "this FMU has no String variables");
 }
 
@@ -195,7 +196,7 @@ EXPORT1 fmi1Status F1(fmiSetRealInputDerivatives)(fmi1Component c,
 {
     Instance1 *in = (Instance1 *)c;
     (void)vr; (void)nvr; (void)order; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return fail1(in, "fmiSetRealInputDerivatives is not supported (canInterpolateInputs=false)");
 }
 
@@ -206,7 +207,7 @@ EXPORT1 fmi1Status F1(fmiGetRealOutputDerivatives)(fmi1Component c,
 {
     Instance1 *in = (Instance1 *)c;
     (void)vr; (void)nvr; (void)order; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return fail1(in, "fmiGetRealOutputDerivatives is not supported "
                      "(maxOutputDerivativeOrder=0)");
 }
@@ -214,7 +215,7 @@ EXPORT1 fmi1Status F1(fmiGetRealOutputDerivatives)(fmi1Component c,
 EXPORT1 fmi1Status F1(fmiCancelStep)(fmi1Component c)
 {
     Instance1 *in = (Instance1 *)c;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return fail1(in, "fmiCancelStep: steps are never asynchronous in this FMU");
 }
 
@@ -230,7 +231,7 @@ EXPORT1 fmi1Status F1(fmiGetStatus)(fmi1Component c, const fmi1StatusKind s, fmi
 {
     Instance1 *in = (Instance1 *)c;
     (void)s;
-    if (!in || !value) return fmi1Error;
+    if (!live_has(in) || !value) return fmi1Error;
     *value = in->mode == MODE_ERROR ? fmi1Error : fmi1OK;
     return fmi1OK;
 }
@@ -239,7 +240,7 @@ EXPORT1 fmi1Status F1(fmiGetRealStatus)(fmi1Component c, const fmi1StatusKind s,
                                         fmi1Real *value)
 {
     Instance1 *in = (Instance1 *)c;
-    if (!in || !value) return fmi1Error;
+    if (!live_has(in) || !value) return fmi1Error;
     if (s == fmi1LastSuccessfulTime) {
         *value = in->d.time;
         return fmi1OK;
@@ -252,7 +253,7 @@ EXPORT1 fmi1Status F1(fmiGetIntegerStatus)(fmi1Component c, const fmi1StatusKind
 {
     Instance1 *in = (Instance1 *)c;
     (void)s; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return fail1(in, "fmiGetIntegerStatus: no integer status is defined");
 }
 
@@ -261,7 +262,7 @@ EXPORT1 fmi1Status F1(fmiGetBooleanStatus)(fmi1Component c, const fmi1StatusKind
 {
     Instance1 *in = (Instance1 *)c;
     (void)s; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return fail1(in, "fmiGetBooleanStatus: no boolean status is defined");
 }
 
@@ -270,7 +271,7 @@ EXPORT1 fmi1Status F1(fmiGetStringStatus)(fmi1Component c, const fmi1StatusKind 
 {
     Instance1 *in = (Instance1 *)c;
     (void)s; (void)value;
-    if (!in) return fmi1Error;
+    if (!live_has(in)) return fmi1Error;
     return fail1(in, "fmiGetStringStatus: no string status is defined");
 }
 """

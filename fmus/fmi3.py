@@ -50,7 +50,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn,
     Instance3 *in = (Instance3 *)instance;
     (void)nCategories;
     (void)categories;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     in->logging = loggingOn;
     return fmi3OK;
 }
@@ -86,13 +86,14 @@ fmi3Instance fmi3InstantiateCoSimulation(
     in->logging = loggingOn;
     in->mode = MODE_INSTANTIATED;
     core_reset(&in->d);
+    if (!live_add(in)) { free(in->name); free(in); return NULL; }
     return in;
 }
 
 void fmi3FreeInstance(fmi3Instance instance)
 {
     Instance3 *in = (Instance3 *)instance;
-    if (!in) return;
+    if (!live_remove(in)) return;  /* NULL, freed before, or not ours */
     free(in->name);
     free(in);
 }
@@ -103,7 +104,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 {
     Instance3 *in = (Instance3 *)instance;
     (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     MODES3(MODE_INSTANTIATED);
     if (!isfinite(startTime)) return fail3(in, "startTime is not finite");
     in->d.time = startTime;
@@ -115,7 +116,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 {
     Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     MODES3(MODE_INIT);
     if (!core_check_parameters(in->d.v, in->msg, sizeof(in->msg))) {
         in->mode = MODE_ERROR;
@@ -129,7 +130,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 {
     Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     MODES3(MODE_STEP);
     return fmi3OK;
 }
@@ -137,7 +138,7 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 fmi3Status fmi3Terminate(fmi3Instance instance)
 {
     Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     MODES3(MODE_STEP, MODE_INIT, MODE_ERROR);
     in->mode = MODE_TERMINATED;
     return fmi3OK;
@@ -146,7 +147,7 @@ fmi3Status fmi3Terminate(fmi3Instance instance)
 fmi3Status fmi3Reset(fmi3Instance instance)
 {
     Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     core_reset(&in->d);
     in->mode = MODE_INSTANTIATED;
     return fmi3OK;
@@ -164,7 +165,7 @@ static double take_bool3(const void *src, size_t i)
 }
 
 #define CHECKED3(call) do { Instance3 *in = (Instance3 *)instance; \
-    if (!in) return fmi3Error; \
+    if (!live_has(in)) return fmi3Error; \
     return (call) ? fmi3OK : fail3(in, in->msg); } while (0)
 /* scalar variables only: nValues must equal nValueReferences */
 #define SCALARS3(n, nv) ((n) == (nv) || (snprintf(in->msg, sizeof(in->msg), \
@@ -231,7 +232,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     Instance3 *in = (Instance3 *)instance;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     if (FMUState) {
         free(*FMUState);
         *FMUState = NULL;
@@ -243,7 +244,7 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
 {
     Instance3 *in = (Instance3 *)instance;
     (void)FMUState;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     if (!size) return fail3(in, "null size pointer");
     *size = STATE_BYTES;
     return fmi3OK;
@@ -269,7 +270,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 {
     Instance3 *in = (Instance3 *)instance;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!in) return fmi3Error;
+    if (!live_has(in)) return fmi3Error;
     if (eventHandlingNeeded) *eventHandlingNeeded = false;
     if (terminateSimulation) *terminateSimulation = false;
     if (earlyReturn) *earlyReturn = false;
@@ -313,7 +314,7 @@ def fmi3_stubs() -> str:
         out.append("{")
         if args.startswith("fmi3Instance instance"):
             out.append("    Instance3 *in = (Instance3 *)instance;")
-            out.append(f'    if (in) fail3(in, "{name} is not supported by this FMU");')
+            out.append(f'    if (live_has(in)) fail3(in, "{name} is not supported by this FMU");')
         if ret == "fmi3Status":
             out.append("    return fmi3Error;")
         elif ret == "fmi3Instance":

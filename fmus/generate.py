@@ -323,6 +323,53 @@ def _core_c() -> str:
 
 _CORE_COMMON = r"""
 /* ------------------------------------------------------------------------------------------
+   Live instances.  Every API call checks its instance pointer here first, so a call with a
+   freed, foreign or NULL pointer (freeInstance twice, doStep after freeInstance) returns an
+   error instead of touching freed memory.  Guarded by a mutex: instances may live in
+   different threads.
+   ------------------------------------------------------------------------------------------ */
+static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
+static const void **live_ptr = NULL;
+static size_t live_n = 0, live_cap = 0;
+
+static int live_add(const void *p)
+{
+    int ok = 1;
+    pthread_mutex_lock(&live_lock);
+    if (live_n == live_cap) {
+        size_t cap = live_cap ? 2 * live_cap : 16;
+        const void **q = (const void **)realloc((void *)live_ptr, cap * sizeof(*q));
+        if (q) { live_ptr = q; live_cap = cap; } else ok = 0;
+    }
+    if (ok) live_ptr[live_n++] = p;
+    pthread_mutex_unlock(&live_lock);
+    return ok;
+}
+
+static int live_has(const void *p)
+{
+    int found = 0;
+    if (!p) return 0;
+    pthread_mutex_lock(&live_lock);
+    for (size_t i = live_n; i-- > 0;)
+        if (live_ptr[i] == p) { found = 1; break; }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+/* Removes p; returns 0 (and frees nothing) when p is not a live instance. */
+static int live_remove(const void *p)
+{
+    int found = 0;
+    if (!p) return 0;
+    pthread_mutex_lock(&live_lock);
+    for (size_t i = 0; i < live_n; i++)
+        if (live_ptr[i] == p) { live_ptr[i] = live_ptr[--live_n]; found = 1; break; }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+/* ------------------------------------------------------------------------------------------
    Model core shared by every FMI version: no global state, everything lives in ShipData.
    ------------------------------------------------------------------------------------------ */
 typedef struct {
@@ -356,17 +403,25 @@ static void core_update_outputs(ShipData *d)
     d->outputs_valid = 1;
 }
 
+/* The number of sub-steps ceil(h/h_int) (one when h_int = 0), computed in double so that it
+   cannot overflow; 0 when it exceeds MAX_SUBSTEPS. */
+static int core_substeps(const ShipData *d, double h)
+{
+    const double h_int = d->v[VR_h_int];
+    const double n = h_int == 0.0 ? 1.0 : ceil(h / h_int - 1e-9);
+    if (!(n <= MAX_SUBSTEPS)) return 0;
+    return n < 1.0 ? 1 : (int)n;
+}
+
 /* Fixed-step integration over a communication step h: n = ceil(h/h_int) equal sub-steps
    (one when h_int = 0, the default) of
    classic RK4 (integrator = 0) or explicit Euler (integrator = 1), inputs held constant.
    Returns 0 and a message if the state becomes non-finite. */
 static int core_step(ShipData *d, double h, char *msg, size_t nmsg)
 {
-    const double h_int = d->v[VR_h_int];
-    int n = h_int == 0.0 ? 1 : (int)ceil(h / h_int - 1e-9);
+    const int n = core_substeps(d, h);
     const int euler = d->v[VR_integrator] == 1.0;
     double x[NS], k1[NS], k2[NS], k3[NS], k4[NS], t[NS];
-    if (n < 1) n = 1;
     const double dt = h / n;
     memcpy(x, d->s, sizeof(x));
     for (int k = 0; k < n; k++) {
@@ -496,6 +551,12 @@ static int core_do_step(ShipData *d, int *mode, double t, double h, const char *
         snprintf(msg, n, "communication point %g is not finite", t);
         return 0;
     }
+    if (!core_substeps(d, h)) {
+        snprintf(msg, n, "communication step h = %g with h_int = %g needs %.3g sub-steps, more "
+                 "than the limit of %d: raise h_int", h, d->v[VR_h_int], h / d->v[VR_h_int],
+                 MAX_SUBSTEPS);
+        return 0;
+    }
     d->time = t;
     if (!core_step(d, h, msg, n)) {
         *mode = MODE_ERROR;
@@ -509,7 +570,8 @@ static int core_do_step(ShipData *d, int *mode, double t, double h, const char *
 
 _CORE_STATE = r"""
 /* FMU state: a heap copy of ShipData and the mode; serialized behind the GUID. */
-typedef struct { ShipData d; int mode; } ShipState;
+typedef struct { unsigned int magic; int mode; ShipData d; } ShipState;
+#define STATE_MAGIC 0x53485053u /* "SHPS" */
 #define STATE_BYTES (sizeof(ShipState) + sizeof(GUID))
 
 /* The state object *state names, or a new one when it names none (NULL on no memory). */
@@ -520,6 +582,57 @@ static ShipState *state_slot(void **state, char *msg, size_t n)
     return s;
 }
 
+/* Whether *s is a state this FMU could have produced: magic, mode, flags, time, every value
+   finite, Integer/Boolean values whole, parameters physical once initialized.  Else 0 and
+   a message; nothing is changed. */
+static int core_state_valid(const ShipState *s, char *msg, size_t n)
+{
+    if (s->magic != STATE_MAGIC) {
+        snprintf(msg, n, "FMU state: not a state of this FMU (bad magic number)");
+        return 0;
+    }
+    if (s->mode < MODE_INSTANTIATED || s->mode > MODE_ERROR) {
+        snprintf(msg, n, "FMU state: mode %d is out of range", s->mode);
+        return 0;
+    }
+    if (s->d.outputs_valid != 0 && s->d.outputs_valid != 1) {
+        snprintf(msg, n, "FMU state: outputs_valid = %d is out of range", s->d.outputs_valid);
+        return 0;
+    }
+    if (!isfinite(s->d.time)) {
+        snprintf(msg, n, "FMU state: time %g is not finite", s->d.time);
+        return 0;
+    }
+    for (int i = 0; i < NS; i++) {
+        if (!isfinite(s->d.s[i])) {
+            snprintf(msg, n, "FMU state: state %s = %g is not finite", VNAME[STATE_VR[i]],
+                     s->d.s[i]);
+            return 0;
+        }
+    }
+    for (int i = 0; i < NV; i++) {
+        const double x = s->d.v[i];
+        if ((VCAUS[i] == 'p' || VCAUS[i] == 'i') && !isfinite(x)) {
+            snprintf(msg, n, "FMU state: %s = %g is not finite", VNAME[i], x);
+            return 0;
+        }
+        if ((VTYPE[i] == 'I' && (x != floor(x) || fabs(x) > 2147483647.0)) ||
+            (VTYPE[i] == 'B' && x != 0.0 && x != 1.0)) {
+            snprintf(msg, n, "FMU state: %s = %g is not a valid %s", VNAME[i], x,
+                     VTYPE[i] == 'I' ? "Integer" : "Boolean");
+            return 0;
+        }
+    }
+    if (s->mode == MODE_STEP || s->mode == MODE_TERMINATED) {
+        char why[400];
+        if (!core_check_parameters(s->d.v, why, sizeof(why))) {
+            snprintf(msg, n, "FMU state: %s", why);
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static int core_state_get(const ShipData *d, int mode, void **state, char *msg, size_t n)
 {
     ShipState *s;
@@ -528,6 +641,7 @@ static int core_state_get(const ShipData *d, int mode, void **state, char *msg, 
         return 0;
     }
     if (!(s = state_slot(state, msg, n))) return 0;
+    s->magic = STATE_MAGIC;
     s->d = *d;
     s->mode = mode;
     *state = s;
@@ -540,8 +654,10 @@ static int core_state_set(ShipData *d, int *mode, const void *state, char *msg, 
         snprintf(msg, n, "null FMU state");
         return 0;
     }
+    if (!core_state_valid((const ShipState *)state, msg, n)) return 0;
     *d = ((const ShipState *)state)->d;
     *mode = ((const ShipState *)state)->mode;
+    d->outputs_valid = 0; /* recomputed from the restored states */
     return 1;
 }
 
@@ -574,8 +690,13 @@ static int core_state_deserialize(const unsigned char *buf, size_t size, void **
         snprintf(msg, n, "serialized state is not from this FMU");
         return 0;
     }
-    if (!(s = state_slot(state, msg, n))) return 0;
-    memcpy(s, buf + sizeof(GUID), sizeof(ShipState));
+    {
+        ShipState tmp;
+        memcpy(&tmp, buf + sizeof(GUID), sizeof(ShipState));
+        if (!core_state_valid(&tmp, msg, n)) return 0;
+        if (!(s = state_slot(state, msg, n))) return 0;
+        *s = tmp;
+    }
     *state = s;
     return 1;
 }
@@ -673,13 +794,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->logging = loggingOn;
     in->mode = MODE_INSTANTIATED;
     core_reset(&in->d);
+    if (!live_add(in)) { free(in->name); free(in); return NULL; }
     return in;
 }
 
 void fmi2FreeInstance(fmi2Component c)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return;
+    if (!live_remove(in)) return;  /* NULL, freed before, or not ours */
     free(in->name);
     free(in);
 }
@@ -690,7 +812,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     Instance2 *in = (Instance2 *)c;
     (void)nCategories;
     (void)categories;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     in->logging = loggingOn;
     return fmi2OK;
 }
@@ -704,7 +826,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     (void)tolerance;
     (void)stopTimeDefined;
     (void)stopTime;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     MODES(MODE_INSTANTIATED);
     if (!isfinite(startTime)) return fail2(in, "startTime is not finite");
     in->d.time = startTime;
@@ -714,7 +836,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     MODES(MODE_INSTANTIATED);
     in->mode = MODE_INIT;
     core_states_from_parameters(&in->d);
@@ -724,7 +846,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     MODES(MODE_INIT);
     if (!core_check_parameters(in->d.v, in->msg, sizeof(in->msg))) {
         in->mode = MODE_ERROR;
@@ -738,7 +860,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     MODES(MODE_STEP, MODE_INIT, MODE_ERROR);
     in->mode = MODE_TERMINATED;
     return fmi2OK;
@@ -747,7 +869,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     core_reset(&in->d);
     in->mode = MODE_INSTANTIATED;
     return fmi2OK;
@@ -759,7 +881,7 @@ static double take_bool2(const void *src, size_t i)
     return ((const fmi2Boolean *)src)[i] ? 1.0 : 0.0;
 }
 
-#define CHECKED2(call) do { Instance2 *in = (Instance2 *)c; if (!in) return fmi2Error; \
+#define CHECKED2(call) do { Instance2 *in = (Instance2 *)c; if (!live_has(in)) return fmi2Error; \
     return (call) ? fmi2OK : fail2(in, in->msg); } while (0)
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -789,7 +911,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     Instance2 *in = (Instance2 *)c;
     (void)vr;
     (void)value;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return nvr == 0 ? fmi2OK : fail2(in, "this FMU has no String variables");
 }
 
@@ -820,7 +942,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     Instance2 *in = (Instance2 *)c;
     (void)vr;
     (void)value;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return nvr == 0 ? fmi2OK : fail2(in, "this FMU has no String variables");
 }
 
@@ -837,7 +959,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     if (FMUstate) {
         free(*FMUstate);
         *FMUstate = NULL;
@@ -849,7 +971,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 {
     Instance2 *in = (Instance2 *)c;
     (void)FMUstate;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     if (!size) return fail2(in, "null size pointer");
     *size = STATE_BYTES;
     return fmi2OK;
@@ -876,7 +998,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 {
     Instance2 *in = (Instance2 *)c;
     (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return fail2(in, "fmi2GetDirectionalDerivative is not supported "
                      "(providesDirectionalDerivative=false)");
 }
@@ -887,7 +1009,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
 {
     Instance2 *in = (Instance2 *)c;
     (void)vr; (void)nvr; (void)order; (void)value;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return fail2(in, "fmi2SetRealInputDerivatives is not supported (canInterpolateInputs=false)");
 }
 
@@ -897,7 +1019,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 {
     Instance2 *in = (Instance2 *)c;
     (void)vr; (void)nvr; (void)order; (void)value;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return fail2(in, "fmi2GetRealOutputDerivatives is not supported "
                      "(maxOutputDerivativeOrder=0)");
 }
@@ -913,7 +1035,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 fmi2Status fmi2CancelStep(fmi2Component c)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return fail2(in, "fmi2CancelStep: steps are never asynchronous in this FMU");
 }
 
@@ -921,7 +1043,7 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
 {
     Instance2 *in = (Instance2 *)c;
     (void)s;
-    if (!in || !value) return fmi2Error;
+    if (!live_has(in) || !value) return fmi2Error;
     *value = in->mode == MODE_ERROR ? fmi2Error : fmi2OK;
     return fmi2OK;
 }
@@ -929,7 +1051,7 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in || !value) return fmi2Error;
+    if (!live_has(in) || !value) return fmi2Error;
     if (s == fmi2LastSuccessfulTime) {
         *value = in->d.time;
         return fmi2OK;
@@ -941,14 +1063,14 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 {
     Instance2 *in = (Instance2 *)c;
     (void)s; (void)value;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return fail2(in, "fmi2GetIntegerStatus: no integer status is defined");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
     Instance2 *in = (Instance2 *)c;
-    if (!in || !value) return fmi2Error;
+    if (!live_has(in) || !value) return fmi2Error;
     if (s == fmi2Terminated) {
         *value = in->mode == MODE_TERMINATED;
         return fmi2OK;
@@ -960,7 +1082,7 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 {
     Instance2 *in = (Instance2 *)c;
     (void)s; (void)value;
-    if (!in) return fmi2Error;
+    if (!live_has(in)) return fmi2Error;
     return fail2(in, "fmi2GetStringStatus: no string status is defined");
 }
 """
@@ -971,6 +1093,7 @@ def c_source(fmi_version: int) -> str:
     head = [
         f"/* Generated by {GENERATOR} from fmus/model.py: do not edit. */",
         "#include <math.h>",
+        "#include <pthread.h>",
         "#include <stdio.h>",
         "#include <stdlib.h>",
         "#include <string.h>",
@@ -978,6 +1101,7 @@ def c_source(fmi_version: int) -> str:
     head.append({1: '#include "fmi1Functions.h"', 2: '#include "fmi2Functions.h"',
                  3: '#include "fmi3Functions.h"'}[fmi_version])
     head.append(f'#define GUID "{guid()}"')
+    head.append(f"#define MAX_SUBSTEPS {model.MAX_SUBSTEPS}")
     parts = ["\n".join(head), _core_c(), _CORE_COMMON]
     if fmi_version != 1:  # FMI 1.0 has no FMU state
         parts.append(_CORE_STATE)

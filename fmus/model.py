@@ -58,6 +58,10 @@ D11, D22, D33 = D11Q * U_O, D22Q * V_O, D33Q * R_O
 _POS = "must be positive"
 _NONNEG = "must be non-negative"
 
+#: at most this many integrator sub-steps per communication step (h / h_int); the FMU
+#: refuses a doStep that would need more (docs/outputs.md, *Budgets*)
+MAX_SUBSTEPS = 100_000
+
 PARAMETERS: tuple[Var, ...] = (
     Var("m", "parameter", MASS, "kg", "rigid-body mass", check="m > 0", check_text=_POS),
     Var("Iz", "parameter", IZ, "kg.m2", "rigid-body yaw moment of inertia m l_r^2",
