@@ -446,9 +446,24 @@ static int core_step(ShipData *d, double h, char *msg, size_t nmsg)
             return 0;
         }
     }
+    /* the outputs at the new state must be finite too (a finite state can still overflow an
+       acceleration): computed here once, the next get reads them */
+    double s_old[NS];
+    memcpy(s_old, d->s, sizeof(s_old));
     memcpy(d->s, x, sizeof(x));
-    d->time += h;
     d->outputs_valid = 0;
+    core_update_outputs(d);
+    for (int i = 0; i < NV; i++) {
+        if (VCAUS[i] == 'o' && !isfinite(d->v[i])) {
+            snprintf(msg, nmsg, "output %s became non-finite (%g) in the step from t = %g "
+                     "with h = %g", VNAME[i], d->v[i], d->time, h);
+            memcpy(d->s, s_old, sizeof(s_old));
+            d->outputs_valid = 0;
+            return 0;
+        }
+    }
+    d->time += h;
+    d->v[VR_time] = d->time;
     return 1;
 }
 
