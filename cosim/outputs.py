@@ -30,6 +30,20 @@ _LEGACY_FIGURES = frozenset({"trajectory", "closeup", "tracking_errors", "forces
                              "velocities", "yaw_course", "vs_inputs"})
 
 
+def _umask() -> int:
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
+def _mkdtemp(root: Path, prefix: str, suffix: str) -> Path:
+    """A fresh hidden folder in ``root`` with the permissions a plain mkdir would give (the
+    temporary-file module makes it private)."""
+    d = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=root))
+    os.chmod(d, 0o777 & ~_umask())
+    return d
+
+
 @contextlib.contextmanager
 def signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back until the block is done (the few renames that swap a
@@ -111,7 +125,7 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
         raise OutputError(f"{final}: outside the output directory {root}")
     if (final.exists() or final.is_symlink()) and not is_case_folder(final):
         raise OutputError(f"{final} exists and is not a case folder written by shipcosim")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{case_id}.", suffix=".part", dir=root))
+    tmp = _mkdtemp(root, f".{case_id}.", ".part")
     old: Path | None = None
     try:
         fill(tmp)
@@ -119,7 +133,7 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
                                              indent=1), encoding="utf-8")
         with signals_deferred():
             if final.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{case_id}.", suffix=".old", dir=root))
+                old = _mkdtemp(root, f".{case_id}.", ".old")
                 os.replace(final, old / "case")
             os.replace(tmp, final)
     finally:
@@ -187,6 +201,7 @@ def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str])
     path = root / SUMMARY
     fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".csv.part", dir=root)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())
     try:
         df.to_csv(tmp, index=False)
         with signals_deferred():

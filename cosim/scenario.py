@@ -24,7 +24,7 @@ from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
 from cosim.ports import PortMap, ShipPlant
 from cosim.system import System
-from fmus.model import MAX_SUBSTEPS
+from fmus.model import MAX_SUBSTEPS, parameter_problem
 
 if TYPE_CHECKING:
     from guidance.vessels import VirtualVessel
@@ -383,7 +383,12 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     from fmus.build import cached_fmu
     from guidance.loop import ship_loop
     from guidance.path import Path
-    from guidance.tracking import BacksteppingController, ControllerParams, LOSGuidance
+    from guidance.tracking import (
+        BacksteppingController,
+        ControllerParams,
+        GainError,
+        LOSGuidance,
+    )
     from guidance.vessels import (
         U_D,
         ModifiedObstacleVS,
@@ -428,16 +433,29 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
             "r0": init_vel[2], "h_int": g("h_int", sc.dt),
             "integrator": 1 if sc.opts.get("integrator") == "euler" else 0,
         } | sc.fmu_start
+        bad = parameter_problem(start)
+        if bad is not None:
+            col = {"U_c": "current_speed", "h_int": "h_int", "x0": "os_x0", "y0": "os_y0",
+                   "psi0": "os_psi0", "u0": "os_u0", "v0": "os_v0", "r0": "os_r0",
+                   "integrator": "integrator"}.get(bad[0], f"fmu:{bad[0]}")
+            if bad[0] in sc.fmu_start:
+                col = f"fmu:{bad[0]}"
+            raise ScenarioError(f"{_where(sc.source, sc.line, sc.id)}: column {col}: the plant "
+                                f"refuses parameter {bad[1]}")
         plant = ShipPlant(cached_fmu(), pm, "plant", start, init_vel)
     else:
         plant = ShipPlant(ship, pm, "plant", sc.fmu_start, init_vel)
-    params = ControllerParams(
-        M=(g("ctrl_M11", 5.25e6), g("ctrl_M22", 6.5e6), g("ctrl_M33", 4.0625e9)),
-        D_l=tuple(g(f"ctrl_D{i}{i}", d) for i, d in
-                  zip((1, 2, 3), ControllerParams().D_l)),  # type: ignore[arg-type]
-        T1=(g("T1_x", 30.0), g("T1_y", 10.0), g("T1_psi", 15.0)),
-        T2=(g("T2_u", 15.0), g("T2_v", 5.0), g("T2_r", 12.0)),
-        K_I=(g("KI_x", 0.0), g("KI_y", 500.0), g("KI_psi", 0.0)))
+    try:
+        params = ControllerParams(
+            M=(g("ctrl_M11", 5.25e6), g("ctrl_M22", 6.5e6), g("ctrl_M33", 4.0625e9)),
+            D_l=tuple(g(f"ctrl_D{i}{i}", d) for i, d in
+                      zip((1, 2, 3), ControllerParams().D_l)),  # type: ignore[arg-type]
+            T1=(g("T1_x", 30.0), g("T1_y", 10.0), g("T1_psi", 15.0)),
+            T2=(g("T2_u", 15.0), g("T2_v", 5.0), g("T2_r", 12.0)),
+            K_I=(g("KI_x", 0.0), g("KI_y", 500.0), g("KI_psi", 0.0)))
+    except GainError as e:
+        raise ScenarioError(f"{_where(sc.source, sc.line, sc.id)}: {_gain_columns(str(e))}: "
+                            f"{e}") from None
     system = ship_loop(vs, plant, LOSGuidance(g("os_lookahead", 100.0)),
                        BacksteppingController(params))
     return system, vs
@@ -461,6 +479,20 @@ def prerun_warnings(sc: Scenario) -> list[str]:
         out.append(f"{where}: dt = {sc.dt:g} s is more than a tenth of T_B = {T_B:g} s: the "
                    "discrete-time barrier may not keep the VS outside (reduce dt)")
     return out
+
+
+#: the controller's gain entries -> the scenario columns that set them
+_GAIN_COLUMNS = {f"{g}[{i + 1}]": c for g, cols in (
+    ("M", ("ctrl_M11", "ctrl_M22", "ctrl_M33")), ("D_l", ("ctrl_D11", "ctrl_D22", "ctrl_D33")),
+    ("T1", ("T1_x", "T1_y", "T1_psi")), ("T2", ("T2_u", "T2_v", "T2_r")),
+    ("K_I", ("KI_x", "KI_y", "KI_psi"))) for i, c in enumerate(cols)}
+
+
+def _gain_columns(message: str) -> str:
+    cols = [c for k, c in _GAIN_COLUMNS.items() if re.search(rf"(?<![\w]){re.escape(k)}",
+                                                            message)]
+    return ("columns " if len(cols) > 1 else "column ") + ", ".join(cols) if cols else \
+        "controller gains"
 
 
 def t_end_of(sc: Scenario) -> float:

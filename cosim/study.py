@@ -17,7 +17,7 @@ from pathlib import Path
 
 from cosim.errors import BudgetError, UserError
 from cosim.execution import record_width
-from cosim.outputs import prepare
+from cosim.outputs import prepare, signals_deferred
 from cosim.ports import PortMap
 from cosim.report import format_summary, write_case, write_summary
 from cosim.scenario import (
@@ -140,8 +140,6 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     scenarios = select(load(path), cases, str(path))
     if ports is not None and ship is None:
         raise ScenarioError("--ports needs --ship (the project's plant has its own map)")
-    if ship is not None and not Path(ship).is_file():
-        raise ScenarioError(f"--ship {ship}: no such FMU file")
     pm = PortMap.load(ports) if ports is not None else None
     # wiring, FMU variables, port maps, gains: all checked before anything runs
     systems = []
@@ -174,9 +172,13 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
                     bar.close()  # type: ignore[attr-defined]
             if root is not None:
                 write_case(res, root, figures)
-                write_summary(results + [res], root)
             results.append(res)
+            if root is not None:
+                write_summary(results, root)
     except KeyboardInterrupt as e:
+        if root is not None:  # the last case folder may be in place, its summary row not yet
+            with signals_deferred():
+                write_summary(results, root)
         raise RunInterrupted(str(e) or "SIGINT", [r.scenario.id for r in results],
                              len(scenarios), root) from None
     if root is not None:

@@ -101,7 +101,9 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
                     info.compress_type = zipfile.ZIP_DEFLATED
                     info.external_attr = 0o644 << 16
                     z.writestr(info, path.read_bytes())
-            os.chmod(partial, 0o644)
+            mask = os.umask(0o022)
+            os.umask(mask)
+            os.chmod(partial, 0o666 & ~mask)
             os.replace(partial, target)
         finally:
             Path(partial).unlink(missing_ok=True)

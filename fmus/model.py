@@ -209,3 +209,20 @@ def u_crit(p: dict[str, float] | None = None) -> float:
 
 
 check_expressions()
+
+
+def parameter_problem(values: dict[str, float]) -> tuple[str, str] | None:
+    """The first parameter of ``values`` (over the defaults) that the FMU would refuse at
+    ``ExitInitializationMode``, with why, or ``None``: the same checks as the C code, so that
+    a scenario can be refused before anything runs."""
+    import math
+
+    v = defaults() | {k: float(x) for k, x in values.items()}
+    for p in PARAMETERS:
+        if not math.isfinite(v[p.name]):
+            return p.name, f"{p.name} = {v[p.name]:g} is not finite"
+        if p.check:
+            expr = p.check.replace("||", " or ").replace("&&", " and ")
+            if not eval(expr, {"__builtins__": {}}, dict(v)):  # noqa: S307 - our own table
+                return p.name, f"{p.name} = {v[p.name]:g} {p.check_text} ({p.check})"
+    return None
