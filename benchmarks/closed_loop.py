@@ -1,12 +1,21 @@
 """Closed-loop throughput: plant FMU + virtual vessel with its QP + LOS + controller + master
-+ recording (every time-series column of ``shipcosim run``), per thesis case, in one process.
++ recording (every time-series column of ``shipcosim run``), per thesis case.
 
 Prints communication steps per second of the loop (set-up excluded) for each case and the
-ratio to the 20,000 steps/s bar.  Run: ``python benchmarks/closed_loop.py``.
+ratio to the 20,000 steps/s bar.  ``--against REV`` also measures the code of an earlier commit
+(exported with ``git archive`` into a temporary folder, its own FMU cache), interleaved case by
+case with this tree on the same machine, and prints the two side by side with their ratio.
+
+Run: ``python benchmarks/closed_loop.py [--against REV] [--repeats N]``.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 from cosim.execution import Execution
@@ -14,7 +23,17 @@ from cosim.scenario import RECORD, build, load, t_end_of
 from guidance.vessels import stop_conditions
 
 BAR = 20_000.0
-CSV = Path(__file__).resolve().parent.parent / "scenarios" / "thesis.csv"
+ROOT = Path(__file__).resolve().parent.parent
+CSV = ROOT / "scenarios" / "thesis.csv"
+
+_OLD = """
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location("old_bench", sys.argv[1])
+m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)
+from cosim.scenario import load
+sc = [s for s in load(sys.argv[2]) if s.id == sys.argv[3]][0]
+print(m.rate(sc, int(sys.argv[4])))
+"""
 
 
 def rate(sc, repeats: int = 3) -> float:  # noqa: ANN001
@@ -27,11 +46,36 @@ def rate(sc, repeats: int = 3) -> float:  # noqa: ANN001
     return best
 
 
+def _old_rate(tree: Path, case: str, repeats: int, cache: Path) -> float:
+    env = dict(os.environ, PYTHONPATH=str(tree), SHIPCOSIM_CACHE=str(cache))
+    out = subprocess.run([sys.executable, "-c", _OLD, str(tree / "benchmarks" / "closed_loop.py"),
+                          str(CSV), case, str(repeats)], env=env, cwd=tree, check=True,
+                         capture_output=True, text=True)
+    return float(out.stdout.split()[-1])
+
+
 def main() -> None:
-    print(f"{'case':8s} {'steps/s':>10s} {'x bar':>7s}")
-    for sc in load(CSV):
-        r = rate(sc)
-        print(f"{sc.id:8s} {r:10.0f} {r / BAR:7.2f}")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--against", metavar="REV", help="also measure this git revision")
+    ap.add_argument("--repeats", type=int, default=3, help="best of N runs per case")
+    args = ap.parse_args()
+    if not args.against:
+        print(f"{'case':8s} {'steps/s':>10s} {'x bar':>7s}")
+        for sc in load(CSV):
+            r = rate(sc, args.repeats)
+            print(f"{sc.id:8s} {r:10.0f} {r / BAR:7.2f}")
+        return
+    with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
+        tree = Path(tmp) / "tree"
+        tree.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+        print(f"{'case':8s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} {'x bar':>7s}")
+        for sc in load(CSV):
+            old = _old_rate(tree, sc.id, args.repeats, Path(tmp) / "cache")
+            new = rate(sc, args.repeats)
+            print(f"{sc.id:8s} {new:10.0f} {old:10.0f} {new / old:7.3f} {new / BAR:7.2f}")
 
 
 if __name__ == "__main__":

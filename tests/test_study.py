@@ -249,3 +249,9 @@ def test_ports_without_ship_and_own_plant_columns_with_a_ship_are_errors(
     err = _bad(tmp_path, capsys, text)
     assert err.startswith("shipcosim: error: s.csv: row 2 (id a): column current_speed: applies "
                           "to the project's own plant FMU only")
+
+
+def test_the_vs_keeps_its_promise_in_every_thesis_case(thesis: dict) -> None:
+    for cid, r in thesis.items():
+        assert r.metrics["vs_safe"] is (r.metrics["min_clearance_vs"] >= 0), cid
+        assert r.metrics["vs_safe"], f"{cid}: VS clearance {r.metrics['min_clearance_vs']}"
