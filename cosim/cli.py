@@ -52,7 +52,8 @@ def _run(args: argparse.Namespace) -> int:
     print(f"\nresults in {args.out}/ (per case: timeseries.parquet, timeseries.csv, "
           "figures/; summary.csv)")
     for r in results:
-        if not r.metrics.get("vs_safe", True):
+        clear = float(r.metrics.get("min_clearance_vs", 0.0))  # type: ignore[arg-type]
+        if not r.metrics.get("vs_safe", True) and clear < 0:
             print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
                   f"{-float(r.metrics['min_clearance_vs']):.3g} m inside the obstacle: the "
                   "barrier's promise did not hold (vs_safe = False in summary.csv)",

@@ -116,6 +116,10 @@ class FMUSlave(Slave):
         for k in self.start:
             if k not in self.by_name:
                 raise KeyError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
+            caus = self.by_name[k].causality
+            if caus not in ("parameter", "input", None):
+                raise FMULoadError(f"FMU {self.path}: variable {k!r} is an {caus} and cannot be "
+                                   "given a start value (only parameters and inputs)")
         in_vars = [v for v in self.md.modelVariables
                    if v.causality == "input" and v.type in _REAL_TYPES]
         out_vars = [v for v in self.md.modelVariables

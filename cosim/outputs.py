@@ -125,10 +125,18 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
         raise OutputError(f"{final}: outside the output directory {root}")
     if (final.exists() or final.is_symlink()) and not is_case_folder(final):
         raise OutputError(f"{final} exists and is not a case folder written by shipcosim")
-    tmp = _mkdtemp(root, f".{case_id}.", ".part")
+    try:
+        tmp = _mkdtemp(root, f".{case_id}.", ".part")
+    except OSError as e:
+        raise OutputError(f"{root}: cannot write case {case_id} ({e.strerror})") from None
     old: Path | None = None
     try:
-        fill(tmp)
+        try:
+            fill(tmp)
+        except OSError as e:
+            raise OutputError(f"{final}: cannot write {e.filename or 'the case'} "
+                              f"({e.strerror}); the folder as it was is unchanged, the cases "
+                              "before it stay written") from None
         (tmp / MARKER).write_text(json.dumps({"id": case_id, "summary": _jsonable(summary_row)},
                                              indent=1), encoding="utf-8")
         with signals_deferred():
@@ -203,7 +211,11 @@ def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str])
     os.close(fd)
     os.chmod(tmp, 0o666 & ~_umask())
     try:
-        df.to_csv(tmp, index=False)
+        try:
+            df.to_csv(tmp, index=False)
+        except OSError as e:
+            raise OutputError(f"{path}: cannot write ({e.strerror}); the summary as it was is "
+                              "unchanged") from None
         with signals_deferred():
             os.replace(tmp, path)
     finally:

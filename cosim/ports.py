@@ -187,11 +187,15 @@ class ShipPlant(Slave):
                     raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} "
                                        f"has no Real output {p.name!r} (outputs: "
                                        f"{', '.join(sorted(outs)) or 'none'})")
-        names = {v.name for v in md.modelVariables}
+        by_name = {v.name: v for v in md.modelVariables}
         for k in starts:
-            if k not in names:
-                where = f"{pm.source}: [start]" if k in pm.start else "start values:"
-                raise PortMapError(f"{where} {k!r}: FMU {fname} has no such variable")
+            where = f"{pm.source}: [start] {k!r}" if k in pm.start else f"column fmu:{k}"
+            if k not in by_name:
+                raise PortMapError(f"{where}: FMU {fname} has no such variable")
+            if by_name[k].causality not in ("parameter", "input", None):
+                raise PortMapError(f"{where}: {k} is an {by_name[k].causality} of FMU {fname} "
+                                   "and cannot be given a start value (only parameters and "
+                                   "inputs)")
         wanted = {p.name for p in pm.pose.values()}
         wanted |= {p.name for p in (pm.velocity or {}).values()}
         fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,

@@ -99,6 +99,8 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
 
     folder.mkdir(parents=True, exist_ok=True)
     df, sc = res.df, res.scenario
+    if len(df) == 0:  # a case that failed before its first row: nothing to draw
+        return []
     t = df.index.to_numpy()
     paths = []
 

@@ -183,7 +183,9 @@ def load(path: str | FsPath) -> list[Scenario]:
     """Parse and check a scenario CSV; raise :class:`ScenarioError` on the first problem."""
     p = FsPath(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        if p.exists() and not p.is_file() and not p.is_dir():
+            raise ScenarioError(f"{p}: not a regular file")
+        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark (Excel) is not data
     except FileNotFoundError:
         raise ScenarioError(f"{p}: no such scenario file") from None
     except UnicodeDecodeError as e:
@@ -200,8 +202,14 @@ def load(path: str | FsPath) -> list[Scenario]:
     if not rows:
         raise ScenarioError(f"{p}: the file is empty (expected a header row)")
     header = [h.strip() for h in rows[0]]
-    for col in header:
+    for i, col in enumerate(header, start=1):
+        if not col:
+            raise ScenarioError(f"{p}: header: column {i} has no name (a trailing comma?)")
         if col not in REQUIRED and col not in OPTIONAL and not col.startswith("fmu:"):
+            if len(header) == 1 and ";" in col:
+                raise ScenarioError(f"{p}: header: the columns are separated by ';': write "
+                                    "them comma-separated (a CSV exported with a comma "
+                                    "decimal separator needs a '.' one too)")
             raise ScenarioError(f"{p}: header: unknown column {col!r} (required: "
                                 f"{', '.join(REQUIRED)}; optional: see docs/scenarios.md)")
         if col.startswith("fmu:") and len(col) == 4:

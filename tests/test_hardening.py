@@ -768,3 +768,87 @@ def test_random_port_maps_raise_only_port_map_errors(text: str) -> None:
         PortMap.from_dict(data, "fuzz.toml")
     except PortMapError as e:
         assert str(e).startswith("fuzz.toml: ") and "\n" not in str(e)
+
+
+# ============================================================ beyond the catalogue
+@pytest.mark.parametrize("col, value, message", [
+    ("fmu:foo", "1", "column fmu:foo: FMU ShipPlant.fmu has no such variable"),
+    ("fmu:x", "1", "column fmu:x: x is an output of FMU ShipPlant.fmu and cannot be given a "
+                   "start value (only parameters and inputs)"),
+    ("fmu:integrator", "2", "column fmu:integrator: the plant refuses parameter integrator = 2 "
+                            "must be 0 (RK4) or 1 (Euler) (integrator == 0 || integrator == 1)"),
+])
+def test_fmu_columns_are_checked_before_the_run(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                col: str, value: str, message: str) -> None:
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + f",{col}\n" + ROW.format(id="a") + f",{value}\n")
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == f"{csv}: row 2 (id a): {message}"
+    assert not (tmp_path / "o").exists()
+
+
+def test_excel_csvs_with_a_byte_order_mark_or_semicolons(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    csv = tmp_path / "bom.csv"
+    csv.write_bytes(b"\xef\xbb\xbf" + (HEADER + SHORT + ROW.format(id="a") + ",2\n").encode())
+    code, _, _ = run_cli(capsys, "run", str(csv), "--out", str(tmp_path / "o"), "--no-figures",
+                         "--no-progress")
+    assert code == 0 and (tmp_path / "o" / "a" / "timeseries.csv").is_file()
+    semi = tmp_path / "semi.csv"
+    semi.write_text((HEADER + "\n" + ROW.format(id="a") + "\n").replace(",", ";"))
+    code, _, err = run_cli(capsys, "run", str(semi), "--out", str(tmp_path / "o2"))
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == (f"{semi}: header: the columns are separated by ';': write "
+                                   "them comma-separated (a CSV exported with a comma decimal "
+                                   "separator needs a '.' one too)")
+
+
+def test_a_fifo_or_an_unnamed_column(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    code, _, err = run_cli(capsys, "run", str(fifo), "--out", str(tmp_path / "o"))
+    assert code == EXIT_USER_ERROR and one_error_line(err) == f"{fifo}: not a regular file"
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + ",\n" + ROW.format(id="a") + ",\n")
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == f"{csv}: header: column 13 has no name (a trailing comma?)"
+
+
+def test_a_case_failing_before_its_first_row_still_writes_its_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + ",os_x0,t_end\n" + ROW.format(id="far") + ",1e300,5\n")
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == EXIT_CASE_ERROR, err
+    s = pd.read_csv(out / "summary.csv")
+    assert s.loc[0, "stop_reason"] == "error" and "is not finite at t = 0 s" in s.loc[0, "error"]
+    assert (out / "far" / "timeseries.parquet").is_file()
+
+
+def test_a_full_disk_keeps_the_old_results(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",3\n")
+    out = tmp_path / "out"
+    assert run_cli(capsys, "run", str(csv), "--out", str(out), "--no-figures",
+                   "--no-progress")[0] == 0
+    before = tree(out)
+
+    def full(self: pd.DataFrame, path: object, *a: object, **k: object) -> None:
+        Path(str(path)).write_bytes(b"PAR1")  # a few bytes made it, then the disk was full
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(pd.DataFrame, "to_parquet", full)
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-figures",
+                           "--no-progress")
+    assert code == EXIT_USER_ERROR
+    msg = one_error_line(err)
+    assert msg.startswith(f"{out.resolve() / 'a'}: cannot write ")
+    assert msg.endswith("timeseries.parquet (No space left on device); the folder as it was is "
+                        "unchanged, the cases before it stay written")
+    assert tree(out) == before  # the old case and its summary, byte for byte; no .part
