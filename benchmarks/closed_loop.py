@@ -19,8 +19,8 @@ import tempfile
 from pathlib import Path
 
 from cosim.execution import Execution
-from cosim.scenario import RECORD, build, load, t_end_of
 from guidance.vessels import stop_conditions
+from scenarios.scenario import RECORD, build, load, t_end_of
 
 BAR = 20_000.0
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,8 +30,7 @@ _OLD = """
 import importlib.util, sys
 spec = importlib.util.spec_from_file_location("old_bench", sys.argv[1])
 m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)
-from cosim.scenario import load
-sc = [s for s in load(sys.argv[2]) if s.id == sys.argv[3]][0]
+sc = [s for s in m.load(sys.argv[2]) if s.id == sys.argv[3]][0]
 print(m.rate(sc, int(sys.argv[4])))
 """
 

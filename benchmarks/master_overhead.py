@@ -2,7 +2,7 @@
 
 Both run in one process, side by side, on the same FMU (h = 0.1 s, RK4): the hand-written loop
 calls FMPy's bound C functions (set 3 inputs, doStep, get 6 outputs) and stores the outputs in
-a preallocated array; the master runs the same FMU through :class:`cosim.ports.ShipPlant` and
+a preallocated array; the master runs the same FMU through :class:`guidance.ports.ShipPlant` and
 records the same six signals.  Prints µs per step for each and their ratio.
 Run: ``python benchmarks/master_overhead.py``.
 """
@@ -17,9 +17,9 @@ import numpy as np
 from _fmpy_raw import open_fmu2
 
 from cosim.execution import Execution
-from cosim.ports import ShipPlant
 from cosim.system import SystemBuilder
 from fmus.build import build_fmu
+from guidance.ports import ShipPlant
 
 N = 50_000
 H = 0.1

@@ -223,8 +223,7 @@ class Execution:
                 error = f"{who}.{phase} at t = {t:g} s: {type(e).__name__}: {e}"
             reason = "error"
         finally:
-            for s in slaves:
-                s.terminate()
+            terminate_all(slaves)
         wall = time.perf_counter() - wall0
         df = self._frame(keys, arrays, rows)
         df.attrs["stop_reason"] = reason
@@ -264,6 +263,19 @@ class Execution:
         df = pd.DataFrame(data, index=pd.Index(t, name="t"))
         df.attrs["units"] = units | {"t": "s"}
         return df
+
+
+def terminate_all(slaves: Sequence[Slave]) -> None:
+    """Terminate every slave, even when one of them raises (a signal during its cleanup):
+    the first exception is raised after all have been terminated."""
+    first: BaseException | None = None
+    for s in slaves:
+        try:
+            s.terminate()
+        except BaseException as e:  # noqa: BLE001 - re-raised below, after the others
+            first = first or e
+    if first is not None:
+        raise first
 
 
 class _NonFiniteError(SlaveError):

@@ -16,7 +16,7 @@ none that do not say so.
 from __future__ import annotations
 
 import ctypes
-import shutil
+import tempfile
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -26,6 +26,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
 from cosim.errors import FMULoadError
+from cosim.interrupt import deferred, remove_tree
 from cosim.slave import Slave, Variable
 
 _REAL_TYPES = ("Real", "Float64", "Float32")
@@ -217,7 +218,11 @@ class FMUSlave(Slave):
         self.messages.append(message.decode(errors="replace") if message else "")
 
     def _setup(self, t0: float) -> None:
-        self._dir = extract(str(self.path))
+        # the folder is recorded before anything is unpacked into it, so that an interruption
+        # at any point leaves nothing behind once terminate() has run
+        with deferred():
+            self._dir = tempfile.mkdtemp(prefix="shipcosim-fmu-")
+        extract(str(self.path), unzipdir=self._dir)
         mi = self.md.coSimulation.modelIdentifier
         kw = {"guid": self.md.guid, "unzipDirectory": self._dir, "modelIdentifier": mi,
               "instanceName": self.name}
@@ -371,15 +376,17 @@ class FMUSlave(Slave):
         self._read_outputs()
 
     def _terminate(self) -> None:
-        if self._fmu is not None:
-            try:
-                self._fmu.terminate()
-            except Exception:  # noqa: BLE001 - an instance in error may refuse terminate
-                pass
-            try:
-                self._fmu.freeInstance()
-            finally:
-                self._fmu = None
-        if self._dir:
-            shutil.rmtree(self._dir, ignore_errors=True)
-            self._dir = None
+        try:
+            if self._fmu is not None:
+                try:
+                    self._fmu.terminate()
+                except Exception:  # noqa: BLE001 - an instance in error may refuse terminate
+                    pass
+                try:
+                    self._fmu.freeInstance()
+                finally:
+                    self._fmu = None
+        finally:
+            if self._dir:
+                remove_tree(self._dir)
+                self._dir = None

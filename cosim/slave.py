@@ -133,8 +133,10 @@ class Slave(ABC):
     def terminate(self) -> None:
         """End the slave's life; releases what it holds.  Idempotent."""
         if self._state != _DONE:
-            self._terminate()
-            self._state = _DONE
+            try:
+                self._terminate()
+            finally:
+                self._state = _DONE
 
     @property
     def state(self) -> str:

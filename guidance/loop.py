@@ -20,7 +20,7 @@ from guidance.tracking import (
 
 def ship_loop(vs: Slave, plant: Slave, los: LOSGuidance | None = None,
               ctrl: BacksteppingController | None = None) -> System:
-    """Wire a VS, a ship plant with logical ports (``cosim.ports.ShipPlant``), the LOS
+    """Wire a VS, a ship plant with logical ports (``guidance.ports.ShipPlant``), the LOS
     guidance and the controller into a checked :class:`~cosim.system.System`."""
     los = los or LOSGuidance()
     ctrl = ctrl or BacksteppingController()

@@ -20,11 +20,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cosim.cli import main
 from cosim.errors import EXIT_BUG, EXIT_CASE_ERROR, EXIT_USER_ERROR
-from cosim.outputs import MARKER
 from fmus import generate, model
 from guidance.vessels import U_D
+from scenarios.cli import main
+from scenarios.outputs import MARKER
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = ROOT / "scenarios" / "thesis.csv"
@@ -434,12 +434,12 @@ def test_a_case_that_stops_on_a_simulation_error_exits_1_with_its_results(
 
 def test_a_bug_exits_3_with_the_traceback(tmp_path: Path, capsys: pytest.CaptureFixture,
                                           monkeypatch: pytest.MonkeyPatch) -> None:
-    import cosim.study
+    import scenarios.study
 
     def broken(*a: object, **k: object) -> None:
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setattr(cosim.study, "run_file", broken)
+    monkeypatch.setattr(scenarios.study, "run_file", broken)
     code, _, err = run_cli(capsys, "run", str(THESIS), "--out", str(tmp_path / "o"))
     assert code == EXIT_BUG
     assert "Traceback (most recent call last)" in err and "ZeroDivisionError: a bug" in err
@@ -632,7 +632,7 @@ def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: in
     rows = [ROW.format(id=f"c{i}") + ",0.785,200" for i in range(4)]
     csv.write_text(HEADER + ",current_direction,t_end\n" + "\n".join(rows) + "\n")
     env = dict(os.environ, TMPDIR=str(tmp))
-    cmd = [sys.executable, "-m", "cosim.cli", "run", str(csv), "--out", str(out),
+    cmd = [sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out", str(out),
            "--no-progress", "--no-figures"]
     subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=300)
     _rows_match_folders(out)
@@ -758,7 +758,7 @@ def test_random_rows_from_valid_and_invalid_values(tmp_path: Path,
 def test_random_port_maps_raise_only_port_map_errors(text: str) -> None:
     import tomllib
 
-    from cosim.ports import PortMap, PortMapError
+    from guidance.ports import PortMap, PortMapError
 
     try:
         data = tomllib.loads(text)

@@ -11,9 +11,9 @@ import pytest
 
 from cosim.execution import Execution, SimulationError, StopCondition
 from cosim.fmu import FMUError, FMUSlave
-from cosim.ports import PortMap, PortMapError, ShipPlant
 from cosim.slave import PythonSlave, SlaveStateError, Variable
 from cosim.system import AlgebraicLoopError, ConnectionError, SystemBuilder
+from guidance.ports import PortMap, PortMapError, ShipPlant
 from tests.fmu_raw import RawFMU
 
 H = 0.1

@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.cli import main
-from cosim.report import FIGURES
-from cosim.scenario import SUMMARY_COLUMNS, Result, load, run_scenario
-from cosim.study import run_file
 from guidance.vessels import U_D
+from scenarios.cli import main
+from scenarios.report import FIGURES
+from scenarios.scenario import SUMMARY_COLUMNS, Result, load, run_scenario
+from scenarios.study import run_file
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = ROOT / "scenarios" / "thesis.csv"

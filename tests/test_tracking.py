@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from cosim.execution import Execution
-from cosim.ports import ShipPlant
 from guidance.loop import ship_loop
 from guidance.path import Path
+from guidance.ports import ShipPlant
 from guidance.tracking import (
     BacksteppingController,
     ControllerParams,

@@ -12,7 +12,6 @@ exit codes:
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -27,6 +26,7 @@ from cosim.errors import (
     EXIT_USER_ERROR,
     UserError,
 )
+from cosim.interrupt import install, requested
 
 
 def _err(msg: str) -> None:
@@ -42,7 +42,7 @@ def _build_fmu(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim.study import parse_size, print_summary, run_file
+    from scenarios.study import parse_size, print_summary, run_file
 
     results = run_file(args.scenarios, args.case, args.out, args.ship, args.ports,
                        figures=not args.no_figures, progress=not args.no_progress,
@@ -97,18 +97,10 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Terminated(KeyboardInterrupt):
-    pass
-
-
-def _on_sigterm(signum: int, frame: object) -> None:
-    raise _Terminated("SIGTERM")
-
-
 def _interrupted(e: KeyboardInterrupt) -> int:
-    from cosim.study import RunInterrupted
+    from scenarios.study import RunInterrupted
 
-    name = "SIGTERM" if isinstance(e, _Terminated) or str(e) == "SIGTERM" else "SIGINT"
+    name = requested() or ("SIGTERM" if str(e) == "SIGTERM" else "SIGINT")
     if isinstance(e, RunInterrupted):
         done = ", ".join(e.completed) or "none"
         where = f" in {e.out}" if e.out is not None else ""
@@ -142,17 +134,11 @@ def boundary(func: Callable[[], int]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``shipcosim`` console script."""
     args = parser().parse_args(argv)
-    old = None
-    try:
-        old = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread
-        pass
+    restore = install()
     try:
         return boundary(lambda: args.func(args))
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
-
+        restore()
 
 if __name__ == "__main__":
     sys.exit(main())

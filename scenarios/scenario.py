@@ -22,9 +22,9 @@ import pandas as pd
 
 from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
-from cosim.ports import PortMap, ShipPlant
 from cosim.system import System
 from fmus.model import MAX_SUBSTEPS, parameter_problem
+from guidance.ports import PortMap, ShipPlant
 
 if TYPE_CHECKING:
     from guidance.vessels import VirtualVessel

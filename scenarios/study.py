@@ -17,10 +17,11 @@ from pathlib import Path
 
 from cosim.errors import BudgetError, UserError
 from cosim.execution import record_width
-from cosim.outputs import prepare, signals_deferred
-from cosim.ports import PortMap
-from cosim.report import format_summary, write_case, write_summary
-from cosim.scenario import (
+from cosim.interrupt import deferred, requested
+from guidance.ports import PortMap
+from scenarios.outputs import prepare
+from scenarios.report import format_summary, write_case, write_summary
+from scenarios.scenario import (
     RECORD,
     Result,
     Scenario,
@@ -103,7 +104,7 @@ def _check_budget(sc: Scenario, b: Budget, max_memory: int, free: int | None) ->
 
 def _inputs(path: str | Path, scenarios: list[Scenario], ship: str | Path | None,
             ports: str | Path | None) -> list[Path]:
-    from cosim.scenario import _resolve
+    from scenarios.scenario import _resolve
 
     ins = [Path(path)] + [Path(p) for p in (ship, ports) if p is not None]
     for sc in scenarios:
@@ -170,16 +171,18 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             finally:
                 if bar is not None:
                     bar.close()  # type: ignore[attr-defined]
-            if root is not None:
-                write_case(res, root, figures)
-            results.append(res)
-            if root is not None:
+            if root is None:
+                results.append(res)
+            else:
+                write_case(res, root, figures, done=lambda res=res: results.append(res))
                 write_summary(results, root)
+            if requested():  # a signal whose exception Python dropped (a finalizer ran)
+                raise KeyboardInterrupt(requested())
     except KeyboardInterrupt as e:
         if root is not None:  # the last case folder may be in place, its summary row not yet
-            with signals_deferred():
+            with deferred():
                 write_summary(results, root)
-        raise RunInterrupted(str(e) or "SIGINT", [r.scenario.id for r in results],
+        raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],
                              len(scenarios), root) from None
     if root is not None:
         write_summary(results, root)

@@ -8,19 +8,18 @@ so it always describes exactly the folders that are there, whatever interrupted 
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import shutil
-import signal
 import tempfile
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 import pandas as pd
 
 from cosim.errors import OutputError
+from cosim.interrupt import deferred, remove_tree
 
 MARKER = ".shipcosim-case.json"
 SUMMARY = "summary.csv"
@@ -42,22 +41,6 @@ def _mkdtemp(root: Path, prefix: str, suffix: str) -> Path:
     d = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=root))
     os.chmod(d, 0o777 & ~_umask())
     return d
-
-
-@contextlib.contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back until the block is done (the few renames that swap a
-    case folder into place are never cut in half)."""
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    except (AttributeError, ValueError, OSError):  # not the main thread, or no such call
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def prepare(out: str | os.PathLike[str], ids: Sequence[str],
@@ -116,10 +99,13 @@ def is_case_folder(f: Path) -> bool:
 
 
 def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object],
-                      fill: Callable[[Path], object]) -> Path:
+                      fill: Callable[[Path], object],
+                      done: Callable[[], object] | None = None) -> Path:
     """Write ``root/<case_id>`` atomically: ``fill(folder)`` writes the files into a fresh
     hidden folder beside it, the marker goes in, then the folder replaces the old one in two
-    renames with SIGINT/SIGTERM held back.  Nothing is left half-written."""
+    renames with SIGINT/SIGTERM held back, and ``done()`` (if given) is called before they are
+    let through, so a caller's record of what is written cannot lag behind the disk.  Nothing
+    is left half-written."""
     final = root / case_id
     if final.parent != root:
         raise OutputError(f"{final}: outside the output directory {root}")
@@ -139,15 +125,19 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
                               "before it stay written") from None
         (tmp / MARKER).write_text(json.dumps({"id": case_id, "summary": _jsonable(summary_row)},
                                              indent=1), encoding="utf-8")
-        with signals_deferred():
+        with deferred():
             if final.exists():
                 old = _mkdtemp(root, f".{case_id}.", ".old")
                 os.replace(final, old / "case")
             os.replace(tmp, final)
+            if done is not None:
+                done()
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        remove_tree(tmp)
         if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+            remove_tree(old)
     return final
 
 
@@ -207,17 +197,17 @@ def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str])
     ids = [i for i in order if i in rows] + sorted(i for i in rows if i not in order)
     df = pd.DataFrame([{c: rows[i].get(c) for c in columns} for i in ids], columns=columns)
     path = root / SUMMARY
-    fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".csv.part", dir=root)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())
-    try:
+    with deferred():  # a few milliseconds: never cut in half, never a .part left
+        fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".csv.part", dir=root)
+        os.close(fd)
         try:
-            df.to_csv(tmp, index=False)
-        except OSError as e:
-            raise OutputError(f"{path}: cannot write ({e.strerror}); the summary as it was is "
-                              "unchanged") from None
-        with signals_deferred():
+            os.chmod(tmp, 0o666 & ~_umask())
+            try:
+                df.to_csv(tmp, index=False)
+            except OSError as e:
+                raise OutputError(f"{path}: cannot write ({e.strerror}); the summary as it was "
+                                  "is unchanged") from None
             os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+        finally:
+            Path(tmp).unlink(missing_ok=True)
     return path

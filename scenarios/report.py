@@ -5,20 +5,21 @@ into place, so an interrupted run never leaves a half-written case behind."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from cosim.outputs import write_case_folder, write_summary_file
-from cosim.scenario import SUMMARY_COLUMNS, SUMMARY_EXTRA, Result
+from scenarios.outputs import write_case_folder, write_summary_file
+from scenarios.scenario import SUMMARY_COLUMNS, SUMMARY_EXTRA, Result
 
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
            "vs_inputs")
 
 
-def write_case(res: Result, out: Path, figures: bool = True) -> Path:
+def write_case(res: Result, out: Path, figures: bool = True,
+               done: Callable[[], object] | None = None) -> Path:
     """Write one case's files into ``out/<id>`` (replacing an older run of it whole, and only
     a folder this project wrote: ``docs/outputs.md``)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -32,7 +33,8 @@ def write_case(res: Result, out: Path, figures: bool = True) -> Path:
         if figures:
             plot_case(res, tmp / "figures")
 
-    return write_case_folder(root, res.scenario.id, {c: res.metrics.get(c) for c in cols}, fill)
+    return write_case_folder(root, res.scenario.id, {c: res.metrics.get(c) for c in cols}, fill,
+                             done)
 
 
 def summary_frame(results: Sequence[Result]) -> pd.DataFrame:

@@ -1,0 +1,15 @@
+"""The study layer: the scenario format and its suites (``thesis.csv`` ships as package data),
+the runner and its metrics, the report, the output folder and the ``shipcosim`` command line.
+It is the only layer that knows the engine (``cosim``), the plant (``fmus``) and the ship's
+guidance (``guidance``); see ``docs/design.md``."""
+
+from importlib import resources
+from pathlib import Path
+
+
+def suite(name: str = "thesis") -> Path:
+    """The path of a scenario suite shipped with the package, e.g. ``suite("thesis")``."""
+    p = Path(str(resources.files(__name__) / f"{name}.csv"))
+    if not p.is_file():
+        raise FileNotFoundError(f"no scenario suite {name!r} in the scenarios package")
+    return p
