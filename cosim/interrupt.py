@@ -1,10 +1,11 @@
 """SIGINT and SIGTERM, handled so that an interrupted run cleans up and says what it finished.
 
-:func:`install` makes both signals raise :class:`KeyboardInterrupt` (with the signal's name)
-and remember that they came: Python drops an exception raised while a finalizer or a ctypes
-callback runs, so callers also poll :func:`requested` at safe points.  :func:`deferred` holds
-both signals back for a few critical instructions (a rename that swaps a folder into place);
-:func:`remove_tree` finishes a removal even when a signal arrives during it.
+After :func:`install`, the first SIGINT or SIGTERM only records itself: the execution polls
+:func:`requested` once per step (:class:`~cosim.observers.InterruptCheck`) and the study
+between cases, and each raises :class:`KeyboardInterrupt` at that well-defined point, so that
+no cleanup is cut in half and no exception is lost in a finalizer.  A second signal raises at
+once (the user insists).  :func:`deferred` holds both signals back for a few critical
+instructions; :func:`remove_tree` finishes a removal even when a signal arrives during it.
 """
 
 from __future__ import annotations
@@ -23,7 +24,14 @@ _received: list[str] = []
 def _handler(signum: int, frame: Any) -> None:
     name = _SIGNALS.get(signum, str(signum))
     _received.append(name)
-    raise KeyboardInterrupt(name)
+    if len(_received) > 1:
+        raise KeyboardInterrupt(name)
+
+
+def check() -> None:
+    """Raise :class:`KeyboardInterrupt` (with the signal's name) if a signal came."""
+    if _received:
+        raise KeyboardInterrupt(_received[0])
 
 
 def install() -> Callable[[], None]:

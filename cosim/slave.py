@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -129,6 +129,14 @@ class Slave(ABC):
         if not h > 0.0:
             raise ValueError(f"{self.name}.do_step: step size {h} must be positive")
         self._do_step(t, h)
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The fast path for a master's inner loop: ``(publish, do_step)`` without the
+        per-call lifecycle check (``publish`` is ``None`` when the slave has nothing to
+        publish).  Checked here instead: allowed only when the slave is ready, and valid until
+        :meth:`terminate`; the master guarantees ``h > 0``."""
+        self._require(_READY, "hot_calls")
+        return (self._publish if self.needs_publish else None), self._do_step
 
     def terminate(self) -> None:
         """End the slave's life; releases what it holds.  Idempotent."""

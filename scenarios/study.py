@@ -17,7 +17,7 @@ from pathlib import Path
 
 from cosim.errors import BudgetError, UserError
 from cosim.execution import record_width
-from cosim.interrupt import deferred, requested
+from cosim.interrupt import check, deferred, requested
 from guidance.ports import PortMap
 from scenarios.outputs import prepare
 from scenarios.report import format_summary, write_case, write_summary
@@ -145,6 +145,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     # wiring, FMU variables, port maps, gains: all checked before anything runs
     systems = []
     for sc in scenarios:
+        check()
         try:
             systems.append(build(sc, ship, pm))
         except ScenarioError:
@@ -176,8 +177,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             else:
                 write_case(res, root, figures, done=lambda res=res: results.append(res))
                 write_summary(results, root)
-            if requested():  # a signal whose exception Python dropped (a finalizer ran)
-                raise KeyboardInterrupt(requested())
+            check()  # a signal during the writing: stop before the next case
     except KeyboardInterrupt as e:
         if root is not None:  # the last case folder may be in place, its summary row not yet
             with deferred():

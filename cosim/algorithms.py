@@ -1,0 +1,149 @@
+"""Fixed-step co-simulation algorithms (after libcosim's ``algorithm``): how the slaves of a
+:class:`~cosim.system.System` exchange values and advance within one communication step.
+
+An :class:`Algorithm` turns a system into two straight-line callables at set-up, ``publish(t)``
+and ``step(t, h)``; the run loop calls them once per step (``docs/master.md``).
+
+* :class:`GaussSeidel` (default): slave by slave in the order derived from feedthrough, each
+  slave's inputs are set just before it publishes, so a chain of feedthrough links is resolved
+  within the instant; after the last publish every input is set once more, so that each holds
+  its source's value at ``t_k`` whatever the order (no delay anywhere).
+* :class:`Jacobi`: every input is set first, from the outputs as they stand, then every slave
+  publishes.  Outputs without feedthrough are already those at ``t_k``; an output with
+  feedthrough still holds its value from ``t_{k-1}``: a one-step delay on every link that
+  leaves a feedthrough output.
+
+A multi-rate algorithm (slaves stepping at integer multiples of the base step) is a third
+implementation of the same interface.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+
+from cosim.slave import Slave
+from cosim.system import System
+
+Transfer = tuple[list[float], int, list[float], int]
+
+
+class Where:
+    """Which phase the loop is in, for error messages (the failing slave is found from the
+    traceback, so the hot path stores nothing per slave)."""
+
+    __slots__ = ("phase",)
+
+    def __init__(self) -> None:
+        self.phase = "setup"
+
+
+def sequence(calls: list[Callable[..., object]], params: str) -> Callable[..., None]:
+    """One straight-line function calling ``calls`` in order with ``params`` (e.g. ``"t"``):
+    no Python loop in the inner loop."""
+    env: dict[str, object] = {f"c{i}": c for i, c in enumerate(calls)}
+    body = "\n".join(f"    c{i}({params})" for i in range(len(calls))) or "    pass"
+    exec(f"def run({params}):\n{body}\n", env)  # noqa: S102 - generated from our own names
+    return env["run"]  # type: ignore[return-value]
+
+
+class Algorithm(ABC):
+    """Plans one communication step of a system."""
+
+    name = "algorithm"
+
+    @abstractmethod
+    def plan(self, system: System, where: Where
+             ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
+        """``(publish, step)`` for ``system``, whose slaves are all set up (ready)."""
+
+    @staticmethod
+    def transfers(system: System, slave: Slave) -> list[Transfer]:
+        """The value moves ``dst.u[i] = src.y[j]`` that feed ``slave``'s inputs."""
+        out = []
+        for c in system.connections:
+            if c.dst_slave == slave.name:
+                src = system.slaves[c.src_slave]
+                out.append((slave.u, slave.input_index[c.dst], src.y, src.output_index[c.src]))
+        return out
+
+    @staticmethod
+    def stepper(system: System, where: Where) -> Callable[[float, float], None]:
+        """Every slave advances from ``t`` to ``t + h`` with its inputs held (one generated
+        straight-line function)."""
+        steps = [s.hot_calls()[1] for s in system.slaves.values()]
+        env: dict[str, object] = {f"c{i}": c for i, c in enumerate(steps)} | {"W": where}
+        body = "".join(f"    c{i}(t, h)\n" for i in range(len(steps)))
+        exec(f"def step(t, h):\n    W.phase = 'do_step'\n{body}", env)  # noqa: S102
+        return env["step"]  # type: ignore[return-value]
+
+
+class GaussSeidel(Algorithm):
+    """Sequential publishes in feedthrough order, inputs set just before each (no delay)."""
+
+    name = "gauss-seidel"
+
+    def plan(self, system: System, where: Where
+             ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
+        order = [system.slaves[n] for n in system.order]
+        calls: list[tuple[Callable[..., object], str]] = []
+        for s in order:  # straight line: the transfers into s, then s publishes
+            calls.append((compile_transfers(self.transfers(system, s)), ""))
+            if (pub := s.hot_calls()[0]) is not None:
+                calls.append((pub, "t"))
+        # then every input once more: each holds its source's value at t_k
+        calls.append((compile_transfers([tr for s in order
+                                         for tr in self.transfers(system, s)]), ""))
+        env: dict[str, object] = {f"c{i}": c for i, (c, _) in enumerate(calls)} | {"W": where}
+        body = "".join(f"    c{i}({a})\n" for i, (_, a) in enumerate(calls))
+        exec(f"def publish(t):\n    W.phase = 'publish'\n{body}", env)  # noqa: S102
+        return env["publish"], self.stepper(system, where)  # type: ignore[return-value]
+
+
+class Jacobi(Algorithm):
+    """All inputs first, from the outputs as they stand, then every publish."""
+
+    name = "jacobi"
+
+    def plan(self, system: System, where: Where
+             ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
+        order = [system.slaves[n] for n in system.order]
+        pubs = sequence([p for s in order if (p := s.hot_calls()[0]) is not None], "t")
+        transfer = compile_transfers([tr for s in order for tr in self.transfers(system, s)])
+
+        def publish(t: float) -> None:
+            where.phase = "publish"
+            transfer()
+            pubs(t)
+
+        return publish, self.stepper(system, where)
+
+
+ALGORITHMS: dict[str, type[Algorithm]] = {"gauss-seidel": GaussSeidel, "jacobi": Jacobi}
+
+
+def algorithm(spec: str | Algorithm) -> Algorithm:
+    """An :class:`Algorithm` from its name (``"gauss-seidel"``, ``"jacobi"``) or itself."""
+    if isinstance(spec, Algorithm):
+        return spec
+    if spec not in ALGORITHMS:
+        raise ValueError(f"algorithm {spec!r}: choose one of {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[spec]()
+
+
+def compile_transfers(transfers: list[Transfer]) -> Callable[[], None]:
+    """Straight-line code for a list of value transfers ``dst[i] = src[j]`` (names at the
+    edge, indices inside: the loop runs no Python loop over connections)."""
+    env: dict[str, object] = {}
+    ids: dict[int, str] = {}
+
+    def name(lst: list[float]) -> str:
+        if id(lst) not in ids:
+            ids[id(lst)] = f"b{len(ids)}"
+            env[ids[id(lst)]] = lst
+        return ids[id(lst)]
+
+    body = [f"    {name(du)}[{di}] = {name(sy)}[{si}]" for du, di, sy, si in transfers]
+    src = "def transfer():\n" + ("\n".join(body) if body else "    pass") + "\n"
+    exec(src, env)  # noqa: S102 - generated from resolved indices only
+    return env["transfer"]  # type: ignore[return-value]

@@ -1,0 +1,203 @@
+"""Observers of an execution (after libcosim's ``observer``): the finite-value check, the
+recorder, the stop rules and progress.  Each observer hands the run loop one callable per
+run, ``hook(k, t)``, called after the publishes of step ``k`` at ``t = t0 + k h``; a hook
+returns a stop reason to end the run there (that row is recorded), or ``None``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from cosim import interrupt
+from cosim.slave import SlaveError
+from cosim.system import System
+
+Hook = Callable[[int, float], "str | None"]
+
+#: rows the recorder allocates at first; it doubles when full (never sized by t_end)
+RECORD_CHUNK = 16_384
+
+
+class Observer:
+    """Base: ``start`` returns the per-step hook (or ``None`` to observe nothing)."""
+
+    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook | None:
+        raise NotImplementedError
+
+
+class NonFiniteError(SlaveError):
+    """An output of a slave became NaN or infinite."""
+
+
+class FiniteCheck(Observer):
+    """Every output of every slave must be finite; else :class:`NonFiniteError` naming the
+    signal, the slave and the time."""
+
+    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
+        checks = [(s, s.y) for s in system.slaves.values() if s.y]
+        inf = math.inf
+
+        def hook(k: int, t: float) -> None:
+            for s, y in checks:
+                tot = sum(y)
+                if tot != tot or tot == inf or tot == -inf:
+                    bad = [i for i, x in enumerate(y) if not math.isfinite(x)]
+                    if bad:
+                        raise NonFiniteError(
+                            f"signal {s.name}.{s.outputs[bad[0]].name} = {y[bad[0]]} is not "
+                            f"finite at t = {t:g} s (slave {s.name!r})")
+            return None
+
+        return hook
+
+
+class Recorder(Observer):
+    """Records ``{column: "slave.variable"}`` at every step into arrays that grow in chunks
+    with the steps taken; :meth:`frame` builds the DataFrame once at the end, indexed by ``t``
+    with the units in ``df.attrs["units"]``."""
+
+    def __init__(self, record: Mapping[str, str] | Sequence[str]) -> None:
+        self.record = dict(record) if isinstance(record, Mapping) else {s: s for s in record}
+        self.rows = 0
+
+    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
+        self._resolved = {col: system.signal(sig) for col, sig in self.record.items()}
+        lists: dict[tuple[str, str], list[float]] = {}
+        for s, kind, _ in self._resolved.values():
+            lists[(s.name, kind)] = s.u if kind == "u" else s.y
+        self._keys = keys = list(lists)
+        self._t0, self._h, self.rows = t0, h, 0
+        last = n_steps + 1
+        cap = min(last, RECORD_CHUNK)
+        # rows past self.rows are never read: np.empty costs no page faults until written
+        self._arrays = [np.empty((cap, len(lists[key]))) for key in keys]
+        rec = [(a, lists[key]) for a, key in zip(self._arrays, keys)]
+
+        def hook(k: int, t: float) -> None:
+            nonlocal cap, rec
+            if k >= cap:
+                cap = min(last, 2 * cap)
+                self._arrays = [_grown(a, cap) for a in self._arrays]
+                rec = [(a, lists[key]) for a, key in zip(self._arrays, keys)]
+            for arr, lst in rec:
+                arr[k] = lst
+            self.rows = k + 1
+            return None
+
+        return hook
+
+    def width(self, system: System) -> int:
+        """Values kept per row for ``system`` (the u/y lists of every slave that holds a
+        recorded signal): a run's recording needs ``rows x width x 8`` bytes."""
+        lists: dict[tuple[str, str], int] = {}
+        for sig in self.record.values():
+            s, kind, _ = system.signal(sig)
+            lists[(s.name, kind)] = len(s.u if kind == "u" else s.y)
+        return sum(lists.values())
+
+    def frame(self) -> pd.DataFrame:
+        """The recorded rows as a DataFrame indexed by ``t`` [s]."""
+        pos = {key: i for i, key in enumerate(self._keys)}
+        data: dict[str, np.ndarray] = {}
+        units: dict[str, str] = {}
+        for col, (s, kind, i) in self._resolved.items():
+            data[col] = self._arrays[pos[(s.name, kind)]][: self.rows, i].copy()
+            var = s.inputs[i] if kind == "u" else s.outputs[i]
+            units[col] = var.unit
+        t = self._t0 + np.arange(self.rows) * self._h
+        df = pd.DataFrame(data, index=pd.Index(t, name="t"))
+        df.attrs["units"] = units | {"t": "s"}
+        return df
+
+
+def _grown(a: np.ndarray, rows: int) -> np.ndarray:
+    b = np.empty((rows, a.shape[1]))
+    b[: a.shape[0]] = a
+    return b
+
+
+@dataclass(frozen=True)
+class StopCondition:
+    """Stop the run with ``reason`` when ``predicate(*values of signals)`` is true."""
+
+    reason: str
+    signals: tuple[str, ...]
+    predicate: Callable[..., bool]
+
+
+class StopRules(Observer):
+    """Ends the run at the first step where one of the conditions holds."""
+
+    def __init__(self, conditions: Sequence[StopCondition]) -> None:
+        self.conditions = tuple(conditions)
+
+    def check(self, system: System) -> None:
+        """Resolve every signal now (an unknown one is an error before the run)."""
+        for c in self.conditions:
+            for s in c.signals:
+                system.signal(s)
+
+    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook | None:
+        if not self.conditions:
+            return None
+        stops = [(c.reason, _argument_list(system, c.signals), c.predicate)
+                 for c in self.conditions]
+
+        def hook(k: int, t: float) -> str | None:
+            for why, args, pred in stops:
+                if pred(*args()):
+                    return why
+            return None
+
+        return hook
+
+
+class InterruptCheck(Observer):
+    """Ends the run with ``KeyboardInterrupt`` at the first step after SIGINT or SIGTERM
+    (:mod:`cosim.interrupt`); the slaves are then terminated as after any error."""
+
+    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
+        received = interrupt._received
+
+        def hook(k: int, t: float) -> None:
+            if received:
+                raise KeyboardInterrupt(received[0])
+            return None
+
+        return hook
+
+
+class Progress(Observer):
+    """Calls ``callback(t)`` every ``every`` steps (for a progress bar)."""
+
+    def __init__(self, callback: Callable[[float], None], every: int = 2000) -> None:
+        self.callback, self.every = callback, max(1, int(every))
+
+    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
+        cb, every = self.callback, self.every
+
+        def hook(k: int, t: float) -> None:
+            if k % every == 0:
+                cb(t)
+            return None
+
+        return hook
+
+
+def _argument_list(system: System, signals: Sequence[str]) -> Callable[[], tuple[float, ...]]:
+    """A compiled function returning the current values of ``signals`` as a tuple."""
+    env: dict[str, object] = {}
+    parts = []
+    for j, sig in enumerate(signals):
+        s, kind, i = system.signal(sig)
+        env[f"l{j}"] = s.u if kind == "u" else s.y
+        parts.append(f"l{j}[{i}]")
+    src = ("def args():\n    return (" + ", ".join(parts) + ("," if len(parts) == 1 else "")
+           + ")\n")
+    exec(src, env)  # noqa: S102 - generated from resolved indices only
+    return env["args"]  # type: ignore[return-value]
