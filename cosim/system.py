@@ -9,7 +9,7 @@ and derives the Gauss–Seidel order from the slaves' direct feedthrough.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from cosim.slave import Slave
 
@@ -53,26 +53,75 @@ def _kind(slave: Slave, name: str) -> str:
 
 
 class SystemBuilder:
-    """Collects slaves and connections; :meth:`build` checks them."""
+    """Collects slaves, subsystems, connections and exported ports; :meth:`build` checks
+    them.
+
+    A built :class:`System` is a block: :meth:`add` takes it under a name, and its exported
+    ports are then addressed as ``"name.port"`` like a slave's (Drake's ``ExportInput`` /
+    ``ExportOutput``).  The subsystem is flattened: its slaves and connections join this
+    system (slave names stay unique across the whole system)."""
 
     def __init__(self) -> None:
         self._slaves: dict[str, Slave] = {}
         self._connections: list[Connection] = []
+        self._blocks: dict[str, System] = {}
+        self._exports: dict[str, dict[str, tuple[str, str]]] = {"input": {}, "output": {}}
 
-    def add(self, slave: Slave) -> Slave:
-        """Add a slave; names are unique."""
-        if slave.name in self._slaves:
-            raise ConnectionError(f"a slave named {slave.name!r} was already added")
-        self._slaves[slave.name] = slave
-        return slave
+    def add(self, item: Slave | System, name: str | None = None) -> Slave | System:
+        """Add a slave, or a built system as a block named ``name``; names are unique."""
+        if isinstance(item, System):
+            return self._add_block(item, name)
+        if item.name in self._slaves or item.name in self._blocks:
+            raise ConnectionError(f"a slave named {item.name!r} was already added")
+        self._slaves[item.name] = item
+        return item
+
+    def _add_block(self, block: System, name: str | None) -> System:
+        if not name or "." in name:
+            raise ConnectionError(f"a subsystem needs a name without '.', not {name!r}")
+        if name in self._slaves or name in self._blocks:
+            raise ConnectionError(f"a slave or subsystem named {name!r} was already added")
+        for s in block.slaves.values():
+            if s.name in self._slaves or s.name in self._blocks:
+                raise ConnectionError(f"subsystem {name!r}: its slave {s.name!r} has the name "
+                                      "of one already in this system (slave names are unique "
+                                      "across subsystems)")
+        self._blocks[name] = block
+        self._slaves.update(block.slaves)
+        self._connections.extend(block.connections)
+        return block
+
+    def _resolve(self, signal: str, kind: str) -> tuple[str, str]:
+        s, v = split_signal(signal)
+        if s in self._blocks:
+            ports = self._blocks[s].exports[kind]
+            if v not in ports:
+                raise ConnectionError(f"subsystem {s!r} exports no {kind} {v!r} (exported "
+                                      f"{kind}s: {', '.join(ports) or 'none'})")
+            return ports[v]
+        return s, v
 
     def connect(self, src: str, dst: str) -> None:
-        """Connect output ``"slave.output"`` to input ``"slave.input"``."""
-        s, y = split_signal(src)
-        d, u = split_signal(dst)
+        """Connect output ``"slave.output"`` to input ``"slave.input"`` (either may be a
+        subsystem's exported port)."""
+        s, y = self._resolve(src, "output")
+        d, u = self._resolve(dst, "input")
         self._connections.append(Connection(s, y, d, u))
 
-    def _slave(self, name: str, conn: Connection) -> Slave:
+    def export_input(self, name: str, dst: str) -> None:
+        """Make ``"slave.input"`` an input ``name`` of the built system."""
+        self._export("input", name, dst)
+
+    def export_output(self, name: str, src: str) -> None:
+        """Make ``"slave.output"`` an output ``name`` of the built system."""
+        self._export("output", name, src)
+
+    def _export(self, kind: str, name: str, signal: str) -> None:
+        if name in self._exports[kind]:
+            raise ConnectionError(f"{kind} {name!r} is exported twice")
+        self._exports[kind][name] = self._resolve(signal, kind)
+
+    def _slave(self, name: str, conn: Connection) -> Slave:  # noqa: D102
         if name not in self._slaves:
             raise ConnectionError(f"connection {conn}: unknown slave {name!r} (slaves: "
                                   f"{', '.join(self._slaves) or 'none'})")
@@ -107,8 +156,22 @@ class SystemBuilder:
                         and math.isnan(s.u[i]):
                     raise ConnectionError(f"input {s.name}.{v.name} is not connected and has "
                                           "no start value")
+        for kind, ports in self._exports.items():
+            for name, (sl, var) in ports.items():
+                if sl not in self._slaves:
+                    raise ConnectionError(f"exported {kind} {name!r}: unknown slave {sl!r}")
+                index = (self._slaves[sl].input_index if kind == "input"
+                         else self._slaves[sl].output_index)
+                if var not in index:
+                    raise ConnectionError(f"exported {kind} {name!r}: {sl}.{var} is "
+                                          f"{_kind(self._slaves[sl], var)} of {sl}")
         order = self._order()
-        return System(dict(self._slaves), list(self._connections), order)
+        aliases = {f"{n}.{a}": t for n, blk in self._blocks.items()
+                   for a, t in blk.aliases.items()}
+        aliases |= {f"{n}.{p}": t for n, blk in self._blocks.items()
+                    for ports in blk.exports.values() for p, t in ports.items()}
+        return System(dict(self._slaves), list(self._connections), order,
+                      {k: dict(v) for k, v in self._exports.items()}, aliases)
 
     def _order(self) -> list[str]:
         """Topological order over the feedthrough graph; a cycle is an algebraic loop.
@@ -153,14 +216,26 @@ class SystemBuilder:
 
 @dataclass
 class System:
-    """A checked system: slaves, connections and the Gauss–Seidel publish order."""
+    """A checked system: slaves, connections, the Gauss–Seidel publish order and the ports
+    it exports as a block (``exports["input"|"output"][name] = (slave, variable)``)."""
 
     slaves: dict[str, Slave]
     connections: list[Connection]
     order: list[str]
+    exports: dict[str, dict[str, tuple[str, str]]] = field(
+        default_factory=lambda: {"input": {}, "output": {}})
+    #: ``"block.port"`` of the subsystems it holds -> ``(slave, variable)``
+    aliases: dict[str, tuple[str, str]] = field(default_factory=dict)
 
     def signal(self, signal: str) -> tuple[Slave, str, int]:
-        """Resolve ``"slave.variable"`` to ``(slave, "u"|"y", index)``."""
+        """Resolve ``"slave.variable"`` (or ``"port"``, an exported port) to
+        ``(slave, "u"|"y", index)``."""
+        if signal in self.aliases:
+            signal = ".".join(self.aliases[signal])
+        for kind in ("output", "input"):
+            if signal in self.exports[kind]:
+                signal = ".".join(self.exports[kind][signal])
+                break
         s, v = split_signal(signal)
         if s not in self.slaves:
             raise KeyError(f"signal {signal!r}: unknown slave {s!r}")

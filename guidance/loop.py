@@ -21,7 +21,9 @@ from guidance.tracking import (
 def ship_loop(vs: Slave, plant: Slave, los: LOSGuidance | None = None,
               ctrl: BacksteppingController | None = None) -> System:
     """Wire a VS, a ship plant with logical ports (``guidance.ports.ShipPlant``), the LOS
-    guidance and the controller into a checked :class:`~cosim.system.System`."""
+    guidance and the controller into a checked :class:`~cosim.system.System`.  As a block
+    (``SystemBuilder.add(loop, "own")``) it exports ``os_x, os_y, os_psi, os_u, os_v, os_r``,
+    ``vs_x, vs_y`` and ``tau_X, tau_Y, tau_N``."""
     los = los or LOSGuidance()
     ctrl = ctrl or BacksteppingController()
     b = SystemBuilder()
@@ -38,4 +40,11 @@ def ship_loop(vs: Slave, plant: Slave, los: LOSGuidance | None = None,
         b.connect(f"{los.name}.{port}", f"{ctrl.name}.{port}")
     for f in ("X", "Y", "N"):
         b.connect(f"{ctrl.name}.{f}", f"{plant.name}.{f}")
+    # as a block: the ship's pose and velocity, the VS position, the commanded forces
+    for port in ("x", "y", "psi", "u", "v", "r"):
+        b.export_output(f"os_{port}", f"{plant.name}.{port}")
+    for port in ("x", "y"):
+        b.export_output(f"vs_{port}", f"{vs.name}.{port}")
+    for f in ("X", "Y", "N"):
+        b.export_output(f"tau_{f}", f"{ctrl.name}.{f}")
     return b.build()

@@ -362,3 +362,106 @@ def test_lifecycle_is_enforced() -> None:
     g.terminate()
     with pytest.raises(SlaveStateError, match="terminated"):
         g.publish(0.0)
+
+
+# ---------------------------------------------------------------- subsystems, algorithms
+def _loop_block(fmu: Path) -> "System":  # noqa: F821, UP037
+    """The plant + controller loop as one block exporting the pose and the surge force."""
+    b = SystemBuilder()
+    b.add(ShipPlant(fmu))
+    b.add(Ctrl())
+    for a in ("psi", "u", "r"):
+        b.connect(f"plant.{a}", f"ctrl.{a}")
+    for a in ("X", "Y", "N"):
+        b.connect(f"ctrl.{a}", f"plant.{a}")
+    b.export_output("north", "plant.x")
+    b.export_output("east", "plant.y")
+    b.export_output("surge_force", "ctrl.X")
+    return b.build()
+
+
+class Dist(PythonSlave):
+    """Distance from the origin of a point it reads (a slave outside the block)."""
+
+    def __init__(self) -> None:
+        super().__init__("dist", [Variable("n", "input", "m", 0.0),
+                                  Variable("e", "input", "m", 0.0),
+                                  Variable("d", "output", "m", 0.0)])
+
+    def _publish(self, t: float) -> None:
+        self.y[0] = math.hypot(self.u[0], self.u[1])
+
+    def _do_step(self, t: float, h: float) -> None:
+        pass
+
+
+def test_a_system_is_a_block_with_exported_ports(fmu2: Path) -> None:
+    flat = closed_loop(ShipPlant(fmu2), t_end=30.0)
+    outer = SystemBuilder()
+    outer.add(_loop_block(fmu2), "ship")
+    outer.add(Dist())
+    outer.connect("ship.north", "dist.n")
+    outer.connect("ship.east", "dist.e")
+    res = Execution(outer.build(), H, record={"x": "ship.north", "y": "plant.y",
+                                              "X": "ship.surge_force", "d": "dist.d"}).run(30.0)
+    assert np.array_equal(res.df["x"].to_numpy(), flat.df["x"].to_numpy())  # bit for bit
+    assert np.array_equal(res.df["X"].to_numpy(), flat.df["X"].to_numpy())
+    np.testing.assert_allclose(res.df["d"], np.hypot(flat.df["x"], flat.df["y"]), rtol=1e-15)
+
+
+def test_block_errors_name_the_port(fmu2: Path) -> None:
+    outer = SystemBuilder()
+    outer.add(_loop_block(fmu2), "ship")
+    with pytest.raises(ConnectionError, match=r"subsystem 'ship' exports no output 'psi' "
+                                              r"\(exported outputs: north, east, surge_force\)"):
+        outer.connect("ship.psi", "dist.n")
+    with pytest.raises(ConnectionError, match="its slave 'plant' has the name of one already"):
+        outer.add(_loop_block(fmu2), "twin")
+    b = SystemBuilder()
+    b.add(Ctrl())
+    b.export_output("force", "ctrl.psi")
+    with pytest.raises(ConnectionError, match="exported output 'force': ctrl.psi is an input"):
+        b.build()
+
+
+def test_an_algorithm_is_an_interface(fmu2: Path) -> None:
+    from cosim.algorithms import GaussSeidel, Jacobi, algorithm
+
+    assert isinstance(algorithm("jacobi"), Jacobi)
+    gs = closed_loop(ShipPlant(fmu2), algorithm="gauss-seidel", t_end=10.0)
+    obj = closed_loop(ShipPlant(fmu2), algorithm=GaussSeidel(), t_end=10.0)  # type: ignore[arg-type]
+    assert gs.df.equals(obj.df)
+    with pytest.raises(ValueError, match="algorithm 'rk4': choose one of gauss-seidel, jacobi"):
+        algorithm("rk4")
+
+
+def test_observers_see_every_step_and_can_stop_the_run(fmu2: Path) -> None:
+    from cosim.observers import Observer
+
+    seen: list[tuple[int, float]] = []
+
+    class Counter(Observer):
+        def start(self, system, n_steps, t0, h):  # noqa: ANN001, ANN202
+            def hook(k: int, t: float) -> str | None:
+                seen.append((k, t))
+                return "enough" if k == 25 else None
+            return hook
+
+    b = SystemBuilder()
+    b.add(ShipPlant(fmu2))
+    res = Execution(b.build(), H, record=["plant.x"], observers=[Counter()]).run(100.0)
+    assert res.stop_reason == "enough" and len(res.df) == 26
+    assert [k for k, _ in seen] == list(range(26))
+    assert seen[-1][1] == pytest.approx(2.5)
+
+
+def test_hot_calls_are_refused_outside_the_ready_state() -> None:
+    c = Ctrl()
+    with pytest.raises(SlaveStateError, match=r"ctrl.hot_calls\(\) called while created"):
+        c.hot_calls()
+    c.setup(0.0)
+    pub, step = c.hot_calls()
+    assert pub is not None and step is not None
+    c.terminate()
+    with pytest.raises(SlaveStateError, match="called while terminated"):
+        c.hot_calls()
