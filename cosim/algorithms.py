@@ -88,7 +88,8 @@ class GaussSeidel(Algorithm):
         order = [system.slaves[n] for n in system.order]
         calls: list[tuple[Callable[..., object], str]] = []
         for s in order:  # straight line: the transfers into s, then s publishes
-            calls.append((compile_transfers(self.transfers(system, s)), ""))
+            if self.transfers(system, s):
+                calls.append((compile_transfers(self.transfers(system, s)), ""))
             if (pub := s.hot_calls()[0]) is not None:
                 calls.append((pub, "t"))
         # then every input once more: each holds its source's value at t_k

@@ -145,16 +145,19 @@ class StopRules(Observer):
     def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook | None:
         if not self.conditions:
             return None
-        stops = [(c.reason, _argument_list(system, c.signals), c.predicate)
-                 for c in self.conditions]
-
-        def hook(k: int, t: float) -> str | None:
-            for why, args, pred in stops:
-                if pred(*args()):
-                    return why
-            return None
-
-        return hook
+        # one generated function: each predicate on its signals' current values, in order
+        env: dict[str, object] = {}
+        lines = []
+        for j, c in enumerate(self.conditions):
+            args = []
+            for m, sig in enumerate(c.signals):
+                s, kind, i = system.signal(sig)
+                env[f"l{j}_{m}"] = s.u if kind == "u" else s.y
+                args.append(f"l{j}_{m}[{i}]")
+            env[f"p{j}"], env[f"r{j}"] = c.predicate, c.reason
+            lines.append(f"    if p{j}({', '.join(args)}):\n        return r{j}\n")
+        exec("def hook(k, t):\n" + "".join(lines) + "    return None\n", env)  # noqa: S102
+        return env["hook"]  # type: ignore[return-value]
 
 
 class InterruptCheck(Observer):
@@ -187,17 +190,3 @@ class Progress(Observer):
             return None
 
         return hook
-
-
-def _argument_list(system: System, signals: Sequence[str]) -> Callable[[], tuple[float, ...]]:
-    """A compiled function returning the current values of ``signals`` as a tuple."""
-    env: dict[str, object] = {}
-    parts = []
-    for j, sig in enumerate(signals):
-        s, kind, i = system.signal(sig)
-        env[f"l{j}"] = s.u if kind == "u" else s.y
-        parts.append(f"l{j}[{i}]")
-    src = ("def args():\n    return (" + ", ".join(parts) + ("," if len(parts) == 1 else "")
-           + ")\n")
-    exec(src, env)  # noqa: S102 - generated from resolved indices only
-    return env["args"]  # type: ignore[return-value]

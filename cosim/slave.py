@@ -18,6 +18,7 @@ The master resolves names to indices once; the inner loop never looks up a strin
 from __future__ import annotations
 
 import math
+import operator
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -43,6 +44,61 @@ class Variable:
     unit: str = ""
     start: float | None = None
     description: str = ""
+
+
+class Ports:
+    """A slave's inputs or outputs, declared once: ``Ports("output", ("x_e", "m"),
+    ("chi_d", "rad", 0.0), ...)``.  Each name is an attribute holding its index in the
+    slave's ``u`` or ``y`` list (``y[OUT.chi_d] = ...``), so code reads by name and stays
+    index-fast; :meth:`variables` gives the declarations for :class:`Slave`."""
+
+    _RESERVED = frozenset({"causality", "names", "units", "starts", "variables", "index",
+                           "reader", "writer"})
+
+    def __init__(self, causality: Causality, *specs: tuple[str, str] | tuple[str, str, float]
+                 ) -> None:
+        self.causality = causality
+        self.names = tuple(sp[0] for sp in specs)
+        self.units = tuple(sp[1] for sp in specs)
+        self.starts = tuple((sp[2] if len(sp) > 2 else 0.0) for sp in specs)  # type: ignore[misc]
+        for i, n in enumerate(self.names):
+            if not n.isidentifier() or n in self._RESERVED or n.startswith("_"):
+                raise ValueError(f"port name {n!r} must be an identifier and not one of "
+                                 f"{', '.join(sorted(self._RESERVED))}")
+            if n in self.__dict__:
+                raise ValueError(f"port {n!r} is declared twice")
+            setattr(self, n, i)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """The index of port ``name``."""
+        return int(getattr(self, name))
+
+    def reader(self, *names: str) -> Callable[[list[float]], tuple[float, ...]]:
+        """A C-speed function returning the values of ``names`` from a ``u``/``y`` list, in
+        that order: ``qx, qy = READ_Q(self.u)`` with ``READ_Q = IN.reader("x", "y")``."""
+        idx = [self.index(n) for n in names]
+        if len(idx) == 1:
+            (i,) = idx
+            return lambda values: (values[i],)
+        return operator.itemgetter(*idx)  # type: ignore[return-value]
+
+    def writer(self, *names: str) -> Callable[..., None]:
+        """A straight-line function ``write(y, v1, v2, ...)`` storing the values under
+        ``names``: ``WRITE(self.y, x_e, y_e)`` with ``WRITE = OUT.writer("x_e", "y_e")``."""
+        idx = [self.index(n) for n in names]
+        args = ", ".join(f"v{k}" for k in range(len(idx)))
+        body = "\n".join(f"    y[{i}] = v{k}" for k, i in enumerate(idx)) or "    pass"
+        env: dict[str, object] = {}
+        exec(f"def write(y, {args}):\n{body}\n", env)  # noqa: S102 - indices we resolved
+        return env["write"]  # type: ignore[return-value]
+
+    def variables(self, prefix: str = "") -> list[Variable]:
+        """The :class:`Variable` declarations, in order."""
+        return [Variable(prefix + n, self.causality, u, s)
+                for n, u, s in zip(self.names, self.units, self.starts)]
 
 
 _CREATED, _READY, _DONE = "created", "ready", "terminated"

@@ -27,7 +27,7 @@ from typing import Any
 
 from cosim.errors import UserError
 from cosim.fmu import FMUSlave, read_description
-from cosim.slave import Slave, Variable
+from cosim.slave import Ports, Slave, Variable
 
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
@@ -35,6 +35,10 @@ POSE = ("x", "y", "psi")
 VELOCITY = ("u", "v", "r")
 UNITS = {"X": "N", "Y": "N", "N": "N.m", "x": "m", "y": "m", "psi": "rad",
          "u": "m/s", "v": "m/s", "r": "rad/s"}
+
+
+_IN = Ports("input", *((k, UNITS[k]) for k in FORCES))
+_OUT = Ports("output", *((k, UNITS[k]) for k in (*POSE, *VELOCITY)))
 
 
 class PortMapError(UserError):
@@ -201,9 +205,8 @@ class ShipPlant(Slave):
         fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
                        outputs=sorted(wanted), model_description=md)  # only what the map uses
         self.fmu = fmu
-        decl = [Variable(k, "input", UNITS[k], 0.0) for k in FORCES]
-        decl += [Variable(k, "output", UNITS[k], None) for k in (*POSE, *VELOCITY)]
-        super().__init__(name, decl)
+        super().__init__(name, _IN.variables() + [Variable(k, "output", UNITS[k], None)
+                                                   for k in _OUT.names])
         f = self.fmu
         self._fin = [(f.input_index[pm.forces[k].name], pm.forces[k]) for k in FORCES]
         self._pose = [(f.output_index[pm.pose[k].name], pm.pose[k]) for k in POSE]
@@ -240,9 +243,9 @@ class ShipPlant(Slave):
         return self._ft_out
 
     def _forces_to_fmu(self) -> None:
-        X, Y, N = self.u
+        X, Y, N = self.u[_IN.X], self.u[_IN.Y], self.u[_IN.N]
         if self._ned_forces:
-            psi = self.y[2]
+            psi = self.y[_OUT.psi]
             c, s = math.cos(psi), math.sin(psi)
             X, Y = c * X - s * Y, s * X + c * Y
         fu = self.fmu.u
@@ -267,7 +270,7 @@ class ShipPlant(Slave):
         elif mode == "init":
             a, b, r = self._v0
         elif mode == "refresh":
-            out[0], out[1], out[2] = x, y, psi
+            out[_OUT.x], out[_OUT.y], out[_OUT.psi] = x, y, psi
             return
         else:
             px, py, ppsi = self._prev
@@ -277,21 +280,24 @@ class ShipPlant(Slave):
             a, b = c * dx + s * dy, -s * dx + c * dy
             r = math.remainder(psi - ppsi, 2.0 * math.pi) / h
         self._prev = (x, y, psi)
-        out[0], out[1], out[2], out[3], out[4], out[5] = x, y, psi, a, b, r
+        o = _OUT
+        out[o.x], out[o.y], out[o.psi], out[o.u], out[o.v], out[o.r] = x, y, psi, a, b, r
 
     def _setup(self, t0: float) -> None:
         self.fmu.setup(t0)
+        pub, self._fmu_step = self.fmu.hot_calls()
+        self._fmu_publish = pub or (lambda t: None)
         self._read("init")
 
     def _publish(self, t: float) -> None:
         self._forces_to_fmu()
-        self.fmu._publish(t)
+        self._fmu_publish(t)
         if self._ft_out:
             self._read("refresh")
 
     def _do_step(self, t: float, h: float) -> None:
         self._forces_to_fmu()
-        self.fmu._do_step(t, h)
+        self._fmu_step(t, h)
         self._h = h
         self._read("step")
 

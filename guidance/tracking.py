@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from cosim.errors import UserError
-from cosim.slave import PythonSlave, Variable
+from cosim.slave import Ports, PythonSlave
 from fmus import model
 
 TWO_PI = 2.0 * math.pi
@@ -81,6 +81,19 @@ VS_SOURCES = dict(zip(VS_PORTS, ("x", "y", "Z1", "Z2", "x_dot", "y_dot", "x_ddot
 OS_SOURCES = dict(zip(OS_PORTS, ("x", "y", "psi", "u", "v", "r")))
 
 
+LOS_IN = Ports("input", *zip(VS_PORTS + OS_PORTS, VS_UNITS + OS_UNITS))
+LOS_OUT = Ports("output", ("x_e", "m"), ("y_e", "m"), ("chi_d", "rad"),
+                ("chi_d_dot", "rad/s"), ("chi_d_ddot", "rad/s2"), ("Z_LOS1", "", 1.0),
+                ("Z_LOS2", ""), ("Z_d1", "", 1.0), ("Z_d2", ""))
+
+
+_LOS_READ = LOS_IN.reader("vs_x", "vs_y", "vs_Z1", "vs_Z2", "vs_x_dot", "vs_y_dot",
+                          "vs_x_ddot", "vs_y_ddot", "vs_omega", "os_x", "os_y", "os_psi",
+                          "os_u", "os_v", "os_r")
+_LOS_WRITE = LOS_OUT.writer("x_e", "y_e", "chi_d", "chi_d_dot", "chi_d_ddot")
+_LOS_WRITE_VECTORS = LOS_OUT.writer("Z_LOS1", "Z_LOS2", "Z_d1", "Z_d2")
+
+
 class LOSGuidance(PythonSlave):
     """LOS course guidance of the OS relative to the VS (SPEC §4), look-ahead ``Delta``
     (100 m for the OS).  Direct feedthrough; its one state is the last OS velocity."""
@@ -89,15 +102,7 @@ class LOSGuidance(PythonSlave):
         if not Delta > 0.0:
             raise ValueError(f"LOS look-ahead Delta = {Delta} must be positive")
         self.Delta = float(Delta)
-        ins = [Variable(n, "input", u, 0.0) for n, u in zip(VS_PORTS + OS_PORTS,
-                                                            VS_UNITS + OS_UNITS)]
-        outs = [Variable("x_e", "output", "m", 0.0), Variable("y_e", "output", "m", 0.0),
-                Variable("chi_d", "output", "rad", 0.0),
-                Variable("chi_d_dot", "output", "rad/s", 0.0),
-                Variable("chi_d_ddot", "output", "rad/s2", 0.0),
-                Variable("Z_LOS1", "output", "", 1.0), Variable("Z_LOS2", "output", "", 0.0),
-                Variable("Z_d1", "output", "", 1.0), Variable("Z_d2", "output", "", 0.0)]
-        super().__init__(name, ins + outs)
+        super().__init__(name, LOS_IN.variables() + LOS_OUT.variables())
         self._prev: tuple[float, float] | None = None
         self._acc = (0.0, 0.0)
 
@@ -106,21 +111,23 @@ class LOSGuidance(PythonSlave):
         self._acc = (0.0, 0.0)
 
     def _publish(self, t: float) -> None:
-        qx, qy, Z1, Z2, qdx, qdy, qddx, qddy, w, px, py, psi, u, v, r = self.u
+        (qx, qy, Z1, Z2, qdx, qdy, qddx, qddy, w,
+         px, py, psi, su, sv, r) = _LOS_READ(self.u)
         c, s = math.cos(psi), math.sin(psi)
         ud, vd = self._acc
-        ax, ay = ud - r * v, vd + r * u  # [u_dot, v_dot] + r S [u, v]
-        y = self.y
-        y[0], y[1], y[2], y[3], y[4] = los((px, py), (c * u - s * v, s * u + c * v),
-                                           (c * ax - s * ay, s * ax + c * ay), (qx, qy),
-                                           (qdx, qdy), (qddx, qddy), (Z1, Z2), w, self.Delta)
-        (y[5], y[6]), (y[7], y[8]) = los_vectors(y[1], (Z1, Z2), self.Delta)
+        ax, ay = ud - r * sv, vd + r * su  # [u_dot, v_dot] + r S [u, v]
+        x_e, y_e, chi, chi_dot, chi_ddot = los(
+            (px, py), (c * su - s * sv, s * su + c * sv), (c * ax - s * ay, s * ax + c * ay),
+            (qx, qy), (qdx, qdy), (qddx, qddy), (Z1, Z2), w, self.Delta)
+        _LOS_WRITE(self.y, x_e, y_e, chi, chi_dot, chi_ddot)
+        (a, b), (zd1, zd2) = los_vectors(y_e, (Z1, Z2), self.Delta)
+        _LOS_WRITE_VECTORS(self.y, a, b, zd1, zd2)
 
     def _do_step(self, t: float, h: float) -> None:
-        u, v = self.u[12], self.u[13]
+        su, sv = self.u[LOS_IN.os_u], self.u[LOS_IN.os_v]
         if self._prev is not None:
-            self._acc = ((u - self._prev[0]) / h, (v - self._prev[1]) / h)
-        self._prev = (u, v)
+            self._acc = ((su - self._prev[0]) / h, (sv - self._prev[1]) / h)
+        self._prev = (su, sv)
 
 
 # ================================================================================ controller
@@ -182,6 +189,13 @@ CTRL_IN_UNITS = OS_UNITS + ("m", "m", "m/s", "m/s", "m/s2", "m/s2", "m", "m", "r
 CTRL_OUT = (("X", "N"), ("Y", "N"), ("N", "N.m"), ("z1_x", "m"), ("z1_y", "m"),
             ("z1_psi", "rad"), ("z2_u", "m/s"), ("z2_v", "m/s"), ("z2_r", "rad/s"), ("V2", ""),
             ("eI_x", "m.s"), ("eI_y", "m.s"), ("eI_psi", "rad.s"))
+C_IN = Ports("input", *zip(CTRL_IN, CTRL_IN_UNITS))
+C_OUT = Ports("output", *CTRL_OUT)
+_C_READ = C_IN.reader("os_x", "os_y", "os_psi", "os_u", "os_v", "os_r", "vs_x", "vs_y",
+                      "vs_x_dot", "vs_y_dot", "vs_x_ddot", "vs_y_ddot", "chi_d", "chi_d_dot",
+                      "chi_d_ddot")
+_C_WRITE = C_OUT.writer("X", "Y", "N", "z1_x", "z1_y", "z1_psi", "z2_u", "z2_v", "z2_r", "V2",
+                        "eI_x", "eI_y", "eI_psi")
 
 
 class BacksteppingController(PythonSlave):
@@ -201,9 +215,7 @@ class BacksteppingController(PythonSlave):
 
     def __init__(self, params: ControllerParams | None = None, name: str = "ctrl") -> None:
         self.params = params or ControllerParams()
-        ins = [Variable(n, "input", u, 0.0) for n, u in zip(CTRL_IN, CTRL_IN_UNITS)]
-        outs = [Variable(n, "output", u, 0.0) for n, u in CTRL_OUT]
-        super().__init__(name, ins + outs)
+        super().__init__(name, C_IN.variables() + C_OUT.variables())
         self.e_I = [0.0, 0.0, 0.0]
 
     def _setup(self, t0: float) -> None:
@@ -211,7 +223,7 @@ class BacksteppingController(PythonSlave):
 
     def _publish(self, t: float) -> None:
         (px, py, psi, u, v, r, qx, qy, qdx, qdy, qddx, qddy,
-         _x_e, _y_e, chi, chi_dot, chi_ddot) = self.u
+         chi, chi_dot, chi_ddot) = _C_READ(self.u)
         P = self.params
         k1x, k1y, k1p = P.K1
         m1, m2, m3 = P.M
@@ -232,17 +244,17 @@ class BacksteppingController(PythonSlave):
         ady = k1y * (r * z1x - v) + (k1y * rqy - r * rqx) + rqay
         adp = -k1p * (r - chi_dot) + chi_ddot
         eI = self.e_I
-        y = self.y
-        y[0] = -z1x + d1 * ax + m1 * adx - k21 * z2u - ki1 * eI[0]
-        y[1] = -z1y + d2 * ay + m2 * ady - k22 * z2v - ki2 * eI[1]
-        y[2] = -z1p + d3 * ap + m3 * adp - k23 * z2r - ki3 * eI[2]
-        y[3], y[4], y[5], y[6], y[7], y[8] = z1x, z1y, z1p, z2u, z2v, z2r
-        y[9] = 0.5 * (z1x * z1x + z1y * z1y + z1p * z1p
-                      + m1 * z2u * z2u + m2 * z2v * z2v + m3 * z2r * z2r)
-        y[10], y[11], y[12] = eI
+        _C_WRITE(self.y,
+                 -z1x + d1 * ax + m1 * adx - k21 * z2u - ki1 * eI[0],
+                 -z1y + d2 * ay + m2 * ady - k22 * z2v - ki2 * eI[1],
+                 -z1p + d3 * ap + m3 * adp - k23 * z2r - ki3 * eI[2],
+                 z1x, z1y, z1p, z2u, z2v, z2r,
+                 0.5 * (z1x * z1x + z1y * z1y + z1p * z1p
+                        + m1 * z2u * z2u + m2 * z2v * z2v + m3 * z2r * z2r),
+                 eI[0], eI[1], eI[2])
 
     def _do_step(self, t: float, h: float) -> None:
         eI, ins = self.e_I, self.u
-        eI[0] += ins[12] * h
-        eI[1] += ins[13] * h
-        eI[2] += self.y[5] * h
+        eI[0] += ins[C_IN.x_e] * h
+        eI[1] += ins[C_IN.y_e] * h
+        eI[2] += self.y[C_OUT.z1_psi] * h

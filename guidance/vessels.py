@@ -36,7 +36,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from cosim.execution import Execution, RunResult, StopCondition
-from cosim.slave import PythonSlave, Variable
+from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
 from fmus.model import u_crit
 from guidance import barriers
@@ -71,8 +71,23 @@ _COMMON = [
 ]
 
 
+VS_OUT = Ports("output", *_COMMON)  #: the outputs every VS has; per obstacle i follow
+PER_OBSTACLE = ("B", "l0", "l1")   #: ``B``, ``l0``, ``l1`` (suffix ``_{i+1}`` from the 2nd)
+
+
+_WRITE_COMMON = VS_OUT.writer(
+    "x", "y", "psi", "Z1", "Z2", "x_dot", "y_dot", "x_ddot", "y_ddot", "omega", "xi1", "xi2",
+    "s", "s_dot", "goal_dist", "U1", "U2", "V1", "V2", "clearance", "qp_active",
+    "qp_feasible", "jumps")
+
+
 def _suffix(i: int) -> str:
     return "" if i == 0 else f"_{i + 1}"
+
+
+def obstacle_index(i: int, name: str) -> int:
+    """The output index of ``name`` (``B``, ``l0`` or ``l1``) of obstacle ``i``."""
+    return len(VS_OUT) + len(PER_OBSTACLE) * i + PER_OBSTACLE.index(name)
 
 
 class VirtualVessel(PythonSlave):
@@ -100,13 +115,15 @@ class VirtualVessel(PythonSlave):
         self.solver = solver
         names = list(_COMMON)
         for i in range(len(self.obstacles)):
-            sx = _suffix(i)
-            names += [("B" + sx, "m"), ("l0" + sx, ""), ("l1" + sx, "")]
+            names += [(n + _suffix(i), u) for n, u in zip(PER_OBSTACLE, ("m", "", ""))]
         units = dict(names)
         units["U1"], units["U2"] = self.input_units
         units["V1"], units["V2"] = self.input_units
         super().__init__(name, [Variable(n, "output", units[n], 0.0) for n, _ in names])
         self._idx = {n: i for i, (n, _) in enumerate(names)}
+        #: per obstacle, the output indices of its B, l0, l1
+        self._obs_out = [tuple(obstacle_index(i, n) for n in PER_OBSTACLE)
+                         for i in range(len(self.obstacles))]
         self._prev_rates: tuple[float, float, float] | None = None
         self.jumps = 0
         self.jump_times: list[float] = []
@@ -120,19 +137,15 @@ class VirtualVessel(PythonSlave):
                         qdy: float, qddx: float, qddy: float, omega: float, U: Sequence[float],
                         V: Sequence[float], res: QPResult | None) -> None:
         p = self.path
-        y = self.y
         (T1, T2), (N1, N2) = p.T, p.N
         ex, ey = qx - p.d1[0], qy - p.d1[1]
-        y[0], y[1], y[2], y[3], y[4] = qx, qy, math.atan2(Zy, Zx), Zx, Zy
-        y[5], y[6], y[7], y[8], y[9] = qdx, qdy, qddx, qddy, omega
-        y[10], y[11] = (T1 * ex + T2 * ey) / p.L_p, (N1 * ex + N2 * ey) / p.L_p
-        y[12], y[13] = T1 * ex + T2 * ey, T1 * qdx + T2 * qdy
-        y[14] = math.hypot(qx - p.d2[0], qy - p.d2[1])
-        y[15], y[16], y[17], y[18] = U[0], U[1], V[0], V[1]
-        y[19] = self._clearance(qx, qy)
-        y[20] = 1.0 if res is not None and res.active else 0.0
-        y[21] = 0.0 if res is not None and not res.feasible else 1.0
-        y[22] = float(self.jumps)
+        _WRITE_COMMON(
+            self.y, qx, qy, math.atan2(Zy, Zx), Zx, Zy, qdx, qdy, qddx, qddy, omega,
+            (T1 * ex + T2 * ey) / p.L_p, (N1 * ex + N2 * ey) / p.L_p,
+            T1 * ex + T2 * ey, T1 * qdx + T2 * qdy, math.hypot(qx - p.d2[0], qy - p.d2[1]),
+            U[0], U[1], V[0], V[1], self._clearance(qx, qy),
+            1.0 if res is not None and res.active else 0.0,
+            0.0 if res is not None and not res.feasible else 1.0, float(self.jumps))
 
     def _velocity_rates(self, qdx: float, qdy: float,
                         h: float | None) -> tuple[float, float, float, float, float]:
@@ -233,9 +246,9 @@ class ParticleVS(VirtualVessel):
         Zx, Zy, qddx, qddy, omega = self._velocity_rates(qdx, qdy, h)
         self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (U1, U2), (V1, V2),
                              res)
-        y, base = self.y, len(_COMMON)
-        for i, B in enumerate(Bs):
-            y[base + 3 * i] = B
+        y = self.y
+        for (iB, _, _), B in zip(self._obs_out, Bs):
+            y[iB] = B
 
     def _flow(self, h: float) -> None:
         self.xi[0] += self._U[0] * h
@@ -331,10 +344,10 @@ class _Unicycle(VirtualVessel):
         ud = self.u_d
         self._publish_common(qx, qy, Zx, Zy, ud * Zx, ud * Zy, -ud * Zy * w, ud * Zx * w, w,
                              (w, 0.0), (V1, 0.0), res)
-        y, base = self.y, len(_COMMON)
-        for i, B in enumerate(Bs):
-            y[base + 3 * i] = B
-            y[base + 3 * i + 1], y[base + 3 * i + 2] = self._logic_out(i)
+        y = self.y
+        for i, ((iB, il0, il1), B) in enumerate(zip(self._obs_out, Bs)):
+            y[iB] = B
+            y[il0], y[il1] = self._logic_out(i)
 
     def _flow(self, h: float) -> None:
         Zx, Zy = self.Z
@@ -516,10 +529,10 @@ class PotentialVS(VirtualVessel):
         res = QPResult((qdx, qdy), True, active)
         self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (qdx, qdy),
                              (gx - qx, gy - qy), res)
-        y, base = self.y, len(_COMMON)
-        for i, B in enumerate(Bs):
-            y[base + 3 * i] = B
-            y[base + 3 * i + 2] = float(self.l[i])
+        y = self.y
+        for i, ((iB, _, il1), B) in enumerate(zip(self._obs_out, Bs)):
+            y[iB] = B
+            y[il1] = float(self.l[i])
 
     def _flow(self, h: float) -> None:
         self.q[0] += self._qd[0] * h
