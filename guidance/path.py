@@ -11,6 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from cosim.params import check
+from guidance.params import VSParams
+
 
 @dataclass(frozen=True)
 class Path:
@@ -28,8 +31,7 @@ class Path:
         n = math.hypot(dx, dy)
         if not n > 0.0:
             raise ValueError(f"path start {self.d1} and end {self.d2} coincide")
-        if not self.L_p > 0.0:
-            raise ValueError(f"path scale L_p = {self.L_p} must be positive")
+        check(VSParams, "L_p", self.L_p)
         object.__setattr__(self, "d1", (float(self.d1[0]), float(self.d1[1])))
         object.__setattr__(self, "d2", (float(self.d2[0]), float(self.d2[1])))
         object.__setattr__(self, "T", (dx / n, dy / n))

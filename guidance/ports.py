@@ -170,9 +170,12 @@ class ShipPlant(Slave):
 
     def __init__(self, fmu_path: str | Path, ports: PortMap | str | Path | None = None,
                  name: str = "plant", start: Mapping[str, float] | None = None,
-                 initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+                 initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 dimensions: tuple[float, float] | None = None) -> None:
         pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
         self.ports = pm
+        #: length and beam [m] for drawing the ship, where known
+        self.dimensions = dimensions
         starts = dict(pm.start) | dict(start or {})
         md = read_description(fmu_path)
         real = ("Real", "Float64", "Float32")

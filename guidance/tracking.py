@@ -31,8 +31,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from cosim.errors import UserError
+from cosim.params import check
 from cosim.slave import Ports, PythonSlave
-from fmus import model
+from guidance.params import TrackingParams
 
 TWO_PI = 2.0 * math.pi
 
@@ -99,9 +100,7 @@ class LOSGuidance(PythonSlave):
     (100 m for the OS).  Direct feedthrough; its one state is the last OS velocity."""
 
     def __init__(self, Delta: float = 100.0, name: str = "los") -> None:
-        if not Delta > 0.0:
-            raise ValueError(f"LOS look-ahead Delta = {Delta} must be positive")
-        self.Delta = float(Delta)
+        self.Delta = check(TrackingParams, "os_lookahead", Delta)
         super().__init__(name, LOS_IN.variables() + LOS_OUT.variables())
         self._prev: tuple[float, float] | None = None
         self._acc = (0.0, 0.0)
@@ -131,8 +130,9 @@ class LOSGuidance(PythonSlave):
 
 
 # ================================================================================ controller
-_SHIP_M = (model.MASS + model.A11, model.MASS + model.A22, model.IZ + model.A33)
-_SHIP_D = (model.D11, model.D22, model.D33)
+_T = TrackingParams  # the defaults, written once in guidance.params
+_SHIP_M = (_T.ctrl_M11, _T.ctrl_M22, _T.ctrl_M33)
+_SHIP_D = (_T.ctrl_D11, _T.ctrl_D22, _T.ctrl_D33)
 
 
 class GainError(UserError):
@@ -150,9 +150,9 @@ class ControllerParams:
 
     M: tuple[float, float, float] = _SHIP_M
     D_l: tuple[float, float, float] = _SHIP_D
-    T1: tuple[float, float, float] = (30.0, 10.0, 15.0)
-    T2: tuple[float, float, float] = (15.0, 5.0, 12.0)
-    K_I: tuple[float, float, float] = (0.0, 500.0, 0.0)
+    T1: tuple[float, float, float] = (_T.T1_x, _T.T1_y, _T.T1_psi)
+    T2: tuple[float, float, float] = (_T.T2_u, _T.T2_v, _T.T2_r)
+    K_I: tuple[float, float, float] = (_T.KI_x, _T.KI_y, _T.KI_psi)
     K1: tuple[float, float, float] = field(init=False)
     K2: tuple[float, float, float] = field(init=False)
 
@@ -180,6 +180,14 @@ class ControllerParams:
                     f"M[{i + 1}]/T2[{i + 1}] - D_l[{i + 1}] = {self.M[i]:g}/{self.T2[i]:g} - "
                     f"{self.D_l[i]:g} = {k:g} <= 0 (shorten T2[{i + 1}])")
         object.__setattr__(self, "K2", K2)
+
+    @classmethod
+    def from_tracking(cls, p: TrackingParams) -> ControllerParams:
+        """The controller's parameters from the typed tracking parameters."""
+        return cls(M=(p.ctrl_M11, p.ctrl_M22, p.ctrl_M33),
+                   D_l=(p.ctrl_D11, p.ctrl_D22, p.ctrl_D33),
+                   T1=(p.T1_x, p.T1_y, p.T1_psi), T2=(p.T2_u, p.T2_v, p.T2_r),
+                   K_I=(p.KI_x, p.KI_y, p.KI_psi))
 
 
 CTRL_IN = OS_PORTS + ("vs_x", "vs_y", "vs_x_dot", "vs_y_dot", "vs_x_ddot", "vs_y_ddot",

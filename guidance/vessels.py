@@ -36,16 +36,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from cosim.execution import Execution, RunResult, StopCondition
+from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
-from fmus.model import u_crit
 from guidance import barriers
+from guidance.params import OMEGA_SAT, U_D, VSParams
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
 from guidance.tracking import los_vectors
 
-U_D = 0.5 * u_crit()  #: desired VS speed, 0.5 u_crit (Table 7.1; SPEC §3)
-OMEGA_SAT = 2.0 * math.pi / 180.0
 TWO_PI = 2.0 * math.pi
 
 
@@ -101,10 +100,8 @@ class VirtualVessel(PythonSlave):
                  u_d: float, T_B: float, solver: str = "fast") -> None:
         if not obstacles:
             raise ValueError("a virtual vessel needs at least one obstacle")
-        if not u_d > 0.0:
-            raise ValueError(f"u_d = {u_d} must be positive")
-        if not T_B > 0.0:
-            raise ValueError(f"T_B = {T_B} must be positive")
+        check(VSParams, "u_d", u_d)
+        check(VSParams, "T_B", T_B)
         if solver not in ("fast", "cvxpy"):
             raise ValueError(f"solver {solver!r}: choose 'fast' or 'cvxpy'")
         self.path = path
@@ -164,6 +161,11 @@ class VirtualVessel(PythonSlave):
         self._prev_rates = (qdx, qdy, psi)
         return Zx, Zy, qddx, qddy, omega
 
+    def modified_circles(self) -> list[tuple[float, float, float, int]]:
+        """The shifted circles the VS avoids instead of its obstacles, ``(x, y, r, l)`` for
+        each obstacle and both logic values (none for a VS without a modified obstacle)."""
+        return []
+
     def _count_jump(self) -> None:
         self.jumps += 1
         self.jump_times.append(self._t)
@@ -207,9 +209,9 @@ class ParticleVS(VirtualVessel):
                  Q11: float = 7.0, Q22: float = 1.0, name: str = "vs",
                  solver: str = "fast") -> None:
         super().__init__(name, path, obstacles, u_d, T_B, solver)
-        if not (Q11 > 0 and Q22 > 0):
-            raise ValueError(f"Q = diag({Q11}, {Q22}) must be positive definite")
-        self.k = 0.1 * self.u_d / path.L_p if k is None else float(k)
+        check(VSParams, "Q11", Q11)
+        check(VSParams, "Q22", Q22)
+        self.k = 0.1 * self.u_d / path.L_p if k is None else check(VSParams, "k", k)
         self.Q = ((float(Q11), 0.0), (0.0, float(Q22)))
         self.start = (float(start[0]), float(start[1]))
         self._cvx = (CvxpyFilter(2, len(self.obstacles), [[Q11, 0.0], [0.0, Q22]])
@@ -274,12 +276,9 @@ class _Unicycle(VirtualVessel):
         super().__init__(name, path, obstacles, u_d, T_B, solver)
         if nominal not in ("los", "heading"):
             raise ValueError(f"nominal {nominal!r}: the unicycle takes 'los' or 'heading'")
-        if not omega_sat > 0.0:
-            raise ValueError(f"omega_sat = {omega_sat} must be positive")
-        if not Delta > 0.0:
-            raise ValueError(f"Delta = {Delta} must be positive")
-        if not 0.0 < lam < 1.0:
-            raise ValueError(f"lambda = {lam} must lie in (0, 1)")
+        check(VSParams, "omega_sat", omega_sat)
+        check(VSParams, "Delta", Delta)
+        check(VSParams, "lam", lam)
         self.nominal = nominal
         self.omega_sat = float(omega_sat)
         self.Delta = float(Delta)
@@ -374,11 +373,10 @@ class SynergisticVS(_Unicycle):
                  name: str = "vs", solver: str = "fast") -> None:
         super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
                          lam, psi0, solver)
-        if not 0.0 < k1 < math.pi / 2:
-            raise ValueError(f"k1 = {k1} must lie in (0, pi/2)")
+        check(VSParams, "k1", k1)
         l0, l1 = initial_logic
-        if l0 not in (0, 1) or l1 not in (-1, 1):
-            raise ValueError(f"initial logic {initial_logic}: l0 in {{0, 1}}, l1 in {{-1, 1}}")
+        check(VSParams, "initial_l0", l0)
+        check(VSParams, "initial_logic", l1)
         self.initial_logic = (int(l0), int(l1))
         self.k1 = float(k1)
         self.cbfs = [barriers.Synergistic((o.x, o.y), o.r, self.u_d, self.omega_sat, self.k1)
@@ -424,22 +422,22 @@ class ModifiedObstacleVS(_Unicycle):
                  solver: str = "fast") -> None:
         super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
                          lam, psi0, solver)
-        if initial_logic not in (-1, 1):
-            raise ValueError(f"initial logic {initial_logic} must be -1 or +1")
-        if not d_beta > 0.0:
-            raise ValueError(f"d_beta = {d_beta} must be positive")
+        check(VSParams, "initial_logic", initial_logic)
+        check(VSParams, "d_beta", d_beta)
         self.initial_logic = int(initial_logic)
         self.t0 = 1.0 / self.omega_sat if t0 is None else float(t0)
-        self.sigmas = [0.4 * o.r if sigma is None else float(sigma) for o in self.obstacles]
-        for s_ in self.sigmas:
-            if not s_ > 0.0:
-                raise ValueError(f"sigma = {s_} must be positive")
+        self.sigmas = [0.4 * o.r if sigma is None else check(VSParams, "sigma", sigma)
+                       for o in self.obstacles]
         self.d_beta = float(d_beta)
         self.deltas = [barriers.modified_delta(o.r, s_, self.t0, self.u_d, self.d_beta)
                        for o, s_ in zip(self.obstacles, self.sigmas)]
 
     def _init_logic(self) -> None:
         self.l = [self.initial_logic for _ in self.obstacles]
+
+    def modified_circles(self) -> list[tuple[float, float, float, int]]:
+        return [(*barriers.modified_obstacle((o.x, o.y), self.path.N, sg, l), o.r + sg, l)
+                for o, sg in zip(self.obstacles, self.sigmas) for l in (1, -1)]
 
     def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
         o = self.obstacles[i]
@@ -477,15 +475,20 @@ class PotentialVS(VirtualVessel):
                  sigma: float | None = None, d_lim: float | None = None,
                  beta_P: float = 0.001, initial_logic: int = 1, name: str = "vs") -> None:
         super().__init__(name, path, obstacles, u_d, T_B, "fast")
-        if initial_logic not in (-1, 1):
-            raise ValueError(f"initial logic {initial_logic} must be -1 or +1")
+        check(VSParams, "initial_logic", initial_logic)
         self.start = path.d1 if start is None else (float(start[0]), float(start[1]))
         self.goal = path.d2
         self.Np = (-path.N[0], -path.N[1])
-        self.sigmas = [0.4 * o.r if sigma is None else float(sigma) for o in self.obstacles]
-        self.d_lims = [2.0 * o.r if d_lim is None else float(d_lim) for o in self.obstacles]
-        self.beta_P = float(beta_P)
+        self.sigmas = [0.4 * o.r if sigma is None else check(VSParams, "sigma", sigma)
+                       for o in self.obstacles]
+        self.d_lims = [2.0 * o.r if d_lim is None else check(VSParams, "d_lim", d_lim)
+                       for o in self.obstacles]
+        self.beta_P = check(VSParams, "beta_P", beta_P)
         self.initial_logic = int(initial_logic)
+
+    def modified_circles(self) -> list[tuple[float, float, float, int]]:
+        return [(*barriers.modified_obstacle((o.x, o.y), self.Np, sg, l), o.r + sg, l)
+                for o, sg in zip(self.obstacles, self.sigmas) for l in (1, -1)]
 
     def _pm(self, i: int) -> tuple[float, float]:
         o = self.obstacles[i]

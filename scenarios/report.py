@@ -79,17 +79,10 @@ def _obstacles(ax, res: Result) -> None:  # noqa: ANN001
     sc = res.scenario
     ox, oy, r = sc.obstacle
     ax.add_patch(Circle((oy, ox), r, facecolor="0.85", edgecolor="k", label="obstacle r_s"))
-    if sc.barrier in ("modified_obstacle", "log_barrier"):
-        sigma = float(sc.opts.get("sigma", 0.4 * r))
-        dx, dy = sc.end[0] - sc.start[0], sc.end[1] - sc.start[1]
-        n = math.hypot(dx, dy)
-        N = (-dy / n, dx / n)
-        if sc.barrier == "log_barrier":
-            N = (-N[0], -N[1])
-        for l, ls in ((1, "--"), (-1, ":")):
-            ax.add_patch(Circle((oy + l * sigma * N[1], ox + l * sigma * N[0]), r + sigma,
-                                facecolor="none", edgecolor="tab:red", linestyle=ls,
-                                label=f"modified obstacle l = {l:+d}"))
+    for x, y, rm, l in res.circles:  # the VS's own geometry, not re-derived here
+        ax.add_patch(Circle((y, x), rm, facecolor="none", edgecolor="tab:red",
+                            linestyle="--" if l > 0 else ":",
+                            label=f"modified obstacle l = {l:+d}"))
 
 
 def plot_case(res: Result, folder: Path) -> list[Path]:
@@ -113,13 +106,15 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
         plt.close(fig)
         paths.append(p)
 
+    length = res.ship_dimensions[0] if res.ship_dimensions else 100.0
+
     def traj(ax, zoom: bool) -> None:  # noqa: ANN001
         _obstacles(ax, res)
         ax.plot(df["vs_y"], df["vs_x"], "tab:blue", lw=1.2, label="VS q")
         ax.plot(df["os_y"], df["os_x"], "tab:orange", lw=1.0, ls="--", label="OS p")
         n = len(df)
         for k in np.linspace(0, n - 1, 12 if not zoom else 40).astype(int):
-            _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k], 100.0,
+            _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k], length,
                   "tab:orange")
         ax.set_xlabel("East y [m]")
         ax.set_ylabel("North x [m]")
@@ -164,9 +159,7 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
 
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     axs[0].plot(t, df["os_u"], label="u")
-    axs[0].axhline(sc.get("u_d", float(np.hypot(df["vs_x_dot"].iloc[0],
-                                                df["vs_y_dot"].iloc[0]))),
-                   color="k", ls=":", label="u_d")
+    axs[0].axhline(sc.config.vs.u_d, color="k", ls=":", label="u_d")
     axs[0].set_ylabel("surge u [m/s]")
     axs[1].plot(t, df["os_v"], label="v")
     axs[1].set_ylabel("sway v [m/s]")

@@ -15,19 +15,32 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
+from cosim.params import why
 from cosim.system import System
+from fmus import model
+from fmus.build import cached_fmu
 from fmus.model import MAX_SUBSTEPS, parameter_problem
+from guidance.loop import ship_loop
+from guidance.params import VSParams
+from guidance.path import Path
 from guidance.ports import PortMap, ShipPlant
-
-if TYPE_CHECKING:
-    from guidance.vessels import VirtualVessel
+from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
+from guidance.vessels import (
+    ModifiedObstacleVS,
+    Obstacle,
+    ParticleVS,
+    PotentialVS,
+    SynergisticVS,
+    VirtualVessel,
+    stop_conditions,
+)
+from scenarios.config import COLUMNS, OWN_PLANT, CaseConfig
 
 REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y",
             "obstacle_x", "obstacle_y", "obstacle_r", "dt")
@@ -44,77 +57,6 @@ COMBINATIONS = {
     ("unicycle", "modified_obstacle"): ("los", "heading"),
     ("potential", "log_barrier"): ("gradient",),
 }
-
-
-@dataclass(frozen=True)
-class Option:
-    """An optional scenario column: unit, meaning and the SPEC default (as text)."""
-
-    unit: str
-    meaning: str
-    default: str
-    kind: str = "float"  # float | int | enum | path
-    positive: bool = False
-    below: float | None = None  # exclusive upper bound, where the model has one
-
-
-OPTIONAL: dict[str, Option] = {
-    "t_end": Option("s", "longest simulated time", "3 x path length / u_d + 100", positive=True),
-    "u_d": Option("m/s", "VS speed", "0.5 u_crit = 2.27913", positive=True),
-    "T_B": Option("s", "CBF time constant, gamma = 1/T_B", "50", positive=True),
-    "L_p": Option("m", "path scale of (3.4)", "1", positive=True),
-    "k": Option("m/s", "particle's return gain in -k tanh(xi2)", "0.1 u_d / L_p"),
-    "Q11": Option("", "particle QP weight on U1", "7", positive=True),
-    "Q22": Option("", "particle QP weight on U2", "1", positive=True),
-    "omega_sat": Option("rad/s", "unicycle heading-rate limit", "2 pi/180", positive=True),
-    "k1": Option("rad", "synergistic shift of the critical orientations", "pi/2.5",
-                 positive=True, below=math.pi / 2),
-    "vs_lookahead": Option("m", "VS LOS look-ahead Delta of (5.34)", "500", positive=True),
-    "lambda": Option("", "regularization of the LOS nominal (5.36)", "0.9", positive=True,
-                     below=1.0),
-    "sigma": Option("m", "modified-obstacle shift and extra radius", "0.4 r_s", positive=True),
-    "d_beta": Option("", "modified-obstacle switching distance factor", "10", positive=True),
-    "d_lim": Option("m", "log-barrier activation distance", "2 r_s", positive=True),
-    "beta_P": Option("", "potential VS switching tuning", "0.001", positive=True),
-    "initial_logic": Option("", "initial l1 (synergistic) or l (modified obstacle, potential)",
-                            "+1", kind="int"),
-    "initial_l0": Option("", "initial l0 of the synergistic CBF", "0", kind="int"),
-    "os_lookahead": Option("m", "OS LOS look-ahead Delta_LOS", "100", positive=True),
-    "current_speed": Option("m/s", "current speed U_c", "1"),
-    "current_direction": Option("rad", "direction the current flows towards, from north",
-                                "pi/4"),
-    "os_x0": Option("m", "OS initial north position", "start_x"),
-    "os_y0": Option("m", "OS initial east position", "start_y"),
-    "os_psi0": Option("rad", "OS initial heading", "along the path"),
-    "os_u0": Option("m/s", "OS initial surge velocity", "u_d"),
-    "os_v0": Option("m/s", "OS initial sway velocity", "0"),
-    "os_r0": Option("rad/s", "OS initial yaw rate", "0"),
-    "integrator": Option("", "plant integrator", "rk4", kind="enum"),
-    "h_int": Option("s", "plant internal step", "dt", positive=True),
-    "T1_x": Option("s", "controller time constant T1 (x)", "30", positive=True),
-    "T1_y": Option("s", "controller time constant T1 (y)", "10", positive=True),
-    "T1_psi": Option("s", "controller time constant T1 (psi)", "15", positive=True),
-    "T2_u": Option("s", "controller time constant T2 (u)", "15", positive=True),
-    "T2_v": Option("s", "controller time constant T2 (v)", "5", positive=True),
-    "T2_r": Option("s", "controller time constant T2 (r)", "12", positive=True),
-    "KI_x": Option("N/(m.s)", "integral gain on the along-track error", "0"),
-    "KI_y": Option("N/(m.s)", "integral gain on the cross-track error", "500"),
-    "KI_psi": Option("N.m/(rad.s)", "integral gain on the heading error", "0"),
-    "ctrl_M11": Option("kg", "controller's design-model mass M11", "5.25e6", positive=True),
-    "ctrl_M22": Option("kg", "controller's design-model mass M22", "6.5e6", positive=True),
-    "ctrl_M33": Option("kg.m2", "controller's design-model inertia M33", "4.0625e9",
-                       positive=True),
-    "ctrl_D11": Option("kg/s", "controller's linear damping D11", "7.5e4"),
-    "ctrl_D22": Option("kg/s", "controller's linear damping D22", "5.0e5"),
-    "ctrl_D33": Option("kg.m2/s", "controller's linear damping D33", "2.72708e8"),
-    "ship_fmu": Option("", "another plant FMU (path relative to the CSV)", "the project's",
-                       kind="path"),
-    "ports": Option("", "its port map TOML (path relative to the CSV)", "cosim/ports/"
-                    "shipplant.toml", kind="path"),
-}
-#: optional columns that configure the project's own plant FMU (not a swapped-in ship)
-OWN_PLANT = ("current_speed", "current_direction", "os_x0", "os_y0", "os_psi0", "os_u0",
-             "os_v0", "os_r0", "integrator", "h_int")
 
 
 class ScenarioError(UserError):
@@ -168,10 +110,15 @@ class Scenario:
     source: str = "<scenario>"
     line: int = 0
 
-    def get(self, name: str, default: float) -> float:
-        """The optional value ``name`` or ``default``."""
-        v = self.opts.get(name)
-        return default if v is None else float(v)
+    @property
+    def config(self) -> CaseConfig:
+        """The typed configuration: the given optional columns over their defaults."""
+        return CaseConfig.from_columns(self.opts)
+
+    @property
+    def where(self) -> str:
+        """``file: row N (id X)`` for messages."""
+        return _where(self.source, self.line, self.id)
 
 
 # ================================================================================ parsing
@@ -205,7 +152,7 @@ def load(path: str | FsPath) -> list[Scenario]:
     for i, col in enumerate(header, start=1):
         if not col:
             raise ScenarioError(f"{p}: header: column {i} has no name (a trailing comma?)")
-        if col not in REQUIRED and col not in OPTIONAL and not col.startswith("fmu:"):
+        if col not in REQUIRED and col not in COLUMNS and not col.startswith("fmu:"):
             if len(header) == 1 and ";" in col:
                 raise ScenarioError(f"{p}: header: the columns are separated by ';': write "
                                     "them comma-separated (a CSV exported with a comma "
@@ -265,6 +212,16 @@ def _num(where: str, col: str, text: str) -> float:
 
 def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
     where = _where(str(p), line, rid)
+    _check_kind(where, cells)
+    num = {c: _num(where, c, cells[c]) for c in REQUIRED[4:]}
+    start, end, obstacle = _geometry(where, cells, num)
+    opts, fmu_start = _optional(where, cells)
+    _consistent(where, cells, num["dt"], opts)
+    return Scenario(rid, cells["vessel"], cells["barrier"], cells["nominal"], start, end,
+                    obstacle, num["dt"], opts, fmu_start, str(p), line)
+
+
+def _check_kind(where: str, cells: dict[str, str]) -> None:
     for col in ("vessel", "barrier", "nominal"):
         if cells[col] not in ENUMS[col]:
             raise ScenarioError(f"{where}: column {col}: unknown value {cells[col]!r} "
@@ -277,7 +234,10 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
     if cells["nominal"] not in COMBINATIONS[key]:
         raise ScenarioError(f"{where}: column nominal: {cells['nominal']!r} does not go with "
                             f"{key[0]}+{key[1]} (allowed: {', '.join(COMBINATIONS[key])})")
-    num = {c: _num(where, c, cells[c]) for c in REQUIRED[4:]}
+
+
+def _geometry(where: str, cells: dict[str, str], num: dict[str, float]
+              ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float, float]]:
     if num["dt"] <= 0:
         raise ScenarioError(f"{where}: column dt: {cells['dt']} must be positive")
     if num["obstacle_r"] <= 0:
@@ -293,6 +253,12 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
         raise ScenarioError(f"{where}: columns start_x, start_y: the start ({start[0]:g}, "
                             f"{start[1]:g}) is inside the obstacle (distance {dist:g} m <= "
                             f"r = {r:g} m)")
+    return start, end, (ox, oy, r)
+
+
+def _optional(where: str, cells: dict[str, str]
+              ) -> tuple[dict[str, float | str], dict[str, float]]:
+    """The given optional columns, each checked against its typed field (scenarios.config)."""
     opts: dict[str, float | str] = {}
     fmu_start: dict[str, float] = {}
     for col, text in cells.items():
@@ -301,33 +267,30 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
         if col.startswith("fmu:"):
             fmu_start[col[4:]] = _num(where, col, text)
             continue
-        o = OPTIONAL[col]
-        if o.kind == "path":
+        spec = COLUMNS[col].spec
+        if spec.kind == "path":
             opts[col] = text
-        elif o.kind == "enum":
-            if text not in ENUMS[col]:
+            continue
+        if spec.kind == "enum":
+            if text not in spec.choices:  # type: ignore[operator]
                 raise ScenarioError(f"{where}: column {col}: unknown value {text!r} "
-                                    f"(allowed: {', '.join(ENUMS[col])})")
+                                    f"(allowed: {', '.join(spec.choices)})")  # type: ignore[arg-type]
             opts[col] = text
-        else:
-            x = _num(where, col, text)
-            if o.positive and x <= 0:
-                raise ScenarioError(f"{where}: column {col}: {text} must be positive")
-            if o.below is not None and x >= o.below:
-                raise ScenarioError(f"{where}: column {col}: {text} must be below "
-                                    f"{o.below:.6g}")
-            if o.kind == "int":
-                if x != int(x):
-                    raise ScenarioError(f"{where}: column {col}: {text} is not an integer")
-                allowed = (0, 1) if col == "initial_l0" else (-1, 1)
-                if int(x) not in allowed:
-                    raise ScenarioError(f"{where}: column {col}: {text} must be one of "
-                                        f"{', '.join(str(a) for a in allowed)}")
-            opts[col] = x
-    if "h_int" in opts and num["dt"] / float(opts["h_int"]) > MAX_SUBSTEPS:
+            continue
+        x = _num(where, col, text)
+        reason = why(spec, int(x) if spec.kind == "int" and x == int(x) else x)
+        if reason is not None:
+            raise ScenarioError(f"{where}: column {col}: {text} {reason}")
+        opts[col] = x
+    return opts, fmu_start
+
+
+def _consistent(where: str, cells: dict[str, str], dt: float,
+                opts: dict[str, float | str]) -> None:
+    if "h_int" in opts and dt / float(opts["h_int"]) > MAX_SUBSTEPS:
         raise ScenarioError(f"{where}: column h_int: {cells['h_int']} gives "
-                            f"{num['dt'] / float(opts['h_int']):.3g} plant sub-steps per "
-                            f"communication step dt = {num['dt']:g} s (at most {MAX_SUBSTEPS})")
+                            f"{dt / float(opts['h_int']):.3g} plant sub-steps per "
+                            f"communication step dt = {dt:g} s (at most {MAX_SUBSTEPS})")
     if "ports" in opts and "ship_fmu" not in opts:
         raise ScenarioError(f"{where}: column ports: given without ship_fmu")
     if "ship_fmu" in opts:
@@ -337,8 +300,6 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
                     f"{where}: column {col}: applies to the project's own plant FMU only; with "
                     "ship_fmu set the ship's own variables with fmu:NAME columns or in the "
                     "port map's [start]")
-    return Scenario(rid, cells["vessel"], cells["barrier"], cells["nominal"], start, end,
-                    (ox, oy, r), num["dt"], opts, fmu_start, str(p), line)
 
 
 # ================================================================================ running
@@ -353,6 +314,10 @@ class Result:
     stop_reason: str
     error: str | None
     jump_times: list[float]
+    #: circles the VS steers around beside the obstacles: ``(x, y, r, l)`` (modified obstacle)
+    circles: list[tuple[float, float, float, int]] = field(default_factory=list)
+    #: the ship's length and beam [m] where the plant says them, else ``None``
+    ship_dimensions: tuple[float, float] | None = None
 
 
 SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
@@ -388,85 +353,68 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
           ports: str | FsPath | PortMap | None = None) -> tuple[System, VirtualVessel]:
     """The checked closed-loop system for a scenario and its VS.  ``fmu``/``ports`` (the CLI's
     ``--ship``/``--ports``) override the row's ``ship_fmu``/``ports``."""
-    from fmus.build import cached_fmu
-    from guidance.loop import ship_loop
-    from guidance.path import Path
-    from guidance.tracking import (
-        BacksteppingController,
-        ControllerParams,
-        GainError,
-        LOSGuidance,
-    )
-    from guidance.vessels import (
-        U_D,
-        ModifiedObstacleVS,
-        Obstacle,
-        ParticleVS,
-        PotentialVS,
-        SynergisticVS,
-    )
+    cfg = sc.config
+    vs = virtual_vessel(sc, cfg.vs)
+    plant = _plant(sc, cfg, vs.path, fmu, ports)
+    try:
+        params = ControllerParams.from_tracking(cfg.tracking)
+    except GainError as e:
+        raise ScenarioError(f"{sc.where}: {_gain_columns(str(e))}: {e}") from None
+    system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
+                       BacksteppingController(params))
+    return system, vs
 
-    g = sc.get
+
+def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
+    """The VS of a scenario (docs/equations.md §3) with its typed parameters."""
     ox, oy, r = sc.obstacle
     obs = [Obstacle(ox, oy, r)]
-    path = Path(sc.start, sc.end, g("L_p", 1.0))
-    u_d, T_B = g("u_d", U_D), g("T_B", 50.0)
-    ws = g("omega_sat", 2 * math.pi / 180)
-    il = int(g("initial_logic", 1))
+    path = Path(sc.start, sc.end, p.L_p)
     if sc.vessel == "particle":
-        vs = ParticleVS(path, obs, sc.start, u_d, T_B, sc.opts.get("k"),  # type: ignore[arg-type]
-                        g("Q11", 7.0), g("Q22", 1.0))
-    elif sc.barrier == "synergistic":
-        vs = SynergisticVS(path, obs, sc.start, sc.nominal, u_d, T_B, ws, g("k1", math.pi / 2.5),
-                           g("vs_lookahead", 500.0), g("lambda", 0.9),
-                           (int(g("initial_l0", 0)), il))
-    elif sc.barrier == "modified_obstacle":
-        vs = ModifiedObstacleVS(path, obs, sc.start, sc.nominal, u_d, T_B, ws,
-                                g("vs_lookahead", 500.0), g("lambda", 0.9),
-                                sc.opts.get("sigma"), g("d_beta", 10.0), il)  # type: ignore[arg-type]
-    else:
-        vs = PotentialVS(path, obs, sc.start, u_d, T_B, sc.opts.get("sigma"),  # type: ignore[arg-type]
-                         sc.opts.get("d_lim"), g("beta_P", 0.001), il)  # type: ignore[arg-type]
-    psi_path = math.atan2(path.T[1], path.T[0])
-    init_vel = (g("os_u0", u_d), g("os_v0", 0.0), g("os_r0", 0.0))
+        return ParticleVS(path, obs, sc.start, p.u_d, p.T_B, p.k, p.Q11, p.Q22)
+    if sc.barrier == "synergistic":
+        return SynergisticVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat, p.k1,
+                             p.Delta, p.lam, (int(p.initial_l0), int(p.initial_logic)))
+    if sc.barrier == "modified_obstacle":
+        return ModifiedObstacleVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat,
+                                  p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic))
+    return PotentialVS(path, obs, sc.start, p.u_d, p.T_B, p.sigma, p.d_lim, p.beta_P,
+                       int(p.initial_logic))
+
+
+#: the own plant's FMU parameters -> the scenario columns that set them
+_PLANT_COLUMNS = {"U_c": "current_speed", "beta_c": "current_direction", "h_int": "h_int",
+                  "x0": "os_x0", "y0": "os_y0", "psi0": "os_psi0", "u0": "os_u0",
+                  "v0": "os_v0", "r0": "os_r0", "integrator": "integrator"}
+
+
+def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
+           ports: str | FsPath | PortMap | None) -> ShipPlant:
+    """The ship plant: the project's FMU set up from the plant columns, or another ship."""
+    pl = cfg.plant
+    init_vel = (cfg.vs.u_d if pl.os_u0 is None else pl.os_u0, pl.os_v0, pl.os_r0)
     ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
                                         else None)
     pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
                                           else None)
-    if ship is None:
-        start = {
-            "U_c": g("current_speed", 1.0), "beta_c": g("current_direction", math.pi / 4),
-            "x0": g("os_x0", sc.start[0]), "y0": g("os_y0", sc.start[1]),
-            "psi0": g("os_psi0", psi_path), "u0": init_vel[0], "v0": init_vel[1],
-            "r0": init_vel[2], "h_int": g("h_int", sc.dt),
-            "integrator": 1 if sc.opts.get("integrator") == "euler" else 0,
-        } | sc.fmu_start
-        bad = parameter_problem(start)
-        if bad is not None:
-            col = {"U_c": "current_speed", "h_int": "h_int", "x0": "os_x0", "y0": "os_y0",
-                   "psi0": "os_psi0", "u0": "os_u0", "v0": "os_v0", "r0": "os_r0",
-                   "integrator": "integrator"}.get(bad[0], f"fmu:{bad[0]}")
-            if bad[0] in sc.fmu_start:
-                col = f"fmu:{bad[0]}"
-            raise ScenarioError(f"{_where(sc.source, sc.line, sc.id)}: column {col}: the plant "
-                                f"refuses parameter {bad[1]}")
-        plant = ShipPlant(cached_fmu(), pm, "plant", start, init_vel)
-    else:
-        plant = ShipPlant(ship, pm, "plant", sc.fmu_start, init_vel)
-    try:
-        params = ControllerParams(
-            M=(g("ctrl_M11", 5.25e6), g("ctrl_M22", 6.5e6), g("ctrl_M33", 4.0625e9)),
-            D_l=tuple(g(f"ctrl_D{i}{i}", d) for i, d in
-                      zip((1, 2, 3), ControllerParams().D_l)),  # type: ignore[arg-type]
-            T1=(g("T1_x", 30.0), g("T1_y", 10.0), g("T1_psi", 15.0)),
-            T2=(g("T2_u", 15.0), g("T2_v", 5.0), g("T2_r", 12.0)),
-            K_I=(g("KI_x", 0.0), g("KI_y", 500.0), g("KI_psi", 0.0)))
-    except GainError as e:
-        raise ScenarioError(f"{_where(sc.source, sc.line, sc.id)}: {_gain_columns(str(e))}: "
-                            f"{e}") from None
-    system = ship_loop(vs, plant, LOSGuidance(g("os_lookahead", 100.0)),
-                       BacksteppingController(params))
-    return system, vs
+    if ship is not None:
+        return ShipPlant(ship, pm, "plant", sc.fmu_start, init_vel)
+    start = {
+        "U_c": pl.current_speed, "beta_c": pl.current_direction,
+        "x0": sc.start[0] if pl.os_x0 is None else pl.os_x0,
+        "y0": sc.start[1] if pl.os_y0 is None else pl.os_y0,
+        "psi0": math.atan2(path.T[1], path.T[0]) if pl.os_psi0 is None else pl.os_psi0,
+        "u0": init_vel[0], "v0": init_vel[1], "r0": init_vel[2],
+        "h_int": sc.dt if pl.h_int is None else pl.h_int,
+        "integrator": 1 if pl.integrator == "euler" else 0,
+    } | sc.fmu_start
+    bad = parameter_problem(start)
+    if bad is not None:
+        col = f"fmu:{bad[0]}" if bad[0] in sc.fmu_start else _PLANT_COLUMNS.get(
+            bad[0], f"fmu:{bad[0]}")
+        raise ScenarioError(f"{sc.where}: column {col}: the plant refuses parameter {bad[1]}")
+    return ShipPlant(cached_fmu(), pm, "plant", start, init_vel,
+                     dimensions=(model.L_PP, model.BEAM))
 
 
 def prerun_warnings(sc: Scenario) -> list[str]:
@@ -474,18 +422,16 @@ def prerun_warnings(sc: Scenario) -> list[str]:
     (``docs/outputs.md``): the VS moves ``u_d dt`` per step with its input held, so the
     continuous-time barrier condition holds only up to a second-order term; warn when one
     step is more than a tenth of the obstacle radius, or ``dt`` more than a tenth of ``T_B``."""
-    from guidance.vessels import U_D
-
-    where = _where(sc.source, sc.line, sc.id)
-    u_d, T_B, r = sc.get("u_d", U_D), sc.get("T_B", 50.0), sc.obstacle[2]
+    cfg = sc.config.vs
+    u_d, T_B, r = cfg.u_d, cfg.T_B, sc.obstacle[2]
     out = []
     if u_d * sc.dt > 0.1 * r:
-        out.append(f"{where}: u_d*dt = {u_d * sc.dt:.4g} m is more than a tenth of the obstacle "
-                   f"radius r = {r:g} m: the discrete-time barrier may not keep the VS outside "
-                   "(reduce dt)")
+        out.append(f"{sc.where}: u_d*dt = {u_d * sc.dt:.4g} m is more than a tenth of the "
+                   f"obstacle radius r = {r:g} m: the discrete-time barrier may not keep the VS "
+                   "outside (reduce dt)")
     if sc.dt > 0.1 * T_B:
-        out.append(f"{where}: dt = {sc.dt:g} s is more than a tenth of T_B = {T_B:g} s: the "
-                   "discrete-time barrier may not keep the VS outside (reduce dt)")
+        out.append(f"{sc.where}: dt = {sc.dt:g} s is more than a tenth of T_B = {T_B:g} s: "
+                   "the discrete-time barrier may not keep the VS outside (reduce dt)")
     return out
 
 
@@ -505,12 +451,11 @@ def _gain_columns(message: str) -> str:
 
 def t_end_of(sc: Scenario) -> float:
     """The longest simulated time: ``t_end`` or 3 x path length / u_d + 100 s."""
-    from guidance.vessels import U_D
-
-    if "t_end" in sc.opts:
-        return float(sc.opts["t_end"])
+    cfg = sc.config
+    if cfg.run.t_end is not None:
+        return float(cfg.run.t_end)
     length = math.hypot(sc.end[0] - sc.start[0], sc.end[1] - sc.start[1])
-    return 3.0 * length / sc.get("u_d", U_D) + 100.0
+    return 3.0 * length / cfg.vs.u_d + 100.0
 
 
 def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
@@ -520,8 +465,6 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     """Run one case through the co-simulation and compute its metrics (SPEC §8).  A run that
     stops on an error returns its partial time series with ``stop_reason = "error"``.
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
-    from guidance.vessels import stop_conditions
-
     t0 = time.perf_counter()
     system, vs = built if built is not None else build(sc, fmu, ports)
     ex = Execution(system, sc.dt, record=RECORD, stop=stop_conditions(vs))
@@ -537,7 +480,9 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     df.insert(6, "os_clearance", np.hypot(df["os_x"] - ox, df["os_y"] - oy) - r)
     m = metrics(sc, df, reason, vs.jumps, wall, res.wall_s)
     m["error"] = error or ""
-    return Result(sc, df, m, reason, error, list(vs.jump_times))
+    plant = system.slaves.get("plant")
+    dims = getattr(plant, "dimensions", None)
+    return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims)
 
 
 def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
@@ -547,8 +492,6 @@ def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
     (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the co-simulation loop's
     rate (steps over the execution's wall time, set-up included); ``max_abs_u_err`` is
     ``max |u - u_d|`` of the OS; ``stagnation_x/_y`` the VS position where it stagnated."""
-    from guidance.vessels import U_D
-
     steps = max(len(df) - 1, 0)
 
     def mx(c: str) -> float:
@@ -572,7 +515,7 @@ def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
         "tv_tau_X": tv("tau_X"), "tv_tau_Y": tv("tau_Y"), "tv_tau_N": tv("tau_N"),
         "max_abs_r": mx("os_r"), "jumps": int(jumps), "wall_s": wall_s,
         "steps_per_s": steps / loop_s if loop_s > 0 else math.nan,
-        "max_abs_u_err": float((df["os_u"] - sc.get("u_d", U_D)).abs().max()),
+        "max_abs_u_err": float((df["os_u"] - sc.config.vs.u_d).abs().max()),
         "stagnation_x": float(last["vs_x"]) if reason == "stagnation" else math.nan,
         "stagnation_y": float(last["vs_y"]) if reason == "stagnation" else math.nan,
         # the VS's own promise (docs/outputs.md): its clearance never went negative

@@ -677,8 +677,8 @@ def test_current_speed_the_plant_refuses_is_a_scenario_error(
     csv.write_text(HEADER + ",current_speed\n" + ROW.format(id="a") + ",-1\n")
     code, _, err = run_cli(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
     assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"{csv}: row 2 (id a): column current_speed: the plant "
-                                   "refuses parameter U_c = -1 must be non-negative (U_c >= 0)")
+    assert one_error_line(err) == f"{csv}: row 2 (id a): column current_speed: -1 must be " \
+                                  "non-negative"
     assert not (tmp_path / "o").exists()
 
 

@@ -216,7 +216,7 @@ def test_optional_columns_change_the_run(tmp_path: Path) -> None:
     csv.write_text(HEADER + ",current_speed,t_end,os_lookahead\n" + GOOD + ",0,100,200\n")
     (r,) = run_file(csv, figures=False)
     assert r.stop_reason == "end_time" and r.df.index[-1] == pytest.approx(100.0)
-    assert math.isclose(r.scenario.get("os_lookahead", 0), 200.0)
+    assert math.isclose(r.scenario.config.tracking.os_lookahead, 200.0)
 
 
 def test_cli_swaps_in_another_ship_fmu_through_a_port_map(tmp_path: Path, other_fmu: Path,
