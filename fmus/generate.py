@@ -296,7 +296,7 @@ def _core_c() -> str:
     # rhs
     used = set().union(*(_used(e) for _, e in model.EQUATIONS))
     alg = [v.name for v in model.OUTPUTS if v.name not in model.STATES]
-    a("/* SPEC section 1, thesis (6.13): state derivatives ds and, if out != NULL, the algebraic")
+    a("/* docs/equations.md §1, thesis (6.13): state derivatives ds and, if out != NULL, the algebraic")
     a("   outputs written into v by value reference.  Generated from fmus/model.py. */")
     a("static void core_rhs(const double *V_, const double *S_, double *DS_, double *OUT_)")
     a("{")

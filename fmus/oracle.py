@@ -47,7 +47,7 @@ ALGEBRAIC_OUTPUTS: tuple[str, ...] = tuple(
 
 def derivatives(s: Sequence[float], tau: Sequence[float],
                 p: Mapping[str, float] | None = None) -> tuple[float, ...]:
-    """``[eta_dot, nu_dot]`` of SPEC §1 (6.13) at state ``s = [x, y, psi, u, v, r]``."""
+    """``[eta_dot, nu_dot]`` of docs/equations.md §1 (6.13) at state ``s = [x, y, psi, u, v, r]``."""
     return _RHS(tuple(s), tuple(tau), model.defaults() | dict(p or {}))[0]
 
 

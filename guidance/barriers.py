@@ -1,4 +1,4 @@
-"""Barrier functions in closed form (SPEC §3, thesis Ch. 4–5).
+"""Barrier functions in closed form (docs/equations.md §3, thesis Ch. 4–5).
 
 Positions and heading vectors are ``(x, y)`` tuples of floats: these functions sit in the inner
 loop and stay scalar.  ``S = [[0, -1], [1, 0]]``; ``n = (q - p)/|q - p|``.
@@ -8,9 +8,9 @@ loop and stay scalar.  ``S = [[0, -1], [1, 0]]``; ``n = (q - p)/|q - p|``.
 * :func:`b1` — synergistic CBF (4.26–4.33).
 * :class:`Synergistic` — the hybrid combination ``B(l) = (1-l0) B0 + l0 B1(l1)`` with ``M``,
   the jump set (5.28) and jump map (4.17) (4.37–4.42).
-* :func:`modified_obstacle`, :func:`modified_switch` — (4.48) and (5.30) as resolved in SPEC §3c.
+* :func:`modified_obstacle`, :func:`modified_switch` — (4.48) and (5.30) as resolved in docs/equations.md §3c.
 * :func:`log_barrier`, :func:`potential_gradient`, :func:`potential_switch` — (4.43–4.50,
-  5.40–5.48) as resolved in SPEC §3d.
+  5.40–5.48) as resolved in docs/equations.md §3d.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def b1(q: Vec, Z: Vec, p: Vec, r: float, t1: float, u_d: float, k1: float,
 
 @dataclass(frozen=True)
 class Synergistic:
-    """The hybrid synergistic CBF of SPEC §3b for one obstacle.
+    """The hybrid synergistic CBF of docs/equations.md §3b for one obstacle.
 
     ``t1 = 1/omega_sat``, ``t0 = t1 (sin k1 + 1)`` (proposition 5 of Marley et al. 2021 needs
     ``t0 > t1 (cos k1 + sin k1)``), synergy gap ``mu = t1 u_d (1 - cos k1)``, ``delta = mu/4``.
@@ -148,13 +148,13 @@ def modified_obstacle(p: Vec, N: Vec, sigma: float, l: int) -> Vec:
 def modified_delta(r_s: float, sigma: float, t0: float, u_d: float, d_beta: float) -> float:
     """``delta_m = Delta_m/2``, ``Delta_m = sqrt(beta^2 + (2 sigma)^2) - beta``,
     ``beta = d_beta (r_m + t0 u_d)`` (Fig. 5.1; the thesis' ``delta = -Delta/2`` has its sign
-    flipped, SPEC §3c)."""
+    flipped, docs/equations.md §3c)."""
     beta = d_beta * (r_s + sigma + t0 * u_d)
     return 0.5 * (math.sqrt(beta * beta + 4.0 * sigma * sigma) - beta)
 
 
 def modified_switch(q: Vec, p: Vec, N: Vec, sigma: float, l: int, delta_m: float) -> bool:
-    """Jump ``l+ = -l`` when ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m`` (SPEC §3c): the
+    """Jump ``l+ = -l`` when ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m`` (docs/equations.md §3c): the
     other shift puts the grazing side of the circle clearly nearer the VS."""
     a = modified_obstacle(p, N, sigma, l)
     b = modified_obstacle(p, N, sigma, -l)
@@ -192,7 +192,7 @@ def potential_gradient(q: Vec, goal: Vec, p_m: Vec, r_m: float,
 
 
 def potential_switch(q: Vec, goal: Vec, p_m: Vec, N: Vec, l: int, mu_P: float) -> bool:
-    """Jump ``l+ = -l`` when ``|q| > |p_m|`` and ``l q2 > mu_P |q|`` (SPEC §3d; positions from
+    """Jump ``l+ = -l`` when ``|q| > |p_m|`` and ``l q2 > mu_P |q|`` (docs/equations.md §3d; positions from
     the goal, ``q2`` along the normal ``N``; the thesis' ``> -mu_P |q|`` would chatter)."""
     qx, qy = q[0] - goal[0], q[1] - goal[1]
     nq = math.hypot(qx, qy)

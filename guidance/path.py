@@ -1,4 +1,4 @@
-"""Straight path with a two-dimensional path variable (SPEC §2, thesis 3.1–3.6).
+"""Straight path with a two-dimensional path variable (docs/equations.md §2, thesis 3.1–3.6).
 
 ``q = L_p (xi1 T + xi2 N) + d1`` with ``T = (d2 - d1)/|d2 - d1|``, ``N = S T`` and
 ``q_xi = L_p [T N]``.  The thesis fixes ``L_p = 1 m`` (Table 7.1), so ``xi`` is in metres and

@@ -1,4 +1,4 @@
-"""The minimum-intervention safety-filter QP (SPEC §3, thesis 5.1–5.4, 5.22–5.39).
+"""The minimum-intervention safety-filter QP (docs/equations.md §3, thesis 5.1–5.4, 5.22–5.39).
 
     minimize   1/2 (U - V)^T Q (U - V)
     subject to a_i^T U <= b_i      (one linear CBF constraint per obstacle)

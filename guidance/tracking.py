@@ -1,7 +1,7 @@
-"""LOS course guidance and the cascade backstepping controller (SPEC §4–5; thesis 6.14–6.17,
+"""LOS course guidance and the cascade backstepping controller (docs/equations.md §4–5; thesis 6.14–6.17,
 6.41–6.79), as co-simulation slaves.
 
-LOS (SPEC §4), relative to the VS at ``q`` with unit heading ``Z``:
+LOS (docs/equations.md §4), relative to the VS at ``q`` with unit heading ``Z``:
 ``[x_e, y_e] = [Z, S Z]^T (p - q)`` (along-track first), ``Z_LOS = [Delta, -y_e]/sqrt(...)``,
 ``Z_d = [Z, S Z] Z_LOS``, ``chi_d = atan2(Z_d2, Z_d1) = psi_Z + atan2(-y_e, Delta)``.
 
@@ -21,7 +21,7 @@ signals are not known at the instant and are chosen so (the documented smoothing
   and the plant is smooth, so the last step's value is the best causal one;
 * ``omega_dot = 0``: the VS heading rate is held over each step (zero-order hold), so its
   derivative is a train of impulses; dropping them keeps ``chi_d_ddot`` bounded — a backward
-  difference of ``chi_d`` instead gives the 1e8–1e9 N·m single-sample spikes of SPEC §5.
+  difference of ``chi_d`` instead gives the 1e8–1e9 N·m single-sample spikes of docs/equations.md §5.
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ _LOS_WRITE_VECTORS = LOS_OUT.writer("Z_LOS1", "Z_LOS2", "Z_d1", "Z_d2")
 
 
 class LOSGuidance(PythonSlave):
-    """LOS course guidance of the OS relative to the VS (SPEC §4), look-ahead ``Delta``
+    """LOS course guidance of the OS relative to the VS (docs/equations.md §4), look-ahead ``Delta``
     (100 m for the OS).  Direct feedthrough; its one state is the last OS velocity."""
 
     def __init__(self, Delta: float = 100.0, name: str = "los") -> None:
@@ -142,7 +142,7 @@ class GainError(UserError):
 @dataclass(frozen=True)
 class ControllerParams:
     """The controller's own knowledge: the control design model ``M nu_dot = tau - D_l nu``
-    (6.18) (diagonal ``M``, ``D_l``) and its tuning (SPEC §5, (7.17)–(7.19)).  Defaults are the
+    (6.18) (diagonal ``M``, ``D_l``) and its tuning (docs/equations.md §5, (7.17)–(7.19)).  Defaults are the
     thesis ship's; a user with another ship FMU sets them to that ship's.
 
     ``K1 = T1^-1``, ``K2 = M T2^-1 - D_l`` (checked positive definite), ``K_I`` diagonal.
@@ -208,7 +208,7 @@ _C_WRITE = C_OUT.writer("X", "Y", "N", "z1_x", "z1_y", "z1_psi", "z2_u", "z2_v",
 
 class BacksteppingController(PythonSlave):
     """Cascade backstepping with the two-dimensional path variable and integral action
-    (SPEC §5; thesis (6.45)–(6.79)), ``psi_d := chi_d``::
+    (docs/equations.md §5; thesis (6.45)–(6.79)), ``psi_d := chi_d``::
 
         z1p = R2(psi)^T (p - q),  z1psi = wrap(psi - psi_d)
         alpha_p = -K1p z1p + R2^T q_dot,  alpha_psi = -k1psi z1psi + psi_d_dot

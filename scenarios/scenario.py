@@ -1,8 +1,8 @@
 """Scenario CSVs (``docs/scenarios.md``): parsing with errors that name file, row and column,
-and the runner that turns one row into a co-simulation of the thesis loop (SPEC §6–8).
+and the runner that turns one row into a co-simulation of the thesis loop (docs/equations.md §6–8).
 
-One row per case.  Required columns: :data:`REQUIRED`; optional columns (blank = SPEC
-default): :data:`OPTIONAL`, plus ``fmu:NAME`` columns that set any variable of the plant FMU
+One row per case.  Required columns: :data:`REQUIRED`; optional columns (blank = the
+default): :data:`scenarios.config.COLUMNS`, plus ``fmu:NAME`` columns that set any variable of the plant FMU
 before initialization.  The whole file is checked before anything runs or is written.
 """
 
@@ -306,7 +306,7 @@ def _consistent(where: str, cells: dict[str, str], dt: float,
 @dataclass
 class Result:
     """A finished case: the time series (one row per communication point), the metrics
-    (SPEC §8, the columns of ``summary.csv``), how it ended and when the logic jumped."""
+    (docs/equations.md §8, the columns of ``summary.csv``), how it ended and when the logic jumped."""
 
     scenario: Scenario
     df: pd.DataFrame
@@ -324,7 +324,7 @@ SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
                    "min_clearance_os", "max_abs_x_e", "rms_x_e", "max_abs_y_e", "rms_y_e",
                    "max_abs_tau_X", "max_abs_tau_Y", "max_abs_tau_N", "tv_tau_X", "tv_tau_Y",
                    "tv_tau_N", "max_abs_r", "jumps", "wall_s", "steps_per_s")
-#: further columns of summary.csv (SPEC §8)
+#: further columns of summary.csv (docs/equations.md §8)
 SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_safe")
 
 #: time-series columns -> signals
@@ -462,7 +462,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
                  ports: str | FsPath | PortMap | None = None,
                  progress: Callable[[float], None] | None = None,
                  built: tuple[System, VirtualVessel] | None = None) -> Result:
-    """Run one case through the co-simulation and compute its metrics (SPEC §8).  A run that
+    """Run one case through the co-simulation and compute its metrics (docs/equations.md §8).  A run that
     stops on an error returns its partial time series with ``stop_reason = "error"``.
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     t0 = time.perf_counter()
@@ -487,7 +487,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
 
 def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
             wall_s: float, loop_s: float) -> dict[str, object]:
-    """The summary row of one case (SPEC §8).  Clearance = distance to the obstacle minus its
+    """The summary row of one case (docs/equations.md §8).  Clearance = distance to the obstacle minus its
     radius (negative is a violation); ``tv_`` is total variation; ``wall_s`` is the whole case
     (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the co-simulation loop's
     rate (steps over the execution's wall time, set-up included); ``max_abs_u_err`` is
