@@ -35,7 +35,7 @@ print(m.rate(sc, int(sys.argv[4])))
 """
 
 
-def rate(sc, repeats: int = 3) -> float:  # noqa: ANN001
+def rate(sc, repeats: int = 3) -> float:
     best = 0.0
     for _ in range(repeats):
         system, vs = build(sc)

@@ -26,7 +26,7 @@ VARIANTS = {
 }
 
 
-def per_step_us(make, solver: str, t_end: float) -> float:  # noqa: ANN001
+def per_step_us(make, solver: str, t_end: float) -> float:
     res = run_alone(make(solver), 0.1, t_end)
     return res.wall_s / max(res.steps, 1) * 1e6
 

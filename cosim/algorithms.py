@@ -43,7 +43,7 @@ def sequence(calls: list[Callable[..., object]], params: str) -> Callable[..., N
     no Python loop in the inner loop."""
     env: dict[str, object] = {f"c{i}": c for i, c in enumerate(calls)}
     body = "\n".join(f"    c{i}({params})" for i in range(len(calls))) or "    pass"
-    exec(f"def run({params}):\n{body}\n", env)  # noqa: S102 - generated from our own names
+    exec(f"def run({params}):\n{body}\n", env)
     return env["run"]  # type: ignore[return-value]
 
 
@@ -74,7 +74,7 @@ class Algorithm(ABC):
         steps = [s.hot_calls()[1] for s in system.slaves.values()]
         env: dict[str, object] = {f"c{i}": c for i, c in enumerate(steps)} | {"W": where}
         body = "".join(f"    c{i}(t, h)\n" for i in range(len(steps)))
-        exec(f"def step(t, h):\n    W.phase = 'do_step'\n{body}", env)  # noqa: S102
+        exec(f"def step(t, h):\n    W.phase = 'do_step'\n{body}", env)
         return env["step"]  # type: ignore[return-value]
 
 
@@ -97,7 +97,7 @@ class GaussSeidel(Algorithm):
                                          for tr in self.transfers(system, s)]), ""))
         env: dict[str, object] = {f"c{i}": c for i, (c, _) in enumerate(calls)} | {"W": where}
         body = "".join(f"    c{i}({a})\n" for i, (_, a) in enumerate(calls))
-        exec(f"def publish(t):\n    W.phase = 'publish'\n{body}", env)  # noqa: S102
+        exec(f"def publish(t):\n    W.phase = 'publish'\n{body}", env)
         return env["publish"], self.stepper(system, where)  # type: ignore[return-value]
 
 
@@ -146,5 +146,5 @@ def compile_transfers(transfers: list[Transfer]) -> Callable[[], None]:
 
     body = [f"    {name(du)}[{di}] = {name(sy)}[{si}]" for du, di, sy, si in transfers]
     src = "def transfer():\n" + ("\n".join(body) if body else "    pass") + "\n"
-    exec(src, env)  # noqa: S102 - generated from resolved indices only
+    exec(src, env)
     return env["transfer"]  # type: ignore[return-value]

@@ -146,7 +146,7 @@ class Execution:
                     break
                 step(t, h)
                 k += 1
-        except Exception as e:  # noqa: BLE001 - every failure becomes a SimulationError
+        except Exception as e:
             reason, error = "error", _describe(e, where, t0 + k * h, slaves)
         finally:
             terminate_all(slaves)
@@ -182,7 +182,7 @@ def _first_reason(hooks: list[Callable[[int, float], str | None]]
     env: dict[str, object] = {f"h{i}": hk for i, hk in enumerate(hooks)}
     body = "".join(f"    r = h{i}(k, t)\n    if r is not None:\n        return r\n"
                    for i in range(len(hooks)))
-    exec(f"def observe(k, t):\n{body}    return None\n", env)  # noqa: S102 - our names
+    exec(f"def observe(k, t):\n{body}    return None\n", env)
     return env["observe"]  # type: ignore[return-value]
 
 
@@ -218,7 +218,7 @@ def terminate_all(slaves: Sequence[Slave]) -> None:
     for s in slaves:
         try:
             s.terminate()
-        except BaseException as e:  # noqa: BLE001 - re-raised below, after the others
+        except BaseException as e:
             first = first or e
     if first is not None:
         raise first

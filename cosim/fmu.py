@@ -65,7 +65,7 @@ def read_description(path: str | Path) -> Any:
         raise FMULoadError(f"FMU {p}: the archive has no modelDescription.xml")
     try:
         md = read_model_description(str(p))
-    except Exception as e:  # noqa: BLE001 - FMPy raises plain Exception, lxml and more
+    except Exception as e:
         raise FMULoadError(f"FMU {p}: invalid modelDescription.xml: {_one_line(e)}") from None
     if md.fmiVersion.split(".")[0] not in ("1", "2", "3"):
         raise FMULoadError(f"FMU {p}: FMI version {md.fmiVersion} is not supported "
@@ -380,7 +380,7 @@ class FMUSlave(Slave):
             if self._fmu is not None:
                 try:
                     self._fmu.terminate()
-                except Exception:  # noqa: BLE001 - an instance in error may refuse terminate
+                except Exception:
                     pass
                 try:
                     self._fmu.freeInstance()

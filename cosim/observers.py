@@ -156,7 +156,7 @@ class StopRules(Observer):
                 args.append(f"l{j}_{m}[{i}]")
             env[f"p{j}"], env[f"r{j}"] = c.predicate, c.reason
             lines.append(f"    if p{j}({', '.join(args)}):\n        return r{j}\n")
-        exec("def hook(k, t):\n" + "".join(lines) + "    return None\n", env)  # noqa: S102
+        exec("def hook(k, t):\n" + "".join(lines) + "    return None\n", env)
         return env["hook"]  # type: ignore[return-value]
 
 

@@ -92,7 +92,7 @@ class Ports:
         args = ", ".join(f"v{k}" for k in range(len(idx)))
         body = "\n".join(f"    y[{i}] = v{k}" for k, i in enumerate(idx)) or "    pass"
         env: dict[str, object] = {}
-        exec(f"def write(y, {args}):\n{body}\n", env)  # noqa: S102 - indices we resolved
+        exec(f"def write(y, {args}):\n{body}\n", env)
         return env["write"]  # type: ignore[return-value]
 
     def variables(self, prefix: str = "") -> list[Variable]:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from cosim.slave import Slave
 
 
-class ConnectionError(ValueError):  # noqa: A001 - the domain's word, a ValueError
+class ConnectionError(ValueError):
     """A connection or the wiring as a whole is invalid."""
 
 
@@ -121,7 +121,7 @@ class SystemBuilder:
             raise ConnectionError(f"{kind} {name!r} is exported twice")
         self._exports[kind][name] = self._resolve(signal, kind)
 
-    def _slave(self, name: str, conn: Connection) -> Slave:  # noqa: D102
+    def _slave(self, name: str, conn: Connection) -> Slave:
         if name not in self._slaves:
             raise ConnectionError(f"connection {conn}: unknown slave {name!r} (slaves: "
                                   f"{', '.join(self._slaves) or 'none'})")
@@ -131,31 +131,45 @@ class SystemBuilder:
         """Check the wiring and return the :class:`System`."""
         driven: dict[tuple[str, str], Connection] = {}
         for c in self._connections:
-            src, dst = self._slave(c.src_slave, c), self._slave(c.dst_slave, c)
-            if c.src not in src.output_index:
-                raise ConnectionError(f"connection {c}: {c.src_slave}.{c.src} is "
-                                      f"{_kind(src, c.src)} of {c.src_slave}; outputs: "
-                                      f"{', '.join(src.output_index) or 'none'}")
-            if c.dst not in dst.input_index:
-                raise ConnectionError(f"connection {c}: {c.dst_slave}.{c.dst} is "
-                                      f"{_kind(dst, c.dst)} of {c.dst_slave}; inputs: "
-                                      f"{', '.join(dst.input_index) or 'none'}")
-            key = (c.dst_slave, c.dst)
-            if key in driven:
-                raise ConnectionError(f"input {c.dst_slave}.{c.dst} is driven twice: by "
-                                      f"{driven[key].src_slave}.{driven[key].src} and by "
-                                      f"{c.src_slave}.{c.src}")
-            driven[key] = c
-            us, ud = src.variable(c.src).unit, dst.variable(c.dst).unit
-            if us and ud and us != ud:
-                raise ConnectionError(f"connection {c}: unit mismatch, {c.src_slave}.{c.src} "
-                                      f"is in {us!r} but {c.dst_slave}.{c.dst} expects {ud!r}")
+            self._check_connection(c, driven)
+            driven[(c.dst_slave, c.dst)] = c
         for s in self._slaves.values():
             for i, v in enumerate(s.inputs):
                 if (s.name, v.name) not in driven and v.start is None \
                         and math.isnan(s.u[i]):
                     raise ConnectionError(f"input {s.name}.{v.name} is not connected and has "
                                           "no start value")
+        self._check_exports()
+        order = self._order()
+        aliases = {f"{n}.{a}": t for n, blk in self._blocks.items()
+                   for a, t in blk.aliases.items()}
+        aliases |= {f"{n}.{p}": t for n, blk in self._blocks.items()
+                    for ports in blk.exports.values() for p, t in ports.items()}
+        return System(dict(self._slaves), list(self._connections), order,
+                      {k: dict(v) for k, v in self._exports.items()}, aliases)
+
+    def _check_connection(self, c: Connection, driven: dict[tuple[str, str], Connection]
+                          ) -> None:
+        src, dst = self._slave(c.src_slave, c), self._slave(c.dst_slave, c)
+        if c.src not in src.output_index:
+            raise ConnectionError(f"connection {c}: {c.src_slave}.{c.src} is "
+                                  f"{_kind(src, c.src)} of {c.src_slave}; outputs: "
+                                  f"{', '.join(src.output_index) or 'none'}")
+        if c.dst not in dst.input_index:
+            raise ConnectionError(f"connection {c}: {c.dst_slave}.{c.dst} is "
+                                  f"{_kind(dst, c.dst)} of {c.dst_slave}; inputs: "
+                                  f"{', '.join(dst.input_index) or 'none'}")
+        key = (c.dst_slave, c.dst)
+        if key in driven:
+            raise ConnectionError(f"input {c.dst_slave}.{c.dst} is driven twice: by "
+                                  f"{driven[key].src_slave}.{driven[key].src} and by "
+                                  f"{c.src_slave}.{c.src}")
+        us, ud = src.variable(c.src).unit, dst.variable(c.dst).unit
+        if us and ud and us != ud:
+            raise ConnectionError(f"connection {c}: unit mismatch, {c.src_slave}.{c.src} "
+                                  f"is in {us!r} but {c.dst_slave}.{c.dst} expects {ud!r}")
+
+    def _check_exports(self) -> None:
         for kind, ports in self._exports.items():
             for name, (sl, var) in ports.items():
                 if sl not in self._slaves:
@@ -165,13 +179,6 @@ class SystemBuilder:
                 if var not in index:
                     raise ConnectionError(f"exported {kind} {name!r}: {sl}.{var} is "
                                           f"{_kind(self._slaves[sl], var)} of {sl}")
-        order = self._order()
-        aliases = {f"{n}.{a}": t for n, blk in self._blocks.items()
-                   for a, t in blk.aliases.items()}
-        aliases |= {f"{n}.{p}": t for n, blk in self._blocks.items()
-                    for ports in blk.exports.values() for p, t in ports.items()}
-        return System(dict(self._slaves), list(self._connections), order,
-                      {k: dict(v) for k, v in self._exports.items()}, aliases)
 
     def _order(self) -> list[str]:
         """Topological order over the feedthrough graph; a cycle is an algebraic loop.

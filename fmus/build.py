@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from cosim.errors import UserError
+from cosim.files import writable_dir
 from fmus import generate
 from fmus.fmi3 import header_dir
 
@@ -53,15 +54,7 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
     cc = cc or os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found on PATH (set CC or install gcc)")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise BuildError(f"--out {out}: exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise BuildError(f"--out {out}: cannot create the directory ({e.strerror})") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise BuildError(f"--out {out}: the directory is not writable")
+    out = writable_dir(out_dir, "--out", BuildError)
     name = _NAMES[fmi_version]
     target = out / name
     with tempfile.TemporaryDirectory(prefix="shipfmu-") as tmp:

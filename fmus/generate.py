@@ -270,7 +270,13 @@ def _core_c() -> str:
     a("static const int STATE_START_VR[NS] = {"
       + ", ".join(f"VR_{model.STATE_START[s]}" for s in model.STATES) + "};")
     a("")
-    # parameter checks
+    return "\n".join(lines) + "\n" + _c_parameter_checks() + _c_rhs()
+
+
+def _c_parameter_checks() -> str:
+    """``core_check_parameters``: the checks of the parameter table, in C."""
+    lines: list[str] = []
+    a = lines.append
     a("/* Returns the name of the first non-physical parameter and writes why into msg. */")
     a("static int core_check_parameters(const double *v, char *msg, size_t n)")
     a("{")
@@ -293,11 +299,17 @@ def _core_c() -> str:
     a("    return 1;")
     a("}")
     a("")
-    # rhs
+    return "\n".join(lines) + "\n"
+
+
+def _c_rhs() -> str:
+    """``core_rhs``: the state derivatives and algebraic outputs of docs/equations.md §1."""
+    lines: list[str] = []
+    a = lines.append
     used = set().union(*(_used(e) for _, e in model.EQUATIONS))
     alg = [v.name for v in model.OUTPUTS if v.name not in model.STATES]
-    a("/* docs/equations.md §1, thesis (6.13): state derivatives ds and, if out != NULL, the algebraic")
-    a("   outputs written into v by value reference.  Generated from fmus/model.py. */")
+    a("/* docs/equations.md §1, thesis (6.13): state derivatives ds and, if out != NULL, the")
+    a("   algebraic outputs written into v by value reference.  Generated from fmus/model.py. */")
     a("static void core_rhs(const double *V_, const double *S_, double *DS_, double *OUT_)")
     a("{")
     for i, st in enumerate(model.STATES):

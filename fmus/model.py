@@ -1,7 +1,8 @@
 """The own-ship plant of docs/equations.md §1, defined once.
 
 Everything about the plant lives in this module: the parameter table (name, default, unit,
-meaning), the states, the inputs and outputs, and the derivative equations of docs/equations.md §1 / thesis
+meaning), the states, the inputs and outputs, and the derivative equations of docs/equations.md
+§1 / thesis
 (6.13).  The equations are written as expressions in the common subset of C and Python
 (arithmetic, ``sin``, ``cos``, ``sqrt``, ``fabs``); :mod:`fmus.generate` renders them into the
 FMU's C source and :mod:`fmus.oracle` compiles the very same strings into a Python function,
@@ -36,7 +37,8 @@ class Var:
 
 
 # ---------------------------------------------------------------------------------------------
-# Default ship of the thesis (Table 7.6), docs/equations.md §1.  Derived numbers are computed here once.
+# Default ship of the thesis (Table 7.6), docs/equations.md §1.  Derived numbers are computed
+# here once.
 # ---------------------------------------------------------------------------------------------
 L_PP = 100.0  # length [m]
 BEAM = L_PP / 10.0  # [m]
@@ -130,7 +132,8 @@ OUTPUTS: tuple[Var, ...] = tuple(
 )
 
 # ---------------------------------------------------------------------------------------------
-# The equations (docs/equations.md §1, thesis 6.13).  Each is (name, expression); later lines may use earlier
+# The equations (docs/equations.md §1, thesis 6.13).  Each is (name, expression); later lines may
+# use earlier
 # names, the states, the inputs and the parameters.  `coriolis` and `quadratic_damping` enter as
 # 0/1 factors.  The last six names are the state derivatives, in STATES order.
 # ---------------------------------------------------------------------------------------------
@@ -223,6 +226,6 @@ def parameter_problem(values: dict[str, float]) -> tuple[str, str] | None:
             return p.name, f"{p.name} = {v[p.name]:g} is not finite"
         if p.check:
             expr = p.check.replace("||", " or ").replace("&&", " and ")
-            if not eval(expr, {"__builtins__": {}}, dict(v)):  # noqa: S307 - our own table
+            if not eval(expr, {"__builtins__": {}}, dict(v)):
                 return p.name, f"{p.name} = {v[p.name]:g} {p.check_text} ({p.check})"
     return None

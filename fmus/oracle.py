@@ -34,7 +34,7 @@ def _compile() -> Callable[..., tuple[float, ...]]:
     lines.append(f"    return ({ders},), ({', '.join(outs)},)")
     ns: dict[str, object] = {"sin": math.sin, "cos": math.cos, "sqrt": math.sqrt,
                              "fabs": math.fabs}
-    exec("\n".join(lines), ns)  # noqa: S102 - source generated from model.EQUATIONS
+    exec("\n".join(lines), ns)
     return ns["rhs"]  # type: ignore[return-value]
 
 
@@ -47,7 +47,8 @@ ALGEBRAIC_OUTPUTS: tuple[str, ...] = tuple(
 
 def derivatives(s: Sequence[float], tau: Sequence[float],
                 p: Mapping[str, float] | None = None) -> tuple[float, ...]:
-    """``[eta_dot, nu_dot]`` of docs/equations.md §1 (6.13) at state ``s = [x, y, psi, u, v, r]``."""
+    """``[eta_dot, nu_dot]`` of docs/equations.md §1 (6.13) at state ``s = [x, y, psi, u, v,
+    r]``."""
     return _RHS(tuple(s), tuple(tau), model.defaults() | dict(p or {}))[0]
 
 

@@ -95,51 +95,60 @@ class PortMap:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
                                    f"{', '.join(sorted(known))})")
 
-        def section(name: str, keys: tuple[str, ...], frame: bool) -> tuple[dict[str, Port],
-                                                                                str]:
-            sec = data.get(name)
-            if not isinstance(sec, Mapping):
-                raise PortMapError(f"{source}: missing section [{name}] with keys "
-                                   f"{', '.join(keys)}")
-            fr = "body"
-            ports: dict[str, Port] = {}
-            for k, v in sec.items():
-                if k == "frame" and frame:
-                    if v not in ("body", "ned"):
-                        raise PortMapError(f"{source}: [{name}] frame = {v!r}: must be "
-                                           "'body' or 'ned'")
-                    fr = v
-                elif k in keys:
-                    ports[k] = _port(source, name, k, v)
-                else:
-                    raise PortMapError(f"{source}: [{name}] unknown key {k!r} (keys: "
-                                       f"{', '.join(keys)}{', frame' if frame else ''})")
-            for k in keys:
-                if k not in ports:
-                    raise PortMapError(f"{source}: [{name}] is missing {k!r}")
-            return ports, fr
-
-        forces, ff = section("forces", FORCES, True)
-        pose, _ = section("pose", POSE, False)
-        vel, vf = (section("velocity", VELOCITY, True) if "velocity" in data
+        forces, ff = _section(data, source, "forces", FORCES, True)
+        pose, _ = _section(data, source, "pose", POSE, False)
+        vel, vf = (_section(data, source, "velocity", VELOCITY, True) if "velocity" in data
                    else (None, "body"))
-        start = data.get("start", {})
-        if not isinstance(start, Mapping):
-            raise PortMapError(f"{source}: [start] must be a table of name = value")
-        for k, v in start.items():
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise PortMapError(f"{source}: [start] {k!r} = {v!r} is not a finite number")
-        opts = data.get("options", {})
-        if not isinstance(opts, Mapping):
-            raise PortMapError(f"{source}: [options] must be a table (keys: feedthrough), not "
-                               f"{opts!r}")
-        ft = opts.get("feedthrough")
-        if ft is not None and not isinstance(ft, bool):
-            raise PortMapError(f"{source}: [options] feedthrough must be true or false")
-        for k in opts:
-            if k != "feedthrough":
-                raise PortMapError(f"{source}: [options] unknown key {k!r} (keys: feedthrough)")
-        return cls(forces, ff, pose, vel, vf, dict(start), ft, source)
+        return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
+                   source)
+
+
+def _section(data: Mapping[str, Any], source: str, name: str, keys: tuple[str, ...],
+             frame: bool) -> tuple[dict[str, Port], str]:
+    """The ports of section ``[name]`` and its frame (``body`` unless it says ``ned``)."""
+    sec = data.get(name)
+    if not isinstance(sec, Mapping):
+        raise PortMapError(f"{source}: missing section [{name}] with keys {', '.join(keys)}")
+    fr = "body"
+    ports: dict[str, Port] = {}
+    for k, v in sec.items():
+        if k == "frame" and frame:
+            if v not in ("body", "ned"):
+                raise PortMapError(f"{source}: [{name}] frame = {v!r}: must be 'body' or 'ned'")
+            fr = v
+        elif k in keys:
+            ports[k] = _port(source, name, k, v)
+        else:
+            raise PortMapError(f"{source}: [{name}] unknown key {k!r} (keys: "
+                               f"{', '.join(keys)}{', frame' if frame else ''})")
+    for k in keys:
+        if k not in ports:
+            raise PortMapError(f"{source}: [{name}] is missing {k!r}")
+    return ports, fr
+
+
+def _start(data: Mapping[str, Any], source: str) -> dict[str, float]:
+    start = data.get("start", {})
+    if not isinstance(start, Mapping):
+        raise PortMapError(f"{source}: [start] must be a table of name = value")
+    for k, v in start.items():
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise PortMapError(f"{source}: [start] {k!r} = {v!r} is not a finite number")
+    return dict(start)
+
+
+def _feedthrough(data: Mapping[str, Any], source: str) -> bool | None:
+    opts = data.get("options", {})
+    if not isinstance(opts, Mapping):
+        raise PortMapError(f"{source}: [options] must be a table (keys: feedthrough), not "
+                           f"{opts!r}")
+    for k in opts:
+        if k != "feedthrough":
+            raise PortMapError(f"{source}: [options] unknown key {k!r} (keys: feedthrough)")
+    ft = opts.get("feedthrough")
+    if ft is not None and not isinstance(ft, bool):
+        raise PortMapError(f"{source}: [options] feedthrough must be true or false")
+    return ft
 
 
 def _port(source: str, section: str, key: str, v: Any) -> Port:

@@ -122,7 +122,7 @@ def solve_2d(V: Sequence[float], Q: Sequence[Sequence[float]], rows: Sequence[tu
     return _soft_2d(V, Q, cbf, lo, hi)
 
 
-def _soft_2d(V: Sequence[float], Q: Sequence[Sequence[float]],
+def _soft_2d(V: Sequence[float], Q: Sequence[Sequence[float]],  # noqa: C901 - enumeration
              cbf: list[tuple[float, float, float]], lo: Sequence[float],
              hi: Sequence[float]) -> QPResult:
     """The soft fallback in 2-D, exactly: enumerate which rows are violated and which bounds
@@ -183,7 +183,7 @@ def _soft_2d(V: Sequence[float], Q: Sequence[Sequence[float]],
     return QPResult(best, False, True, max(margin, 0.0))
 
 
-def _qp2(V: Sequence[float], Q: Sequence[Sequence[float]],
+def _qp2(V: Sequence[float], Q: Sequence[Sequence[float]],  # noqa: C901 - active sets
          cbf: list[tuple[float, float, float]], lo: Sequence[float],
          hi: Sequence[float]) -> tuple[tuple[float, float], bool]:
     v1, v2 = float(V[0]), float(V[1])

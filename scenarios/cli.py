@@ -124,7 +124,7 @@ def boundary(func: Callable[[], int]) -> int:
         return EXIT_USER_ERROR
     except KeyboardInterrupt as e:
         return _interrupted(e)
-    except Exception:  # noqa: BLE001 - the boundary: a bug shows its traceback
+    except Exception:
         traceback.print_exc()
         print("shipcosim: internal error (a bug): please report it with the traceback above",
               file=sys.stderr)

@@ -19,6 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 from cosim.errors import OutputError
+from cosim.files import writable_dir
 from cosim.interrupt import deferred, remove_tree
 
 MARKER = ".shipcosim-case.json"
@@ -49,16 +50,7 @@ def prepare(out: str | os.PathLike[str], ids: Sequence[str],
     ``out`` is (or can be made) a directory, no case folder or ``summary.csv`` there is
     something the project did not write, and no input file lies where an output goes.
     Creates ``out``; returns it resolved."""
-    o = Path(out)
-    if o.exists() and not o.is_dir():
-        raise OutputError(f"--out {out}: exists and is not a directory")
-    try:
-        o.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(f"--out {out}: cannot create the directory ({e.strerror})") from None
-    if not os.access(o, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {out}: the directory is not writable")
-    root = o.resolve()
+    root = writable_dir(out, "--out", OutputError)
     ins = [Path(p).resolve() for p in inputs]
     targets = [root / i for i in ids] + [root / SUMMARY]
     for t in targets:

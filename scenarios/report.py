@@ -62,7 +62,7 @@ def format_summary(results: Sequence[Result]) -> str:
 
 
 # ================================================================================ figures
-def _ship(ax, x: float, y: float, psi: float, L: float, color: str) -> None:  # noqa: ANN001
+def _ship(ax, x: float, y: float, psi: float, L: float, color: str) -> None:
     """A ship outline (bow at +L/2) at north ``x``, east ``y``; plotted east right, north up."""
     b = L / 10.0
     body = np.array([[L / 2, 0], [L / 4, b / 2], [-L / 2, b / 2], [-L / 2, -b / 2],
@@ -73,7 +73,7 @@ def _ship(ax, x: float, y: float, psi: float, L: float, color: str) -> None:  # 
     ax.fill(e, n, facecolor="none", edgecolor=color, linewidth=0.8)
 
 
-def _obstacles(ax, res: Result) -> None:  # noqa: ANN001
+def _obstacles(ax, res: Result) -> None:
     from matplotlib.patches import Circle
 
     sc = res.scenario
@@ -85,37 +85,46 @@ def _obstacles(ax, res: Result) -> None:  # noqa: ANN001
                             label=f"modified obstacle l = {l:+d}"))
 
 
-def plot_case(res: Result, folder: Path) -> list[Path]:
-    """The thesis-style figures of one case into ``folder``; returns their paths."""
-    import matplotlib
+class _Figures:
+    """Saves one case's figures into a folder, in order."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    def __init__(self, res: Result, folder: Path) -> None:
+        import matplotlib
 
-    folder.mkdir(parents=True, exist_ok=True)
-    df, sc = res.df, res.scenario
-    if len(df) == 0:  # a case that failed before its first row: nothing to draw
-        return []
-    t = df.index.to_numpy()
-    paths = []
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
 
-    def save(fig, name: str) -> None:  # noqa: ANN001
+        self.plt, self.res, self.folder = plt, res, folder
+        self.df, self.sc = res.df, res.scenario
+        self.t = res.df.index.to_numpy()
+        self.paths: list[Path] = []
+        self.length = res.ship_dimensions[0] if res.ship_dimensions else 100.0
+
+    def save(self, fig, name: str) -> None:
         fig.tight_layout()
-        p = folder / f"{name}.png"
+        p = self.folder / f"{name}.png"
         fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+        self.plt.close(fig)
+        self.paths.append(p)
 
-    length = res.ship_dimensions[0] if res.ship_dimensions else 100.0
+    def finish(self, fig, axs, name: str, title: str, xlabel: str = "t [s]",
+               legend: bool = True) -> None:
+        for a in axs:
+            if legend:
+                a.legend(fontsize=8)
+            a.grid(alpha=0.3)
+        axs[-1].set_xlabel(xlabel)
+        axs[0].set_title(f"{self.sc.id}: {title}")
+        self.save(fig, name)
 
-    def traj(ax, zoom: bool) -> None:  # noqa: ANN001
-        _obstacles(ax, res)
+    def trajectory(self, ax, zoom: bool) -> None:
+        df, sc = self.df, self.sc
+        _obstacles(ax, self.res)
         ax.plot(df["vs_y"], df["vs_x"], "tab:blue", lw=1.2, label="VS q")
         ax.plot(df["os_y"], df["os_x"], "tab:orange", lw=1.0, ls="--", label="OS p")
-        n = len(df)
-        for k in np.linspace(0, n - 1, 12 if not zoom else 40).astype(int):
-            _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k], length,
-                  "tab:orange")
+        for k in np.linspace(0, len(df) - 1, 12 if not zoom else 40).astype(int):
+            _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k],
+                  self.length, "tab:orange")
         ax.set_xlabel("East y [m]")
         ax.set_ylabel("North x [m]")
         ax.set_aspect("equal", adjustable="box" if zoom else "datalim")
@@ -126,64 +135,72 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
         ax.legend(loc="best", fontsize=8)
         ax.grid(alpha=0.3)
 
-    fig, ax = plt.subplots(figsize=(6, 8))
-    traj(ax, False)
-    ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal}), stop: {res.stop_reason}")
-    save(fig, "trajectory")
-    fig, ax = plt.subplots(figsize=(7, 7))
-    traj(ax, True)
-    ax.set_title(f"{sc.id}: close-up")
-    save(fig, "closeup")
-
-    def finish(fig, axs, name: str, title: str, xlabel: str = "t [s]",  # noqa: ANN001
-               legend: bool = True) -> None:
-        for a in axs:
-            if legend:
-                a.legend(fontsize=8)
-            a.grid(alpha=0.3)
-        axs[-1].set_xlabel(xlabel)
-        axs[0].set_title(f"{sc.id}: {title}")
-        save(fig, name)
-
-    def panels(name: str, title: str, cols: tuple[str, ...], labels: tuple[str, ...]) -> None:
-        fig, axs = plt.subplots(len(cols), 1, figsize=(8, 2.4 * len(cols) + 0.5), sharex=True)
+    def panels(self, name: str, title: str, cols: tuple[str, ...],
+               labels: tuple[str, ...]) -> None:
+        fig, axs = self.plt.subplots(len(cols), 1, figsize=(8, 2.4 * len(cols) + 0.5),
+                                     sharex=True)
         for a, c, lab in zip(axs, cols, labels):
-            a.plot(t, df[c])
+            a.plot(self.t, self.df[c])
             a.set_ylabel(lab)
-        finish(fig, axs, name, title, legend=False)
+        self.finish(fig, axs, name, title, legend=False)
 
-    panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
-           ("along-track x_e [m]", "cross-track y_e [m]"))
-    panels("forces", "OS control forces", ("tau_X", "tau_Y", "tau_N"),
-           ("X [N]", "Y [N]", "N [N·m]"))
+    def velocities(self) -> None:
+        t, df = self.t, self.df
+        fig, axs = self.plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        axs[0].plot(t, df["os_u"], label="u")
+        axs[0].axhline(self.sc.config.vs.u_d, color="k", ls=":", label="u_d")
+        axs[0].set_ylabel("surge u [m/s]")
+        axs[1].plot(t, df["os_v"], label="v")
+        axs[1].set_ylabel("sway v [m/s]")
+        self.finish(fig, axs, "velocities", "OS velocities")
 
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    axs[0].plot(t, df["os_u"], label="u")
-    axs[0].axhline(sc.config.vs.u_d, color="k", ls=":", label="u_d")
-    axs[0].set_ylabel("surge u [m/s]")
-    axs[1].plot(t, df["os_v"], label="v")
-    axs[1].set_ylabel("sway v [m/s]")
-    finish(fig, axs, "velocities", "OS velocities")
+    def yaw_course(self) -> None:
+        t, df = self.t, self.df
+        fig, axs = self.plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="psi")
+        axs[0].plot(t, np.degrees(np.unwrap(df["chi_d"])), ls="--", label="chi_d")
+        axs[0].set_ylabel("[deg]")
+        axs[1].plot(t, np.degrees(df["os_r"]), label="r")
+        axs[1].plot(t, np.degrees(df["chi_d_dot"]), ls="--", label="chi_d_dot")
+        axs[1].set_ylabel("[deg/s]")
+        self.finish(fig, axs, "yaw_course", "yaw and course")
 
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="psi")
-    axs[0].plot(t, np.degrees(np.unwrap(df["chi_d"])), ls="--", label="chi_d")
-    axs[0].set_ylabel("[deg]")
-    axs[1].plot(t, np.degrees(df["os_r"]), label="r")
-    axs[1].plot(t, np.degrees(df["chi_d_dot"]), ls="--", label="chi_d_dot")
-    axs[1].set_ylabel("[deg/s]")
-    finish(fig, axs, "yaw_course", "yaw and course")
+    def vs_inputs(self) -> None:
+        t, df = self.t, self.df
+        fig, axs = self.plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        axs[0].plot(t, df["vs_U1"], label="U1 applied")
+        axs[0].plot(t, df["vs_V1"], ls="--", label="V1 nominal")
+        axs[1].plot(t, df["vs_U2"], label="U2 applied")
+        axs[1].plot(t, df["vs_V2"], ls="--", label="V2 nominal")
+        axs[2].step(t, df["vs_l0"], where="post", label="l0")
+        axs[2].step(t, df["vs_l1"], where="post", label="l1 / l")
+        axs[2].set_ylabel("logic")
+        for tj in self.res.jump_times:
+            for a in axs:
+                a.axvline(tj, color="tab:red", lw=0.8, alpha=0.6)
+        self.finish(fig, axs, "vs_inputs", "VS inputs", "t [s]  (red: logic jumps)")
 
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    axs[0].plot(t, df["vs_U1"], label="U1 applied")
-    axs[0].plot(t, df["vs_V1"], ls="--", label="V1 nominal")
-    axs[1].plot(t, df["vs_U2"], label="U2 applied")
-    axs[1].plot(t, df["vs_V2"], ls="--", label="V2 nominal")
-    axs[2].step(t, df["vs_l0"], where="post", label="l0")
-    axs[2].step(t, df["vs_l1"], where="post", label="l1 / l")
-    axs[2].set_ylabel("logic")
-    for tj in res.jump_times:
-        for a in axs:
-            a.axvline(tj, color="tab:red", lw=0.8, alpha=0.6)
-    finish(fig, axs, "vs_inputs", "VS inputs", "t [s]  (red: logic jumps)")
-    return paths
+
+def plot_case(res: Result, folder: Path) -> list[Path]:
+    """The thesis-style figures of one case into ``folder``; returns their paths."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if len(res.df) == 0:  # a case that failed before its first row: nothing to draw
+        return []
+    f = _Figures(res, folder)
+    sc = res.scenario
+    fig, ax = f.plt.subplots(figsize=(6, 8))
+    f.trajectory(ax, False)
+    ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal}), stop: {res.stop_reason}")
+    f.save(fig, "trajectory")
+    fig, ax = f.plt.subplots(figsize=(7, 7))
+    f.trajectory(ax, True)
+    ax.set_title(f"{sc.id}: close-up")
+    f.save(fig, "closeup")
+    f.panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
+             ("along-track x_e [m]", "cross-track y_e [m]"))
+    f.panels("forces", "OS control forces", ("tau_X", "tau_Y", "tau_N"),
+             ("X [N]", "Y [N]", "N [N·m]"))
+    f.velocities()
+    f.yaw_course()
+    f.vs_inputs()
+    return f.paths

@@ -2,7 +2,8 @@
 and the runner that turns one row into a co-simulation of the thesis loop (docs/equations.md §6–8).
 
 One row per case.  Required columns: :data:`REQUIRED`; optional columns (blank = the
-default): :data:`scenarios.config.COLUMNS`, plus ``fmu:NAME`` columns that set any variable of the plant FMU
+default): :data:`scenarios.config.COLUMNS`, plus ``fmu:NAME`` columns that set any variable of
+the plant FMU
 before initialization.  The whole file is checked before anything runs or is written.
 """
 
@@ -129,6 +130,31 @@ def _where(path: str, line: int, rid: str | None) -> str:
 def load(path: str | FsPath) -> list[Scenario]:
     """Parse and check a scenario CSV; raise :class:`ScenarioError` on the first problem."""
     p = FsPath(path)
+    rows = _read_rows(p)
+    header = [h.strip() for h in rows[0]]
+    _check_header(p, header)
+    out: list[Scenario] = []
+    ids: dict[str, tuple[int, str]] = {}
+    for line, raw in enumerate(rows[1:], start=2):
+        if not raw or all(not c.strip() for c in raw):
+            continue
+        if len(raw) > len(header):
+            raise ScenarioError(f"{_where(str(p), line, None)}: {len(raw)} fields but the "
+                                f"header has {len(header)}")
+        cells = {h: (raw[i].strip() if i < len(raw) else "") for i, h in enumerate(header)}
+        rid = cells["id"]
+        for col in REQUIRED:
+            if not cells[col]:
+                raise ScenarioError(f"{_where(str(p), line, rid or None)}: column {col}: "
+                                    "missing required value")
+        _check_new_id(p, line, rid, ids)
+        out.append(_row(p, line, rid, cells))
+    if not out:
+        raise ScenarioError(f"{p}: no scenario rows below the header")
+    return out
+
+
+def _read_rows(p: FsPath) -> list[list[str]]:
     try:
         if p.exists() and not p.is_file() and not p.is_dir():
             raise ScenarioError(f"{p}: not a regular file")
@@ -148,7 +174,10 @@ def load(path: str | FsPath) -> list[Scenario]:
         raise ScenarioError(f"{p}: not a readable CSV file ({e})") from None
     if not rows:
         raise ScenarioError(f"{p}: the file is empty (expected a header row)")
-    header = [h.strip() for h in rows[0]]
+    return rows
+
+
+def _check_header(p: FsPath, header: list[str]) -> None:
     for i, col in enumerate(header, start=1):
         if not col:
             raise ScenarioError(f"{p}: header: column {i} has no name (a trailing comma?)")
@@ -159,44 +188,27 @@ def load(path: str | FsPath) -> list[Scenario]:
                                     "decimal separator needs a '.' one too)")
             raise ScenarioError(f"{p}: header: unknown column {col!r} (required: "
                                 f"{', '.join(REQUIRED)}; optional: see docs/scenarios.md)")
-        if col.startswith("fmu:") and len(col) == 4:
+        if col == "fmu:":
             raise ScenarioError(f"{p}: header: column 'fmu:' needs an FMU variable name")
-    seen_cols: set[str] = set()
-    for col in header:
-        if col in seen_cols:
+        if col in header[: i - 1]:
             raise ScenarioError(f"{p}: header: column {col!r} appears twice")
-        seen_cols.add(col)
     for col in REQUIRED:
         if col not in header:
             raise ScenarioError(f"{p}: header: required column {col!r} is missing")
-    out: list[Scenario] = []
-    ids: dict[str, tuple[int, str]] = {}
-    for line, raw in enumerate(rows[1:], start=2):
-        if not raw or all(not c.strip() for c in raw):
-            continue
-        if len(raw) > len(header):
-            raise ScenarioError(f"{_where(str(p), line, None)}: {len(raw)} fields but the "
-                                f"header has {len(header)}")
-        cells = {h: (raw[i].strip() if i < len(raw) else "") for i, h in enumerate(header)}
-        rid = cells["id"] or None
-        where = _where(str(p), line, rid)
-        for col in REQUIRED:
-            if not cells[col]:
-                raise ScenarioError(f"{where}: column {col}: missing required value")
-        why = check_id(rid)  # type: ignore[arg-type]
-        if why is not None:
-            raise ScenarioError(f"{_where(str(p), line, None)}: column id: {rid!r} {why}")
-        if rid.casefold() in ids:  # type: ignore[union-attr]
-            first, other = ids[rid.casefold()]  # type: ignore[union-attr]
-            more = "" if other == rid else (f" as {other!r}; ids that differ only in case "
-                                            "would share a folder on some file systems")
-            raise ScenarioError(f"{where}: column id: duplicate id {rid!r} (first on row "
-                                f"{first}{more})")
-        ids[rid.casefold()] = (line, rid)  # type: ignore[union-attr]
-        out.append(_row(p, line, rid, cells))  # type: ignore[arg-type]
-    if not out:
-        raise ScenarioError(f"{p}: no scenario rows below the header")
-    return out
+
+
+def _check_new_id(p: FsPath, line: int, rid: str, ids: dict[str, tuple[int, str]]) -> None:
+    """``rid`` is a valid case id (:func:`check_id`) not used before in the file."""
+    reason = check_id(rid)
+    if reason is not None:
+        raise ScenarioError(f"{_where(str(p), line, None)}: column id: {rid!r} {reason}")
+    if rid.casefold() in ids:
+        first, other = ids[rid.casefold()]
+        more = "" if other == rid else (f" as {other!r}; ids that differ only in case "
+                                        "would share a folder on some file systems")
+        raise ScenarioError(f"{_where(str(p), line, rid)}: column id: duplicate id {rid!r} "
+                            f"(first on row {first}{more})")
+    ids[rid.casefold()] = (line, rid)
 
 
 def _num(where: str, col: str, text: str) -> float:
@@ -306,7 +318,8 @@ def _consistent(where: str, cells: dict[str, str], dt: float,
 @dataclass
 class Result:
     """A finished case: the time series (one row per communication point), the metrics
-    (docs/equations.md §8, the columns of ``summary.csv``), how it ended and when the logic jumped."""
+    (docs/equations.md §8, the columns of ``summary.csv``), how it ended and when the logic
+    jumped."""
 
     scenario: Scenario
     df: pd.DataFrame
@@ -462,7 +475,8 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
                  ports: str | FsPath | PortMap | None = None,
                  progress: Callable[[float], None] | None = None,
                  built: tuple[System, VirtualVessel] | None = None) -> Result:
-    """Run one case through the co-simulation and compute its metrics (docs/equations.md §8).  A run that
+    """Run one case through the co-simulation and compute its metrics (docs/equations.md §8).  A
+    run that
     stops on an error returns its partial time series with ``stop_reason = "error"``.
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     t0 = time.perf_counter()
@@ -487,7 +501,8 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
 
 def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
             wall_s: float, loop_s: float) -> dict[str, object]:
-    """The summary row of one case (docs/equations.md §8).  Clearance = distance to the obstacle minus its
+    """The summary row of one case (docs/equations.md §8).  Clearance = distance to the obstacle
+    minus its
     radius (negative is a violation); ``tv_`` is total variation; ``wall_s`` is the whole case
     (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the co-simulation loop's
     rate (steps over the execution's wall time, set-up included); ``max_abs_u_err`` is

@@ -18,7 +18,9 @@ from pathlib import Path
 from cosim.errors import BudgetError, UserError
 from cosim.execution import record_width
 from cosim.interrupt import check, deferred, requested
+from cosim.system import System
 from guidance.ports import PortMap
+from guidance.vessels import VirtualVessel
 from scenarios.outputs import prepare
 from scenarios.report import format_summary, write_case, write_summary
 from scenarios.scenario import (
@@ -142,16 +144,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     if ports is not None and ship is None:
         raise ScenarioError("--ports needs --ship (the project's plant has its own map)")
     pm = PortMap.load(ports) if ports is not None else None
-    # wiring, FMU variables, port maps, gains: all checked before anything runs
-    systems = []
-    for sc in scenarios:
-        check()
-        try:
-            systems.append(build(sc, ship, pm))
-        except ScenarioError:
-            raise
-        except UserError as e:
-            raise ScenarioError(f"{_where(sc.source, sc.line, sc.id)}: {e}") from None
+    systems = _build_all(scenarios, ship, pm)
     root = prepare(out, [sc.id for sc in scenarios], _inputs(path, scenarios, ship, ports)) \
         if out is not None else None
     free = shutil.disk_usage(root).free if root is not None else None
@@ -163,15 +156,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     results: list[Result] = []
     try:
         for sc, built in zip(scenarios, systems):
-            bar, cb = _progress_bar(sc) if progress else (None, None)
-            try:
-                res = run_scenario(sc, ship, pm, cb, built)
-                if bar is not None:
-                    bar.n = round(float(res.df.index[-1])) if len(res.df) else 0  # type: ignore[attr-defined]
-                    bar.set_postfix_str(res.stop_reason)  # type: ignore[attr-defined]
-            finally:
-                if bar is not None:
-                    bar.close()  # type: ignore[attr-defined]
+            res = _run_one(sc, ship, pm, built, progress)
             if root is None:
                 results.append(res)
             else:
@@ -187,6 +172,36 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     if root is not None:
         write_summary(results, root)
     return results
+
+
+def _build_all(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None
+               ) -> list[tuple[System, VirtualVessel]]:
+    """Every case's system: wiring, FMU variables, port maps, gains, all checked before
+    anything runs; an error names the case's file and row."""
+    systems = []
+    for sc in scenarios:
+        check()
+        try:
+            systems.append(build(sc, ship, pm))
+        except ScenarioError:
+            raise
+        except UserError as e:
+            raise ScenarioError(f"{sc.where}: {e}") from None
+    return systems
+
+
+def _run_one(sc: Scenario, ship: str | Path | None, pm: PortMap | None,
+             built: tuple[System, VirtualVessel], progress: bool) -> Result:
+    bar, cb = _progress_bar(sc) if progress else (None, None)
+    try:
+        res = run_scenario(sc, ship, pm, cb, built)
+        if bar is not None:
+            bar.n = round(float(res.df.index[-1])) if len(res.df) else 0  # type: ignore[attr-defined]
+            bar.set_postfix_str(res.stop_reason)  # type: ignore[attr-defined]
+    finally:
+        if bar is not None:
+            bar.close()  # type: ignore[attr-defined]
+    return res
 
 
 def print_summary(results: list[Result]) -> None:

@@ -41,10 +41,10 @@ class RawFMU:
                                  modelIdentifier=mi, instanceName=name)
             self.fmu.instantiate(logMessage=self._log3)
 
-    def _log2(self, env, name, status, category, message) -> None:  # noqa: ANN001
+    def _log2(self, env, name, status, category, message) -> None:
         self.messages.append(message.decode())
 
-    def _log3(self, env, status, category, message) -> None:  # noqa: ANN001
+    def _log3(self, env, status, category, message) -> None:
         self.messages.append(message.decode())
 
     def set(self, values: Mapping[str, float]) -> None:
@@ -77,7 +77,7 @@ class RawFMU:
     def close(self) -> None:
         try:
             self.fmu.terminate()
-        except Exception:  # noqa: BLE001 - an instance in error may refuse terminate
+        except Exception:
             pass
         self.fmu.freeInstance()
         shutil.rmtree(self.dir, ignore_errors=True)

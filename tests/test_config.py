@@ -32,7 +32,7 @@ def test_the_doc_table_is_the_configuration() -> None:
     assert rows == list(COLUMNS)
 
 
-def _outside(spec) -> list[float]:  # noqa: ANN001
+def _outside(spec) -> list[float]:
     """Values just outside the spec's range (none for an unbounded one)."""
     out = []
     if spec.gt is not None:
@@ -77,7 +77,7 @@ def test_defaults_lie_in_their_ranges(cls: type) -> None:
     (lambda: _syn(initial_logic=(0, 3)), "initial_logic = 3 must be one of -1, 1"),
     (lambda: _syn(T_B=-5.0), "T_B = -5 must be positive"),
 ])
-def test_constructors_check_against_the_same_fields(build, message: str) -> None:  # noqa: ANN001
+def test_constructors_check_against_the_same_fields(build, message: str) -> None:
     with pytest.raises(ParamError) as e:
         build()
     assert str(e.value) == message
@@ -146,9 +146,10 @@ def test_imports_point_down_only(package: str) -> None:
             top = mod.split(".")[0]
             if top in project and top not in LAYERS[package]:
                 bad.append(f"{f.relative_to(ROOT)} imports {mod}")
-            if package == "fmus" and top == "cosim" and mod != "cosim.errors":
+            if package == "fmus" and top == "cosim" and mod not in ("cosim.errors",
+                                                                    "cosim.files"):
                 bad.append(f"{f.relative_to(ROOT)} imports {mod} (fmus may use cosim.errors "
-                           "only)")
+                           "and cosim.files only)")
             if package == "cosim" and top not in project and top not in ENGINE_THIRD_PARTY \
                     and top not in sys.stdlib_module_names:
                 bad.append(f"{f.relative_to(ROOT)} imports {mod} (the engine needs only "

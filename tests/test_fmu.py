@@ -1,4 +1,5 @@
-"""The plant FMU (docs/equations.md §1): against the Python oracle, physics, standard compliance, errors."""
+"""The plant FMU (docs/equations.md §1): against the Python oracle, physics, standard compliance,
+errors."""
 
 from __future__ import annotations
 
@@ -178,7 +179,8 @@ def test_critical_speed_from_the_default_parameters() -> None:
     M = (model.MASS + model.A11, model.MASS + model.A22, model.IZ + model.A33)
     assert M == pytest.approx((5.25e6, 6.5e6, 4.0625e9))
     D = (model.D11, model.D22, model.D33)
-    assert D == pytest.approx((7.5e4, 5.0e5, 2.72708e8), rel=2e-6)  # docs/equations.md rounds to 6 digits
+    # docs/equations.md rounds to 6 digits
+    assert D == pytest.approx((7.5e4, 5.0e5, 2.72708e8), rel=2e-6)
 
 
 def test_default_internal_step_is_the_communication_step(fmu_path: Path) -> None:

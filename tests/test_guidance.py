@@ -38,7 +38,7 @@ def _rot(Z: tuple[float, float], e: float) -> tuple[float, float]:
     return (c * Z[0] - s * Z[1], s * Z[0] + c * Z[1])
 
 
-def _lie_fd(f, q, Z, eps: float = 1e-6):  # noqa: ANN001, ANN202
+def _lie_fd(f, q, Z, eps: float = 1e-6):
     """Central differences of B along f (q_dot = u_d Z) and along g (Z_dot = S Z)."""
     qp_ = (q[0] + eps * U_D * Z[0], q[1] + eps * U_D * Z[1])
     qm_ = (q[0] - eps * U_D * Z[0], q[1] - eps * U_D * Z[1])
@@ -47,7 +47,7 @@ def _lie_fd(f, q, Z, eps: float = 1e-6):  # noqa: ANN001, ANN202
     return Lf, Lg
 
 
-def _random_states(n: int, seed: int):  # noqa: ANN202
+def _random_states(n: int, seed: int):
     rng = np.random.default_rng(seed)
     for _ in range(n):
         ang, rho = rng.uniform(-math.pi, math.pi), rng.uniform(20.0, 600.0)
@@ -157,7 +157,7 @@ def test_synergy_gap_numerical_infimum_matches_mu() -> None:
         ang, rho = rng.uniform(-math.pi, math.pi), rng.uniform(30.0, 800.0)
         q = (P_OBS[0] + rho * math.cos(ang), P_OBS[1] + rho * math.sin(ang))
         for l in ((0, 1), (1, -1), (1, 1)):
-            def Lg(a: float, l=l, q=q) -> float:  # noqa: ANN001
+            def Lg(a: float, l=l, q=q) -> float:
                 return cbf.value(q, (math.cos(a), math.sin(a)), *l)[2]
 
             grid = np.linspace(-math.pi, math.pi, 721)
@@ -303,7 +303,7 @@ def test_no_logic_chattering_on_the_thesis_cases(cls: type, nominal: str) -> Non
     lambda o, s, m: ModifiedObstacleVS(THESIS, [o], (0.0, s), "heading", initial_logic=m),
     lambda o, s, m: PotentialVS(Path((2500.0, s), (0.0, 0.0)), [o], initial_logic=m),
 ], ids=["particle", "synergistic", "modified", "potential"])
-def test_mirroring_obstacle_and_start_mirrors_the_vs_path(make) -> None:  # noqa: ANN001
+def test_mirroring_obstacle_and_start_mirrors_the_vs_path(make) -> None:
     h = 0.01 if isinstance(make(Obstacle(1000, 1, 100), 0.0, 1), PotentialVS) else 0.1
     a = run_alone(make(Obstacle(1000.0, 30.0, 100.0), 3.0, 1), h, 1500.0)
     b = run_alone(make(Obstacle(1000.0, -30.0, 100.0), -3.0, -1), h, 1500.0)

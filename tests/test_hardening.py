@@ -210,7 +210,7 @@ def test_max_memory_flag(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert one_error_line(err) == "--max-memory 'lots': write a size such as 4G, 512M or 2e9"
 
 
-def _plant_only(fmu: Path):  # noqa: ANN202
+def _plant_only(fmu: Path):
     from cosim.fmu import FMUSlave
     from cosim.system import SystemBuilder
 
@@ -265,7 +265,7 @@ def test_the_fmu_refuses_too_many_sub_steps_and_keeps_its_state(fmu2: Path, h_in
 
 
 # ================================================================== FMU state, checked
-def _fmpy2(fmu: Path, messages: list[str]):  # noqa: ANN202
+def _fmpy2(fmu: Path, messages: list[str]):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
     from fmpy.fmi2 import defaultCallbacks as defaults  # noqa: N813

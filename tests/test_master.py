@@ -12,7 +12,7 @@ import pytest
 from cosim.execution import Execution, SimulationError, StopCondition
 from cosim.fmu import FMUError, FMUSlave
 from cosim.slave import PythonSlave, SlaveStateError, Variable
-from cosim.system import AlgebraicLoopError, ConnectionError, SystemBuilder
+from cosim.system import AlgebraicLoopError, ConnectionError, System, SystemBuilder
 from guidance.ports import PortMap, PortMapError, ShipPlant
 from tests.fmu_raw import RawFMU
 
@@ -43,7 +43,7 @@ class Ctrl(PythonSlave):
 
 
 def closed_loop(plant, algorithm: str = "gauss-seidel", t_end: float = 60.0,
-                record: dict | None = None, stop=(), ctrl_first: bool = False):  # noqa: ANN001, ANN202
+                record: dict | None = None, stop=(), ctrl_first: bool = False):
     b = SystemBuilder()
     for s in ((Ctrl(), plant) if ctrl_first else (plant, Ctrl())):
         b.add(s)
@@ -252,7 +252,7 @@ class Gain(PythonSlave):
         pass
 
 
-def _build(*conns: tuple[str, str], slaves=None):  # noqa: ANN001, ANN202
+def _build(*conns: tuple[str, str], slaves=None):
     b = SystemBuilder()
     for s in slaves or [Src(), Gain("a"), Gain("b")]:
         b.add(s)
@@ -365,7 +365,7 @@ def test_lifecycle_is_enforced() -> None:
 
 
 # ---------------------------------------------------------------- subsystems, algorithms
-def _loop_block(fmu: Path) -> "System":  # noqa: F821, UP037
+def _loop_block(fmu: Path) -> System:
     """The plant + controller loop as one block exporting the pose and the surge force."""
     b = SystemBuilder()
     b.add(ShipPlant(fmu))
@@ -441,7 +441,7 @@ def test_observers_see_every_step_and_can_stop_the_run(fmu2: Path) -> None:
     seen: list[tuple[int, float]] = []
 
     class Counter(Observer):
-        def start(self, system, n_steps, t0, h):  # noqa: ANN001, ANN202
+        def start(self, system, n_steps, t0, h):
             def hook(k: int, t: float) -> str | None:
                 seen.append((k, t))
                 return "enough" if k == 25 else None

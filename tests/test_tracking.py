@@ -32,8 +32,8 @@ REC = {"os_x": "plant.x", "os_y": "plant.y", "os_psi": "plant.psi", "os_u": "pla
        "V2": "ctrl.V2", "tau_N": "plant.N", "omega": "vs.omega", "vs_x": "vs.x"}
 
 
-def run_loop(fmu: FsPath, vs, start: dict, t_end: float,  # noqa: ANN001
-             params: ControllerParams | None = None, h: float = 0.1):  # noqa: ANN201
+def run_loop(fmu: FsPath, vs, start: dict, t_end: float,
+             params: ControllerParams | None = None, h: float = 0.1):
     plant = ShipPlant(fmu, start={"h_int": h} | start)
     sys_ = ship_loop(vs, plant, LOSGuidance(), BacksteppingController(params))
     return Execution(sys_, h, record=REC, stop=stop_conditions(vs)).run(t_end)
@@ -67,7 +67,7 @@ def test_analytic_course_rates_match_finite_differences_on_smooth_motion() -> No
     """A VS turning at a constant rate and an OS on a smooth curve: every rate is exact."""
     w, ud, D = 0.01, 2.3, 100.0
 
-    def state(t: float):  # noqa: ANN202
+    def state(t: float):
         th = w * t
         q = (ud / w * math.sin(th), ud / w * (1 - math.cos(th)))
         qd = (ud * math.cos(th), ud * math.sin(th))
@@ -110,7 +110,8 @@ def test_course_rates_match_finite_differences_along_a_recorded_run(fmu2: FsPath
     ana2 = cdd[steady]
     s2 = np.max(np.abs(ana2))
     assert np.sqrt(np.mean((fd2 - ana2) ** 2)) < 0.02 * s2
-    # and no single-sample spikes in the yaw moment (docs/equations.md §5: 1e8-1e9 N.m with differences)
+    # and no single-sample spikes in the yaw moment (docs/equations.md §5: 1e8-1e9 N.m with
+    # differences)
     tau = df["tau_N"].to_numpy()
     assert np.max(np.abs(np.diff(tau))) < 1e7  # an order below the spikes; 3e6 at t = 0.1 s
 
