@@ -223,63 +223,77 @@ class FMUSlave(Slave):
         with deferred():
             self._dir = tempfile.mkdtemp(prefix="shipcosim-fmu-")
         extract(str(self.path), unzipdir=self._dir)
-        mi = self.md.coSimulation.modelIdentifier
-        kw = {"guid": self.md.guid, "unzipDirectory": self._dir, "modelIdentifier": mi,
+        kw = {"guid": self.md.guid, "unzipDirectory": self._dir,
+              "modelIdentifier": self.md.coSimulation.modelIdentifier,
               "instanceName": self.name}
-        v = self.fmi_version
-        if v == 1:
-            from fmpy.fmi1 import FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE
-            from fmpy.fmi1 import defaultCallbacks as defaults1  # noqa: N813
+        {1: self._initialize1, 2: self._initialize2, 3: self._initialize3}[self.fmi_version](
+            kw, t0)
+        self._bind_hot_functions()
+        # inputs start at their start values (or what the FMU holds); outputs at t0
+        for i, var in enumerate(self.inputs):
+            if var.name in self.start:
+                self.u[i] = float(self.start[var.name])
+            elif self.u[i] != self.u[i]:
+                self.u[i] = self._get_one(var.name)
+        self._read_outputs()
 
-            self._fmu = FMU1Slave(**kw)
-            # FMPy 0.3.x declares these fmiStatus functions as returning a string: an error
-            # status would then be read as a pointer (a crash) and hidden; the standard's
-            # return type is fmiStatus, an int
-            for fn in _FMI1_STATUS_FUNCTIONS:
-                self._fmu._functions[fn].restype = ctypes.c_int
-            cb = fmi1CallbackFunctions()
-            self._logger_ref = fmi1CallbackLoggerTYPE(self._log)
-            cb.logger = self._logger_ref
-            cb.allocateMemory, cb.freeMemory = defaults1.allocateMemory, defaults1.freeMemory
-            cb.stepFinished = None
-            self._checked("fmiInstantiateSlave", self._fmu.instantiate,
-                          "application/x-fmu-sharedlibrary", 0, 0, 0, cb)
-            if not self._fmu.component:
-                raise self._fail("fmiInstantiateSlave", None, 0)
-            self._set_start(self.start)
-            self._checked("fmiInitializeSlave", self._fmu.initialize, t0)
-            prefix = "fmi1"
-        elif v == 2:
-            from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-            from fmpy.fmi2 import defaultCallbacks as defaults2  # noqa: N813
+    def _initialize1(self, kw: dict[str, Any], t0: float) -> None:
+        from fmpy.fmi1 import FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE
+        from fmpy.fmi1 import defaultCallbacks as defaults1  # noqa: N813
 
-            self._fmu = FMU2Slave(**kw)
-            cb = fmi2CallbackFunctions()
-            self._logger_ref = fmi2CallbackLoggerTYPE(self._log)
-            cb.logger = self._logger_ref
-            cb.allocateMemory, cb.freeMemory = defaults2.allocateMemory, defaults2.freeMemory
-            self._cb = cb
-            self._checked("fmi2Instantiate", self._fmu.instantiate, False, cb)
-            self._checked("fmi2SetupExperiment", self._fmu.setupExperiment, None, t0)
-            self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
-            self._set_start(self.start)
-            self._checked("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
-            prefix = "fmi2"
-        else:
-            from fmpy.fmi3 import FMU3Slave
+        self._fmu = FMU1Slave(**kw)
+        # FMPy 0.3.x declares these fmiStatus functions as returning a string: an error
+        # status would then be read as a pointer (a crash) and hidden; the standard's
+        # return type is fmiStatus, an int
+        for fn in _FMI1_STATUS_FUNCTIONS:
+            self._fmu._functions[fn].restype = ctypes.c_int
+        cb = fmi1CallbackFunctions()
+        self._logger_ref = fmi1CallbackLoggerTYPE(self._log)
+        cb.logger = self._logger_ref
+        cb.allocateMemory, cb.freeMemory = defaults1.allocateMemory, defaults1.freeMemory
+        cb.stepFinished = None
+        self._checked("fmiInstantiateSlave", self._fmu.instantiate,
+                      "application/x-fmu-sharedlibrary", 0, 0, 0, cb)
+        if not self._fmu.component:
+            raise self._fail("fmiInstantiateSlave", None, 0)
+        self._set_start(self.start)
+        self._checked("fmiInitializeSlave", self._fmu.initialize, t0)
+        self._prefix = "fmi1"
 
-            self._fmu = FMU3Slave(**kw)
-            self._checked("fmi3InstantiateCoSimulation", self._fmu.instantiate, False, False,
-                          False, False, self._log)
-            self._checked("fmi3EnterInitializationMode", self._fmu.enterInitializationMode,
-                          None, t0)
-            self._set_start(self.start)
-            self._checked("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
-            prefix = "fmi3"
-        f = self._fmu._functions
-        self._prefix = prefix
+    def _initialize2(self, kw: dict[str, Any], t0: float) -> None:
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import defaultCallbacks as defaults2  # noqa: N813
+
+        self._fmu = FMU2Slave(**kw)
+        cb = fmi2CallbackFunctions()
+        self._logger_ref = fmi2CallbackLoggerTYPE(self._log)
+        cb.logger = self._logger_ref
+        cb.allocateMemory, cb.freeMemory = defaults2.allocateMemory, defaults2.freeMemory
+        self._cb = cb
+        self._checked("fmi2Instantiate", self._fmu.instantiate, False, cb)
+        self._checked("fmi2SetupExperiment", self._fmu.setupExperiment, None, t0)
+        self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        self._set_start(self.start)
+        self._checked("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        self._prefix = "fmi2"
+
+    def _initialize3(self, kw: dict[str, Any], t0: float) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        self._fmu = FMU3Slave(**kw)
+        self._checked("fmi3InstantiateCoSimulation", self._fmu.instantiate, False, False,
+                      False, False, self._log)
+        self._checked("fmi3EnterInitializationMode", self._fmu.enterInitializationMode,
+                      None, t0)
+        self._set_start(self.start)
+        self._checked("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
+        self._prefix = "fmi3"
+
+    def _bind_hot_functions(self) -> None:
+        """The C functions of the inner loop and their preallocated arguments."""
+        f, prefix = self._fmu._functions, self._prefix
         self._comp = self._fmu.component
-        if v == 3:
+        if self.fmi_version == 3:
             self._get_f, self._set_f = f["fmi3GetFloat64"], f["fmi3SetFloat64"]
             self._step_f = f["fmi3DoStep"]
             self._b1, self._b2, self._b3 = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
@@ -289,13 +303,6 @@ class FMUSlave(Slave):
         else:
             self._get_f, self._set_f = f[prefix + "GetReal"], f[prefix + "SetReal"]
             self._step_f = f[prefix + "DoStep"]
-        # inputs start at their start values (or what the FMU holds); outputs at t0
-        for i, var in enumerate(self.inputs):
-            if var.name in self.start:
-                self.u[i] = float(self.start[var.name])
-            elif self.u[i] != self.u[i]:
-                self.u[i] = self._get_one(var.name)
-        self._read_outputs()
 
     def _get_one(self, name: str) -> float:
         vr = (ctypes.c_uint * 1)(self.by_name[name].valueReference)
