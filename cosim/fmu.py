@@ -346,7 +346,7 @@ class FMUSlave(Slave):
         n = len(self.inputs)
         if not n:
             return
-        self._in_val[:n] = self.u
+        self._in_val[:n] = self.u  # type: ignore[assignment]  # a ctypes double array
         n0 = len(self.messages)
         if self.fmi_version == 3:
             st = self._set_f(self._comp, self._in_vr, n, self._in_val, n)

@@ -22,7 +22,7 @@ import operator
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 Causality = Literal["input", "output", "parameter"]
 
@@ -60,7 +60,7 @@ class Ports:
         self.causality = causality
         self.names = tuple(sp[0] for sp in specs)
         self.units = tuple(sp[1] for sp in specs)
-        self.starts = tuple((sp[2] if len(sp) > 2 else 0.0) for sp in specs)  # type: ignore[misc]
+        self.starts = tuple((sp[2] if len(sp) > 2 else 0.0) for sp in specs)
         for i, n in enumerate(self.names):
             if not n.isidentifier() or n in self._RESERVED or n.startswith("_"):
                 raise ValueError(f"port name {n!r} must be an identifier and not one of "
@@ -71,6 +71,9 @@ class Ports:
 
     def __len__(self) -> int:
         return len(self.names)
+
+    if TYPE_CHECKING:  # the port names are attributes set in __init__
+        def __getattr__(self, name: str) -> int: ...
 
     def index(self, name: str) -> int:
         """The index of port ``name``."""
@@ -83,7 +86,7 @@ class Ports:
         if len(idx) == 1:
             (i,) = idx
             return lambda values: (values[i],)
-        return operator.itemgetter(*idx)  # type: ignore[return-value]
+        return operator.itemgetter(*idx)
 
     def writer(self, *names: str) -> Callable[..., None]:
         """A straight-line function ``write(y, v1, v2, ...)`` storing the values under

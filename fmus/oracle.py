@@ -19,7 +19,7 @@ def _used_names(expr: str) -> set[str]:
     return {n.id for n in ast.walk(ast.parse(expr, mode="eval")) if isinstance(n, ast.Name)}
 
 
-def _compile() -> Callable[..., tuple[float, ...]]:
+def _compile() -> Callable[..., tuple[tuple[float, ...], tuple[float, ...]]]:
     outs = [v.name for v in model.OUTPUTS if v.name not in model.STATES]
     lines = ["def rhs(s, tau, P):"]
     lines.append("    " + ", ".join(model.STATES) + " = s")

@@ -29,6 +29,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 
@@ -165,12 +166,12 @@ def _soft_2d(V: Sequence[float], Q: Sequence[Sequence[float]],  # noqa: C901 - e
             if fx is None and fy is None:
                 d = h11 * h22 - h12 * h12
                 x, y = (h22 * g1 - h12 * g2) / d, (h11 * g2 - h12 * g1) / d
-            elif fy is None:
+            elif fy is None and fx is not None:
                 x, y = fx, (g2 - h12 * fx) / h22
-            elif fx is None:
+            elif fx is None and fy is not None:
                 x, y = (g1 - h12 * fy) / h11, fy
             else:
-                x, y = fx, fy
+                x, y = cast(float, fx), cast(float, fy)  # both fixed here
             if not inside(x, y):
                 continue
             x = min(max(x, lo[0]), hi[0])
@@ -244,7 +245,8 @@ class CvxpyFilter:
     and solved with Clarabel; the same fallback as the fast path.  ``lo``/``hi`` are fixed
     per filter (``±inf`` for none)."""
 
-    def __init__(self, n: int, m: int, Q: np.ndarray, lo: Sequence[float] | None = None,
+    def __init__(self, n: int, m: int, Q: np.ndarray | Sequence[Sequence[float]],
+                 lo: Sequence[float] | None = None,
                  hi: Sequence[float] | None = None, tol: float = 1e-10) -> None:
         import cvxpy as cp
 
@@ -282,13 +284,13 @@ class CvxpyFilter:
             [self.An @ self.u - self.bnp <= self.sv, self.sv >= 0, *bounds])
         assert self.soft.is_dpp()
 
-    def _bounds(self, u: object) -> list[object]:
+    def _bounds(self, u: Any) -> list[Any]:
         out = []
         for k in range(self.n):
             if np.isfinite(self.hi[k]):
-                out.append(u[k] <= self.hi_p[k])  # type: ignore[index]
+                out.append(u[k] <= self.hi_p[k])
             if np.isfinite(self.lo[k]):
-                out.append(u[k] >= self.lo_p[k])  # type: ignore[index]
+                out.append(u[k] >= self.lo_p[k])
         return out
 
     def _solve(self, prob: object) -> str:
@@ -330,9 +332,9 @@ class CvxpyFilter:
         self.hi_p.value = np.where(np.isfinite(self.hi), self.hi / s, 0.0)
         st = self._solve(self.qp)
         if st in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            u = tuple(float(x) * s for x in self.u.value)
-            act = bool(np.max(np.abs(np.asarray(u) - Vn)) > 1e-9 * s)
-            return QPResult(u, True, act)
+            sol = tuple(float(x) * s for x in np.asarray(self.u.value))
+            act = bool(np.max(np.abs(np.asarray(sol) - Vn)) > 1e-9 * s)
+            return QPResult(sol, True, act)
         if st not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
             raise RuntimeError(f"Clarabel returned status {st!r} for the safety-filter QP")
         ok = norms > 0

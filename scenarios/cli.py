@@ -16,6 +16,7 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 from importlib import metadata
+from typing import cast
 
 from cosim.errors import (
     EXIT_BUG,
@@ -52,10 +53,10 @@ def _run(args: argparse.Namespace) -> int:
     print(f"\nresults in {args.out}/ (per case: timeseries.parquet, timeseries.csv, "
           "figures/; summary.csv)")
     for r in results:
-        clear = float(r.metrics.get("min_clearance_vs", 0.0))  # type: ignore[arg-type]
+        clear = cast(float, r.metrics.get("min_clearance_vs", 0.0))
         if not r.metrics.get("vs_safe", True) and clear < 0:
             print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
-                  f"{-float(r.metrics['min_clearance_vs']):.3g} m inside the obstacle: the "
+                  f"{-clear:.3g} m inside the obstacle: the "
                   "barrier's promise did not hold (vs_safe = False in summary.csv)",
                   file=sys.stderr)
     return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK

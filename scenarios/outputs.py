@@ -148,7 +148,7 @@ def _from_json(v: object) -> object:
     if v is None:
         return math.nan
     if v in ("inf", "-inf"):
-        return float(v)  # type: ignore[arg-type]
+        return float(v)
     return v
 
 

@@ -518,7 +518,7 @@ def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
     def tv(c: str) -> float:
         return float(np.abs(np.diff(df[c].to_numpy())).sum()) if len(df) else math.nan
 
-    last = df.iloc[-1] if len(df) else None
+    last = df.iloc[-1] if len(df) else pd.Series({"vs_x": math.nan, "vs_y": math.nan})
     return {
         "id": sc.id, "stop_reason": reason,
         "t_end": float(df.index[-1]) if len(df) else math.nan, "steps": steps,

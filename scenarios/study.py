@@ -13,6 +13,7 @@ import shutil
 import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from cosim.errors import BudgetError, UserError
@@ -160,7 +161,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             if root is None:
                 results.append(res)
             else:
-                write_case(res, root, figures, done=lambda res=res: results.append(res))
+                write_case(res, root, figures, done=partial(results.append, res))
                 write_summary(results, root)
             check()  # a signal during the writing: stop before the next case
     except KeyboardInterrupt as e:

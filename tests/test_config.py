@@ -179,3 +179,12 @@ def test_no_code_or_doc_cites_a_path_outside_the_repository() -> None:
             if needle in text and f.name != "test_config.py":
                 bad.append(f"{f.relative_to(ROOT)}: {needle}")
     assert bad == []
+
+
+def test_the_type_checker_passes() -> None:
+    """mypy over the four packages (configuration in pyproject.toml)."""
+    import subprocess
+
+    p = subprocess.run([sys.executable, "-m", "mypy", "--no-error-summary"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
