@@ -71,25 +71,30 @@ class Recorder(Observer):
         for s, kind, _ in self._resolved.values():
             lists[(s.name, kind)] = s.u if kind == "u" else s.y
         self._keys = keys = list(lists)
+        #: where each list starts in a recorded row (the lists side by side)
+        self._offset, at = {}, 0
+        for key in keys:
+            self._offset[key] = at
+            at += len(lists[key])
         self._t0, self._h, self.rows = t0, h, 0
-        last = n_steps + 1
-        cap = min(last, RECORD_CHUNK)
+        self._last = n_steps + 1
+        self.cap = min(self._last, RECORD_CHUNK)
         # rows past self.rows are never read: np.empty costs no page faults until written
-        self._arrays = [np.empty((cap, len(lists[key]))) for key in keys]
-        rec = [(a, lists[key]) for a, key in zip(self._arrays, keys)]
+        self.arr = np.empty((self.cap, at))
+        # one row = the lists concatenated, stored with one numpy assignment (generated code)
+        env: dict[str, object] = {f"l{i}": lists[key] for i, key in enumerate(keys)}
+        env["R"] = self
+        joined = " + ".join(f"l{i}" for i in range(len(keys))) or "[]"
+        exec("def hook(k, t):\n    if k >= R.cap:\n        R.grow()\n"
+             f"    R.arr[k] = {joined}\n    R.rows = k + 1\n", env)
+        return env["hook"]  # type: ignore[return-value]
 
-        def hook(k: int, t: float) -> None:
-            nonlocal cap, rec
-            if k >= cap:
-                cap = min(last, 2 * cap)
-                self._arrays = [_grown(a, cap) for a in self._arrays]
-                rec = [(a, lists[key]) for a, key in zip(self._arrays, keys)]
-            for arr, lst in rec:
-                arr[k] = lst
-            self.rows = k + 1
-            return None
-
-        return hook
+    def grow(self) -> None:
+        """Double the rows (up to the run's last row), keeping what is recorded."""
+        self.cap = min(self._last, 2 * self.cap)
+        b = np.empty((self.cap, self.arr.shape[1]))
+        b[: self.arr.shape[0]] = self.arr
+        self.arr = b
 
     def width(self, system: System) -> int:
         """Values kept per row for ``system`` (the u/y lists of every slave that holds a
@@ -102,23 +107,16 @@ class Recorder(Observer):
 
     def frame(self) -> pd.DataFrame:
         """The recorded rows as a DataFrame indexed by ``t`` [s]."""
-        pos = {key: i for i, key in enumerate(self._keys)}
         data: dict[str, np.ndarray] = {}
         units: dict[str, str] = {}
         for col, (s, kind, i) in self._resolved.items():
-            data[col] = self._arrays[pos[(s.name, kind)]][: self.rows, i].copy()
+            data[col] = self.arr[: self.rows, self._offset[(s.name, kind)] + i].copy()
             var = s.inputs[i] if kind == "u" else s.outputs[i]
             units[col] = var.unit
         t = self._t0 + np.arange(self.rows) * self._h
         df = pd.DataFrame(data, index=pd.Index(t, name="t"))
         df.attrs["units"] = units | {"t": "s"}
         return df
-
-
-def _grown(a: np.ndarray, rows: int) -> np.ndarray:
-    b = np.empty((rows, a.shape[1]))
-    b[: a.shape[0]] = a
-    return b
 
 
 @dataclass(frozen=True)

@@ -93,8 +93,9 @@ LOS_OUT = Ports("output", ("x_e", "m"), ("y_e", "m"), ("chi_d", "rad"),
 _LOS_READ = LOS_IN.reader("vs_x", "vs_y", "vs_Z1", "vs_Z2", "vs_x_dot", "vs_y_dot",
                           "vs_x_ddot", "vs_y_ddot", "vs_omega", "os_x", "os_y", "os_psi",
                           "os_u", "os_v", "os_r")
-_LOS_WRITE = LOS_OUT.writer("x_e", "y_e", "chi_d", "chi_d_dot", "chi_d_ddot")
-_LOS_WRITE_VECTORS = LOS_OUT.writer("Z_LOS1", "Z_LOS2", "Z_d1", "Z_d2")
+_LOS_WRITE = LOS_OUT.writer("x_e", "y_e", "chi_d", "chi_d_dot", "chi_d_ddot", "Z_LOS1",
+                            "Z_LOS2", "Z_d1", "Z_d2")
+_OS_U, _OS_V = LOS_IN.os_u, LOS_IN.os_v
 
 
 class LOSGuidance(PythonSlave):
@@ -120,12 +121,12 @@ class LOSGuidance(PythonSlave):
         x_e, y_e, chi, chi_dot, chi_ddot = los(
             (px, py), (c * su - s * sv, s * su + c * sv), (c * ax - s * ay, s * ax + c * ay),
             (qx, qy), (qdx, qdy), (qddx, qddy), (Z1, Z2), w, self.Delta)
-        _LOS_WRITE(self.y, x_e, y_e, chi, chi_dot, chi_ddot)
         (a, b), (zd1, zd2) = los_vectors(y_e, (Z1, Z2), self.Delta)
-        _LOS_WRITE_VECTORS(self.y, a, b, zd1, zd2)
+        _LOS_WRITE(self.y, x_e, y_e, chi, chi_dot, chi_ddot, a, b, zd1, zd2)
 
     def _do_step(self, t: float, h: float) -> None:
-        su, sv = self.u[LOS_IN.os_u], self.u[LOS_IN.os_v]
+        u = self.u
+        su, sv = u[_OS_U], u[_OS_V]
         if self._prev is not None:
             self._acc = ((su - self._prev[0]) / h, (sv - self._prev[1]) / h)
         self._prev = (su, sv)
@@ -205,6 +206,7 @@ C_OUT = Ports("output", *CTRL_OUT)
 _C_READ = C_IN.reader("os_x", "os_y", "os_psi", "os_u", "os_v", "os_r", "vs_x", "vs_y",
                       "vs_x_dot", "vs_y_dot", "vs_x_ddot", "vs_y_ddot", "chi_d", "chi_d_dot",
                       "chi_d_ddot")
+_C_X_E, _C_Y_E, _C_Z1_PSI = C_IN.x_e, C_IN.y_e, C_OUT.z1_psi
 _C_WRITE = C_OUT.writer("X", "Y", "N", "z1_x", "z1_y", "z1_psi", "z2_u", "z2_v", "z2_r", "V2",
                         "eI_x", "eI_y", "eI_psi")
 
@@ -266,6 +268,6 @@ class BacksteppingController(PythonSlave):
 
     def _do_step(self, t: float, h: float) -> None:
         eI, ins = self.e_I, self.u
-        eI[0] += ins[C_IN.x_e] * h
-        eI[1] += ins[C_IN.y_e] * h
-        eI[2] += self.y[C_OUT.z1_psi] * h
+        eI[0] += ins[_C_X_E] * h
+        eI[1] += ins[_C_Y_E] * h
+        eI[2] += self.y[_C_Z1_PSI] * h
