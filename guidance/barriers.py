@@ -183,14 +183,22 @@ def potential(q: Vec, goal: Vec, p_m: Vec, r_m: float, d_lim: float) -> float:
     return 0.5 * (dx * dx + dy * dy) + log_barrier(d, d_lim)[0]
 
 
+def barrier_gradient(q: Vec, p_m: Vec, r_m: float, d_lim: float) -> tuple[Vec, float, float]:
+    """The gradient of one obstacle's term ``B(d_m(q))`` of ``P_m``: ``dB/dd (q - p_m)/|q - p_m|``
+    (4.47); returns ``(grad, d_m, B)``.  ``d_m <= 0`` raises ``ValueError``."""
+    dx, dy = q[0] - p_m[0], q[1] - p_m[1]
+    rho = math.hypot(dx, dy)
+    d = rho - r_m
+    B, dB = log_barrier(d, d_lim)
+    return (dB * dx / rho, dB * dy / rho), d, B
+
+
 def potential_gradient(q: Vec, goal: Vec, p_m: Vec, r_m: float,
                        d_lim: float) -> tuple[Vec, float, float]:
     """``grad P_m = (q - goal) + dB/dd n`` (5.44–5.45, 4.47) with the modified distance
     ``d_m``; returns ``(grad, d_m, B)``.  ``d_m <= 0`` raises ``ValueError``."""
-    nx, ny, rho = _n(q, p_m)
-    d = rho - r_m
-    B, dB = log_barrier(d, d_lim)
-    return ((q[0] - goal[0]) + dB * nx, (q[1] - goal[1]) + dB * ny), d, B
+    (gx, gy), d, B = barrier_gradient(q, p_m, r_m, d_lim)
+    return ((q[0] - goal[0]) + gx, (q[1] - goal[1]) + gy), d, B
 
 
 def potential_switch(q: Vec, goal: Vec, p_m: Vec, N: Vec, l: int, mu_P: float) -> bool:

@@ -517,16 +517,15 @@ class PotentialVS(VirtualVessel):
         Bs = []
         for i, o in enumerate(self.obstacles):
             pm = self._pm(i)
-            dx, dy = qx - pm[0], qy - pm[1]
-            rho = math.hypot(dx, dy)
-            d = rho - (o.r + self.sigmas[i])
+            d = math.hypot(qx - pm[0], qy - pm[1]) - (o.r + self.sigmas[i])
             if not d > 0.0:
                 raise RuntimeError(
                     f"potential VS reached the modified obstacle {i + 1} (d_m = {d:.6g} m at "
                     f"q = ({qx:.6g}, {qy:.6g})): the log barrier is undefined there")
-            B, dB = barriers.log_barrier(d, self.d_lims[i])
-            grad_x += dB * dx / rho
-            grad_y += dB * dy / rho
+            (gbx, gby), _, B = barriers.barrier_gradient(q, pm, o.r + self.sigmas[i],
+                                                         self.d_lims[i])
+            grad_x += gbx
+            grad_y += gby
             Bs.append(B)
         qdx, qdy = -grad_x, -grad_y
         self._qd = (qdx, qdy)

@@ -311,3 +311,30 @@ def test_mirroring_obstacle_and_start_mirrors_the_vs_path(make) -> None:
     assert np.allclose(a.df["x"], b.df["x"], atol=1e-8)
     assert np.allclose(a.df["y"], -b.df["y"], atol=1e-8)
     assert np.ptp(a.df["y"]) > 10.0  # it did swerve
+
+
+def test_the_potential_vs_descends_the_tested_potential_with_two_obstacles() -> None:
+    """q_dot of the potential VS is -grad P_m, P_m = 1/2|q - goal|^2 + sum_i B(d_m,i)
+    (docs/equations.md §3d), checked against central differences of barriers.potential."""
+    from guidance import barriers
+    from guidance.path import Path as GPath
+    from guidance.vessels import Obstacle, PotentialVS
+
+    obs = [Obstacle(1000.0, 0.0, 100.0), Obstacle(1500.0, 150.0, 60.0)]
+    q0 = (1260.0, 120.0)
+    vs = PotentialVS(GPath((2500.0, 0.0), (0.0, 0.0)), obs, start=q0)
+    vs.setup(0.0)
+    qd = (vs.get("x_dot"), vs.get("y_dot"))
+    circles = [(vs._pm(i), o.r + vs.sigmas[i], vs.d_lims[i]) for i, o in enumerate(obs)]
+
+    def P(x: float, y: float) -> float:
+        return 0.5 * (x * x + y * y) + sum(
+            barriers.potential((x, y), (0.0, 0.0), pm, rm, dl) - 0.5 * (x * x + y * y)
+            for pm, rm, dl in circles)
+
+    e = 1e-4
+    gx = (P(q0[0] + e, q0[1]) - P(q0[0] - e, q0[1])) / (2 * e)
+    gy = (P(q0[0], q0[1] + e) - P(q0[0], q0[1] - e)) / (2 * e)
+    assert any(barriers.log_barrier(math.hypot(q0[0] - pm[0], q0[1] - pm[1]) - rm, dl)[0] > 0
+               for pm, rm, dl in circles)  # a barrier term is active here
+    assert qd == pytest.approx((-gx, -gy), rel=1e-6, abs=1e-6)
