@@ -79,39 +79,16 @@ def _feedthrough_inputs() -> dict[str, list[str]]:
     return {v.name: sorted(deps.get(v.name, set())) for v in model.OUTPUTS}
 
 
+_DESCRIPTION = ("3-DOF own-ship maneuvering model with current, Munk moment, linear + quadratic "
+                "damping")
+
+
 def model_description(fmi_version: int) -> str:
     """``modelDescription.xml`` for FMI ``fmi_version`` (1, 2 or 3)."""
     ents = variables()
-    index = {e.var.name: i + 1 for i, e in enumerate(ents)}  # FMI 2 indices are 1-based
-    vr = {e.var.name: e.vr for e in ents}
-    fdeps = _feedthrough_inputs()
-    out = ['<?xml version="1.0" encoding="UTF-8"?>']
-    desc = "3-DOF own-ship maneuvering model with current, Munk moment, linear + quadratic damping"
     if fmi_version == 1:
-        return _model_description1(ents, desc)
-    if fmi_version == 2:
-        out.append(
-            f'<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_NAME}" guid="{guid()}" '
-            f'description={_q(desc)} generationTool="{GENERATOR}" '
-            'variableNamingConvention="flat" numberOfEventIndicators="0">')
-        out.append(
-            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
-            'canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true" '
-            'canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true" '
-            'canInterpolateInputs="false" maxOutputDerivativeOrder="0">')
-        out.append('    <SourceFiles><File name="ShipPlant.c"/></SourceFiles>')
-        out.append("  </CoSimulation>")
-    else:
-        out.append(
-            f'<fmiModelDescription fmiVersion="3.0" modelName="{MODEL_NAME}" '
-            f'instantiationToken="{guid()}" description={_q(desc)} '
-            f'generationTool="{GENERATOR}" variableNamingConvention="flat">')
-        out.append(
-            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
-            'canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" '
-            'canSerializeFMUState="true" providesIntermediateUpdate="false" '
-            'canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" '
-            'maxOutputDerivativeOrder="0"/>')
+        return _model_description1(ents, _DESCRIPTION)
+    out = ['<?xml version="1.0" encoding="UTF-8"?>', *_md_header(fmi_version)]
     out.append("  <UnitDefinitions>")
     for u in _units(ents):
         out.append(f"    <Unit name={_q(u)}/>")
@@ -125,8 +102,43 @@ def model_description(fmi_version: int) -> str:
     for e in ents:
         out.append(_var2(e) if fmi_version == 2 else _var3(e))
     out.append("  </ModelVariables>")
-    out.append("  <ModelStructure>")
+    out += _md_structure(fmi_version, ents)
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
+def _md_header(fmi_version: int) -> list[str]:
+    """The root element and the Co-Simulation capabilities of FMI 2.0 or 3.0."""
+    desc = _DESCRIPTION
+    if fmi_version == 2:
+        return [
+            f'<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_NAME}" guid="{guid()}" '
+            f'description={_q(desc)} generationTool="{GENERATOR}" '
+            'variableNamingConvention="flat" numberOfEventIndicators="0">',
+            f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
+            'canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true" '
+            'canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true" '
+            'canInterpolateInputs="false" maxOutputDerivativeOrder="0">',
+            '    <SourceFiles><File name="ShipPlant.c"/></SourceFiles>',
+            "  </CoSimulation>"]
+    return [
+        f'<fmiModelDescription fmiVersion="3.0" modelName="{MODEL_NAME}" '
+        f'instantiationToken="{guid()}" description={_q(desc)} '
+        f'generationTool="{GENERATOR}" variableNamingConvention="flat">',
+        f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
+        'canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" '
+        'canSerializeFMUState="true" providesIntermediateUpdate="false" '
+        'canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" '
+        'maxOutputDerivativeOrder="0"/>']
+
+
+def _md_structure(fmi_version: int, ents: list[Entry]) -> list[str]:
+    """``ModelStructure``: the outputs with their direct-feedthrough dependencies."""
+    index = {e.var.name: i + 1 for i, e in enumerate(ents)}  # FMI 2 indices are 1-based
+    vr = {e.var.name: e.vr for e in ents}
+    fdeps = _feedthrough_inputs()
     outputs = [v.name for v in model.OUTPUTS]
+    out = ["  <ModelStructure>"]
     if fmi_version == 2:
         out.append("    <Outputs>")
         for n in outputs:
@@ -148,8 +160,7 @@ def model_description(fmi_version: int) -> str:
         for n in outputs:
             out.append(f'    <InitialUnknown valueReference="{vr[n]}"/>')
     out.append("  </ModelStructure>")
-    out.append("</fmiModelDescription>")
-    return "\n".join(out) + "\n"
+    return out
 
 
 def _model_description1(ents: list[Entry], desc: str) -> str:
