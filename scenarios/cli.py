@@ -62,6 +62,26 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from scenarios.sweep import from_definition, sweep
+
+    if args.study:
+        kw = from_definition(args.study)
+        if args.scenarios:
+            raise UserError("give either SCENARIOS.csv or --from, not both")
+    elif not args.scenarios:
+        raise UserError("sweep needs SCENARIOS.csv (or --from DEFINITION.json)")
+    else:
+        kw = {"path": args.scenarios, "cases": args.case, "grid": args.grid or [],
+              "random": args.random or [], "samples": args.samples, "seed": args.seed}
+    table = sweep(**kw, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                  timeseries=not args.no_timeseries, force=args.force, ship=args.ship,
+                  ports=args.ports, progress=not args.no_progress)
+    errors = int((table["stop_reason"] == "error").sum()) if len(table) else 0
+    print(f"{len(table)} runs in {args.out}/sweep.parquet ({errors} stopped on an error)")
+    return EXIT_CASE_ERROR if errors else EXIT_OK
+
+
 def _version() -> str:
     try:
         return metadata.version("shipcosim")
@@ -95,6 +115,30 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--max-memory", default="4G", metavar="SIZE",
                    help="refuse a case whose estimated memory exceeds SIZE (default 4G)")
     r.set_defaults(func=_run)
+    s = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask",
+                       description="docs/sweeps.md", epilog=__doc__[__doc__.index("exit codes"):],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("scenarios", nargs="?", help="scenario CSV (docs/scenarios.md)")
+    s.add_argument("--from", dest="study", metavar="DEFINITION.json",
+                   help="a sweep definition (sweep.json format), e.g. scenarios/studies/")
+    s.add_argument("--case", action="append", metavar="ID", help="sweep only this case")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--grid", action="append", metavar="NAME=v1,v2,...",
+                   help="a grid axis over an optional scenario column (several: the product)")
+    s.add_argument("--random", action="append", metavar="NAME=lo:hi",
+                   help="a uniformly sampled axis (with --samples, --seed)")
+    s.add_argument("--samples", type=int, default=0, help="points drawn for --random")
+    s.add_argument("--seed", type=int, default=0, help="seed of the random points")
+    s.add_argument("--workers", type=int, help="embedded LocalCluster processes "
+                   "(default: the machine's cores)")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="use a running Dask scheduler")
+    s.add_argument("--no-timeseries", action="store_true", help="keep only the summary rows")
+    s.add_argument("--resume", action="store_true", help="skip runs on disk (the default)")
+    s.add_argument("--force", action="store_true", help="rerun the runs already on disk")
+    s.add_argument("--ship", metavar="FMU", help="another ship plant FMU")
+    s.add_argument("--ports", metavar="MAP.toml", help="port map of --ship")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(func=_sweep)
     return p
 
 

@@ -363,12 +363,14 @@ def _resolve(sc: Scenario, name: str) -> FsPath:
 
 
 def build(sc: Scenario, fmu: str | FsPath | None = None,
-          ports: str | FsPath | PortMap | None = None) -> tuple[System, VirtualVessel]:
+          ports: str | FsPath | PortMap | None = None,
+          own_fmu: str | FsPath | None = None) -> tuple[System, VirtualVessel]:
     """The checked closed-loop system for a scenario and its VS.  ``fmu``/``ports`` (the CLI's
-    ``--ship``/``--ports``) override the row's ``ship_fmu``/``ports``."""
+    ``--ship``/``--ports``) override the row's ``ship_fmu``/``ports``; ``own_fmu`` is the
+    project's plant FMU to use (default: the cached build, ``fmus.build.cached_fmu``)."""
     cfg = sc.config
     vs = virtual_vessel(sc, cfg.vs)
-    plant = _plant(sc, cfg, vs.path, fmu, ports)
+    plant = _plant(sc, cfg, vs.path, fmu, ports, own_fmu)
     try:
         params = ControllerParams.from_tracking(cfg.tracking)
     except GainError as e:
@@ -402,7 +404,7 @@ _PLANT_COLUMNS = {"U_c": "current_speed", "beta_c": "current_direction", "h_int"
 
 
 def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
-           ports: str | FsPath | PortMap | None) -> ShipPlant:
+           ports: str | FsPath | PortMap | None, own_fmu: str | FsPath | None) -> ShipPlant:
     """The ship plant: the project's FMU set up from the plant columns, or another ship."""
     pl = cfg.plant
     init_vel = (cfg.vs.u_d if pl.os_u0 is None else pl.os_u0, pl.os_v0, pl.os_r0)
@@ -426,7 +428,7 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
         col = f"fmu:{bad[0]}" if bad[0] in sc.fmu_start else _PLANT_COLUMNS.get(
             bad[0], f"fmu:{bad[0]}")
         raise ScenarioError(f"{sc.where}: column {col}: the plant refuses parameter {bad[1]}")
-    return ShipPlant(cached_fmu(), pm, "plant", start, init_vel,
+    return ShipPlant(own_fmu or cached_fmu(), pm, "plant", start, init_vel,
                      dimensions=(model.L_PP, model.BEAM))
 
 
