@@ -76,9 +76,11 @@ def _sweep(args: argparse.Namespace) -> int:
               "random": args.random or [], "samples": args.samples, "seed": args.seed}
     table = sweep(**kw, out=args.out, workers=args.workers, scheduler=args.scheduler,
                   timeseries=not args.no_timeseries, force=args.force, ship=args.ship,
-                  ports=args.ports, progress=not args.no_progress)
+                  ports=args.ports, progress=not args.no_progress, timeout=args.timeout)
     errors = int((table["stop_reason"] == "error").sum()) if len(table) else 0
-    print(f"{len(table)} runs in {args.out}/sweep.parquet ({errors} stopped on an error)")
+    n = table.attrs.get("computed", 0)
+    print(f"{len(table)} runs in {args.out}/sweep.parquet: {n} computed, {len(table) - n} "
+          f"already on disk; {errors} stopped on an error")
     return EXIT_CASE_ERROR if errors else EXIT_OK
 
 
@@ -138,6 +140,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--ship", metavar="FMU", help="another ship plant FMU")
     s.add_argument("--ports", metavar="MAP.toml", help="port map of --ship")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for --scheduler (default 10)")
     s.set_defaults(func=_sweep)
     return p
 
@@ -147,11 +151,16 @@ def _interrupted(e: KeyboardInterrupt) -> int:
 
     name = requested() or ("SIGTERM" if str(e) == "SIGTERM" else "SIGINT")
     if isinstance(e, RunInterrupted):
-        done = ", ".join(e.completed) or "none"
         where = f" in {e.out}" if e.out is not None else ""
-        print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} cases; "
-              f"completed{where}: {done}; summary.csv lists exactly these and earlier runs' "
-              "folders", file=sys.stderr)
+        if e.what == "runs":
+            print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} runs "
+                  f"of the sweep; sweep.parquet{where} lists the complete ones; rerun the same "
+                  "command to compute the rest", file=sys.stderr)
+        else:
+            done = ", ".join(e.completed) or "none"
+            print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} "
+                  f"cases; completed{where}: {done}; summary.csv lists exactly these and "
+                  "earlier runs' folders", file=sys.stderr)
     else:
         print(f"shipcosim: interrupted by {name}; nothing was written", file=sys.stderr)
     return EXIT_SIGTERM if name == "SIGTERM" else EXIT_SIGINT

@@ -52,9 +52,10 @@ class RunInterrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM stopped a run; ``completed`` lists the cases written before it."""
 
     def __init__(self, signame: str, completed: list[str], total: int,
-                 out: Path | None) -> None:
+                 out: Path | None, what: str = "cases") -> None:
         super().__init__(signame)
         self.signame, self.completed, self.total, self.out = signame, completed, total, out
+        self.what = what
 
 
 def parse_size(text: str) -> int:

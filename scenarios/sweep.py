@@ -323,7 +323,7 @@ class _Cluster:
         else:
             n = workers or os.cpu_count() or 1
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+                                        dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
 
     def close(self) -> None:
@@ -347,23 +347,38 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     runs = plan(select(load(path), cases, str(path)), g, r, samples, seed)
     if ports is not None and ship is None:
         raise SweepError("--ports needs --ship (the project's plant has its own map)")
-    root = writable_dir(out, "--out", SweepError)
-    _write_definition(root, path, cases, g, r, samples, seed, ship, ports)
-    done = {} if force else _done(root)
+    o = Path(out)
+    if o.exists() and not o.is_dir():
+        raise SweepError(f"--out {out}: exists and is not a directory")
+    done = {} if force or not o.is_dir() else _done(o)
     todo = [x for x in runs if x.run_id not in done]
     payloads = {x.run_id: _fmu_of(x, ship, ports) for x in runs}
     data = {p: Path(p).read_bytes() for p, _, _ in set(payloads.values())}
     sha = {p: hashlib.sha256(b).hexdigest() for p, b in data.items()}
     meta = {"version": _version()} | {rid: sha[p] for rid, (p, _, _) in payloads.items()}
+    cl = _Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write
     try:
-        if todo:
-            _compute(todo, payloads, data, sha, root, done, workers, scheduler, timeseries,
-                     progress, timeout)
+        root = writable_dir(out, "--out", SweepError)
+        _write_definition(root, path, cases, g, r, samples, seed, ship, ports)
+        try:
+            if cl is not None:
+                _compute(cl, todo, payloads, data, sha, root, done, timeseries, progress)
+        except KeyboardInterrupt as e:
+            from cosim.interrupt import requested
+            from scenarios.study import RunInterrupted
+
+            raise RunInterrupted(requested() or str(e) or "SIGINT",
+                                 [x.run_id for x in runs if x.run_id in done], len(runs), root,
+                                 "runs") from None
+        finally:
+            table = _table(runs, done, meta)
+            _write_table(root, table)
     finally:
-        table = _table(runs, done, meta)
-        _write_table(root, table)
+        if cl is not None:
+            cl.close()
     if len(g) == 2 and not r and len(table):
         _heatmap(table, list(g), root)
+    table.attrs["computed"] = len(todo)
     return table
 
 
@@ -381,16 +396,14 @@ def _write_definition(root: Path, path: str | Path, cases: Iterable[str] | None,
     os.replace(tmp, root / SWEEP_DEF)
 
 
-def _compute(todo: list[Run], payloads: dict[str, tuple[Path, bool, str | None]],
+def _compute(cl: _Cluster, todo: list[Run], payloads: dict[str, tuple[Path, bool, str | None]],
              data: dict[Path, bytes], sha: dict[Path, str], root: Path,
-             done: dict[str, dict[str, Any]], workers: int | None, scheduler: str | None,
-             timeseries: bool, progress: bool, timeout: float) -> None:
+             done: dict[str, dict[str, Any]], timeseries: bool, progress: bool) -> None:
     """Submit the runs, write each one as it arrives; Ctrl-C cancels the rest."""
     from dask.distributed import as_completed
 
     from cosim.interrupt import check
 
-    cl = _Cluster(workers, scheduler, timeout)
     bar = None
     try:
         remote = {p: cl.client.scatter(b, broadcast=True) for p, b in data.items()}
@@ -422,7 +435,6 @@ def _compute(todo: list[Run], payloads: dict[str, tuple[Path, bool, str | None]]
     finally:
         if bar is not None:
             bar.close()
-        cl.close()
 
 
 def _heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:

@@ -1,0 +1,250 @@
+"""Sweeps on Dask (issue 14): a real scheduler and real workers started as users start them
+(``dask scheduler``, ``dask worker``) as subprocesses on 127.0.0.1; results equal a serial run
+bit for bit, also when a worker is killed; resume; bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from scenarios.cli import main
+from scenarios.scenario import load, run_scenario, select
+from scenarios.sweep import parse_grid, parse_random, plan, run_id
+
+ROOT = Path(__file__).resolve().parent.parent
+THESIS = ROOT / "scenarios" / "thesis.csv"
+DASK = str(Path(sys.executable).with_name("dask"))
+GRID = ["T_B=30,60,120", "current_speed=0,0.5,1,1.5", "t_end=60"]  # 12 short runs
+TIMING = {"wall_s", "steps_per_s"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_for_workers(address: str, n: int, timeout: float = 60.0) -> None:
+    from dask.distributed import Client
+
+    with Client(address, timeout="20s") as c:
+        c.wait_for_workers(n, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
+    """``dask scheduler`` and two ``dask worker`` processes (no nanny: a killed worker stays
+    dead) on loopback, each worker with its own FMU cache, as on other machines."""
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path_factory.mktemp("dask")
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=open(logs / "s.log", "w"),
+                              stderr=subprocess.STDOUT)]
+    workers = []
+    for i in range(2):
+        env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"))
+        w = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
+                              "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
+                             env=env, stdout=open(logs / f"w{i}.log", "w"),
+                             stderr=subprocess.STDOUT)
+        workers.append(w)
+    procs += workers
+    try:
+        _wait_for_workers(address, 2)
+        yield {"address": address, "workers": workers, "logs": logs}
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def _serial(grid: list[str]) -> dict[str, tuple[pd.DataFrame, dict]]:
+    """The same points run one after the other in this process."""
+    runs = plan(select(load(THESIS), ["7.6.1"], str(THESIS)), parse_grid(grid), {})
+    out = {}
+    for r in runs:
+        res = run_scenario(r.scenario)
+        out[r.run_id] = (res.df, res.metrics)
+    return out
+
+
+@pytest.fixture(scope="module")
+def serial() -> dict[str, tuple[pd.DataFrame, dict]]:
+    return _serial(GRID)
+
+
+def _assert_equal_to_serial(out: Path, serial: dict) -> None:
+    table = pd.read_parquet(out / "sweep.parquet")
+    assert sorted(table["run_id"]) == sorted(serial)  # every run exactly once
+    assert table["run_id"].is_unique
+    for _, row in table.iterrows():
+        df, metrics = serial[row["run_id"]]
+        ts = pd.read_parquet(out / "runs" / row["run_id"] / "timeseries.parquet")
+        assert ts.equals(df), row["run_id"]  # bit for bit
+        for k, v in metrics.items():
+            if k in TIMING or k == "id":
+                continue
+            got = row[k]
+            assert (got == v) or (pd.isna(got) and pd.isna(v)) or (k == "error" and not v), k
+
+
+def test_a_sweep_on_a_real_cluster_equals_the_serial_run(cluster: dict, serial: dict,
+                                                         tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "sw"
+    args = ["sweep", str(THESIS), "--case", "7.6.1", "--out", str(out), "--scheduler",
+            cluster["address"], "--no-progress"]
+    for g in GRID:
+        args += ["--grid", g]
+    assert main(args) == 0
+    assert "12 runs in" in capsys.readouterr().out
+    _assert_equal_to_serial(out, serial)
+    table = pd.read_parquet(out / "sweep.parquet")
+    assert set(table["fmu_sha256"]) and all(len(s) == 64 for s in table["fmu_sha256"])
+    assert list(table.columns[:5]) == ["run_id", "case", "T_B", "current_speed", "t_end"]
+    definition = json.loads((out / "sweep.json").read_text())
+    assert definition["grid"]["T_B"] == ["30", "60", "120"]
+    # the FMU travelled as bytes: each worker cached it under its checksum
+    sha = table["fmu_sha256"].iloc[0]
+    for i in range(2):
+        assert (cluster["logs"] / f"cache{i}" / "fmus" / f"{sha}.fmu").is_file()
+
+
+def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> None:
+    """Its own cluster (the killed worker would spoil the shared one)."""
+    grid = ["T_B=30,60,120", "current_speed=0,0.5,1,1.5", "t_end=400"]
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--no-dashboard"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    ws = [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
+                            "--no-dashboard", "--host", "127.0.0.1"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+          for _ in range(2)]
+    out = tmp_path / "sw"
+    try:
+        _wait_for_workers(address, 2)
+        cmd = [sys.executable, "-m", "scenarios.cli", "sweep", str(THESIS), "--case", "7.6.1",
+               "--out", str(out), "--scheduler", address, "--no-progress"]
+        for g in grid:
+            cmd += ["--grid", g]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.time() + 120
+        while time.time() < deadline and not list((out / "runs").glob("*/row.json")):
+            time.sleep(0.02)
+        ws[1].send_signal(signal.SIGKILL)  # mid-sweep: runs are still queued on it
+        at_kill = len(list((out / "runs").glob("*/row.json")))
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        assert at_kill < 12  # the kill came while runs were still to do
+    finally:
+        for q in (*ws, sched):
+            q.kill()
+            q.wait()
+    _assert_equal_to_serial(out, _serial(grid))
+
+
+def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path) -> None:
+    out = tmp_path / "sw"
+    cmd = [sys.executable, "-m", "scenarios.cli", "sweep", str(THESIS), "--case", "7.6.1",
+           "--out", str(out), "--workers", "1", "--no-progress", "--grid",
+           "T_B=30,45,60,90,120,180", "--grid", "t_end=300"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and len(list((out / "runs").glob("*/row.json"))) < 2:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "runs of the sweep; sweep.parquet in" in err
+    done = {d.parent.name for d in (out / "runs").glob("*/row.json")}
+    assert 2 <= len(done) < 6
+    table = pd.read_parquet(out / "sweep.parquet")
+    assert set(table["run_id"]) == done  # only complete runs
+    assert not list(out.rglob("*.part"))
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"6 runs in {out}/sweep.parquet: {6 - len(done)} computed, {len(done)} already on " \
+           "disk; 0 stopped on an error" in again.stdout
+
+
+def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "sw"
+    assert main(["sweep", str(THESIS), "--case", "7.6.1", "--out", str(out), "--workers", "1",
+                 "--no-progress", "--grid", "os_u0=2,1e150", "--grid", "t_end=20"]) == 1
+    assert "2 runs in" in capsys.readouterr().out
+    t = pd.read_parquet(out / "sweep.parquet").set_index("os_u0")
+    assert t.loc[1e150, "stop_reason"] == "error" and "non-finite" in t.loc[1e150, "error"]
+    assert t.loc[2.0, "stop_reason"] == "end_time" and t.loc[2.0, "error"] == ""
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--grid", "T_X=1,2"], "--grid T_X: unknown parameter (the optional scenario columns: "
+                            "t_end, u_d, T_B,"),
+    (["--grid", "T_B=25,abc"], "--grid T_B=abc (case 7.6.1): cannot parse 'abc' as a number"),
+    (["--grid", "T_B=-5"], "--grid T_B=-5 (case 7.6.1): -5 must be positive"),
+    (["--grid", "T_B"], "--grid 'T_B': write NAME=v1,v2,... (e.g. T_B=25,50,100)"),
+    (["--random", "current_speed=2:1", "--samples", "3"],
+     "--random current_speed: lo = 2 is above hi = 1"),
+    (["--random", "current_speed=0:1"], "--samples 0: must be at least 1 with --random"),
+    (["--scheduler", "tcp://127.0.0.1:9", "--timeout", "2", "--grid", "T_B=30"],
+     "--scheduler tcp://127.0.0.1:9: cannot reach a Dask scheduler within 2 s"),
+])
+def test_bad_sweep_input_is_one_line_and_writes_nothing(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture,
+                                                        args: list[str], message: str) -> None:
+    out = tmp_path / "sw"
+    t0 = time.perf_counter()
+    code = main(["sweep", str(THESIS), "--case", "7.6.1", "--out", str(out), "--no-progress",
+                 *args])
+    assert time.perf_counter() - t0 < 30
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"shipcosim: error: {message}"), err[0]
+    assert not out.exists()
+
+
+def test_random_points_depend_only_on_the_seed() -> None:
+    scs = select(load(THESIS), ["7.6.1"], str(THESIS))
+    r = parse_random(["current_speed=0:1.5", "T_B=20:200"])
+    a = plan(scs, {}, r, samples=5, seed=7)
+    b = plan(scs, {}, r, samples=5, seed=7)
+    c = plan(scs, {}, r, samples=5, seed=8)
+    assert [x.params for x in a] == [x.params for x in b] != [x.params for x in c]
+    for x in a:
+        p = dict(x.params)
+        assert 0 <= float(p["current_speed"]) <= 1.5 and 20 <= float(p["T_B"]) <= 200
+        assert x.run_id == run_id("7.6.1", x.params)
+        assert x.scenario.config.vs.T_B == float(p["T_B"])
+
+
+def test_the_shipped_study_writes_its_heat_map(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "study"
+    study = ROOT / "scenarios" / "studies" / "feasibility.json"
+    assert main(["sweep", "--from", str(study), "--out", str(out), "--workers", "2",
+                 "--no-progress"]) == 0
+    table = pd.read_parquet(out / "sweep.parquet")
+    assert len(table) == 16 and (table["stop_reason"] == "end_of_path").all()
+    assert (out / "heatmap.png").stat().st_size > 10_000
+    # the thesis' answer in numbers: a longer T_B keeps the ship further out, more gently
+    by_tb = table.groupby("T_B")[["min_clearance_os", "max_abs_tau_N"]].mean()
+    assert by_tb["min_clearance_os"].is_monotonic_increasing
+    assert by_tb["max_abs_tau_N"].is_monotonic_decreasing
