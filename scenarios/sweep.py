@@ -321,9 +321,19 @@ class _Cluster:
                                  f"within {timeout:g} s ({' '.join(str(e).split())[:200]})"
                                  ) from None
         else:
+            import dask
+
             n = workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0", silence_logs=logging.ERROR)
+            # the workers' statistical profiler samples every 10 ms and costs pure-Python runs
+            # about a quarter of their speed (benchmarks/sweep.py): off, as docs/sweeps.md
+            # recommends for real workers too
+            with dask.config.set({"distributed.worker.profile.enabled": False,
+                                  # glibc's default trim threshold: dask's 64 KiB makes the
+                                  # allocation-heavy loop trim and refault memory (measured)
+                                  "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
+                                  128 * 1024}):
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                            dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
 
     def close(self) -> None:

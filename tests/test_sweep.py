@@ -53,7 +53,8 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
                               stderr=subprocess.STDOUT)]
     workers = []
     for i in range(2):
-        env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"))
+        env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"),
+                   DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
         w = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
                               "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
                              env=env, stdout=open(logs / f"w{i}.log", "w"),

@@ -1,0 +1,69 @@
+"""Sweep throughput: runs per second of the serial loop and of one and two LocalCluster
+workers, side by side in one process, for thesis-length runs of case 7.6.1 (a T_B grid); the
+cluster is started and warmed up once (workers import the package and cache the FMU), then
+each sweep is timed with and without the time series sent back.  The per-run overhead is the
+1-worker time per run minus the serial time per run.
+
+Run: ``python benchmarks/sweep.py [--runs N]`` (default 20).  Bar: 2 workers >= 1.8 x serial on
+a 2-core machine, overhead below 5 % of a run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import tempfile
+import time
+from pathlib import Path
+
+import dask
+from dask.distributed import LocalCluster
+
+from scenarios.scenario import load, run_scenario, select
+from scenarios.sweep import plan, sweep
+
+CSV = Path(__file__).resolve().parent.parent / "scenarios" / "thesis.csv"
+
+
+def _timed(address: str, values: str, timeseries: bool) -> float:
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        sweep(CSV, ["7.6.1"], Path(d) / "sw", grid=[f"T_B={values}"], scheduler=address,
+              timeseries=timeseries)
+        return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--runs", type=int, default=20)
+    n = ap.parse_args().runs
+    values = ",".join(f"{30 + 5 * i:g}" for i in range(n))
+    runs = plan(select(load(CSV), ["7.6.1"], str(CSV)), {"T_B": values.split(",")}, {})
+    t0 = time.perf_counter()
+    for r in runs:
+        run_scenario(r.scenario)
+    serial = time.perf_counter() - t0
+    rows = [("serial", serial, serial)]
+    for w in (1, 2):
+        with dask.config.set({"distributed.worker.profile.enabled": False,
+                              "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
+                              128 * 1024}), \
+                LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                             dashboard_address=":0", silence_logs=logging.ERROR) as cl:
+            _timed(cl.scheduler_address, "31", False)  # warm-up: imports, FMU cache
+            rows.append((f"{w} worker{'s' if w > 1 else ''}",
+                         _timed(cl.scheduler_address, values, False),
+                         _timed(cl.scheduler_address, values, True)))
+    print(f"{n} runs of case 7.6.1 (thesis length); runs per second and x serial")
+    print(f"  {'':10s} {'rows only':>10s} {'x':>6s} {'+ series':>10s} {'x':>6s}")
+    for name, a, b in rows:
+        print(f"  {name:10s} {n / a:10.2f} {serial / a:6.2f} {n / b:10.2f} {serial / b:6.2f}")
+    per = serial / n
+    for label, i in (("rows only", 1), ("with the time series", 2)):
+        over = rows[1][i] / n - per
+        print(f"  overhead per run, 1 worker, {label}: {1000 * over:.1f} ms = "
+              f"{100 * over / per:.1f} % of a {per:.3f} s run")
+
+
+if __name__ == "__main__":
+    main()
