@@ -20,7 +20,7 @@ import dask
 from dask.distributed import LocalCluster
 
 from scenarios.scenario import load, run_scenario, select
-from scenarios.sweep import plan, sweep
+from scenarios.sweep import WORKER_CONFIG, plan, sweep
 
 CSV = Path(__file__).resolve().parent.parent / "scenarios" / "thesis.csv"
 
@@ -45,9 +45,7 @@ def main() -> None:
     serial = time.perf_counter() - t0
     rows = [("serial", serial, serial)]
     for w in (1, 2):
-        with dask.config.set({"distributed.worker.profile.enabled": False,
-                              "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
-                              128 * 1024}), \
+        with dask.config.set(WORKER_CONFIG), \
                 LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
                              dashboard_address=":0", silence_logs=logging.ERROR) as cl:
             _timed(cl.scheduler_address, "31", False)  # warm-up: imports, FMU cache

@@ -304,6 +304,19 @@ def _write_table(root: Path, df: pd.DataFrame) -> None:
         Path(tmp).unlink(missing_ok=True)
 
 
+#: worker settings for pure-Python runs that hold the GIL (benchmarks/sweep.py): no
+#: statistical profiler (it samples every 10 ms), glibc's default malloc trim threshold (dask's
+#: 64 KiB makes the allocation-heavy loop trim and refault memory), and the periodic
+#: housekeeping callbacks less often (each one takes the GIL from the run)
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 128 * 1024,
+    "distributed.admin.tick.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "2s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
 class _Cluster:
     """A Dask client: on a running scheduler, or on an embedded ``LocalCluster``."""
 
@@ -327,11 +340,7 @@ class _Cluster:
             # the workers' statistical profiler samples every 10 ms and costs pure-Python runs
             # about a quarter of their speed (benchmarks/sweep.py): off, as docs/sweeps.md
             # recommends for real workers too
-            with dask.config.set({"distributed.worker.profile.enabled": False,
-                                  # glibc's default trim threshold: dask's 64 KiB makes the
-                                  # allocation-heavy loop trim and refault memory (measured)
-                                  "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
-                                  128 * 1024}):
+            with dask.config.set(WORKER_CONFIG):
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                             dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
@@ -430,14 +439,15 @@ def _compute(cl: _Cluster, todo: list[Run], payloads: dict[str, tuple[Path, bool
             bar = tqdm(total=len(futs), desc="sweep", unit="run", file=sys.stderr)
         ac = as_completed(futs)
         while not ac.is_empty():
-            check()
-            for f in ac.next_batch(block=False) or []:
+            # blocks until a run is back: a first SIGINT/SIGTERM only records itself and is
+            # acted on here, at the latest one run later (cosim.interrupt)
+            for f in ac.next_batch(block=True):
                 x = futs[f]
                 _write_run(root, x, f.result())
                 done[x.run_id] = json.loads((root / RUNS / x.run_id / "row.json").read_text())
                 if bar is not None:
                     bar.update(1)
-            time.sleep(0.02)
+            check()
     except KeyboardInterrupt:
         for f in list(futs):
             f.cancel()
