@@ -335,13 +335,7 @@ def test_fmu_error_in_the_loop_keeps_partial_results(fmu2: Path) -> None:
             if t > 1.0:
                 self.y[:] = (1e308, 1e308, 1e308)
 
-    b = SystemBuilder()
-    b.add(ShipPlant(fmu2))
-    b.add(Bad())
-    for a in ("psi", "u", "r"):
-        b.connect(f"plant.{a}", f"ctrl.{a}")
-    for a in ("X", "Y", "N"):
-        b.connect(f"ctrl.{a}", f"plant.{a}")
+    b = _plant_and(ShipPlant(fmu2), Bad())
     with pytest.raises(SimulationError) as e:
         Execution(b.build(), H, record=["plant.x"]).run(10.0)
     msg = str(e.value)
@@ -365,15 +359,21 @@ def test_lifecycle_is_enforced() -> None:
 
 
 # ---------------------------------------------------------------- subsystems, algorithms
-def _loop_block(fmu: Path) -> System:
-    """The plant + controller loop as one block exporting the pose and the surge force."""
+def _plant_and(plant: ShipPlant, ctrl: Ctrl) -> SystemBuilder:
+    """A builder holding the plant and a controller wired in a loop."""
     b = SystemBuilder()
-    b.add(ShipPlant(fmu))
-    b.add(Ctrl())
+    b.add(plant)
+    b.add(ctrl)
     for a in ("psi", "u", "r"):
         b.connect(f"plant.{a}", f"ctrl.{a}")
     for a in ("X", "Y", "N"):
         b.connect(f"ctrl.{a}", f"plant.{a}")
+    return b
+
+
+def _loop_block(fmu: Path) -> System:
+    """The plant + controller loop as one block exporting the pose and the surge force."""
+    b = _plant_and(ShipPlant(fmu), Ctrl())
     b.export_output("north", "plant.x")
     b.export_output("east", "plant.y")
     b.export_output("surge_force", "ctrl.X")
