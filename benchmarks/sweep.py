@@ -25,12 +25,13 @@ from scenarios.sweep import WORKER_CONFIG, plan, sweep
 CSV = Path(__file__).resolve().parent.parent / "scenarios" / "thesis.csv"
 
 
-def _timed(address: str, values: str, timeseries: bool) -> float:
+def _timed(address: str, values: str, timeseries: bool) -> tuple[float, float]:
+    """Wall time of the sweep and the sum of the run times measured inside the workers."""
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        sweep(CSV, ["7.6.1"], Path(d) / "sw", grid=[f"T_B={values}"], scheduler=address,
-              timeseries=timeseries)
-        return time.perf_counter() - t0
+        table = sweep(CSV, ["7.6.1"], Path(d) / "sw", grid=[f"T_B={values}"],
+                      scheduler=address, timeseries=timeseries)
+        return time.perf_counter() - t0, float(table["wall_s"].sum())
 
 
 def main() -> None:
@@ -43,24 +44,27 @@ def main() -> None:
     for r in runs:
         run_scenario(r.scenario)
     serial = time.perf_counter() - t0
-    rows = [("serial", serial, serial)]
+    rows = [("serial", serial, serial, serial, serial)]
     for w in (1, 2):
         with dask.config.set(WORKER_CONFIG), \
                 LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
                              dashboard_address=":0", silence_logs=logging.ERROR) as cl:
             _timed(cl.scheduler_address, "31", False)  # warm-up: imports, FMU cache
             rows.append((f"{w} worker{'s' if w > 1 else ''}",
-                         _timed(cl.scheduler_address, values, False),
-                         _timed(cl.scheduler_address, values, True)))
+                         *_timed(cl.scheduler_address, values, False),
+                         *_timed(cl.scheduler_address, values, True)))
     print(f"{n} runs of case 7.6.1 (thesis length); runs per second and x serial")
     print(f"  {'':10s} {'rows only':>10s} {'x':>6s} {'+ series':>10s} {'x':>6s}")
-    for name, a, b in rows:
+    for name, a, _, b, _ in rows:
         print(f"  {name:10s} {n / a:10.2f} {serial / a:6.2f} {n / b:10.2f} {serial / b:6.2f}")
     per = serial / n
-    for label, i in (("rows only", 1), ("with the time series", 2)):
-        over = rows[1][i] / n - per
-        print(f"  overhead per run, 1 worker, {label}: {1000 * over:.1f} ms = "
-              f"{100 * over / per:.1f} % of a {per:.3f} s run")
+    for label, i in (("rows only", 1), ("with the time series", 3)):
+        total = rows[1][i] / n - per
+        sched = (rows[1][i] - rows[1][i + 1]) / n  # outside the runs: scheduling + transfer
+        inside = rows[1][i + 1] / n - per
+        print(f"  1 worker, {label}: {1000 * total:.1f} ms per run over serial "
+              f"({100 * total / per:.1f} %) = scheduling + transfer {1000 * sched:.1f} ms "
+              f"({100 * sched / per:.1f} %) + a run inside a worker {1000 * inside:+.1f} ms")
 
 
 if __name__ == "__main__":

@@ -73,7 +73,9 @@ class RunResult:
 
     def to_parquet(self, path: str | os.PathLike[str]) -> Path:
         """Write the time series as Parquet with the units in its metadata (atomically)."""
-        return _atomic(Path(path), lambda p: self.df.to_parquet(p, index=True))
+        # float series gain nothing from dictionary encoding, which triples the write time
+        return _atomic(Path(path), lambda p: self.df.to_parquet(p, index=True,
+                                                                  use_dictionary=False))
 
 
 def _atomic(path: Path, write: Callable[[Path], object]) -> Path:

@@ -28,7 +28,8 @@ def write_case(res: Result, out: Path, figures: bool = True,
 
     def fill(tmp: Path) -> None:
         df = res.df
-        df.to_parquet(tmp / "timeseries.parquet", index=True)  # units etc. in df.attrs
+        # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it triples the time
+        df.to_parquet(tmp / "timeseries.parquet", index=True, use_dictionary=False)
         df.to_csv(tmp / "timeseries.csv", index=True)
         if figures:
             plot_case(res, tmp / "figures")

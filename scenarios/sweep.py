@@ -199,7 +199,7 @@ def run_task(run: Run, fmu: bytes, sha: str, own: bool, ports: str | None,
         data = None
         if timeseries:
             buf = io.BytesIO()
-            res.df.to_parquet(buf, index=True)
+            res.df.to_parquet(buf, index=True, use_dictionary=False)  # 3 x faster for floats
             data = buf.getvalue()
     except Exception as e:
         row = {c: math.nan for c in (*SUMMARY_COLUMNS, *SUMMARY_EXTRA)}
