@@ -852,3 +852,24 @@ def test_a_full_disk_keeps_the_old_results(tmp_path: Path, capsys: pytest.Captur
     assert msg.endswith("timeseries.parquet (No space left on device); the folder as it was is "
                         "unchanged, the cases before it stay written")
     assert tree(out) == before  # the old case and its summary, byte for byte; no .part
+
+
+def test_a_run_that_would_not_fit_on_the_disk_is_refused(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    import collections
+
+    import scenarios.study as study
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(study.shutil, "disk_usage", lambda p: usage(10**9, 10**9, 10**6))
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + "\n" + ROW.format(id="a") + "\n")
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == EXIT_USER_ERROR
+    msg = one_error_line(err)
+    assert msg.startswith(f"{csv}: row 2 (id a): columns dt, t_end: 33,908 steps would write "
+                          "about ") and msg.endswith("but only 0.954 MiB are free in the output "
+                                                     "directory")
+    assert list(out.iterdir()) == []
