@@ -196,6 +196,8 @@ def run_task(run: Run, fmu: bytes, sha: str, own: bool, ports: str | None,
             pm = PortMap.from_dict(tomllib.loads(ports), "ports") if ports else None
             res = run_scenario(run.scenario, path, pm)
         row = dict(res.metrics)
+        # the whole case, building included, as wall_s means in summary.csv
+        row["wall_s"] = time.perf_counter() - t0
         data = None
         if timeseries:
             buf = io.BytesIO()
