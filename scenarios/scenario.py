@@ -523,7 +523,8 @@ def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
     last = df.iloc[-1] if len(df) else pd.Series({"vs_x": math.nan, "vs_y": math.nan})
     return {
         "id": sc.id, "stop_reason": reason,
-        "t_end": float(df.index[-1]) if len(df) else math.nan, "steps": steps,
+        # the time of the last row, rounded to what the step resolves (no 1158.1000000000001)
+        "t_end": round(float(df.index[-1]), 9) if len(df) else math.nan, "steps": steps,
         "min_clearance_vs": float(df["vs_clearance"].min()),
         "min_clearance_os": float(df["os_clearance"].min()),
         "max_abs_x_e": mx("x_e"), "rms_x_e": rms("x_e"),

@@ -116,17 +116,49 @@ def _inputs(path: str | Path, scenarios: list[Scenario], ship: str | Path | None
     return ins
 
 
-def _progress_bar(sc: Scenario) -> tuple[object, Callable[[float], None]]:
-    from tqdm import tqdm
+def expected_duration(sc: Scenario) -> float:
+    """How long the case should take in simulated time: the path length at ``u_d``, capped by
+    ``t_end`` (the progress bar's total)."""
+    length = math.hypot(sc.end[0] - sc.start[0], sc.end[1] - sc.start[1])
+    return min(length / sc.config.vs.u_d, t_end_of(sc))
 
-    bar = tqdm(total=round(t_end_of(sc)), desc=f"case {sc.id}", unit="s sim",
-               file=sys.stderr, leave=True, dynamic_ncols=True)
 
-    def cb(t: float) -> None:
-        bar.n = min(round(t), bar.total)
-        bar.refresh()
+class _Progress:
+    """A case's progress: a bar on a terminal (its total the expected duration, completed at
+    the stop with the stop reason, then the writing), plain lines otherwise."""
 
-    return bar, cb
+    def __init__(self, sc: Scenario) -> None:
+        self.sc, self.tty = sc, sys.stderr.isatty()
+        self.bar = None
+        if self.tty:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=max(1, round(expected_duration(sc))), desc=f"case {sc.id}",
+                            unit="s sim", file=sys.stderr, leave=True, dynamic_ncols=True)
+        else:
+            print(f"case {sc.id}: running (about {expected_duration(sc):.0f} s simulated)",
+                  file=sys.stderr, flush=True)
+
+    def update(self, t: float) -> None:
+        if self.bar is not None:
+            self.bar.n = min(round(t), self.bar.total)
+            self.bar.refresh()
+
+    def stopped(self, res: Result) -> None:
+        t = float(res.df.index[-1]) if len(res.df) else 0.0
+        if self.bar is not None:
+            self.bar.total = max(round(t), 1)
+            self.bar.n = self.bar.total
+            self.bar.set_postfix_str(f"{res.stop_reason}; writing")
+        else:
+            print(f"case {self.sc.id}: {res.stop_reason} at t = {t:.6g} s", file=sys.stderr,
+                  flush=True)
+
+    def close(self, res: Result | None) -> None:
+        if self.bar is not None:
+            if res is not None:
+                self.bar.set_postfix_str(res.stop_reason)
+            self.bar.close()
 
 
 def run_file(path: str | Path, cases: Iterable[str] | None = None,
@@ -158,12 +190,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     results: list[Result] = []
     try:
         for sc, built in zip(scenarios, systems):
-            res = _run_one(sc, ship, pm, built, progress)
-            if root is None:
-                results.append(res)
-            else:
-                write_case(res, root, figures, done=partial(results.append, res))
-                write_summary(results, root)
+            _case(sc, built, ship, pm, root, figures, progress, results)
             check()  # a signal during the writing: stop before the next case
     except KeyboardInterrupt as e:
         if root is not None:  # the last case folder may be in place, its summary row not yet
@@ -192,17 +219,30 @@ def _build_all(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap |
     return systems
 
 
-def _run_one(sc: Scenario, ship: str | Path | None, pm: PortMap | None,
-             built: tuple[System, VirtualVessel], progress: bool) -> Result:
-    bar, cb = _progress_bar(sc) if progress else (None, None)
+def _case(sc: Scenario, built: tuple[System, VirtualVessel], ship: str | Path | None,
+          pm: PortMap | None, root: Path | None, figures: bool, progress: bool,
+          results: list[Result]) -> None:
+    """Run one case and write its folder and the summary (``results`` grows when the folder
+    is in place)."""
+    bar = _Progress(sc) if progress else None
+    res = None
     try:
-        res = run_scenario(sc, ship, pm, cb, built)
-        if bar is not None:
-            bar.n = round(float(res.df.index[-1])) if len(res.df) else 0  # type: ignore[attr-defined]
-            bar.set_postfix_str(res.stop_reason)  # type: ignore[attr-defined]
+        res = _run_one(sc, ship, pm, built, bar)
+        if root is None:
+            results.append(res)
+        else:
+            write_case(res, root, figures, done=partial(results.append, res))
+            write_summary(results, root)
     finally:
         if bar is not None:
-            bar.close()  # type: ignore[attr-defined]
+            bar.close(res)
+
+
+def _run_one(sc: Scenario, ship: str | Path | None, pm: PortMap | None,
+             built: tuple[System, VirtualVessel], progress: _Progress | None) -> Result:
+    res = run_scenario(sc, ship, pm, progress.update if progress else None, built)
+    if progress is not None:
+        progress.stopped(res)
     return res
 
 

@@ -255,3 +255,19 @@ def test_the_vs_keeps_its_promise_in_every_thesis_case(thesis: dict) -> None:
     for cid, r in thesis.items():
         assert r.metrics["vs_safe"] is (r.metrics["min_clearance_vs"] >= 0), cid
         assert r.metrics["vs_safe"], f"{cid}: VS clearance {r.metrics['min_clearance_vs']}"
+
+
+def test_progress_without_a_terminal_is_plain_lines(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + ",t_end\n" + GOOD + ",5\n")
+    assert main(["run", str(csv), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert err.splitlines() == ["case a: running (about 5 s simulated)",
+                                "case a: end_time at t = 5 s"]
+
+
+def test_times_in_the_summary_are_rounded_to_the_step(thesis: dict) -> None:
+    assert thesis["7.3.2"].metrics["t_end"] == 1158.1  # not 1158.1000000000001
+    assert repr(thesis["7.3.2"].metrics["t_end"]) == "1158.1"
