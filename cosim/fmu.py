@@ -77,6 +77,17 @@ def read_description(path: str | Path) -> Any:
     return md
 
 
+def _declare(v: Any, causality: str) -> Variable:
+    """A slave variable from FMPy's description of an FMU variable (unit from the variable or
+    its declared type; a start value only where it is a number)."""
+    unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None) or ""
+    try:
+        start = None if v.start is None else float(v.start)
+    except (TypeError, ValueError):
+        start = None
+    return Variable(v.name, causality, unit, start, v.description or "")  # type: ignore[arg-type]
+
+
 def _check_binary(p: Path, md: Any, names: list[str]) -> None:
     import fmpy
 
@@ -130,29 +141,18 @@ class FMUSlave(Slave):
             if missing:
                 raise KeyError(f"FMU {self.path.name} has no Real output {missing[0]!r}")
             out_vars = [v for v in out_vars if v.name in outputs]
-
-        def unit(v: Any) -> str:
-            return (v.unit or (v.declaredType.unit if v.declaredType is not None else None)
-                    or "")
-
-        def start_of(v: Any) -> float | None:
-            if v.start is None:
-                return None
-            try:
-                return float(v.start)
-            except (TypeError, ValueError):
-                return None
-
         params = [v for v in self.md.modelVariables if v.causality == "parameter"]
-        decl = [Variable(v.name, "input", unit(v), start_of(v), v.description or "")
-                for v in in_vars]
-        decl += [Variable(v.name, "output", unit(v), start_of(v), v.description or "")
-                 for v in out_vars]
-        decl += [Variable(v.name, "parameter", unit(v), start_of(v), v.description or "")
-                 for v in params]
-        super().__init__(name, decl)
+        super().__init__(name, [_declare(v, c) for c, vs in (
+            ("input", in_vars), ("output", out_vars), ("parameter", params)) for v in vs])
         self._ft_override = feedthrough
         self._ft_in, self._ft_out = self._read_feedthrough(in_vars, out_vars)
+        self._buffers(in_vars, out_vars)
+        self.messages: list[str] = []
+        self._fmu: Any = None
+        self._dir: str | None = None
+
+    def _buffers(self, in_vars: list[Any], out_vars: list[Any]) -> None:
+        """The preallocated ctypes arrays of the inner loop's value references and values."""
         self._in_vr = (ctypes.c_uint * max(len(in_vars), 1))(
             *(v.valueReference for v in in_vars))
         self._out_vr = (ctypes.c_uint * max(len(out_vars), 1))(
@@ -164,9 +164,6 @@ class FMUSlave(Slave):
             *(out_vars[i].valueReference for i in ft_idx))
         self._ft_val = (ctypes.c_double * max(len(ft_idx), 1))()
         self._ft_idx = tuple(ft_idx)
-        self.messages: list[str] = []
-        self._fmu: Any = None
-        self._dir: str | None = None
 
     @staticmethod
     def variable_names(path: str | Path) -> frozenset[str]:

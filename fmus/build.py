@@ -74,33 +74,44 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
             (f"sources/{c.name}", c),
         ]
         if fmi_version == 3:
-            bd = src / "buildDescription.xml"
-            bd.write_text(
-                '<?xml version="1.0" encoding="UTF-8"?>\n'
-                '<fmiBuildDescription fmiVersion="3.0">\n'
-                f'  <BuildConfiguration modelIdentifier="{generate.MODEL_IDENTIFIER}">\n'
-                '    <SourceFileSet language="C99">\n'
-                f'      <SourceFile name="{c.name}"/>\n'
-                "    </SourceFileSet>\n"
-                "  </BuildConfiguration>\n"
-                "</fmiBuildDescription>\n")
-            files.append(("sources/buildDescription.xml", bd))
-        fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".part", dir=out)
-        os.close(fd)
-        try:
-            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-                for arc, path in files:
-                    info = zipfile.ZipInfo(arc, date_time=_EPOCH)
-                    info.compress_type = zipfile.ZIP_DEFLATED
-                    info.external_attr = 0o644 << 16
-                    z.writestr(info, path.read_bytes())
-            mask = os.umask(0o022)
-            os.umask(mask)
-            os.chmod(partial, 0o666 & ~mask)
-            os.replace(partial, target)
-        finally:
-            Path(partial).unlink(missing_ok=True)
+            files.append(("sources/buildDescription.xml", _build_description(src, c.name)))
+        _zip_into_place(files, out, name)
     return target
+
+
+def _build_description(src: Path, c_name: str) -> Path:
+    """FMI 3.0's ``sources/buildDescription.xml`` for the one C file."""
+    bd = src / "buildDescription.xml"
+    bd.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<fmiBuildDescription fmiVersion="3.0">\n'
+        f'  <BuildConfiguration modelIdentifier="{generate.MODEL_IDENTIFIER}">\n'
+        '    <SourceFileSet language="C99">\n'
+        f'      <SourceFile name="{c_name}"/>\n'
+        "    </SourceFileSet>\n"
+        "  </BuildConfiguration>\n"
+        "</fmiBuildDescription>\n")
+    return bd
+
+
+def _zip_into_place(files: list[tuple[str, Path]], out: Path, name: str) -> None:
+    """The reproducible archive (fixed order and timestamps), written aside and renamed to
+    ``out/name`` with the permissions of the umask."""
+    fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".part", dir=out)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            for arc, path in files:
+                info = zipfile.ZipInfo(arc, date_time=_EPOCH)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                z.writestr(info, path.read_bytes())
+        mask = os.umask(0o022)
+        os.umask(mask)
+        os.chmod(partial, 0o666 & ~mask)
+        os.replace(partial, out / name)
+    finally:
+        Path(partial).unlink(missing_ok=True)
 
 
 def cache_dir() -> Path:

@@ -170,6 +170,32 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
     raise PortMapError(f"{source}: [{section}] {key} = {v!r}: expected a variable name")
 
 
+def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) -> None:
+    """Every mapped port names a Real variable of the right causality of the FMU, and every
+    start value a parameter or input of it; else a :class:`PortMapError` naming them."""
+    real = ("Real", "Float64", "Float32")
+    ins = [v.name for v in md.modelVariables if v.causality == "input" and v.type in real]
+    outs = [v.name for v in md.modelVariables if v.causality == "output" and v.type in real]
+    for k, p in pm.forces.items():
+        if p.name not in ins:
+            raise PortMapError(f"{pm.source}: [forces] {k} = {p.name!r}: FMU {fname} has "
+                               f"no Real input {p.name!r} (inputs: {', '.join(ins) or 'none'})")
+    for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {})):
+        for k, p in ports_.items():
+            if p.name not in outs:
+                raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} "
+                                   f"has no Real output {p.name!r} (outputs: "
+                                   f"{', '.join(sorted(outs)) or 'none'})")
+    by_name = {v.name: v for v in md.modelVariables}
+    for k in starts:
+        where = f"{pm.source}: [start] {k!r}" if k in pm.start else f"column fmu:{k}"
+        if k not in by_name:
+            raise PortMapError(f"{where}: FMU {fname} has no such variable")
+        if by_name[k].causality not in ("parameter", "input", None):
+            raise PortMapError(f"{where}: {k} is an {by_name[k].causality} of FMU {fname} "
+                               "and cannot be given a start value (only parameters and inputs)")
+
+
 class ShipPlant(Slave):
     """A ship FMU behind a port map: logical ports in, logical ports out (SI, {b} and {n}).
 
@@ -187,38 +213,17 @@ class ShipPlant(Slave):
         self.dimensions = dimensions
         starts = dict(pm.start) | dict(start or {})
         md = read_description(fmu_path)
-        real = ("Real", "Float64", "Float32")
-        ins = [v.name for v in md.modelVariables if v.causality == "input" and v.type in real]
-        outs = [v.name for v in md.modelVariables if v.causality == "output"
-                and v.type in real]
-        fname = Path(fmu_path).name
-        for k, p in pm.forces.items():
-            if p.name not in ins:
-                raise PortMapError(f"{pm.source}: [forces] {k} = {p.name!r}: FMU {fname} has "
-                                   f"no Real input {p.name!r} (inputs: "
-                                   f"{', '.join(ins) or 'none'})")
-        for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {})):
-            for k, p in ports_.items():
-                if p.name not in outs:
-                    raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} "
-                                       f"has no Real output {p.name!r} (outputs: "
-                                       f"{', '.join(sorted(outs)) or 'none'})")
-        by_name = {v.name: v for v in md.modelVariables}
-        for k in starts:
-            where = f"{pm.source}: [start] {k!r}" if k in pm.start else f"column fmu:{k}"
-            if k not in by_name:
-                raise PortMapError(f"{where}: FMU {fname} has no such variable")
-            if by_name[k].causality not in ("parameter", "input", None):
-                raise PortMapError(f"{where}: {k} is an {by_name[k].causality} of FMU {fname} "
-                                   "and cannot be given a start value (only parameters and "
-                                   "inputs)")
+        _check_map(pm, md, Path(fmu_path).name, starts)
         wanted = {p.name for p in pm.pose.values()}
         wanted |= {p.name for p in (pm.velocity or {}).values()}
-        fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
-                       outputs=sorted(wanted), model_description=md)  # only what the map uses
-        self.fmu = fmu
+        self.fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
+                            outputs=sorted(wanted), model_description=md)  # what the map uses
         super().__init__(name, _IN.variables() + [Variable(k, "output", UNITS[k], None)
                                                    for k in _OUT.names])
+        self._bind(pm, initial_velocity)
+
+    def _bind(self, pm: PortMap, initial_velocity: tuple[float, float, float]) -> None:
+        """The FMU indices, scales and frames of the logical ports, and their feedthrough."""
         f = self.fmu
         self._fin = [(f.input_index[pm.forces[k].name], pm.forces[k]) for k in FORCES]
         self._pose = [(f.output_index[pm.pose[k].name], pm.pose[k]) for k in POSE]
