@@ -11,11 +11,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from cosim.errors import UserError
 from cosim.slave import Slave
 
 
-class ConnectionError(ValueError):
-    """A connection or the wiring as a whole is invalid."""
+class ConnectionError(UserError):
+    """A connection or the wiring as a whole is invalid (a user error: a ``ValueError``)."""
 
 
 class AlgebraicLoopError(ConnectionError):

@@ -23,7 +23,7 @@ import pandas as pd
 from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
 from cosim.params import why
-from cosim.system import System
+from cosim.system import AlgebraicLoopError, System
 from fmus import model
 from fmus.build import cached_fmu
 from fmus.model import MAX_SUBSTEPS, parameter_problem
@@ -375,8 +375,16 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
         params = ControllerParams.from_tracking(cfg.tracking)
     except GainError as e:
         raise ScenarioError(f"{sc.where}: {_gain_columns(str(e))}: {e}") from None
-    system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
-                       BacksteppingController(params))
+    try:
+        system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
+                           BacksteppingController(params))
+    except AlgebraicLoopError:
+        raise ScenarioError(
+            f"{sc.where}: the ship FMU {plant.fmu.path.name} says its pose depends on the "
+            "forces within the instant (an output without 'dependencies' in its "
+            "modelDescription.xml depends on every input), which closes an algebraic loop "
+            "through the controller; if the ship has no direct feedthrough, say so in its "
+            f"port map {plant.ports.source}: [options] feedthrough = false") from None
     return system, vs
 
 

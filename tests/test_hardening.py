@@ -873,3 +873,22 @@ def test_a_run_that_would_not_fit_on_the_disk_is_refused(tmp_path: Path,
                           "about ") and msg.endswith("but only 0.954 MiB are free in the output "
                                                      "directory")
     assert list(out.iterdir()) == []
+
+
+def test_a_ship_fmu_declaring_feedthrough_is_one_line_naming_the_port_map_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture, other_fmu: Path) -> None:
+    """A PythonFMU declares no output dependencies: by the standard every output then depends
+    on every input, which closes an algebraic loop through the controller."""
+    base = (ROOT / "tests" / "data" / "othership.toml").read_text()
+    pm = tmp_path / "p.toml"
+    pm.write_text(base.replace("[options]\nfeedthrough = false\n", ""))
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
+    code, _, err = run_cli(capsys, "run", str(csv), "--ship", str(other_fmu), "--ports",
+                           str(pm), "--out", str(tmp_path / "o"))
+    assert code == EXIT_USER_ERROR
+    msg = one_error_line(err)
+    assert msg.startswith(f"{csv}: row 2 (id a): the ship FMU {other_fmu.name} says its pose "
+                          "depends on the forces within the instant")
+    assert msg.endswith(f"say so in its port map {pm}: [options] feedthrough = false")
+    assert not (tmp_path / "o").exists()
