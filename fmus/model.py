@@ -1,13 +1,12 @@
 """The own-ship plant of docs/equations.md §1, defined once.
 
 Everything about the plant lives in this module: the parameter table (name, default, unit,
-meaning), the states, the inputs and outputs, and the derivative equations of docs/equations.md
-§1 / thesis
-(6.13).  The equations are written as expressions in the common subset of C and Python
-(arithmetic, ``sin``, ``cos``, ``sqrt``, ``fabs``); :mod:`fmus.generate` renders them into the
-FMU's C source and :mod:`fmus.oracle` compiles the very same strings into a Python function,
-which is the test oracle for the FMU.  :func:`check_expressions` rejects anything outside the
-common subset, so the two renderings cannot drift apart.
+meaning), the states, the inputs and outputs, and the derivative equations (thesis (6.13),
+docs/equations.md §1).  The equations are written as expressions in the common subset of C
+and Python (arithmetic, ``sin``, ``cos``, ``sqrt``, ``fabs``); :mod:`fmus.generate` renders
+them into the FMU's C source and :mod:`fmus.oracle` compiles the very same strings into a
+Python function, which is the test oracle for the FMU.  :func:`check_expressions` rejects
+anything outside the common subset, so the two renderings cannot drift apart.
 """
 
 from __future__ import annotations
@@ -37,8 +36,7 @@ class Var:
 
 
 # ---------------------------------------------------------------------------------------------
-# Default ship of the thesis (Table 7.6), docs/equations.md §1.  Derived numbers are computed
-# here once.
+# Default ship of the thesis (Table 7.6, docs/equations.md §1), derived numbers computed once.
 # ---------------------------------------------------------------------------------------------
 L_PP = 100.0  # length [m]
 BEAM = L_PP / 10.0  # [m]
@@ -132,10 +130,10 @@ OUTPUTS: tuple[Var, ...] = tuple(
 )
 
 # ---------------------------------------------------------------------------------------------
-# The equations (docs/equations.md §1, thesis 6.13).  Each is (name, expression); later lines may
-# use earlier
-# names, the states, the inputs and the parameters.  `coriolis` and `quadratic_damping` enter as
-# 0/1 factors.  The last six names are the state derivatives, in STATES order.
+# The equations (docs/equations.md §1, thesis 6.13).  Each is (name, expression); later lines
+# may use earlier names, the states, the inputs and the parameters.  `coriolis` and
+# `quadratic_damping` enter as 0/1 factors.  The last six names are the state derivatives, in
+# STATES order.
 # ---------------------------------------------------------------------------------------------
 EQUATIONS: tuple[tuple[str, str], ...] = (
     ("cbp", "cos(beta_c - psi)"),

@@ -47,8 +47,8 @@ ALGEBRAIC_OUTPUTS: tuple[str, ...] = tuple(
 
 def derivatives(s: Sequence[float], tau: Sequence[float],
                 p: Mapping[str, float] | None = None) -> tuple[float, ...]:
-    """``[eta_dot, nu_dot]`` of docs/equations.md §1 (6.13) at state ``s = [x, y, psi, u, v,
-    r]``."""
+    """``[eta_dot, nu_dot]`` (thesis (6.13), docs/equations.md §1) at the state
+    ``s = [x, y, psi, u, v, r]``."""
     return _RHS(tuple(s), tuple(tau), model.defaults() | dict(p or {}))[0]
 
 

@@ -8,8 +8,8 @@ loop and stay scalar.  ``S = [[0, -1], [1, 0]]``; ``n = (q - p)/|q - p|``.
 * :func:`b1` — synergistic CBF (4.26–4.33).
 * :class:`Synergistic` — the hybrid combination ``B(l) = (1-l0) B0 + l0 B1(l1)`` with ``M``,
   the jump set (5.28) and jump map (4.17) (4.37–4.42).
-* :func:`modified_obstacle`, :func:`modified_switch` — (4.48) and (5.30) as resolved in
-docs/equations.md §3c.
+* :func:`modified_obstacle`, :func:`modified_switch` — (4.48) and (5.30), resolved in
+  docs/equations.md §3c.
 * :func:`log_barrier`, :func:`potential_gradient`, :func:`potential_switch` — (4.43–4.50,
   5.40–5.48) as resolved in docs/equations.md §3d.
 """
@@ -156,8 +156,7 @@ def modified_delta(r_s: float, sigma: float, t0: float, u_d: float, d_beta: floa
 
 def modified_switch(q: Vec, p: Vec, N: Vec, sigma: float, l: int, delta_m: float) -> bool:
     """Jump ``l+ = -l`` when ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m`` (docs/equations.md
-    §3c): the
-    other shift puts the grazing side of the circle clearly nearer the VS."""
+    §3c): the other shift puts the grazing side of the circle clearly nearer the VS."""
     a = modified_obstacle(p, N, sigma, l)
     b = modified_obstacle(p, N, sigma, -l)
     da = math.hypot(q[0] - a[0], q[1] - a[1])
@@ -202,9 +201,9 @@ def potential_gradient(q: Vec, goal: Vec, p_m: Vec, r_m: float,
 
 
 def potential_switch(q: Vec, goal: Vec, p_m: Vec, N: Vec, l: int, mu_P: float) -> bool:
-    """Jump ``l+ = -l`` when ``|q| > |p_m|`` and ``l q2 > mu_P |q|`` (docs/equations.md §3d;
-    positions from
-    the goal, ``q2`` along the normal ``N``; the thesis' ``> -mu_P |q|`` would chatter)."""
+    """Jump ``l+ = -l`` when ``|q| > |p_m|`` and ``l q2 > mu_P |q|`` (docs/equations.md
+    §3d; positions from the goal, ``q2`` along the normal ``N``; the thesis' ``> -mu_P |q|``
+    would chatter)."""
     qx, qy = q[0] - goal[0], q[1] - goal[1]
     nq = math.hypot(qx, qy)
     npm = math.hypot(p_m[0] - goal[0], p_m[1] - goal[1])

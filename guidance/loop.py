@@ -1,5 +1,5 @@
-"""The closed loop of docs/equations.md §6 (Fig. 2.3): VS + safety filter -> LOS -> controller ->
-plant.
+"""The closed loop (Fig. 2.3, docs/equations.md §6): VS + safety filter -> LOS -> controller
+-> plant.
 
 The VS does not read the own-ship (trajectory tracking); the plant has no direct feedthrough
 from force to pose and velocity, so Gauss–Seidel resolves the loop within each step in the

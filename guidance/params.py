@@ -22,7 +22,7 @@ OMEGA_SAT = 2.0 * math.pi / 180.0
 
 @dataclass(frozen=True)
 class VSParams:
-    """The virtual vessel and its safety filter (docs/equations.md §2–§3)."""
+    """The virtual vessel and its safety filter (docs/equations.md §2–3)."""
 
     u_d: float = param(U_D, "m/s", "VS speed", default_text="0.5 u_crit = 2.27913", gt=0)
     T_B: float = param(50.0, "s", "CBF time constant, gamma = 1/T_B", gt=0)
@@ -56,7 +56,7 @@ _D = (model.D11, model.D22, model.D33)
 
 @dataclass(frozen=True)
 class TrackingParams:
-    """The own ship's LOS guidance and backstepping controller (docs/equations.md §4–§5):
+    """The own ship's LOS guidance and backstepping controller (docs/equations.md §4–5):
     look-ahead, the time constants of (7.17)–(7.19), the integral gains and the design model
     ``M nu_dot = tau - D_l nu`` (6.18), whose defaults are the thesis ship's."""
 

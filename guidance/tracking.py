@@ -1,6 +1,5 @@
 """LOS course guidance and the cascade backstepping controller (docs/equations.md §4–5; thesis
-6.14–6.17,
-6.41–6.79), as co-simulation slaves.
+6.14–6.17, 6.41–6.79), as co-simulation slaves.
 
 LOS (docs/equations.md §4), relative to the VS at ``q`` with unit heading ``Z``:
 ``[x_e, y_e] = [Z, S Z]^T (p - q)`` (along-track first), ``Z_LOS = [Delta, -y_e]/sqrt(...)``,
@@ -22,8 +21,8 @@ signals are not known at the instant and are chosen so (the documented smoothing
   and the plant is smooth, so the last step's value is the best causal one;
 * ``omega_dot = 0``: the VS heading rate is held over each step (zero-order hold), so its
   derivative is a train of impulses; dropping them keeps ``chi_d_ddot`` bounded — a backward
-  difference of ``chi_d`` instead gives the 1e8–1e9 N·m single-sample spikes of docs/equations.md
-  §5.
+  difference of ``chi_d`` instead gives the 1e8–1e9 N·m single-sample spikes
+  (docs/equations.md §5).
 """
 
 from __future__ import annotations
@@ -146,8 +145,7 @@ class GainError(UserError):
 class ControllerParams:
     """The controller's own knowledge: the control design model ``M nu_dot = tau - D_l nu``
     (6.18) (diagonal ``M``, ``D_l``) and its tuning (docs/equations.md §5, (7.17)–(7.19)).
-    Defaults are the
-    thesis ship's; a user with another ship FMU sets them to that ship's.
+    Defaults are the thesis ship's; a user with another ship FMU sets them to that ship's.
 
     ``K1 = T1^-1``, ``K2 = M T2^-1 - D_l`` (checked positive definite), ``K_I`` diagonal.
     """

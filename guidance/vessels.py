@@ -3,10 +3,9 @@
 A VS has no inputs (trajectory tracking: it does not read the own-ship) and no direct
 feedthrough: after :meth:`setup` and after each step its outputs describe the VS at the
 current communication point, including the input ``U`` that the next step applies.  Each
-evaluation at ``t_k`` does, in this order (docs/equations.md §3b): the jump (if the state is in
-the jump
-set, apply the jump map), the nominal input and the safety-filter QP with the logic after the
-jump; the step then applies the flow with ``U_k`` (explicit Euler, as the thesis).
+evaluation at ``t_k`` does, in this order (docs/equations.md §3): the jump (if the state is
+in the jump set, apply the jump map), the nominal input and the safety-filter QP with the logic
+after the jump; the step then applies the flow with ``U_k`` (explicit Euler, as the thesis).
 
 Outputs common to every VS (SI units, radians; ``S Z = (-Z2, Z1)``):
 
@@ -407,12 +406,12 @@ class SynergisticVS(_Unicycle):
 
 
 class ModifiedObstacleVS(_Unicycle):
-    """Unicycle + CBF with modified obstacle (docs/equations.md §3c; thesis 4.48, 4.51–4.54,
-    5.30–5.32).
+    """Unicycle + CBF with modified obstacle (docs/equations.md §3c; thesis 4.48,
+    4.51–4.54, 5.30–5.32).
 
     ``p_m(l) = p_obs + l sigma N``, ``r_m = r_s + sigma`` (sigma default ``0.4 r_s``),
-    ``B0`` of §3b on ``p_m, r_m`` with ``t0 = 1/omega_sat``; jump ``l+ = -l`` when
-    ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m``, ``delta_m = Delta_m/2``,
+    ``B0`` of docs/equations.md §3b on ``p_m, r_m`` with ``t0 = 1/omega_sat``; jump
+    ``l+ = -l`` when ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m``, ``delta_m = Delta_m/2``,
     ``Delta_m = sqrt(beta^2 + (2 sigma)^2) - beta``, ``beta = d_beta (r_m + t0 u_d)``.
     """
 
@@ -460,9 +459,9 @@ class ModifiedObstacleVS(_Unicycle):
 
 # =============================================================================== 3d
 class PotentialVS(VirtualVessel):
-    """Potential function + log barrier with modified obstacle (docs/equations.md §3d; thesis
-    4.43–4.50,
-    5.40–5.48).  The goal is the path end ``d2``; ``q_dot = -grad P_m``, ``q += q_dot dt``.
+    """Potential function + log barrier with modified obstacle (docs/equations.md §3d;
+    thesis 4.43–4.50, 5.40–5.48).  The goal is the path end ``d2``; ``q_dot = -grad P_m``,
+    ``q += q_dot dt``.
 
     ``P_m = 1/2 |q - d2|^2 + sum_i B(d_m,i)``; ``p_m = p_obs + l sigma N_p`` with
     ``N_p = S (d1 - d2)/|d1 - d2|`` (``= -N``); ``d_lim = 2 r_s``; switch ``l+ = -l`` when
@@ -551,9 +550,8 @@ GOAL_RADIUS = 1.0  #: the potential VS has arrived within this distance of the g
 
 
 def stop_conditions(vs: VirtualVessel) -> list[StopCondition]:
-    """The stop rules of docs/equations.md §6 for a VS published under ``vs.name``: the end of
-    the path
-    (along-path distance), the goal (potential VS, within 1 m), stagnation
+    """The stop rules (docs/equations.md §6) for a VS published under ``vs.name``: the end
+    of the path (along-path distance), the goal (potential VS, within 1 m), stagnation
     (``|T^T q_dot| < 1e-5``)."""
     n = vs.name
     if isinstance(vs, PotentialVS):
@@ -568,8 +566,8 @@ def stop_conditions(vs: VirtualVessel) -> list[StopCondition]:
 def run_alone(vs: VirtualVessel, h: float, t_end: float = 5000.0,
               record: Sequence[str] = ("x", "y", "psi", "clearance", "U1", "U2", "l0", "l1",
                                        "jumps", "s_dot")) -> RunResult:
-    """Run a VS by itself through the master (no own-ship) with the docs/equations.md §6 stop
-    rules."""
+    """Run a VS by itself through the master (no own-ship) with the stop rules of
+    docs/equations.md §6."""
     b = SystemBuilder()
     b.add(vs)
     rec = {k: f"{vs.name}.{k}" for k in record}

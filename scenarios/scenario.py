@@ -2,9 +2,9 @@
 and the runner that turns one row into a co-simulation of the thesis loop (docs/equations.md §6–8).
 
 One row per case.  Required columns: :data:`REQUIRED`; optional columns (blank = the
-default): :data:`scenarios.config.COLUMNS`, plus ``fmu:NAME`` columns that set any variable of
-the plant FMU
-before initialization.  The whole file is checked before anything runs or is written.
+default): :data:`scenarios.config.COLUMNS`, plus ``fmu:NAME`` columns that set any variable
+of the plant FMU before initialization.  The whole file is checked before anything runs or is
+written.
 """
 
 from __future__ import annotations
@@ -318,8 +318,8 @@ def _consistent(where: str, cells: dict[str, str], dt: float,
 @dataclass
 class Result:
     """A finished case: the time series (one row per communication point), the metrics
-    (docs/equations.md §8, the columns of ``summary.csv``), how it ended and when the logic
-    jumped."""
+    (docs/equations.md §8, the columns of ``summary.csv``), how it ended and when the
+    logic jumped."""
 
     scenario: Scenario
     df: pd.DataFrame
@@ -485,9 +485,8 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
                  ports: str | FsPath | PortMap | None = None,
                  progress: Callable[[float], None] | None = None,
                  built: tuple[System, VirtualVessel] | None = None) -> Result:
-    """Run one case through the co-simulation and compute its metrics (docs/equations.md §8).  A
-    run that
-    stops on an error returns its partial time series with ``stop_reason = "error"``.
+    """Run one case through the co-simulation and compute its metrics (docs/equations.md §8).
+    A run that stops on an error returns its partial time series with ``stop_reason = "error"``.
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     t0 = time.perf_counter()
     system, vs = built if built is not None else build(sc, fmu, ports)
@@ -511,12 +510,12 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
 
 def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
             wall_s: float, loop_s: float) -> dict[str, object]:
-    """The summary row of one case (docs/equations.md §8).  Clearance = distance to the obstacle
-    minus its
-    radius (negative is a violation); ``tv_`` is total variation; ``wall_s`` is the whole case
-    (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the co-simulation loop's
-    rate (steps over the execution's wall time, set-up included); ``max_abs_u_err`` is
-    ``max |u - u_d|`` of the OS; ``stagnation_x/_y`` the VS position where it stagnated."""
+    """The summary row of one case (docs/equations.md §8).  Clearance = distance to the
+    obstacle minus its radius (negative is a violation); ``tv_`` is total variation; ``wall_s``
+    is the whole case (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the
+    co-simulation loop's rate (steps over the execution's wall time, set-up included);
+    ``max_abs_u_err`` is ``max |u - u_d|`` of the OS; ``stagnation_x/_y`` the VS position where
+    it stagnated."""
     steps = max(len(df) - 1, 0)
 
     def mx(c: str) -> float:

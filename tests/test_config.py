@@ -169,15 +169,47 @@ def test_the_engine_imports_alone() -> None:
     assert out == "[]"
 
 
-def test_no_code_or_doc_cites_a_path_outside_the_repository() -> None:
+def _texts() -> list[Path]:
+    return [*ROOT.glob("*.md"), *(ROOT / "docs").rglob("*.md"),
+            *[p for d in ("cosim", "fmus", "guidance", "scenarios", "benchmarks", "tests")
+              for p in (ROOT / d).rglob("*.py")]]
+
+
+def test_every_section_citation_names_a_section_of_the_equations_doc() -> None:
+    """Code and docs cite the repository's own equation doc as ``docs/equations.md §N`` and
+    ``N`` is one of its section headings: no citation of a document the clone lacks."""
+    import re
+
+    sections = set(re.findall(r"^#+ §([0-9][a-z]?)\b", (ROOT / "docs" / "equations.md")
+                              .read_text(), re.M))
+    assert {"0", "1", "3a", "3d", "8"} <= sections
     bad = []
-    for f in [*ROOT.glob("*.md"), *(ROOT / "docs").rglob("*.md"),
-              *[p for d in ("cosim", "fmus", "guidance", "scenarios", "benchmarks", "tests")
-                for p in (ROOT / d).rglob("*.py")]]:
+    for f in _texts():
+        if f.name in ("equations.md", "test_config.py"):
+            continue
         text = f.read_text()
-        for needle in ("../shared", "SPEC.md", "SPEC §", "ENCOUNTERS.md", "thesis.txt"):
-            if needle in text and f.name != "test_config.py":
-                bad.append(f"{f.relative_to(ROOT)}: {needle}")
+        for m in re.finditer("§", text):
+            before = re.sub(r"[\s#(]+", " ", text[max(0, m.start() - 40):m.start()]).rstrip()
+            after = re.match(r"([0-9][a-z]?)", text[m.end():m.end() + 3])
+            if not before.endswith("docs/equations.md") or not after \
+                    or after.group(1) not in sections:
+                line = text.count("\n", 0, m.start()) + 1
+                bad.append(f"{f.relative_to(ROOT)}:{line}")
+    assert bad == []
+
+
+def test_relative_paths_in_code_and_docs_stay_inside_the_repository() -> None:
+    import re
+
+    bad = []
+    for f in _texts():
+        if f.parent.name == "tests":
+            continue  # the hardening tests feed hostile paths on purpose
+        for m in re.finditer(r"(?:\.\./)+[\w./-]*", f.read_text()):
+            for base in (f.parent, ROOT):  # as a link from the file, as a path from the root
+                target = (base / m.group(0)).resolve()
+                if ROOT not in (target, *target.parents):
+                    bad.append(f"{f.relative_to(ROOT)}: {m.group(0)}")
     assert bad == []
 
 

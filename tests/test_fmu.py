@@ -1,5 +1,5 @@
-"""The plant FMU (docs/equations.md §1): against the Python oracle, physics, standard compliance,
-errors."""
+"""The plant FMU (docs/equations.md §1): against the Python oracle, physics, standard
+compliance, errors."""
 
 from __future__ import annotations
 

@@ -110,8 +110,8 @@ def test_course_rates_match_finite_differences_along_a_recorded_run(fmu2: FsPath
     ana2 = cdd[steady]
     s2 = np.max(np.abs(ana2))
     assert np.sqrt(np.mean((fd2 - ana2) ** 2)) < 0.02 * s2
-    # and no single-sample spikes in the yaw moment (docs/equations.md §5: 1e8-1e9 N.m with
-    # differences)
+    # and no single-sample spikes in the yaw moment (1e8-1e9 N.m with differences,
+    # docs/equations.md §5)
     tau = df["tau_N"].to_numpy()
     assert np.max(np.abs(np.diff(tau))) < 1e7  # an order below the spikes; 3e6 at t = 0.1 s
 
