@@ -26,6 +26,7 @@ import pandas as pd
 
 from cosim import interrupt
 from cosim.algorithms import Algorithm, Where, algorithm
+from cosim.files import atomic_write
 from cosim.observers import (
     RECORD_CHUNK,
     FiniteCheck,
@@ -80,13 +81,7 @@ class RunResult:
 
 def _atomic(path: Path, write: Callable[[Path], object]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return atomic_write(path, write)
 
 
 class Execution:

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from cosim.errors import UserError
-from cosim.files import writable_dir
+from cosim.files import atomic_write, writable_dir
 from fmus import generate
 from fmus.fmi3 import header_dir
 
@@ -97,21 +97,15 @@ def _build_description(src: Path, c_name: str) -> Path:
 def _zip_into_place(files: list[tuple[str, Path]], out: Path, name: str) -> None:
     """The reproducible archive (fixed order and timestamps), written aside and renamed to
     ``out/name`` with the permissions of the umask."""
-    fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".part", dir=out)
-    os.close(fd)
-    try:
+    def write(partial: Path) -> None:
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
             for arc, path in files:
                 info = zipfile.ZipInfo(arc, date_time=_EPOCH)
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
                 z.writestr(info, path.read_bytes())
-        mask = os.umask(0o022)
-        os.umask(mask)
-        os.chmod(partial, 0o666 & ~mask)
-        os.replace(partial, out / name)
-    finally:
-        Path(partial).unlink(missing_ok=True)
+
+    atomic_write(out / name, write)
 
 
 def cache_dir() -> Path:
@@ -176,8 +170,6 @@ def cached_fmu(fmi_version: int = 2) -> Path:
     with _locked(d):
         if not _valid(fmu, sums):
             build_fmu(d, fmi_version)
-            fd, tmp = tempfile.mkstemp(prefix=".sha256.", suffix=".part", dir=d)
-            with os.fdopen(fd, "w") as f:
-                f.write(f"{_sha256(fmu)}  {name}\n")
-            os.replace(tmp, sums)
+            digest = f"{_sha256(fmu)}  {name}\n"
+            atomic_write(sums, lambda p: p.write_text(digest))
     return fmu

@@ -3,8 +3,16 @@ the runner and its metrics, the report, the output folder and the ``shipcosim`` 
 It is the only layer that knows the engine (``cosim``), the plant (``fmus``) and the ship's
 guidance (``guidance``); see ``docs/design.md``."""
 
-from importlib import resources
+from importlib import metadata, resources
 from pathlib import Path
+
+
+def version() -> str:
+    """The installed package's version (``unknown`` when run from a bare tree)."""
+    try:
+        return metadata.version("shipcosim")
+    except metadata.PackageNotFoundError:  # pragma: no cover - a bare tree
+        return "unknown"
 
 
 def suite(name: str = "thesis") -> Path:

@@ -15,7 +15,6 @@ import argparse
 import sys
 import traceback
 from collections.abc import Callable, Sequence
-from importlib import metadata
 from typing import cast
 
 from cosim.errors import (
@@ -28,6 +27,7 @@ from cosim.errors import (
     UserError,
 )
 from cosim.interrupt import install, requested
+from scenarios import version
 
 
 def _err(msg: str) -> None:
@@ -84,19 +84,12 @@ def _sweep(args: argparse.Namespace) -> int:
     return EXIT_CASE_ERROR if errors else EXIT_OK
 
 
-def _version() -> str:
-    try:
-        return metadata.version("shipcosim")
-    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare tree
-        return "unknown"
-
-
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``shipcosim``."""
     p = argparse.ArgumentParser(prog="shipcosim", description=__doc__.split("\n")[0],
                                 epilog=__doc__[__doc__.index("exit codes"):],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--version", action="version", version=f"shipcosim {_version()}")
+    p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build-fmu", help="build the ship plant FMU from source")
     b.add_argument("--out", required=True, help="directory to write the .fmu into")

@@ -19,7 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 from cosim.errors import OutputError
-from cosim.files import writable_dir
+from cosim.files import atomic_write, umask, writable_dir
 from cosim.interrupt import deferred, remove_tree
 
 MARKER = ".shipcosim-case.json"
@@ -30,17 +30,11 @@ _LEGACY_FIGURES = frozenset({"trajectory", "closeup", "tracking_errors", "forces
                              "velocities", "yaw_course", "vs_inputs"})
 
 
-def _umask() -> int:
-    m = os.umask(0o022)
-    os.umask(m)
-    return m
-
-
 def _mkdtemp(root: Path, prefix: str, suffix: str) -> Path:
     """A fresh hidden folder in ``root`` with the permissions a plain mkdir would give (the
     temporary-file module makes it private)."""
     d = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=root))
-    os.chmod(d, 0o777 & ~_umask())
+    os.chmod(d, 0o777 & ~umask())
     return d
 
 
@@ -115,7 +109,7 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
             raise OutputError(f"{final}: cannot write {e.filename or 'the case'} "
                               f"({e.strerror}); the folder as it was is unchanged, the cases "
                               "before it stay written") from None
-        (tmp / MARKER).write_text(json.dumps({"id": case_id, "summary": _jsonable(summary_row)},
+        (tmp / MARKER).write_text(json.dumps({"id": case_id, "summary": jsonable(summary_row)},
                                              indent=1), encoding="utf-8")
         with deferred():
             if final.exists():
@@ -133,7 +127,7 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
     return final
 
 
-def _jsonable(row: Mapping[str, object]) -> dict[str, object]:
+def jsonable(row: Mapping[str, object]) -> dict[str, object]:
     out: dict[str, object] = {}
     for k, v in row.items():
         if isinstance(v, float) and not math.isfinite(v):
@@ -144,7 +138,7 @@ def _jsonable(row: Mapping[str, object]) -> dict[str, object]:
     return out
 
 
-def _from_json(v: object) -> object:
+def from_json(v: object) -> object:
     if v is None:
         return math.nan
     if v in ("inf", "-inf"):
@@ -164,7 +158,7 @@ def case_rows(root: Path) -> dict[str, dict[str, object]]:
         if m.is_file():
             try:
                 data = json.loads(m.read_text(encoding="utf-8"))
-                rows[f.name] = {k: _from_json(v) for k, v in data["summary"].items()}
+                rows[f.name] = {k: from_json(v) for k, v in data["summary"].items()}
             except (ValueError, KeyError, TypeError):
                 continue  # a damaged marker: the folder is left out of the summary
         else:
@@ -189,17 +183,9 @@ def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str])
     ids = [i for i in order if i in rows] + sorted(i for i in rows if i not in order)
     df = pd.DataFrame([{c: rows[i].get(c) for c in columns} for i in ids], columns=columns)
     path = root / SUMMARY
-    with deferred():  # a few milliseconds: never cut in half, never a .part left
-        fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".csv.part", dir=root)
-        os.close(fd)
-        try:
-            os.chmod(tmp, 0o666 & ~_umask())
-            try:
-                df.to_csv(tmp, index=False)
-            except OSError as e:
-                raise OutputError(f"{path}: cannot write ({e.strerror}); the summary as it was "
-                                  "is unchanged") from None
-            os.replace(tmp, path)
-        finally:
-            Path(tmp).unlink(missing_ok=True)
-    return path
+    try:
+        with deferred():  # a few milliseconds: never cut in half
+            return atomic_write(path, lambda p: df.to_csv(p, index=False))
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write ({e.strerror}); the summary as it was is "
+                          "unchanged") from None

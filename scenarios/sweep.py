@@ -15,6 +15,7 @@ leaves only complete runs and a ``sweep.parquet`` of them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import io
 import itertools
@@ -22,10 +23,9 @@ import json
 import math
 import os
 import re
-import tempfile
 import time
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,9 +34,10 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import UserError
-from cosim.files import writable_dir
-from cosim.interrupt import deferred
+from cosim.files import atomic_write, writable_dir
+from scenarios import version
 from scenarios.config import COLUMNS
+from scenarios.outputs import from_json, jsonable
 from scenarios.scenario import (
     SUMMARY_COLUMNS,
     SUMMARY_EXTRA,
@@ -163,18 +164,24 @@ def _apply(sc: Scenario, params: dict[str, str]) -> Scenario:
 
 
 # ================================================================== on a worker
+#: the FMU files this worker process has checked, by checksum
+_VERIFIED: dict[str, Path] = {}
+
+
 def _fmu_on_worker(data: bytes, sha: str) -> Path:
-    """The FMU bytes as a file in this machine's cache, by checksum (written once, atomically)."""
+    """The FMU bytes as a file in this machine's cache, by checksum (written once, atomically;
+    its content checked once per worker process, its presence every time)."""
     from fmus.build import cache_dir
 
+    known = _VERIFIED.get(sha)
+    if known is not None and known.is_file():
+        return known
     d = cache_dir() / "fmus"
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{sha}.fmu"
     if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != sha:
-        fd, tmp = tempfile.mkstemp(prefix=f".{sha}.", suffix=".part", dir=d)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
+        atomic_write(path, lambda p: p.write_bytes(data))
+    _VERIFIED[sha] = path
     return path
 
 
@@ -213,28 +220,17 @@ def run_task(run: Run, fmu: bytes, sha: str, own: bool, ports: str | None,
 
 
 # ================================================================== on the client
-def _version() -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version("shipcosim")
-    except metadata.PackageNotFoundError:  # pragma: no cover - a bare tree
-        return "unknown"
-
-
-def _fmu_of(run: Run, ship: str | Path | None, ports: str | Path | None
-            ) -> tuple[Path, bool, str | None]:
-    """The FMU file of a run on this machine, whether it is the project's own, and the port
-    map's text (``None``: the default map)."""
-    from fmus.build import cached_fmu
-
+def _fmu_of(run: Run, ship: str | Path | None, ports: str | Path | None,
+            own: Callable[[], Path]) -> tuple[Path, bool, str | None]:
+    """The FMU file of a run on this machine, whether it is the project's own (``own()``), and
+    the port map's text (``None``: the default map)."""
     sc = run.scenario
     if ship is not None:
         return Path(ship), False, Path(ports).read_text() if ports else None
     if "ship_fmu" in sc.opts:
         text = _resolve(sc, "ports").read_text() if "ports" in sc.opts else None
         return _resolve(sc, "ship_fmu"), False, text
-    return cached_fmu(), True, None
+    return own(), True, None
 
 
 def _write_run(root: Path, run: Run, out: dict[str, Any]) -> None:
@@ -242,21 +238,8 @@ def _write_run(root: Path, run: Run, out: dict[str, Any]) -> None:
     d = root / RUNS / run.run_id
     d.mkdir(parents=True, exist_ok=True)
     if out["timeseries"] is not None:
-        fd, tmp = tempfile.mkstemp(prefix=".ts.", suffix=".part", dir=d)
-        with os.fdopen(fd, "wb") as f:
-            f.write(out["timeseries"])
-        os.replace(tmp, d / "timeseries.parquet")
-    fd, tmp = tempfile.mkstemp(prefix=".row.", suffix=".part", dir=d)
-    with os.fdopen(fd, "w") as f:
-        json.dump(out["row"], f, default=_json_default)
-    with deferred():
-        os.replace(tmp, d / "row.json")
-
-
-def _json_default(x: Any) -> Any:
-    if hasattr(x, "item"):
-        return x.item()
-    raise TypeError(f"{type(x).__name__} is not JSON serializable")
+        atomic_write(d / "timeseries.parquet", lambda p: p.write_bytes(out["timeseries"]))
+    atomic_write(d / "row.json", lambda p: p.write_text(json.dumps(jsonable(out["row"]))))
 
 
 def _done(root: Path) -> dict[str, dict[str, Any]]:
@@ -268,7 +251,7 @@ def _done(root: Path) -> dict[str, dict[str, Any]]:
             f = d / "row.json"
             if f.is_file():
                 try:
-                    out[d.name] = json.loads(f.read_text())
+                    out[d.name] = {k: from_json(v) for k, v in json.loads(f.read_text()).items()}
                 except ValueError:
                     continue  # a damaged row: the run is redone
     return out
@@ -296,14 +279,7 @@ def _numeric(name: str) -> bool:
 
 
 def _write_table(root: Path, df: pd.DataFrame) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".sweep.", suffix=".part", dir=root)
-    os.close(fd)
-    try:
-        df.to_parquet(tmp, index=False)
-        with deferred():
-            os.replace(tmp, root / SWEEP_TABLE)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    atomic_write(root / SWEEP_TABLE, lambda p: df.to_parquet(p, index=False))
 
 
 #: worker settings for pure-Python runs that hold the GIL (benchmarks/sweep.py): no
@@ -373,10 +349,13 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
         raise SweepError(f"--out {out}: exists and is not a directory")
     done = {} if force or not o.is_dir() else _done(o)
     todo = [x for x in runs if x.run_id not in done]
-    payloads = {x.run_id: _fmu_of(x, ship, ports) for x in runs}
+    from fmus.build import cached_fmu
+
+    own = functools.cache(cached_fmu)  # checked and hashed once per sweep, not per run
+    payloads = {x.run_id: _fmu_of(x, ship, ports, own) for x in runs}
     data = {p: Path(p).read_bytes() for p, _, _ in set(payloads.values())}
     sha = {p: hashlib.sha256(b).hexdigest() for p, b in data.items()}
-    meta = {"version": _version()} | {rid: sha[p] for rid, (p, _, _) in payloads.items()}
+    meta = {"version": version()} | {rid: sha[p] for rid, (p, _, _) in payloads.items()}
     cl = _Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write
     try:
         root = writable_dir(out, "--out", SweepError)
@@ -410,11 +389,8 @@ def _write_definition(root: Path, path: str | Path, cases: Iterable[str] | None,
     d = {"scenarios": str(path), "cases": list(cases or []), "grid": grid,
          "random": {k: list(v) for k, v in rand.items()}, "samples": samples, "seed": seed,
          "ship": str(ship) if ship else None, "ports": str(ports) if ports else None,
-         "version": _version()}
-    fd, tmp = tempfile.mkstemp(prefix=".sweep.", suffix=".json.part", dir=root)
-    with os.fdopen(fd, "w") as f:
-        json.dump(d, f, indent=1)
-    os.replace(tmp, root / SWEEP_DEF)
+         "version": version()}
+    atomic_write(root / SWEEP_DEF, lambda p: p.write_text(json.dumps(d, indent=1)))
 
 
 def _compute(cl: _Cluster, todo: list[Run], payloads: dict[str, tuple[Path, bool, str | None]],
@@ -444,9 +420,9 @@ def _compute(cl: _Cluster, todo: list[Run], payloads: dict[str, tuple[Path, bool
             # blocks until a run is back: a first SIGINT/SIGTERM only records itself and is
             # acted on here, at the latest one run later (cosim.interrupt)
             for f in ac.next_batch(block=True):
-                x = futs[f]
-                _write_run(root, x, f.result())
-                done[x.run_id] = json.loads((root / RUNS / x.run_id / "row.json").read_text())
+                x, result = futs[f], f.result()
+                _write_run(root, x, result)
+                done[x.run_id] = result["row"]
                 if bar is not None:
                     bar.update(1)
             check()
@@ -484,11 +460,8 @@ def _heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:
         fig.colorbar(im, ax=ax, label=label)
         ax.set_title(f"case {df['case'].iloc[0]}: {label}")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=".heatmap.", suffix=".png", dir=root)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
+    atomic_write(root / "heatmap.png", lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)
-    os.replace(tmp, root / "heatmap.png")
 
 
 def from_definition(path: str | Path) -> dict[str, Any]:
