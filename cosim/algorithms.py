@@ -38,12 +38,13 @@ class Where:
         self.phase = "setup"
 
 
-def sequence(calls: list[Callable[..., object]], params: str) -> Callable[..., None]:
-    """One straight-line function calling ``calls`` in order with ``params`` (e.g. ``"t"``):
-    no Python loop in the inner loop."""
-    env: dict[str, object] = {f"c{i}": c for i, c in enumerate(calls)}
-    body = "\n".join(f"    c{i}({params})" for i in range(len(calls))) or "    pass"
-    exec(f"def run({params}):\n{body}\n", env)
+def straight_line(params: str, phase: str, where: Where,
+                  calls: list[tuple[Callable[..., object], str]]) -> Callable[..., None]:
+    """One generated function ``f(params)`` that records ``phase`` in ``where`` and then makes
+    each call ``c(args)`` in order: no Python loop and no lookup in the inner loop."""
+    env: dict[str, object] = {f"c{i}": c for i, (c, _) in enumerate(calls)} | {"W": where}
+    body = "".join(f"    c{i}({args})\n" for i, (_, args) in enumerate(calls))
+    exec(f"def run({params}):\n    W.phase = {phase!r}\n{body}", env)
     return env["run"]  # type: ignore[return-value]
 
 
@@ -71,11 +72,8 @@ class Algorithm(ABC):
     def stepper(system: System, where: Where) -> Callable[[float, float], None]:
         """Every slave advances from ``t`` to ``t + h`` with its inputs held (one generated
         straight-line function)."""
-        steps = [s.hot_calls()[1] for s in system.slaves.values()]
-        env: dict[str, object] = {f"c{i}": c for i, c in enumerate(steps)} | {"W": where}
-        body = "".join(f"    c{i}(t, h)\n" for i in range(len(steps)))
-        exec(f"def step(t, h):\n    W.phase = 'do_step'\n{body}", env)
-        return env["step"]  # type: ignore[return-value]
+        return straight_line("t, h", "do_step", where,
+                             [(s.hot_calls()[1], "t, h") for s in system.slaves.values()])
 
 
 class GaussSeidel(Algorithm):
@@ -86,19 +84,16 @@ class GaussSeidel(Algorithm):
     def plan(self, system: System, where: Where
              ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
         order = [system.slaves[n] for n in system.order]
+        into = {s.name: self.transfers(system, s) for s in order}
         calls: list[tuple[Callable[..., object], str]] = []
         for s in order:  # straight line: the transfers into s, then s publishes
-            if self.transfers(system, s):
-                calls.append((compile_transfers(self.transfers(system, s)), ""))
+            if into[s.name]:
+                calls.append((compile_transfers(into[s.name]), ""))
             if (pub := s.hot_calls()[0]) is not None:
                 calls.append((pub, "t"))
         # then every input once more: each holds its source's value at t_k
-        calls.append((compile_transfers([tr for s in order
-                                         for tr in self.transfers(system, s)]), ""))
-        env: dict[str, object] = {f"c{i}": c for i, (c, _) in enumerate(calls)} | {"W": where}
-        body = "".join(f"    c{i}({a})\n" for i, (_, a) in enumerate(calls))
-        exec(f"def publish(t):\n    W.phase = 'publish'\n{body}", env)
-        return env["publish"], self.stepper(system, where)  # type: ignore[return-value]
+        calls.append((compile_transfers([tr for s in order for tr in into[s.name]]), ""))
+        return straight_line("t", "publish", where, calls), self.stepper(system, where)
 
 
 class Jacobi(Algorithm):
@@ -109,15 +104,10 @@ class Jacobi(Algorithm):
     def plan(self, system: System, where: Where
              ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
         order = [system.slaves[n] for n in system.order]
-        pubs = sequence([p for s in order if (p := s.hot_calls()[0]) is not None], "t")
         transfer = compile_transfers([tr for s in order for tr in self.transfers(system, s)])
-
-        def publish(t: float) -> None:
-            where.phase = "publish"
-            transfer()
-            pubs(t)
-
-        return publish, self.stepper(system, where)
+        calls: list[tuple[Callable[..., object], str]] = [(transfer, "")]
+        calls += [(p, "t") for s in order if (p := s.hot_calls()[0]) is not None]
+        return straight_line("t", "publish", where, calls), self.stepper(system, where)
 
 
 ALGORITHMS: dict[str, type[Algorithm]] = {"gauss-seidel": GaussSeidel, "jacobi": Jacobi}

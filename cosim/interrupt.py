@@ -1,7 +1,7 @@
 """SIGINT and SIGTERM, handled so that an interrupted run cleans up and says what it finished.
 
 After :func:`install`, the first SIGINT or SIGTERM only records itself: the execution polls
-:func:`requested` once per step (:class:`~cosim.observers.InterruptCheck`) and the study
+:func:`requested` once per step (in ``Execution.run``) and the study
 between cases, and each raises :class:`KeyboardInterrupt` at that well-defined point, so that
 no cleanup is cut in half and no exception is lost in a finalizer.  A second signal raises at
 once (the user insists).  :func:`deferred` holds both signals back for a few critical

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from cosim import interrupt
 from cosim.slave import SlaveError
 from cosim.system import System
 
@@ -156,21 +155,6 @@ class StopRules(Observer):
             lines.append(f"    if p{j}({', '.join(args)}):\n        return r{j}\n")
         exec("def hook(k, t):\n" + "".join(lines) + "    return None\n", env)
         return env["hook"]  # type: ignore[return-value]
-
-
-class InterruptCheck(Observer):
-    """Ends the run with ``KeyboardInterrupt`` at the first step after SIGINT or SIGTERM
-    (:mod:`cosim.interrupt`); the slaves are then terminated as after any error."""
-
-    def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
-        received = interrupt._received
-
-        def hook(k: int, t: float) -> None:
-            if received:
-                raise KeyboardInterrupt(received[0])
-            return None
-
-        return hook
 
 
 class Progress(Observer):

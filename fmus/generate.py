@@ -369,13 +369,20 @@ static int live_add(const void *p)
     return ok;
 }
 
+/* The slot of p in the registry, or live_n when p is not there (call with the lock held). */
+static size_t live_find(const void *p)
+{
+    size_t i = 0;
+    while (i < live_n && live_ptr[i] != p) i++;
+    return i;
+}
+
 static int live_has(const void *p)
 {
-    int found = 0;
+    int found;
     if (!p) return 0;
     pthread_mutex_lock(&live_lock);
-    for (size_t i = live_n; i-- > 0;)
-        if (live_ptr[i] == p) { found = 1; break; }
+    found = live_find(p) < live_n;
     pthread_mutex_unlock(&live_lock);
     return found;
 }
@@ -383,11 +390,13 @@ static int live_has(const void *p)
 /* Removes p; returns 0 (and frees nothing) when p is not a live instance. */
 static int live_remove(const void *p)
 {
-    int found = 0;
+    int found;
+    size_t i;
     if (!p) return 0;
     pthread_mutex_lock(&live_lock);
-    for (size_t i = 0; i < live_n; i++)
-        if (live_ptr[i] == p) { live_ptr[i] = live_ptr[--live_n]; found = 1; break; }
+    i = live_find(p);
+    found = i < live_n;
+    if (found) live_ptr[i] = live_ptr[--live_n];
     pthread_mutex_unlock(&live_lock);
     return found;
 }

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from scenarios.outputs import write_case_folder, write_summary_file
-from scenarios.scenario import SUMMARY_COLUMNS, SUMMARY_EXTRA, Result
+from scenarios.scenario import SUMMARY_ALL, Result
 
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
            "vs_inputs")
@@ -24,7 +24,7 @@ def write_case(res: Result, out: Path, figures: bool = True,
     a folder this project wrote: ``docs/outputs.md``)."""
     out.mkdir(parents=True, exist_ok=True)
     root = out.resolve()
-    cols = list(SUMMARY_COLUMNS) + list(SUMMARY_EXTRA)
+    cols = list(SUMMARY_ALL)
 
     def fill(tmp: Path) -> None:
         df = res.df
@@ -40,7 +40,7 @@ def write_case(res: Result, out: Path, figures: bool = True,
 
 def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
     """One row per case with :data:`SUMMARY_COLUMNS` then :data:`SUMMARY_EXTRA`."""
-    cols = list(SUMMARY_COLUMNS) + list(SUMMARY_EXTRA)
+    cols = list(SUMMARY_ALL)
     return pd.DataFrame([{c: r.metrics.get(c) for c in cols} for r in results], columns=cols)
 
 
@@ -48,7 +48,7 @@ def write_summary(results: Sequence[Result], out: Path) -> Path:
     """``out/summary.csv``, rebuilt atomically from the case folders present (this run's cases
     first, in their order), so it describes exactly what is on disk."""
     out.mkdir(parents=True, exist_ok=True)
-    cols = list(SUMMARY_COLUMNS) + list(SUMMARY_EXTRA)
+    cols = list(SUMMARY_ALL)
     return write_summary_file(out.resolve(), cols, [r.scenario.id for r in results])
 
 

@@ -10,6 +10,7 @@ written.
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import re
 import time
@@ -111,9 +112,10 @@ class Scenario:
     source: str = "<scenario>"
     line: int = 0
 
-    @property
+    @functools.cached_property
     def config(self) -> CaseConfig:
-        """The typed configuration: the given optional columns over their defaults."""
+        """The typed configuration: the given optional columns over their defaults (derived
+        from ``opts`` once; ``dataclasses.replace`` makes a new scenario)."""
         return CaseConfig.from_columns(self.opts)
 
     @property
@@ -339,6 +341,8 @@ SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
                    "tv_tau_N", "max_abs_r", "jumps", "wall_s", "steps_per_s")
 #: further columns of summary.csv (docs/equations.md §8)
 SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_safe")
+#: every column of summary.csv, in order
+SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 
 #: time-series columns -> signals
 RECORD = {

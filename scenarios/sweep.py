@@ -39,8 +39,7 @@ from scenarios import version
 from scenarios.config import COLUMNS
 from scenarios.outputs import from_json, jsonable
 from scenarios.scenario import (
-    SUMMARY_COLUMNS,
-    SUMMARY_EXTRA,
+    SUMMARY_ALL,
     Scenario,
     ScenarioError,
     _consistent,
@@ -211,7 +210,7 @@ def run_task(run: Run, fmu: bytes, sha: str, own: bool, ports: str | None,
             res.df.to_parquet(buf, index=True, use_dictionary=False)  # 3 x faster for floats
             data = buf.getvalue()
     except Exception as e:
-        row = {c: math.nan for c in (*SUMMARY_COLUMNS, *SUMMARY_EXTRA)}
+        row = {c: math.nan for c in SUMMARY_ALL}
         row |= {"id": run.scenario.id, "stop_reason": "error", "steps": 0,
                 "error": f"{type(e).__name__}: {' '.join(str(e).split())}",
                 "wall_s": time.perf_counter() - t0, "vs_safe": False}
@@ -267,7 +266,7 @@ def _table(runs: Sequence[Run], rows: dict[str, dict[str, Any]], meta: dict[str,
         p = dict(r.params)
         rec: dict[str, Any] = {"run_id": r.run_id, "case": r.scenario.id}
         rec |= {n: float(p[n]) if n in p and _numeric(n) else p.get(n) for n in names}
-        rec |= {c: rows[r.run_id].get(c) for c in (*SUMMARY_COLUMNS, *SUMMARY_EXTRA)
+        rec |= {c: rows[r.run_id].get(c) for c in SUMMARY_ALL
                 if c != "id"}
         rec |= {"version": meta["version"], "fmu_sha256": meta.get(r.run_id, "")}
         recs.append(rec)
