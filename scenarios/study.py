@@ -29,6 +29,7 @@ from scenarios.scenario import (
     Result,
     Scenario,
     ScenarioError,
+    _resolve,
     _where,
     build,
     load,
@@ -108,8 +109,6 @@ def _check_budget(sc: Scenario, b: Budget, max_memory: int, free: int | None) ->
 
 def _inputs(path: str | Path, scenarios: list[Scenario], ship: str | Path | None,
             ports: str | Path | None) -> list[Path]:
-    from scenarios.scenario import _resolve
-
     ins = [Path(path)] + [Path(p) for p in (ship, ports) if p is not None]
     for sc in scenarios:
         ins += [_resolve(sc, k) for k in ("ship_fmu", "ports") if k in sc.opts]
