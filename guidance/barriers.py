@@ -36,40 +36,55 @@ def simple_cbf(q: Vec, p: Vec, r: float) -> tuple[float, Vec]:
     return rho - r, (nx, ny)
 
 
-def b0(q: Vec, Z: Vec, p: Vec, r: float, t0: float, u_d: float) -> tuple[float, float, float]:
-    """(4.19/4.51) ``B0 = r - |q - p| - t0 u_d n^T Z`` with its Lie derivatives along the
-    unicycle ``q_dot = u_d Z``, ``Z_dot = S Z omega`` (4.20–4.21):
+def b0(q: Vec, Z: Vec, p: Vec, r: float, t0: float, u_d: float,
+       v: Vec = (0.0, 0.0)) -> tuple[float, float, float]:
+    """(4.19/4.51) ``B0 = r - |q - p| - t0 n^T w`` with ``w = u_d Z - v`` the velocity
+    relative to an obstacle moving at ``v`` (docs/equations.md §9; ``v = 0`` is the thesis'
+    static obstacle, ``n^T w = u_d n^T Z``), and its Lie derivatives along the unicycle
+    ``q_dot = u_d Z``, ``Z_dot = S Z omega`` (4.20–4.21) with ``v`` held:
 
-    ``L_f B0 = -u_d n^T Z - t0 u_d^2 (1 - (n^T Z)^2)/|q - p|`` (4.22) and
+    ``L_f B0 = -n^T w - t0 (|w|^2 - (n^T w)^2)/|q - p|`` ((4.22) for ``v = 0``) and
     ``L_g B0 = -t0 u_d n^T S Z`` (4.23).  Safe set ``B0 <= 0``.
     """
     nx, ny, rho = _n(q, p)
-    a = nx * Z[0] + ny * Z[1]  # n^T Z
     b = -nx * Z[1] + ny * Z[0]  # n^T S Z,  S Z = (-Z2, Z1)
-    B = r - rho - t0 * u_d * a
-    LfB = -u_d * a - t0 * u_d * u_d * (1.0 - a * a) / rho
-    LgB = -t0 * u_d * b
-    return B, LfB, LgB
+    if v[0] == 0.0 and v[1] == 0.0:  # the thesis' form, bit for bit
+        a = nx * Z[0] + ny * Z[1]  # n^T Z
+        B = r - rho - t0 * u_d * a
+        LfB = -u_d * a - t0 * u_d * u_d * (1.0 - a * a) / rho
+        return B, LfB, -t0 * u_d * b
+    wx, wy = u_d * Z[0] - v[0], u_d * Z[1] - v[1]
+    nw = nx * wx + ny * wy
+    B = r - rho - t0 * nw
+    LfB = -nw - t0 * (wx * wx + wy * wy - nw * nw) / rho
+    return B, LfB, -t0 * u_d * b
 
 
 def b1(q: Vec, Z: Vec, p: Vec, r: float, t1: float, u_d: float, k1: float,
-       l1: int) -> tuple[float, float, float]:
+       l1: int, v: Vec = (0.0, 0.0)) -> tuple[float, float, float]:
     """(4.26–4.33) ``P = n^T R(l1 k1) Z``, ``B1 = r - |q - p| - t1 u_d (P - sin k1)``:
 
     ``L_f P = (u_d/|q - p|) (n^T S Z)(n^T R S Z)``, ``L_g P = n^T R S Z``,
-    ``L_f B1 = -u_d n^T Z - t1 u_d L_f P``, ``L_g B1 = -t1 u_d L_g P``.
+    ``L_f B1 = -u_d n^T Z - t1 u_d L_f P``, ``L_g B1 = -t1 u_d L_g P``.  With the obstacle
+    moving at ``v`` (docs/equations.md §9), ``w = u_d Z - v``:
+    ``L_f P = (w^T R Z - (n^T w)(n^T R Z))/|q - p|`` and ``L_f B1 = -n^T w - t1 u_d L_f P``.
     """
     nx, ny, rho = _n(q, p)
     c, s = math.cos(l1 * k1), math.sin(l1 * k1)
     RZx, RZy = c * Z[0] - s * Z[1], s * Z[0] + c * Z[1]  # R Z
     RSZx, RSZy = -RZy, RZx  # R S Z = S R Z
-    a = nx * Z[0] + ny * Z[1]
-    b = -nx * Z[1] + ny * Z[0]
     P = nx * RZx + ny * RZy
     LgP = nx * RSZx + ny * RSZy
-    LfP = u_d / rho * b * LgP
     B = r - rho - t1 * u_d * (P - math.sin(k1))
-    return B, -u_d * a - t1 * u_d * LfP, -t1 * u_d * LgP
+    if v[0] == 0.0 and v[1] == 0.0:  # the thesis' form, bit for bit
+        a = nx * Z[0] + ny * Z[1]
+        b = -nx * Z[1] + ny * Z[0]
+        LfP = u_d / rho * b * LgP
+        return B, -u_d * a - t1 * u_d * LfP, -t1 * u_d * LgP
+    wx, wy = u_d * Z[0] - v[0], u_d * Z[1] - v[1]
+    nw = nx * wx + ny * wy
+    LfP = (wx * RZx + wy * RZy - nw * P) / rho
+    return B, -nw - t1 * u_d * LfP, -t1 * u_d * LgP
 
 
 @dataclass(frozen=True)
@@ -102,19 +117,24 @@ class Synergistic:
         """Synergy gap ``t1 u_d (1 - cos k1)`` ((58) in Marley et al. 2021)."""
         return self.t1 * self.u_d * (1.0 - math.cos(self.k1))  # type: ignore[operator]
 
-    def value(self, q: Vec, Z: Vec, l0: int, l1: int) -> tuple[float, float, float]:
-        """``B(l), L_f B(l), L_g B(l)`` of (4.37)."""
+    def value(self, q: Vec, Z: Vec, l0: int, l1: int, p: Vec | None = None,
+              v: Vec = (0.0, 0.0)) -> tuple[float, float, float]:
+        """``B(l), L_f B(l), L_g B(l)`` of (4.37); ``p``, ``v``: the centre and velocity of
+        a moving obstacle (docs/equations.md §9; default the fixed ``self.p``, at rest)."""
+        c = self.p if p is None else p
         if l0 == 0:
-            return b0(q, Z, self.p, self.r, self.t0, self.u_d)  # type: ignore[arg-type]
-        return b1(q, Z, self.p, self.r, self.t1, self.u_d, self.k1, l1)  # type: ignore[arg-type]
+            return b0(q, Z, c, self.r, self.t0, self.u_d, v)  # type: ignore[arg-type]
+        return b1(q, Z, c, self.r, self.t1, self.u_d, self.k1, l1, v)  # type: ignore[arg-type]
 
-    def evaluate(self, q: Vec, Z: Vec) -> dict[tuple[int, int], tuple[float, float, float]]:
+    def evaluate(self, q: Vec, Z: Vec, p: Vec | None = None, v: Vec = (0.0, 0.0)
+                 ) -> dict[tuple[int, int], tuple[float, float, float]]:
         """``(B, L_f B, L_g B)`` for every ``l`` in ``{0,1} x {-1,1}``, each computed once
-        (B0 does not depend on l1)."""
-        b = b0(q, Z, self.p, self.r, self.t0, self.u_d)  # type: ignore[arg-type]
+        (B0 does not depend on l1); ``p``, ``v`` as in :meth:`value`."""
+        c = self.p if p is None else p
+        b = b0(q, Z, c, self.r, self.t0, self.u_d, v)  # type: ignore[arg-type]
         out = {(0, -1): b, (0, 1): b}
         for l1 in (-1, 1):
-            out[(1, l1)] = b1(q, Z, self.p, self.r, self.t1, self.u_d, self.k1, l1)  # type: ignore[arg-type]
+            out[(1, l1)] = b1(q, Z, c, self.r, self.t1, self.u_d, self.k1, l1, v)  # type: ignore[arg-type]
         return out
 
     def all_values(self, q: Vec, Z: Vec) -> dict[tuple[int, int], float]:

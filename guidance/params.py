@@ -48,6 +48,12 @@ class VSParams:
     initial_logic: int = param(1, "", "initial l1 (synergistic) or l (modified obstacle, "
                                "potential)", default_text="+1", choices=(-1, 1))
     initial_l0: int = param(0, "", "initial l0 of the synergistic CBF", choices=(0, 1))
+    colreg: int | None = param(None, "", "1: head-on and give-way targets start at l = -1 "
+                               "and keep it (docs/equations.md §9c); 0: every target starts at "
+                               "initial_logic and switches", default_text="1 with targets",
+                               choices=(0, 1), kind="int")
+    stand_on_range: float = param(2000.0, "m", "range within which a stand-on or overtaken "
+                                  "target may be acted on (COLREG verdicts)", gt=0)
 
 
 _M = (model.MASS + model.A11, model.MASS + model.A22, model.IZ + model.A33)

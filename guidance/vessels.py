@@ -20,13 +20,23 @@ Outputs common to every VS (SI units, radians; ``S Z = (-Z2, Z1)``):
 ``xi1, xi2``     path variable; ``s`` along-path distance, ``s_dot = T^T q_dot``;
                  ``goal_dist = |q - d2|``
 ``U1, U2``       input applied; ``V1, V2`` nominal input
-``B``            barrier value (first obstacle; ``B_2``, ... for more)
-``clearance``    ``min_i |q - p_i| - r_i`` (original obstacles; negative = violation)
+``B``            barrier value (first obstacle; ``B_2``, ... for more; the static
+                 obstacles first, then the targets)
+``clearance``    ``min_i |q - p_i| - r_i`` over the original obstacles and every target
+                 (negative = violation)
 ``l0, l1``       logic state of the first obstacle (``l0_2``, ...); 0 where unused
 ``qp_active``    1 when the filter changed the nominal input; ``qp_feasible`` 0 when the
-                 QP fell back (module :mod:`guidance.qp`)
+                 QP fell back (module :mod:`guidance.qp`), ``qp_slack`` its largest
+                 normalized violation (in units of the input; 0 when feasible)
 ``jumps``        number of logic jumps so far (one taken at t0 counts)
 ===============  =====================================================================
+
+**Moving obstacles** (docs/equations.md §9): a VS built with ``targets`` has, per target
+``<name>``, the inputs ``tgt_<name>_x, tgt_<name>_y, tgt_<name>_x_dot, tgt_<name>_y_dot``
+(connect them to a :mod:`guidance.targets` slave).  It then has direct feedthrough: it reads
+the targets at ``t_k`` and evaluates the jump, nominal and QP in its publish at ``t_k`` (the
+step only flows).  Without targets it has no inputs and evaluates at the end of its step, as
+the thesis' VS always did (the same numbers, bit for bit).
 """
 
 from __future__ import annotations
@@ -43,6 +53,7 @@ from guidance import barriers
 from guidance.params import OMEGA_SAT, U_D, VSParams
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
+from guidance.targets import Target
 from guidance.tracking import los_vectors
 
 TWO_PI = 2.0 * math.pi
@@ -67,6 +78,7 @@ _COMMON = [
     ("omega", "rad/s"), ("xi1", "m"), ("xi2", "m"), ("s", "m"), ("s_dot", "m/s"),
     ("goal_dist", "m"), ("U1", ""), ("U2", ""), ("V1", ""), ("V2", ""),
     ("clearance", "m"), ("qp_active", ""), ("qp_feasible", ""), ("jumps", ""),
+    ("qp_slack", ""),
 ]
 
 
@@ -77,7 +89,9 @@ PER_OBSTACLE = ("B", "l0", "l1")   #: ``B``, ``l0``, ``l1`` (suffix ``_{i+1}`` f
 _WRITE_COMMON = VS_OUT.writer(
     "x", "y", "psi", "Z1", "Z2", "x_dot", "y_dot", "x_ddot", "y_ddot", "omega", "xi1", "xi2",
     "s", "s_dot", "goal_dist", "U1", "U2", "V1", "V2", "clearance", "qp_active",
-    "qp_feasible", "jumps")
+    "qp_feasible", "jumps", "qp_slack")
+#: the inputs a VS has per target ``<name>``: ``tgt_<name>_<port>``
+TARGET_IN = ("x", "y", "x_dot", "y_dot")
 
 
 def _suffix(i: int) -> str:
@@ -97,30 +111,44 @@ class VirtualVessel(PythonSlave):
     input_units: tuple[str, str] = ("", "")
 
     def __init__(self, name: str, path: Path, obstacles: Sequence[Obstacle],
-                 u_d: float, T_B: float, solver: str = "fast") -> None:
-        if not obstacles:
-            raise ValueError("a virtual vessel needs at least one obstacle")
+                 u_d: float, T_B: float, solver: str = "fast",
+                 targets: Sequence[Target] = ()) -> None:
         check(VSParams, "u_d", u_d)
         check(VSParams, "T_B", T_B)
         if solver not in ("fast", "cvxpy"):
             raise ValueError(f"solver {solver!r}: choose 'fast' or 'cvxpy'")
         self.path = path
         self.obstacles = tuple(obstacles)
+        self.targets = tuple(targets)
+        if not self.obstacles and not self.targets:
+            raise ValueError("a virtual vessel needs at least one obstacle or target")
+        if len({t.name for t in self.targets}) != len(self.targets):
+            raise ValueError("target names must be unique")
+        #: every circle's centre, velocity and radius: the static obstacles, then the targets
+        #: (the targets' entries are read from the inputs at each communication point)
+        self._c = [[o.x, o.y] for o in self.obstacles] + [[t.x, t.y] for t in self.targets]
+        self._v = [[0.0, 0.0] for _ in self._c]
+        self.radii = tuple([o.r for o in self.obstacles] + [t.r for t in self.targets])
+        self.feedthrough = bool(self.targets)
+        self._h: float | None = None
         self.u_d = float(u_d)
         self.T_B = float(T_B)
         self.gamma = 1.0 / self.T_B
         self.solver = solver
         names = list(_COMMON)
-        for i in range(len(self.obstacles)):
+        for i in range(len(self._c)):
             names += [(n + _suffix(i), u) for n, u in zip(PER_OBSTACLE, ("m", "", ""))]
         units = dict(names)
         units["U1"], units["U2"] = self.input_units
         units["V1"], units["V2"] = self.input_units
-        super().__init__(name, [Variable(n, "output", units[n], 0.0) for n, _ in names])
+        ins = [Variable(f"tgt_{t.name}_{p}", "input", u, 0.0) for t in self.targets
+               for p, u in zip(TARGET_IN, ("m", "m", "m/s", "m/s"))]
+        super().__init__(name, ins + [Variable(n, "output", units[n], 0.0) for n, _ in names])
         self._idx = {n: i for i, (n, _) in enumerate(names)}
         #: per obstacle, the output indices of its B, l0, l1
         self._obs_out = [tuple(obstacle_index(i, n) for n in PER_OBSTACLE)
-                         for i in range(len(self.obstacles))]
+                         for i in range(len(self._c))]
+        self._moving = [(len(self.obstacles) + j, 4 * j) for j in range(len(self.targets))]
         self._prev_rates: tuple[float, float, float] | None = None
         self.jumps = 0
         self.jump_times: list[float] = []
@@ -128,7 +156,18 @@ class VirtualVessel(PythonSlave):
 
     # -- helpers ---------------------------------------------------------------------------
     def _clearance(self, qx: float, qy: float) -> float:
-        return min(math.hypot(qx - o.x, qy - o.y) - o.r for o in self.obstacles)
+        return min(math.hypot(qx - c[0], qy - c[1]) - r for c, r in zip(self._c, self.radii))
+
+    @property
+    def needs_publish(self) -> bool:
+        """A VS that reads targets evaluates in its publish (module docstring)."""
+        return bool(self.targets)
+
+    def _publish(self, t: float) -> None:
+        u, c, v = self.u, self._c, self._v
+        for i, k in self._moving:
+            c[i][0], c[i][1], v[i][0], v[i][1] = u[k], u[k + 1], u[k + 2], u[k + 3]
+        self._evaluate(self._h)
 
     def _publish_common(self, qx: float, qy: float, Zx: float, Zy: float, qdx: float,
                         qdy: float, qddx: float, qddy: float, omega: float, U: Sequence[float],
@@ -142,7 +181,8 @@ class VirtualVessel(PythonSlave):
             T1 * ex + T2 * ey, T1 * qdx + T2 * qdy, math.hypot(qx - p.d2[0], qy - p.d2[1]),
             U[0], U[1], V[0], V[1], self._clearance(qx, qy),
             1.0 if res is not None and res.active else 0.0,
-            0.0 if res is not None and not res.feasible else 1.0, float(self.jumps))
+            0.0 if res is not None and not res.feasible else 1.0, float(self.jumps),
+            res.margin if res is not None else 0.0)
 
     def _velocity_rates(self, qdx: float, qdy: float,
                         h: float | None) -> tuple[float, float, float, float, float]:
@@ -174,13 +214,21 @@ class VirtualVessel(PythonSlave):
         self._t = t0
         self.jumps = 0
         self.jump_times = []
+        self._h = None
+        for i, t in enumerate(self.targets, start=len(self.obstacles)):
+            self._c[i][:] = [t.x, t.y]
+            self._v[i][:] = [0.0, 0.0]
         self._init_state()
-        self._evaluate(None)
+        if not self.targets:
+            self._evaluate(None)
 
     def _do_step(self, t: float, h: float) -> None:
         self._flow(h)
         self._t = t + h
-        self._evaluate(h)
+        if self.targets:
+            self._h = h  # evaluated in the next publish, with the targets at t + h
+        else:
+            self._evaluate(h)
 
     def _init_state(self) -> None:
         raise NotImplementedError
@@ -207,14 +255,14 @@ class ParticleVS(VirtualVessel):
     def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
                  u_d: float = U_D, T_B: float = 50.0, k: float | None = None,
                  Q11: float = 7.0, Q22: float = 1.0, name: str = "vs",
-                 solver: str = "fast") -> None:
-        super().__init__(name, path, obstacles, u_d, T_B, solver)
+                 solver: str = "fast", targets: Sequence[Target] = ()) -> None:
+        super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
         check(VSParams, "Q11", Q11)
         check(VSParams, "Q22", Q22)
         self.k = 0.1 * self.u_d / path.L_p if k is None else check(VSParams, "k", k)
         self.Q = ((float(Q11), 0.0), (0.0, float(Q22)))
         self.start = (float(start[0]), float(start[1]))
-        self._cvx = (CvxpyFilter(2, len(self.obstacles), [[Q11, 0.0], [0.0, Q22]])
+        self._cvx = (CvxpyFilter(2, len(self._c), [[Q11, 0.0], [0.0, Q22]])
                      if solver == "cvxpy" else None)
 
     def _init_state(self) -> None:
@@ -233,11 +281,12 @@ class ParticleVS(VirtualVessel):
         (T1, T2), (N1, N2) = p.T, p.N
         rows = []
         Bs = []
-        for o in self.obstacles:
-            B, (nx, ny) = barriers.simple_cbf((qx, qy), (o.x, o.y), o.r)
+        for c, v, r in zip(self._c, self._v, self.radii):
+            B, (nx, ny) = barriers.simple_cbf((qx, qy), (c[0], c[1]), r)
             Bs.append(B)
-            # -n^T q_xi U <= gamma B,  q_xi = L [T N]
-            rows.append((-L * (nx * T1 + ny * T2), -L * (nx * N1 + ny * N2), self.gamma * B))
+            # -n^T q_xi U <= gamma B - n^T v,  q_xi = L [T N] (docs/equations.md §9)
+            rows.append((-L * (nx * T1 + ny * T2), -L * (nx * N1 + ny * N2),
+                         self.gamma * B - (nx * v[0] + ny * v[1])))
         if self._cvx is None:
             res = solve_2d((V1, V2), self.Q, rows)
         else:
@@ -272,8 +321,8 @@ class _Unicycle(VirtualVessel):
     def __init__(self, name: str, path: Path, obstacles: Sequence[Obstacle],
                  start: Sequence[float], nominal: str, u_d: float, T_B: float,
                  omega_sat: float, Delta: float, lam: float, psi0: float | None,
-                 solver: str) -> None:
-        super().__init__(name, path, obstacles, u_d, T_B, solver)
+                 solver: str, targets: Sequence[Target] = ()) -> None:
+        super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
         if nominal not in ("los", "heading"):
             raise ValueError(f"nominal {nominal!r}: the unicycle takes 'los' or 'heading'")
         check(VSParams, "omega_sat", omega_sat)
@@ -285,7 +334,7 @@ class _Unicycle(VirtualVessel):
         self.lam = float(lam)
         self.start = (float(start[0]), float(start[1]))
         self.psi0 = math.atan2(path.T[1], path.T[0]) if psi0 is None else float(psi0)
-        self._cvx = (CvxpyFilter(1, len(self.obstacles), [[1.0]], [-omega_sat], [omega_sat])
+        self._cvx = (CvxpyFilter(1, len(self._c), [[1.0]], [-omega_sat], [omega_sat])
                      if solver == "cvxpy" else None)
 
     def _nominal(self, qx: float, qy: float, Zx: float, Zy: float) -> float:
@@ -322,7 +371,7 @@ class _Unicycle(VirtualVessel):
         qx, qy = self.q
         Zx, Zy = self.Z
         q, Z = (qx, qy), (Zx, Zy)
-        n = len(self.obstacles)
+        n = len(self._c)
         for i in range(n):
             self._jump(i, q, Z)
         V1 = self._nominal(qx, qy, Zx, Zy)
@@ -370,26 +419,28 @@ class SynergisticVS(_Unicycle):
                  omega_sat: float = OMEGA_SAT, k1: float = math.pi / 2.5,
                  Delta: float = 500.0, lam: float = 0.9,
                  initial_logic: tuple[int, int] = (0, 1), psi0: float | None = None,
-                 name: str = "vs", solver: str = "fast") -> None:
+                 name: str = "vs", solver: str = "fast",
+                 targets: Sequence[Target] = ()) -> None:
         super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
-                         lam, psi0, solver)
+                         lam, psi0, solver, targets)
         check(VSParams, "k1", k1)
         l0, l1 = initial_logic
         check(VSParams, "initial_l0", l0)
         check(VSParams, "initial_logic", l1)
         self.initial_logic = (int(l0), int(l1))
         self.k1 = float(k1)
-        self.cbfs = [barriers.Synergistic((o.x, o.y), o.r, self.u_d, self.omega_sat, self.k1)
-                     for o in self.obstacles]
+        self.cbfs = [barriers.Synergistic((c[0], c[1]), r, self.u_d, self.omega_sat, self.k1)
+                     for c, r in zip(self._c, self.radii)]
 
     def _init_logic(self) -> None:
-        self.l = [list(self.initial_logic) for _ in self.obstacles]
+        self.l = [list(self.initial_logic) for _ in self._c]
         self._vals: list[dict[tuple[int, int], tuple[float, float, float]]] = [
-            {} for _ in self.obstacles]
+            {} for _ in self._c]
 
     def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
         l0, l1 = self.l[i]
-        vals = self.cbfs[i].evaluate(q, Z)  # kept for _barrier at the same (q, Z)
+        c, v = self._c[i], self._v[i]  # kept for _barrier at the same (q, Z):
+        vals = self.cbfs[i].evaluate(q, Z, (c[0], c[1]), (v[0], v[1]))
         self._vals[i] = vals
         new = self.cbfs[i].jump(q, Z, l0, l1, {k: v[0] for k, v in vals.items()})
         if new is not None and new != (l0, l1):
@@ -420,38 +471,54 @@ class ModifiedObstacleVS(_Unicycle):
                  omega_sat: float = OMEGA_SAT, Delta: float = 500.0, lam: float = 0.9,
                  sigma: float | None = None, d_beta: float = 10.0, initial_logic: int = 1,
                  t0: float | None = None, psi0: float | None = None, name: str = "vs",
-                 solver: str = "fast") -> None:
+                 solver: str = "fast", targets: Sequence[Target] = (),
+                 logic: Sequence[int | None] | None = None,
+                 fixed: Sequence[bool] | None = None) -> None:
         super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
-                         lam, psi0, solver)
+                         lam, psi0, solver, targets)
         check(VSParams, "initial_logic", initial_logic)
         check(VSParams, "d_beta", d_beta)
         self.initial_logic = int(initial_logic)
+        n = len(self._c)
+        per = list(logic) if logic is not None else [None] * n
+        self.fixed = tuple(bool(f) for f in fixed) if fixed is not None else (False,) * n
+        if len(per) != n or len(self.fixed) != n:
+            raise ValueError(f"logic and fixed need one entry per obstacle and target ({n})")
+        for lg in per:
+            if lg is not None:
+                check(VSParams, "initial_logic", lg)
+        #: the initial logic of each obstacle (docs/equations.md §9c: COLREG-directed targets
+        #: start at l = -1 and keep it, the others start at initial_logic and switch)
+        self.initial_logics = tuple(self.initial_logic if lg is None else int(lg) for lg in per)
         self.t0 = 1.0 / self.omega_sat if t0 is None else float(t0)
-        self.sigmas = [0.4 * o.r if sigma is None else check(VSParams, "sigma", sigma)
-                       for o in self.obstacles]
+        self.sigmas = [0.4 * r if sigma is None else check(VSParams, "sigma", sigma)
+                       for r in self.radii]
         self.d_beta = float(d_beta)
-        self.deltas = [barriers.modified_delta(o.r, s_, self.t0, self.u_d, self.d_beta)
-                       for o, s_ in zip(self.obstacles, self.sigmas)]
+        self.deltas = [barriers.modified_delta(r, s_, self.t0, self.u_d, self.d_beta)
+                       for r, s_ in zip(self.radii, self.sigmas)]
 
     def _init_logic(self) -> None:
-        self.l = [self.initial_logic for _ in self.obstacles]
+        self.l = list(self.initial_logics)
 
     def modified_circles(self) -> list[tuple[float, float, float, int]]:
         return [(*barriers.modified_obstacle((o.x, o.y), self.path.N, sg, l), o.r + sg, l)
                 for o, sg in zip(self.obstacles, self.sigmas) for l in (1, -1)]
 
     def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
-        o = self.obstacles[i]
-        if barriers.modified_switch(q, (o.x, o.y), self.path.N, self.sigmas[i], self.l[i],
+        if self.fixed[i]:
+            return
+        c = self._c[i]
+        if barriers.modified_switch(q, (c[0], c[1]), self.path.N, self.sigmas[i], self.l[i],
                                     self.deltas[i]):
             self.l[i] = -self.l[i]
             self._count_jump()
 
     def _barrier(self, i: int, q: tuple[float, float],
                  Z: tuple[float, float]) -> tuple[float, float, float]:
-        o = self.obstacles[i]
-        pm = barriers.modified_obstacle((o.x, o.y), self.path.N, self.sigmas[i], self.l[i])
-        return barriers.b0(q, Z, pm, o.r + self.sigmas[i], self.t0, self.u_d)
+        c, v = self._c[i], self._v[i]
+        pm = barriers.modified_obstacle((c[0], c[1]), self.path.N, self.sigmas[i], self.l[i])
+        return barriers.b0(q, Z, pm, self.radii[i] + self.sigmas[i], self.t0, self.u_d,
+                           (v[0], v[1]))
 
     def _logic_out(self, i: int) -> tuple[float, float]:
         return 0.0, float(self.l[i])
@@ -477,6 +544,8 @@ class PotentialVS(VirtualVessel):
                  sigma: float | None = None, d_lim: float | None = None,
                  beta_P: float = 0.001, initial_logic: int = 1, name: str = "vs") -> None:
         super().__init__(name, path, obstacles, u_d, T_B, "fast")
+        if not self.obstacles:
+            raise ValueError("the potential VS needs a static obstacle")
         check(VSParams, "initial_logic", initial_logic)
         self.start = path.d1 if start is None else (float(start[0]), float(start[1]))
         self.goal = path.d2

@@ -15,7 +15,10 @@ from scenarios.outputs import write_case_folder, write_summary_file
 from scenarios.scenario import SUMMARY_ALL, Result
 
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
-           "vs_inputs")
+           "vs_inputs", "clearance")
+TIME_MARK = 100.0  #: s: a dot on every track every this often ...
+TIME_LABEL = 500.0  #: ... and a label every this often
+_TARGET_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
 
 def write_case(res: Result, out: Path, figures: bool = True,
@@ -78,8 +81,9 @@ def _obstacles(ax, res: Result) -> None:
     from matplotlib.patches import Circle
 
     sc = res.scenario
-    ox, oy, r = sc.obstacle
-    ax.add_patch(Circle((oy, ox), r, facecolor="0.85", edgecolor="k", label="obstacle r_s"))
+    if sc.obstacle is not None:
+        ox, oy, r = sc.obstacle
+        ax.add_patch(Circle((oy, ox), r, facecolor="0.85", edgecolor="k", label="obstacle r_s"))
     for x, y, rm, l in res.circles:  # the VS's own geometry, not re-derived here
         ax.add_patch(Circle((y, x), rm, facecolor="none", edgecolor="tab:red",
                             linestyle="--" if l > 0 else ":",
@@ -118,6 +122,40 @@ class _Figures:
         axs[0].set_title(f"{self.sc.id}: {title}")
         self.save(fig, name)
 
+    def _marks(self, ax, x: str, y: str, colour: str, label: bool) -> None:
+        """A dot every 100 s on a track (a label every 500 s): who was where when."""
+        t = self.t
+        every = np.nonzero(np.diff(np.floor(t / TIME_MARK + 1e-9), prepend=-1.0) > 0)[0]
+        ax.plot(self.df[y].to_numpy()[every], self.df[x].to_numpy()[every], ".",
+                color=colour, ms=3)
+        if label:
+            for k in every:
+                tk = t[k]
+                if abs(tk / TIME_LABEL - round(tk / TIME_LABEL)) < 1e-6:
+                    ax.annotate(f"{tk:.0f}", (self.df[y].iloc[k], self.df[x].iloc[k]),
+                                fontsize=6, color=colour, xytext=(3, 3),
+                                textcoords="offset points")
+
+    def targets(self, ax) -> None:
+        """Every target's track with its circle at the own ship's CPA, and the CPA line."""
+        from matplotlib.patches import Circle
+
+        df = self.df
+        cpa = {e["target"]: e for e in self.res.encounters}
+        for i, tg in enumerate(self.sc.targets):
+            c = _TARGET_COLOURS[i % len(_TARGET_COLOURS)]
+            x, y = f"tgt_{tg.name}_x", f"tgt_{tg.name}_y"
+            ax.plot(df[y], df[x], color=c, lw=1.0, label=f"target {tg.name}")
+            self._marks(ax, x, y, c, True)
+            e = cpa.get(tg.name)
+            if e is None:
+                continue
+            k = min(int(np.searchsorted(self.t, float(e["tcpa_os"]))), len(df) - 1)  # type: ignore[arg-type]
+            tx, ty = df[x].iloc[k], df[y].iloc[k]
+            ax.add_patch(Circle((ty, tx), tg.r, facecolor="none", edgecolor=c, lw=0.8))
+            ax.plot([ty, df["os_y"].iloc[k]], [tx, df["os_x"].iloc[k]], color=c, lw=0.8,
+                    ls=":", marker="x", ms=5)
+
     def trajectory(self, ax, zoom: bool) -> None:
         df, sc = self.df, self.sc
         _obstacles(ax, self.res)
@@ -126,15 +164,51 @@ class _Figures:
         for k in np.linspace(0, len(df) - 1, 12 if not zoom else 40).astype(int):
             _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k],
                   self.length, "tab:orange")
+        if sc.targets:
+            self._marks(ax, "os_x", "os_y", "tab:orange", True)
+            self._marks(ax, "vs_x", "vs_y", "tab:blue", False)
+            self.targets(ax)
         ax.set_xlabel("East y [m]")
         ax.set_ylabel("North x [m]")
         ax.set_aspect("equal", adjustable="box" if zoom else "datalim")
         if zoom:
-            ox, oy, r = sc.obstacle
-            ax.set_xlim(oy - 3 * r, oy + 3 * r)
-            ax.set_ylim(ox - 3 * r, ox + 3 * r)
+            cx, cy, r = self._focus()
+            ax.set_xlim(cy - 3 * r, cy + 3 * r)
+            ax.set_ylim(cx - 3 * r, cx + 3 * r)
         ax.legend(loc="best", fontsize=8)
         ax.grid(alpha=0.3)
+
+    def _focus(self) -> tuple[float, float, float]:
+        """Where the close-up looks: the static obstacle, else the own ship at its closest
+        approach to any target."""
+        if self.sc.obstacle is not None:
+            return self.sc.obstacle
+        e = min(self.res.encounters, key=lambda e: float(e["cpa_os"]))  # type: ignore[arg-type]
+        k = min(int(np.searchsorted(self.t, float(e["tcpa_os"]))), len(self.df) - 1)  # type: ignore[arg-type]
+        r = max(t.r for t in self.sc.targets)
+        return float(self.df["os_x"].iloc[k]), float(self.df["os_y"].iloc[k]), 1.5 * r
+
+    def clearance(self) -> None:
+        """The clearance of the VS and of the own ship to each obstacle and target over time;
+        the QP's infeasible steps shaded."""
+        t, df, sc = self.t, self.df, self.sc
+        fig, axs = self.plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+        for a, who in zip(axs, ("vs", "os")):
+            if sc.obstacle is not None:
+                ox, oy, r = sc.obstacle
+                a.plot(t, np.hypot(df[f"{who}_x"] - ox, df[f"{who}_y"] - oy) - r, color="k",
+                       label="obstacle")
+            for i, tg in enumerate(sc.targets):
+                a.plot(t, df[f"clearance_{who}_{tg.name}"],
+                       color=_TARGET_COLOURS[i % len(_TARGET_COLOURS)], label=tg.name)
+            a.axhline(0.0, color="tab:red", lw=0.8)
+            a.set_ylabel(f"{who.upper()} clearance [m]")
+            bad = df["qp_infeasible"].to_numpy() != 0
+            if bad.any():
+                a.fill_between(t, 0, 1, where=bad, transform=a.get_xaxis_transform(),
+                               color="tab:red", alpha=0.15, step="post", lw=0)
+        self.finish(fig, axs, "clearance", "clearance to each obstacle and target",
+                    "t [s]  (red band: QP infeasible)")
 
     def panels(self, name: str, title: str, cols: tuple[str, ...],
                labels: tuple[str, ...]) -> None:
@@ -204,4 +278,5 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     f.velocities()
     f.yaw_course()
     f.vs_inputs()
+    f.clearance()
     return f.paths

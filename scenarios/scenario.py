@@ -15,7 +15,7 @@ import math
 import re
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -24,16 +24,20 @@ import pandas as pd
 from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
 from cosim.params import why
-from cosim.system import AlgebraicLoopError, System
+from cosim.system import AlgebraicLoopError, System, SystemBuilder
 from fmus import model
 from fmus.build import cached_fmu
 from fmus.model import MAX_SUBSTEPS, parameter_problem
+from guidance import barriers
+from guidance.colreg import GIVE_WAY, classify
 from guidance.loop import ship_loop
 from guidance.params import VSParams
 from guidance.path import Path
 from guidance.ports import PortMap, ShipPlant
+from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
 from guidance.vessels import (
+    TARGET_IN,
     ModifiedObstacleVS,
     Obstacle,
     ParticleVS,
@@ -43,9 +47,12 @@ from guidance.vessels import (
     stop_conditions,
 )
 from scenarios.config import COLUMNS, OWN_PLANT, CaseConfig
+from scenarios.encounters import add_columns, case_metrics, encounter_rows
+from scenarios.targets import companion, load_targets
 
-REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y",
-            "obstacle_x", "obstacle_y", "obstacle_r", "dt")
+REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y", "dt")
+#: the static obstacle: all three given, or all three blank (or absent) for none
+OBSTACLE = ("obstacle_x", "obstacle_y", "obstacle_r")
 ENUMS = {
     "vessel": ("particle", "unicycle", "potential"),
     "barrier": ("cbf", "synergistic", "modified_obstacle", "log_barrier"),
@@ -105,12 +112,16 @@ class Scenario:
     nominal: str
     start: tuple[float, float]
     end: tuple[float, float]
-    obstacle: tuple[float, float, float]
+    obstacle: tuple[float, float, float] | None
     dt: float
     opts: dict[str, float | str] = field(default_factory=dict)
     fmu_start: dict[str, float] = field(default_factory=dict)
     source: str = "<scenario>"
     line: int = 0
+    #: the moving obstacles and target ships (``scenarios.targets``), in file order
+    targets: tuple[Target, ...] = ()
+    #: where each target was read: ``file: row N``
+    target_rows: tuple[str, ...] = ()
 
     @functools.cached_property
     def config(self) -> CaseConfig:
@@ -129,8 +140,25 @@ def _where(path: str, line: int, rid: str | None) -> str:
     return f"{path}: row {line}" + (f" (id {rid})" if rid else "")
 
 
-def load(path: str | FsPath) -> list[Scenario]:
-    """Parse and check a scenario CSV; raise :class:`ScenarioError` on the first problem."""
+def load(path: str | FsPath, targets: str | FsPath | None = None) -> list[Scenario]:
+    """Parse and check a scenario CSV and its targets file (``targets``, else
+    ``<stem>.targets.csv`` beside it if there is one); raise a
+    :class:`~cosim.errors.UserError` naming file, row and column on the first problem."""
+    scenarios = _load_cases(path)
+    tfile = FsPath(targets) if targets is not None else companion(path)
+    if targets is None and not tfile.is_file():
+        return [_check_case(sc) for sc in scenarios]
+    per = load_targets(tfile, [sc.id for sc in scenarios], str(path))
+    out = []
+    for sc in scenarios:
+        rows = per.get(sc.id, [])
+        sc = replace(sc, targets=tuple(t for _, t in rows),
+                     target_rows=tuple(f"{tfile}: row {line}" for line, _ in rows))
+        out.append(_check_case(sc))
+    return out
+
+
+def _load_cases(path: str | FsPath) -> list[Scenario]:
     p = FsPath(path)
     rows = _read_rows(p)
     header = [h.strip() for h in rows[0]]
@@ -183,13 +211,15 @@ def _check_header(p: FsPath, header: list[str]) -> None:
     for i, col in enumerate(header, start=1):
         if not col:
             raise ScenarioError(f"{p}: header: column {i} has no name (a trailing comma?)")
-        if col not in REQUIRED and col not in COLUMNS and not col.startswith("fmu:"):
+        if (col not in REQUIRED and col not in OBSTACLE and col not in COLUMNS
+                and not col.startswith("fmu:")):
             if len(header) == 1 and ";" in col:
                 raise ScenarioError(f"{p}: header: the columns are separated by ';': write "
                                     "them comma-separated (a CSV exported with a comma "
                                     "decimal separator needs a '.' one too)")
             raise ScenarioError(f"{p}: header: unknown column {col!r} (required: "
-                                f"{', '.join(REQUIRED)}; optional: see docs/scenarios.md)")
+                                f"{', '.join(REQUIRED)}; the static obstacle: "
+                                f"{', '.join(OBSTACLE)}; optional: see docs/scenarios.md)")
         if col == "fmu:":
             raise ScenarioError(f"{p}: header: column 'fmu:' needs an FMU variable name")
         if col in header[: i - 1]:
@@ -228,6 +258,14 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
     where = _where(str(p), line, rid)
     _check_kind(where, cells)
     num = {c: _num(where, c, cells[c]) for c in REQUIRED[4:]}
+    given = [c for c in OBSTACLE if cells.get(c, "")]
+    if given and len(given) < 3:
+        missing = [c for c in OBSTACLE if c not in given]
+        raise ScenarioError(f"{where}: column {missing[0]}: missing (a static obstacle needs "
+                            "obstacle_x, obstacle_y and obstacle_r; leave all three blank for "
+                            "none)")
+    for c in given:
+        num[c] = _num(where, c, cells[c])
     start, end, obstacle = _geometry(where, cells, num)
     opts, fmu_start = _optional(where, cells)
     _consistent(where, cells, num["dt"], opts)
@@ -251,16 +289,19 @@ def _check_kind(where: str, cells: dict[str, str]) -> None:
 
 
 def _geometry(where: str, cells: dict[str, str], num: dict[str, float]
-              ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float, float]]:
+              ) -> tuple[tuple[float, float], tuple[float, float],
+                         tuple[float, float, float] | None]:
     if num["dt"] <= 0:
         raise ScenarioError(f"{where}: column dt: {cells['dt']} must be positive")
-    if num["obstacle_r"] <= 0:
-        raise ScenarioError(f"{where}: column obstacle_r: {cells['obstacle_r']} must be "
-                            "positive")
     start, end = (num["start_x"], num["start_y"]), (num["end_x"], num["end_y"])
     if start == end:
         raise ScenarioError(f"{where}: columns start_x, start_y, end_x, end_y: the path "
                             "start and end coincide")
+    if "obstacle_r" not in num:
+        return start, end, None
+    if num["obstacle_r"] <= 0:
+        raise ScenarioError(f"{where}: column obstacle_r: {cells['obstacle_r']} must be "
+                            "positive")
     ox, oy, r = num["obstacle_x"], num["obstacle_y"], num["obstacle_r"]
     dist = math.hypot(start[0] - ox, start[1] - oy)
     if dist <= r:
@@ -276,7 +317,7 @@ def _optional(where: str, cells: dict[str, str]
     opts: dict[str, float | str] = {}
     fmu_start: dict[str, float] = {}
     for col, text in cells.items():
-        if col in REQUIRED or not text:
+        if col in REQUIRED or col in OBSTACLE or not text:
             continue
         if col.startswith("fmu:"):
             fmu_start[col[4:]] = _num(where, col, text)
@@ -316,6 +357,74 @@ def _consistent(where: str, cells: dict[str, str], dt: float,
                     "port map's [start]")
 
 
+def _check_case(sc: Scenario) -> Scenario:
+    """The checks that need a case's configuration and its targets (docs/scenarios.md)."""
+    if sc.vessel == "potential":
+        if sc.obstacle is None:
+            raise ScenarioError(f"{sc.where}: columns obstacle_x, obstacle_y, obstacle_r: the "
+                                "potential VS needs a static obstacle")
+        if sc.targets:
+            raise ScenarioError(f"{sc.target_rows[0]} (id {sc.id}, target "
+                                f"{sc.targets[0].name}): the potential VS (log barrier) takes "
+                                "no moving targets; use a unicycle or the particle")
+    if sc.obstacle is None and not sc.targets:
+        raise ScenarioError(f"{sc.where}: columns obstacle_x, obstacle_y, obstacle_r: blank "
+                            "and the case has no targets: nothing to avoid (give a static "
+                            "obstacle or rows in the targets file)")
+    p = sc.config.vs
+    logic, _, _ = colreg_logic(sc)
+    path = Path(sc.start, sc.end, p.L_p)
+    t0 = 1.0 / p.omega_sat
+    Z = path.T
+    for (t, where), lg in zip(zip(sc.targets, sc.target_rows), logic[len(_statics(sc)):]):
+        centre, r = (t.x, t.y), t.r
+        if sc.barrier == "modified_obstacle":
+            sigma = 0.4 * t.r if p.sigma is None else p.sigma
+            centre = barriers.modified_obstacle(centre, path.N, sigma,
+                                                p.initial_logic if lg is None else lg)
+            r = t.r + sigma
+        d = math.hypot(sc.start[0] - centre[0], sc.start[1] - centre[1])
+        what = "modified circle" if sc.barrier == "modified_obstacle" else "circle"
+        if d <= r:
+            raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): columns x, y, r: the "
+                                f"VS starts inside the target's {what} (distance {d:.6g} m "
+                                f"<= {r:.6g} m)")
+        if sc.vessel == "unicycle" and t.t_start == 0.0:
+            B, _, _ = barriers.b0(sc.start, Z, centre, r, t0, p.u_d, t.velocity)
+            if B > 0.0:
+                raise ScenarioError(
+                    f"{where} (id {sc.id}, target {t.name}): columns x, y, course, speed: the "
+                    f"VS starts closing on the target too fast to be certified (B0 = {B:.6g} "
+                    "m > 0, docs/equations.md §9); start it further away")
+    return sc
+
+
+def _statics(sc: Scenario) -> list[Obstacle]:
+    return [] if sc.obstacle is None else [Obstacle(*sc.obstacle)]
+
+
+def colreg_logic(sc: Scenario) -> tuple[list[int | None], list[bool], list[str]]:
+    """Per obstacle and target of ``sc`` (static first): the modified obstacle's initial
+    logic (``None``: ``initial_logic``), whether it is fixed, and the encounter class
+    (docs/equations.md §9b–9c).  With ``colreg`` on (the default when the case has targets),
+    head-on and crossing-give-way targets start at ``l = -1`` (passing them on the own ship's
+    port side) and keep it."""
+    p = sc.config.vs
+    on = bool(sc.targets) if p.colreg is None else bool(p.colreg)
+    heading = math.atan2(sc.end[1] - sc.start[1], sc.end[0] - sc.start[0])
+    n_static = 0 if sc.obstacle is None else 1
+    logic: list[int | None] = [None] * n_static
+    fixed = [False] * n_static
+    classes = ["static"] * n_static
+    for t in sc.targets:
+        c = classify(sc.start, heading, p.u_d, (t.x, t.y), t.course, t.speed)
+        classes.append(c)
+        cr = on and c in GIVE_WAY
+        logic.append(-1 if cr else None)
+        fixed.append(cr)
+    return logic, fixed, classes
+
+
 # ================================================================================ running
 @dataclass
 class Result:
@@ -333,6 +442,8 @@ class Result:
     circles: list[tuple[float, float, float, int]] = field(default_factory=list)
     #: the ship's length and beam [m] where the plant says them, else ``None``
     ship_dimensions: tuple[float, float] | None = None
+    #: one row per (case, target) for ``encounters.csv`` (docs/equations.md §9d)
+    encounters: list[dict[str, object]] = field(default_factory=list)
 
 
 SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
@@ -340,7 +451,10 @@ SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
                    "max_abs_tau_X", "max_abs_tau_Y", "max_abs_tau_N", "tv_tau_X", "tv_tau_Y",
                    "tv_tau_N", "max_abs_r", "jumps", "wall_s", "steps_per_s")
 #: further columns of summary.csv (docs/equations.md §8)
-SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_safe")
+SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_safe",
+                 "targets", "infeasible_steps", "t_first_infeasible",
+                 "min_clearance_vs_certified", "colreg_violations", "escort_s", "max_offset",
+                 "final_offset")
 #: every column of summary.csv, in order
 SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 
@@ -357,8 +471,20 @@ RECORD = {
     "vs_B": "vs.B", "vs_l0": "vs.l0", "vs_l1": "vs.l1",
     "vs_qp_active": "vs.qp_active", "vs_qp_feasible": "vs.qp_feasible",
     "vs_jumps": "vs.jumps", "vs_clearance": "vs.clearance", "vs_s": "vs.s",
-    "z1_psi": "ctrl.z1_psi", "V2": "ctrl.V2",
+    "z1_psi": "ctrl.z1_psi", "V2": "ctrl.V2", "qp_slack": "vs.qp_slack",
 }
+#: per target ``<name>``: time-series column suffix -> output of its slave ``tgt_<name>``
+TARGET_RECORD = {"x": "x", "y": "y", "course": "course", "speed": "speed"}
+
+
+def record_of(sc: Scenario) -> dict[str, str]:
+    """The recorded columns of a case: :data:`RECORD` and, per target, ``tgt_<name>_x``,
+    ``_y``, ``_course``, ``_speed``."""
+    rec = dict(RECORD)
+    for t in sc.targets:
+        for col, out in TARGET_RECORD.items():
+            rec[f"tgt_{t.name}_{col}"] = f"{t.slave_name()}.{out}"
+    return rec
 
 
 def _resolve(sc: Scenario, name: str) -> FsPath:
@@ -382,6 +508,8 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     try:
         system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
                            BacksteppingController(params))
+        if sc.targets:
+            system = _with_targets(sc, system, vs, fmu, ports, own_fmu, params)
     except AlgebraicLoopError:
         raise ScenarioError(
             f"{sc.where}: the ship FMU {plant.fmu.path.name} says its pose depends on the "
@@ -392,19 +520,65 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     return system, vs
 
 
+def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPath | None,
+                  ports: str | FsPath | PortMap | None, own_fmu: str | FsPath | None,
+                  params: ControllerParams) -> System:
+    """The own ship's loop as a block ``own`` with the case's targets: a kinematic target is
+    one slave ``tgt_<name>``; an FMU target a block (``guidance.targets.fmu_target``) of
+    another instance of the plant FMU with its own LOS and controller.  The VS reads each
+    target's :data:`~guidance.targets.TARGET_OUT` through connections."""
+    b = SystemBuilder()
+    b.add(own, "own")
+    for t, where in zip(sc.targets, sc.target_rows):
+        n = t.slave_name()
+        if t.model == "kinematic":
+            b.add(KinematicTarget(t))
+        else:
+            plant = _target_plant(sc, t, where, fmu, ports, own_fmu)
+            b.add(fmu_target(t, plant, LOSGuidance(sc.config.tracking.os_lookahead,
+                                                   name=f"{n}_los"),
+                             BacksteppingController(params, name=f"{n}_ctrl")), f"{n}_ship")
+        for port in TARGET_IN:
+            b.connect(f"{n}.{port}", f"{vs.name}.tgt_{t.name}_{port}")
+    return b.build()
+
+
+def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
+                  ports: str | FsPath | PortMap | None,
+                  own_fmu: str | FsPath | None) -> ShipPlant:
+    """An FMU target's plant: another instance of the project's plant FMU, started at the
+    target's position, course and speed in the case's current."""
+    if fmu is not None or "ship_fmu" in sc.opts:
+        raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): column model: 'fmu' "
+                            "targets are instances of the project's plant FMU, whose initial "
+                            "pose the scenario sets; with another ship FMU use kinematic "
+                            "targets")
+    pl = sc.config.plant
+    start = {"U_c": pl.current_speed, "beta_c": pl.current_direction, "x0": t.x, "y0": t.y,
+             "psi0": t.course, "u0": t.speed, "v0": 0.0, "r0": 0.0,
+             "h_int": sc.dt if pl.h_int is None else pl.h_int,
+             "integrator": 1 if pl.integrator == "euler" else 0}
+    return ShipPlant(own_fmu or cached_fmu(), None, f"{t.slave_name()}_plant", start,
+                     (t.speed, 0.0, 0.0), dimensions=(model.L_PP, model.BEAM))
+
+
 def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
-    """The VS of a scenario (docs/equations.md §3) with its typed parameters."""
-    ox, oy, r = sc.obstacle
-    obs = [Obstacle(ox, oy, r)]
+    """The VS of a scenario (docs/equations.md §3 and docs/equations.md §9) with its typed
+    parameters."""
+    obs = _statics(sc)
+    tg = sc.targets
     path = Path(sc.start, sc.end, p.L_p)
     if sc.vessel == "particle":
-        return ParticleVS(path, obs, sc.start, p.u_d, p.T_B, p.k, p.Q11, p.Q22)
+        return ParticleVS(path, obs, sc.start, p.u_d, p.T_B, p.k, p.Q11, p.Q22, targets=tg)
     if sc.barrier == "synergistic":
         return SynergisticVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat, p.k1,
-                             p.Delta, p.lam, (int(p.initial_l0), int(p.initial_logic)))
+                             p.Delta, p.lam, (int(p.initial_l0), int(p.initial_logic)),
+                             targets=tg)
     if sc.barrier == "modified_obstacle":
+        logic, fixed, _ = colreg_logic(sc)
         return ModifiedObstacleVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat,
-                                  p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic))
+                                  p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic),
+                                  targets=tg, logic=logic, fixed=fixed)
     return PotentialVS(path, obs, sc.start, p.u_d, p.T_B, p.sigma, p.d_lim, p.beta_P,
                        int(p.initial_logic))
 
@@ -450,7 +624,9 @@ def prerun_warnings(sc: Scenario) -> list[str]:
     continuous-time barrier condition holds only up to a second-order term; warn when one
     step is more than a tenth of the obstacle radius, or ``dt`` more than a tenth of ``T_B``."""
     cfg = sc.config.vs
-    u_d, T_B, r = cfg.u_d, cfg.T_B, sc.obstacle[2]
+    radii = [t.r for t in sc.targets] + ([] if sc.obstacle is None else [sc.obstacle[2]])
+    u_d, T_B = cfg.u_d, cfg.T_B
+    r = min(radii, default=math.inf)
     out = []
     if u_d * sc.dt > 0.1 * r:
         out.append(f"{sc.where}: u_d*dt = {u_d * sc.dt:.4g} m is more than a tenth of the "
@@ -494,7 +670,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     t0 = time.perf_counter()
     system, vs = built if built is not None else build(sc, fmu, ports)
-    ex = Execution(system, sc.dt, record=RECORD, stop=stop_conditions(vs))
+    ex = Execution(system, sc.dt, record=record_of(sc), stop=stop_conditions(vs))
     error = None
     try:
         res = ex.run(t_end_of(sc), progress=progress)
@@ -502,24 +678,28 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
         res = e.result
         error = res.error
     df, reason = res.df, res.stop_reason
+    add_columns(sc, df)
+    _, _, classes = colreg_logic(sc)
+    enc = encounter_rows(sc, df, classes)
     wall = time.perf_counter() - t0
-    ox, oy, r = sc.obstacle
-    df.insert(6, "os_clearance", np.hypot(df["os_x"] - ox, df["os_y"] - oy) - r)
     m = metrics(sc, df, reason, vs.jumps, wall, res.wall_s)
     m["error"] = error or ""
+    m.update(case_metrics(sc, df, enc))
     plant = system.slaves.get("plant")
     dims = getattr(plant, "dimensions", None)
-    return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims)
+    return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims,
+                  enc)
 
 
 def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
             wall_s: float, loop_s: float) -> dict[str, object]:
-    """The summary row of one case (docs/equations.md §8).  Clearance = distance to the
-    obstacle minus its radius (negative is a violation); ``tv_`` is total variation; ``wall_s``
-    is the whole case (building, FMU set-up, the loop, metrics) and ``steps_per_s`` the
-    co-simulation loop's rate (steps over the execution's wall time, set-up included);
-    ``max_abs_u_err`` is ``max |u - u_d|`` of the OS; ``stagnation_x/_y`` the VS position where
-    it stagnated."""
+    """The summary row of one case (docs/equations.md §8; the columns for targets and
+    feasibility are :func:`scenarios.encounters.case_metrics`).  Clearance = distance to the
+    nearest obstacle or target minus its radius (negative is a violation); ``tv_`` is total
+    variation; ``wall_s`` is the whole case (building, FMU set-up, the loop, metrics) and
+    ``steps_per_s`` the co-simulation loop's rate (steps over the execution's wall time,
+    set-up included); ``max_abs_u_err`` is ``max |u - u_d|`` of the OS;
+    ``stagnation_x/_y`` the VS position where it stagnated."""
     steps = max(len(df) - 1, 0)
 
     def mx(c: str) -> float:

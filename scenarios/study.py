@@ -25,7 +25,6 @@ from guidance.vessels import VirtualVessel
 from scenarios.outputs import prepare
 from scenarios.report import format_summary, write_case, write_summary
 from scenarios.scenario import (
-    RECORD,
     Result,
     Scenario,
     ScenarioError,
@@ -34,6 +33,7 @@ from scenarios.scenario import (
     build,
     load,
     prerun_warnings,
+    record_of,
     run_scenario,
     select,
     t_end_of,
@@ -86,7 +86,7 @@ def budget(sc: Scenario, width: int) -> Budget:
     the metrics about two more; the disk holds them as CSV and Parquet."""
     steps = math.ceil(t_end_of(sc) / sc.dt - 1e-9)
     rows = steps + 1
-    cols = len(RECORD) + 1
+    cols = len(record_of(sc)) + 3 * len(sc.targets) + 2
     return Budget(steps, int(rows * (width + 3 * cols) * 8),
                   int(rows * cols * (_CSV_BYTES + _PARQUET_BYTES)))
 
@@ -182,7 +182,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
         if out is not None else None
     free = shutil.disk_usage(root).free if root is not None else None
     for sc, (system, _) in zip(scenarios, systems):
-        _check_budget(sc, budget(sc, record_width(system, RECORD)), max_memory, free)
+        _check_budget(sc, budget(sc, record_width(system, record_of(sc))), max_memory, free)
     for sc in scenarios:
         for w in prerun_warnings(sc):
             (warn or (lambda m: None))(w)

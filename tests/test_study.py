@@ -123,8 +123,14 @@ def _bad(tmp_path: Path, capsys: pytest.CaptureFixture, text: str) -> str:
 @pytest.mark.parametrize(("text", "message"), [
     (HEADER + ",speed\n" + GOOD + ",3\n",
      "header: unknown column 'speed' (required: id, vessel, barrier, nominal, start_x, "
-     "start_y, end_x, end_y, obstacle_x, obstacle_y, obstacle_r, dt; optional: see "
-     "docs/scenarios.md)"),
+     "start_y, end_x, end_y, dt; the static obstacle: obstacle_x, obstacle_y, obstacle_r; "
+     "optional: see docs/scenarios.md)"),
+    (HEADER + "\n" + GOOD.replace("1000,0,100", "1000,0,") + "\n",
+     "row 2 (id a): column obstacle_r: missing (a static obstacle needs obstacle_x, "
+     "obstacle_y and obstacle_r; leave all three blank for none)"),
+    (HEADER + "\n" + GOOD.replace("1000,0,100", ",,") + "\n",
+     "row 2 (id a): columns obstacle_x, obstacle_y, obstacle_r: blank and the case has no "
+     "targets: nothing to avoid (give a static obstacle or rows in the targets file)"),
     (HEADER + "\n" + GOOD.replace(",0.1", ",") + "\n",
      "row 2 (id a): column dt: missing required value"),
     (HEADER + "\n" + GOOD.replace("2500", "25OO") + "\n",

@@ -1,0 +1,140 @@
+"""The Imazu problem (docs/equations.md §9e): 22 encounters of one to three target ships on a
+collision course with the own ship, as a scenario file and its targets file.
+
+``generate(u, r)`` builds the cases from :data:`TABLE` (or any table of the same shape) for an
+own-ship speed ``u`` and safety radius ``r``; ``write(out, ...)`` writes
+``imazu.csv`` and ``imazu.targets.csv`` (``shipcosim generate imazu``).  The committed
+``scenarios/imazu.csv`` and ``scenarios/imazu.targets.csv`` are its output at the thesis ship's
+``u_d`` and ``r = 200 m``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from cosim.errors import UserError
+from cosim.files import atomic_write
+from guidance.params import U_D
+from guidance.targets import Target
+
+#: the encounter time: every target reaches the collision point with the own ship after it [s]
+TCPA = 1500.0
+#: the speed of a target we overtake, as a fraction of the own ship's
+OVERTAKEN_SPEED = 0.4
+DEFAULT_R = 200.0
+
+#: Imazu (1987) as tabulated by Sawada et al. (2021): per case, the targets' courses in
+#: degrees; ``True`` marks a target the own ship overtakes (it runs at 0.4 x the own speed)
+TABLE: dict[str, tuple[tuple[float, bool], ...]] = {
+    "1": ((180, False),),
+    "2": ((270, False),),
+    "3": ((0, True),),
+    "4": ((45, False),),
+    "5": ((180, False), (270, False)),
+    "6": ((350, False), (315, False)),
+    "7": ((0, True), (315, False)),
+    "8": ((180, False), (270, False)),
+    "9": ((330, False), (270, False)),
+    "10": ((270, False), (15, False)),
+    "11": ((90, False), (330, False)),
+    "12": ((180, False), (315, False), (350, False)),
+    "13": ((180, False), (10, False), (45, False)),
+    "14": ((350, False), (315, False), (270, False)),
+    "15": ((0, True), (315, False), (270, False)),
+    "16": ((45, False), (90, False), (270, False)),
+    "17": ((0, True), (10, False), (315, False)),
+    "18": ((225, False), (345, False), (330, False)),
+    "19": ((15, False), (345, False), (225, False)),
+    "20": ((0, True), (345, False), (270, False)),
+    "21": ((345, False), (15, False), (270, False)),
+    "22": ((0, True), (315, False), (270, False)),
+}
+
+#: the scenario columns of every generated case (the own ship's VS and its filter)
+VESSEL = ("unicycle", "modified_obstacle", "los")
+DT = 0.1
+
+
+@dataclass(frozen=True)
+class Case:
+    """One generated encounter: the own path and the targets."""
+
+    id: str
+    start: tuple[float, float]
+    end: tuple[float, float]
+    targets: tuple[Target, ...]
+
+
+def generate(u: float = U_D, r: float = DEFAULT_R,
+             table: Mapping[str, Sequence[tuple[float, bool]]] = TABLE,
+             prefix: str = "imazu_") -> list[Case]:
+    """The cases of ``table`` for own-ship speed ``u`` [m/s] and radius ``r`` [m]
+    (docs/equations.md §9e): own path from (0, 0) north to ``(2 D, 0)``, ``D = TCPA u``; each
+    target starts where, keeping its course and speed, it reaches ``(D, 0)`` at ``TCPA``."""
+    if not (u > 0 and math.isfinite(u)):
+        raise UserError(f"--speed {u!r}: must be a positive number (m/s)")
+    if not (r > 0 and math.isfinite(r)):
+        raise UserError(f"--r {r!r}: must be a positive number (m)")
+    D = TCPA * u
+    out = []
+    for cid, row in table.items():
+        targets = []
+        for j, (course_deg, overtaken) in enumerate(row, start=1):
+            chi = math.radians(course_deg)
+            sp = OVERTAKEN_SPEED * u if overtaken else u
+            x = D - TCPA * sp * math.cos(chi)
+            y = -TCPA * sp * math.sin(chi)
+            targets.append(Target(f"T{j}", _clean(x), _clean(y), chi, sp, r))
+        out.append(Case(f"{prefix}{cid}", (0.0, 0.0), (2.0 * D, 0.0), tuple(targets)))
+    return out
+
+
+def _clean(x: float) -> float:
+    """Round-off of ``cos``/``sin`` at multiples of 90° to zero (a target due east at
+    ``y = -1e-13`` reads badly and changes nothing)."""
+    return 0.0 if abs(x) < 1e-9 else x
+
+
+def scenario_text(cases: Sequence[Case]) -> str:
+    """The scenario file of ``cases`` (no static obstacle)."""
+    lines = ["id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
+             "obstacle_r,dt"]
+    for c in cases:
+        nums = ",".join(repr(float(v)) for v in (*c.start, *c.end))
+        lines.append(f"{c.id},{','.join(VESSEL)},{nums},,,,{DT!r}")
+    return "\n".join(lines) + "\n"
+
+
+def targets_text(cases: Sequence[Case]) -> str:
+    """The targets file of ``cases``."""
+    lines = ["id,target,x,y,course,speed,r,model,t_start"]
+    for c in cases:
+        for t in c.targets:
+            nums = ",".join(repr(float(v)) for v in (t.x, t.y, t.course, t.speed, t.r))
+            lines.append(f"{c.id},{t.name},{nums},{t.model},{float(t.t_start)!r}")
+    return "\n".join(lines) + "\n"
+
+
+def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R,
+          stem: str = "imazu") -> tuple[Path, Path]:
+    """Write ``<out>/<stem>.csv`` and ``<out>/<stem>.targets.csv`` (each atomically)."""
+    cases = generate(u, r)
+    d = Path(out)
+    if d.exists() and not d.is_dir():
+        raise UserError(f"--out {d}: exists and is not a directory")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        a = atomic_write(d / f"{stem}.csv",
+                         lambda p: p.write_text(scenario_text(cases), encoding="utf-8"))
+        b = atomic_write(d / f"{stem}.targets.csv",
+                         lambda p: p.write_text(targets_text(cases), encoding="utf-8"))
+    except OSError as e:
+        raise UserError(f"--out {d}: cannot write ({e.strerror})") from None
+    return a, b
+
+
+if __name__ == "__main__":  # regenerate the committed files: python -m scenarios.imazu
+    write(Path(__file__).parent)
