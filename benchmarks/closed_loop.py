@@ -1,5 +1,7 @@
 """Closed-loop throughput: plant FMU + virtual vessel with its QP + LOS + controller + master
-+ recording (every time-series column of ``shipcosim run``), per thesis case.
++ recording (every time-series column of ``shipcosim run``), per thesis case and for Imazu
+case 21 (three kinematic target slaves, three QP rows), beside the bare plant loop through
+FMPy (the FMU's ``doStep`` called by FMPy's own wrapper, nothing else).
 
 Prints communication steps per second of the loop (set-up excluded) for each case and the
 ratio to the 20,000 steps/s bar.  ``--against REV`` also measures the code of an earlier commit
@@ -16,15 +18,21 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
+from _fmpy_raw import open_fmu2
+
 from cosim.execution import Execution
+from fmus.build import cached_fmu
 from guidance.vessels import stop_conditions
-from scenarios.scenario import RECORD, build, load, t_end_of
+from scenarios.scenario import build, load, record_of, t_end_of
 
 BAR = 20_000.0
 ROOT = Path(__file__).resolve().parent.parent
 CSV = ROOT / "scenarios" / "thesis.csv"
+IMAZU = ROOT / "scenarios" / "imazu.csv"
+IMAZU_CASE = "imazu_21"
 
 _OLD = """
 import importlib.util, sys
@@ -39,7 +47,7 @@ def rate(sc, repeats: int = 3) -> float:
     best = 0.0
     for _ in range(repeats):
         system, vs = build(sc)
-        ex = Execution(system, sc.dt, record=RECORD, stop=stop_conditions(vs))
+        ex = Execution(system, sc.dt, record=record_of(sc), stop=stop_conditions(vs, sc.dt))
         res = ex.run(t_end_of(sc))
         best = max(best, res.steps / res.wall_s)
     return best
@@ -53,16 +61,36 @@ def _old_rate(tree: Path, case: str, repeats: int, cache: Path) -> float:
     return float(out.stdout.split()[-1])
 
 
+def bare_fmpy_rate(n: int = 30_000, repeats: int = 3) -> float:
+    """``doStep`` of the plant FMU through FMPy's wrapper, h = 0.1 s, steps per second."""
+    best = 0.0
+    for _ in range(repeats):
+        fmu, _ = open_fmu2(str(cached_fmu()), "bare")
+        t0 = time.perf_counter()
+        for k in range(n):
+            fmu.doStep(k * 0.1, 0.1)
+        best = max(best, n / (time.perf_counter() - t0))
+        fmu.terminate()
+        fmu.freeInstance()
+    return best
+
+
+def _cases() -> list:
+    return load(CSV) + [s for s in load(IMAZU) if s.id == IMAZU_CASE]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--against", metavar="REV", help="also measure this git revision")
     ap.add_argument("--repeats", type=int, default=3, help="best of N runs per case")
     args = ap.parse_args()
     if not args.against:
-        print(f"{'case':8s} {'steps/s':>10s} {'x bar':>7s}")
-        for sc in load(CSV):
+        print(f"{'case':10s} {'steps/s':>10s} {'x bar':>7s}")
+        for sc in _cases():
             r = rate(sc, args.repeats)
-            print(f"{sc.id:8s} {r:10.0f} {r / BAR:7.2f}")
+            print(f"{sc.id:10s} {r:10.0f} {r / BAR:7.2f}")
+        r = bare_fmpy_rate(repeats=args.repeats)
+        print(f"{'bare FMPy':10s} {r:10.0f} {r / BAR:7.2f}   (plant doStep alone)")
         return
     with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
         tree = Path(tmp) / "tree"

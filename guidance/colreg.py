@@ -58,6 +58,10 @@ def classify(own: tuple[float, float], own_heading: float, own_speed: float,
         return "crossing_give_way"
     if beta > hi:
         return "crossing_stand_on"
-    # dead ahead (beta = 0) but not head-on: a target crossing our bow line; the starboard
-    # convention of rule 15 (give way) is the cautious choice
+    if lo <= beta <= hi:
+        # astern of us and not faster: it will not come up on us; the own ship stands on,
+        # as for a target overtaking it
+        return "overtaken"
+    # dead ahead (beta = 0) but neither head-on nor overtaking: a target crossing our bow
+    # line; the starboard convention of rule 15 (give way) is the cautious choice
     return "crossing_give_way"

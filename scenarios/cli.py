@@ -43,21 +43,29 @@ def _build_fmu(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from scenarios.report import format_encounters
     from scenarios.study import parse_size, print_summary, run_file
 
     results = run_file(args.scenarios, args.case, args.out, args.ship, args.ports,
                        figures=not args.no_figures, progress=not args.no_progress,
                        max_memory=parse_size(args.max_memory),
-                       warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
+                       warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr),
+                       targets=args.targets)
     print_summary(results)
+    if any(r.scenario.targets for r in results):
+        print("\n" + format_encounters(results))
     print(f"\nresults in {args.out}/ (per case: timeseries.parquet, timeseries.csv, "
-          "figures/; summary.csv)")
+          "figures/; summary.csv, encounters.csv)")
     for r in results:
         clear = cast(float, r.metrics.get("min_clearance_vs", 0.0))
         if not r.metrics.get("vs_safe", True) and clear < 0:
+            what = "an obstacle or target's circle" if r.scenario.targets else "the obstacle"
+            n = cast(int, r.metrics.get("infeasible_steps", 0))
+            why = (f" after {n} infeasible QP steps from t = "
+                   f"{cast(float, r.metrics['t_first_infeasible']):.6g} s (the promise is "
+                   "for certified steps only, docs/equations.md §9)") if n else ""
             print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
-                  f"{-clear:.3g} m inside the obstacle: the "
-                  "barrier's promise did not hold (vs_safe = False in summary.csv)",
+                  f"{-clear:.3g} m inside {what}{why}: vs_safe = False in summary.csv",
                   file=sys.stderr)
     return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK
 
@@ -105,6 +113,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results", help="output directory (default: results/)")
     r.add_argument("--ship", metavar="FMU", help="another ship plant FMU")
     r.add_argument("--ports", metavar="MAP.toml", help="port map of --ship (docs/ports.md)")
+    r.add_argument("--targets", metavar="FILE.csv", help="the targets file (default: "
+                   "<stem>.targets.csv beside the scenario file, if there is one)")
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--max-memory", default="4G", metavar="SIZE",
@@ -136,7 +146,27 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for --scheduler (default 10)")
     s.set_defaults(func=_sweep)
+    g = sub.add_parser("generate", help="write a standard suite of encounters as a scenario "
+                       "file and its targets file")
+    g.add_argument("suite", choices=("imazu",), help="imazu: the 22 Imazu encounters "
+                   "(docs/equations.md §9e)")
+    g.add_argument("--speed", type=float, default=None, metavar="U",
+                   help="own-ship speed [m/s] (default: the thesis ship's u_d)")
+    g.add_argument("--r", type=float, default=200.0, metavar="R",
+                   help="targets' safety radius [m] (default 200)")
+    g.add_argument("--out", required=True, help="directory for imazu.csv and "
+                   "imazu.targets.csv")
+    g.set_defaults(func=_generate)
     return p
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from guidance.params import U_D
+    from scenarios import imazu
+
+    a, b = imazu.write(args.out, U_D if args.speed is None else args.speed, args.r)
+    print(f"{a}\n{b}")
+    return EXIT_OK
 
 
 def _interrupted(e: KeyboardInterrupt) -> int:

@@ -68,7 +68,7 @@ def case_metrics(sc: Scenario, df: pd.DataFrame,
     return {
         "targets": len(sc.targets),
         "infeasible_steps": int(infeasible.sum()),
-        "t_first_infeasible": float(t[first]) if first is not None else math.nan,
+        "t_first_infeasible": round(float(t[first]), 9) if first is not None else math.nan,
         "min_clearance_vs_certified": float(certified.min()) if len(certified) else math.nan,
         "colreg_violations": sum(1 for e in encounters if not e["colreg_ok"]),
         "escort_s": _escort(sc, df),
@@ -141,7 +141,8 @@ def _row(sc: Scenario, df: pd.DataFrame, t: np.ndarray, name: str, cls: str, cx:
         ahead_at_cpa = bool(along[k_os] > 0.0)
     ok = cpa_os >= 0.0 and _colreg(sc, df, cls, side, crossed_ahead, ahead_at_cpa, cx, cy)
     return {"id": sc.id, "target": name, "encounter": cls, "cpa_os": cpa_os,
-            "tcpa_os": float(t[k_os]), "cpa_vs": cpa_vs, "tcpa_vs": float(t[k_vs]),
+            "tcpa_os": round(float(t[k_os]), 9), "cpa_vs": cpa_vs,
+            "tcpa_vs": round(float(t[k_vs]), 9),
             "side": side, "crossed_ahead": crossed_ahead, "ahead_at_cpa": ahead_at_cpa,
             "colreg_ok": bool(ok)}
 

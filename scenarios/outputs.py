@@ -2,8 +2,9 @@
 replaces a file the project did not write, never displaces an input, and is atomic.
 
 A case folder ``<out>/<id>/`` holds a marker ``.shipcosim-case.json`` with the case's summary
-row; ``summary.csv`` is rebuilt from the markers of the case folders present after every case,
-so it always describes exactly the folders that are there, whatever interrupted the run.
+row and its rows of ``encounters.csv``; ``summary.csv`` and ``encounters.csv`` are rebuilt from
+the markers of the case folders present after every case, so they always describe exactly the
+folders that are there, whatever interrupted the run.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from cosim.interrupt import deferred, remove_tree
 
 MARKER = ".shipcosim-case.json"
 SUMMARY = "summary.csv"
+ENCOUNTERS = "encounters.csv"
 #: what a case folder written before the marker existed holds (recognized as ours)
 _LEGACY_FILES = frozenset({"timeseries.parquet", "timeseries.csv", "figures"})
 _LEGACY_FIGURES = frozenset({"trajectory", "closeup", "tracking_errors", "forces",
@@ -46,7 +48,7 @@ def prepare(out: str | os.PathLike[str], ids: Sequence[str],
     Creates ``out``; returns it resolved."""
     root = writable_dir(out, "--out", OutputError)
     ins = [Path(p).resolve() for p in inputs]
-    targets = [root / i for i in ids] + [root / SUMMARY]
+    targets = [root / i for i in ids] + [root / SUMMARY, root / ENCOUNTERS]
     for t in targets:
         if t.parent != root:  # ids are checked names; this is the last line of defence
             raise OutputError(f"--out {out}: {t} would lie outside the output directory")
@@ -59,9 +61,9 @@ def prepare(out: str | os.PathLike[str], ids: Sequence[str],
         if (f.exists() or f.is_symlink()) and not is_case_folder(f):
             raise OutputError(f"--out {out}: {f} exists and is not a case folder written by "
                               "shipcosim; move it away or choose another --out")
-    s = root / SUMMARY
-    if s.is_symlink() or (s.exists() and not s.is_file()):
-        raise OutputError(f"--out {out}: {s} exists and is not a regular file")
+    for s in (root / SUMMARY, root / ENCOUNTERS):
+        if s.is_symlink() or (s.exists() and not s.is_file()):
+            raise OutputError(f"--out {out}: {s} exists and is not a regular file")
     return root
 
 
@@ -86,7 +88,8 @@ def is_case_folder(f: Path) -> bool:
 
 def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object],
                       fill: Callable[[Path], object],
-                      done: Callable[[], object] | None = None) -> Path:
+                      done: Callable[[], object] | None = None,
+                      encounters: Sequence[Mapping[str, object]] = ()) -> Path:
     """Write ``root/<case_id>`` atomically: ``fill(folder)`` writes the files into a fresh
     hidden folder beside it, the marker goes in, then the folder replaces the old one in two
     renames with SIGINT/SIGTERM held back, and ``done()`` (if given) is called before they are
@@ -109,8 +112,9 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
             raise OutputError(f"{final}: cannot write {e.filename or 'the case'} "
                               f"({e.strerror}); the folder as it was is unchanged, the cases "
                               "before it stay written") from None
-        (tmp / MARKER).write_text(json.dumps({"id": case_id, "summary": jsonable(summary_row)},
-                                             indent=1), encoding="utf-8")
+        (tmp / MARKER).write_text(json.dumps(
+            {"id": case_id, "summary": jsonable(summary_row),
+             "encounters": [jsonable(e) for e in encounters]}, indent=1), encoding="utf-8")
         with deferred():
             if final.exists():
                 old = _mkdtemp(root, f".{case_id}.", ".old")
@@ -146,23 +150,58 @@ def from_json(v: object) -> object:
     return v
 
 
+def _markers(root: Path) -> Iterable[tuple[Path, dict[str, object] | None]]:
+    """Each case folder of ``root`` with its marker's content (``None``: written before the
+    marker existed); a damaged marker leaves its folder out."""
+    for f in sorted(root.iterdir()):
+        if f.name.startswith(".") or not is_case_folder(f):
+            continue
+        m = f / MARKER
+        if not m.is_file():
+            yield f, None
+            continue
+        try:
+            data = json.loads(m.read_text(encoding="utf-8"))
+        except ValueError:
+            continue
+        if isinstance(data, dict):
+            yield f, data
+
+
+def write_encounters_file(root: Path, columns: Sequence[str], order: Sequence[str]) -> Path:
+    """Rewrite ``root/encounters.csv`` atomically from the case folders present: one row per
+    (case, target), the cases in ``order`` first, then any others by id."""
+    per: dict[str, list[dict[str, object]]] = {}
+    for f, data in _markers(root):
+        rows = data.get("encounters") if data is not None else None
+        if isinstance(rows, list):
+            per[f.name] = [{k: from_json(v) for k, v in r.items()} for r in rows
+                           if isinstance(r, dict)]
+    ids = [i for i in order if i in per] + sorted(i for i in per if i not in order)
+    df = pd.DataFrame([{c: r.get(c) for c in columns} for i in ids for r in per[i]],
+                      columns=list(columns))
+    path = root / ENCOUNTERS
+    try:
+        with deferred():
+            return atomic_write(path, lambda p: df.to_csv(p, index=False))
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write ({e.strerror}); the file as it was is "
+                          "unchanged") from None
+
+
 def case_rows(root: Path) -> dict[str, dict[str, object]]:
     """The summary rows of the case folders in ``root``, by id: from their markers, or for a
     folder an older version wrote, from the ``summary.csv`` beside it."""
     rows: dict[str, dict[str, object]] = {}
     legacy: list[str] = []
-    for f in sorted(root.iterdir()):
-        if f.name.startswith(".") or not is_case_folder(f):
-            continue
-        m = f / MARKER
-        if m.is_file():
-            try:
-                data = json.loads(m.read_text(encoding="utf-8"))
-                rows[f.name] = {k: from_json(v) for k, v in data["summary"].items()}
-            except (ValueError, KeyError, TypeError):
-                continue  # a damaged marker: the folder is left out of the summary
-        else:
+    for f, data in _markers(root):
+        if data is None:
             legacy.append(f.name)
+            continue
+        try:
+            rows[f.name] = {k: from_json(v) for k, v in data["summary"].items()}  # type: ignore[attr-defined]
+        except (KeyError, TypeError, AttributeError):
+            continue  # a damaged marker: the folder is left out of the summary
     s = root / SUMMARY
     if legacy and s.is_file():
         try:

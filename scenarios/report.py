@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from scenarios.outputs import write_case_folder, write_summary_file
+from scenarios.encounters import ENCOUNTER_COLUMNS
+from scenarios.outputs import write_case_folder, write_encounters_file, write_summary_file
 from scenarios.scenario import SUMMARY_ALL, Result
 
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
@@ -38,7 +39,7 @@ def write_case(res: Result, out: Path, figures: bool = True,
             plot_case(res, tmp / "figures")
 
     return write_case_folder(root, res.scenario.id, {c: res.metrics.get(c) for c in cols}, fill,
-                             done)
+                             done, res.encounters)
 
 
 def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
@@ -48,11 +49,26 @@ def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
 
 
 def write_summary(results: Sequence[Result], out: Path) -> Path:
-    """``out/summary.csv``, rebuilt atomically from the case folders present (this run's cases
-    first, in their order), so it describes exactly what is on disk."""
+    """``out/summary.csv`` and ``out/encounters.csv``, rebuilt atomically from the case
+    folders present (this run's cases first, in their order), so they describe exactly what
+    is on disk."""
     out.mkdir(parents=True, exist_ok=True)
     cols = list(SUMMARY_ALL)
-    return write_summary_file(out.resolve(), cols, [r.scenario.id for r in results])
+    order = [r.scenario.id for r in results]
+    path = write_summary_file(out.resolve(), cols, order)
+    write_encounters_file(out.resolve(), ENCOUNTER_COLUMNS, order)
+    return path
+
+
+def format_encounters(results: Sequence[Result]) -> str:
+    """The CPA and COLREG verdict of every target as a text table for the terminal."""
+    rows = [e for r in results for e in r.encounters]
+    df = pd.DataFrame(rows, columns=list(ENCOUNTER_COLUMNS))
+    df["colreg_ok"] = df["colreg_ok"].map({True: "ok", False: "FAIL"})
+    with pd.option_context("display.max_rows", None, "display.width", 250,
+                           "display.float_format", lambda x: f"{x:.1f}"):
+        return df[["id", "target", "encounter", "cpa_os", "tcpa_os", "cpa_vs", "side",
+                   "colreg_ok"]].to_string(index=False)
 
 
 def format_summary(results: Sequence[Result]) -> str:

@@ -75,8 +75,8 @@ class ScenarioError(UserError):
 #: a case id is a name, never a path: it becomes the name of the case's output folder
 ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 #: names that the outputs of a run (and of the tools built on it) use beside the case folders
-RESERVED_IDS = frozenset({"summary.csv", "summary", "comparison.png", "comparison.pdf",
-                          "comparison.svg", "report.html", "index.html", "runs",
+RESERVED_IDS = frozenset({"summary.csv", "summary", "encounters.csv", "comparison.png",
+                          "comparison.pdf", "comparison.svg", "report.html", "index.html", "runs",
                           "sweep.parquet", "sweep.json", "figures"})
 #: names that Windows cannot use for a file, whatever the extension
 _WINDOWS = re.compile(r"(con|prn|aux|nul|com[0-9]|lpt[0-9])(\..*)?", re.IGNORECASE)
@@ -670,7 +670,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     t0 = time.perf_counter()
     system, vs = built if built is not None else build(sc, fmu, ports)
-    ex = Execution(system, sc.dt, record=record_of(sc), stop=stop_conditions(vs))
+    ex = Execution(system, sc.dt, record=record_of(sc), stop=stop_conditions(vs, sc.dt))
     error = None
     try:
         res = ex.run(t_end_of(sc), progress=progress)

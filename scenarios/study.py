@@ -38,6 +38,7 @@ from scenarios.scenario import (
     select,
     t_end_of,
 )
+from scenarios.targets import companion
 
 __all__ = ["run_file", "run_scenario", "Result", "ScenarioError", "RunInterrupted",
            "DEFAULT_MAX_MEMORY", "parse_size"]
@@ -108,8 +109,9 @@ def _check_budget(sc: Scenario, b: Budget, max_memory: int, free: int | None) ->
 
 
 def _inputs(path: str | Path, scenarios: list[Scenario], ship: str | Path | None,
-            ports: str | Path | None) -> list[Path]:
-    ins = [Path(path)] + [Path(p) for p in (ship, ports) if p is not None]
+            ports: str | Path | None, targets: str | Path | None = None) -> list[Path]:
+    ins = [Path(path), companion(path)] + [Path(p) for p in (ship, ports, targets)
+                                           if p is not None]
     for sc in scenarios:
         ins += [_resolve(sc, k) for k in ("ship_fmu", "ports") if k in sc.opts]
     return ins
@@ -164,7 +166,8 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
              out: str | Path | None = None, ship: str | Path | None = None,
              ports: str | Path | None = None, figures: bool = True,
              progress: bool = False, max_memory: int = DEFAULT_MAX_MEMORY,
-             warn: Callable[[str], None] | None = None) -> list[Result]:
+             warn: Callable[[str], None] | None = None,
+             targets: str | Path | None = None) -> list[Result]:
     """Run the cases of a scenario CSV; with ``out``, write every case and ``summary.csv``.
 
     The file, the case selection, ``ship``, ``ports``, the output folder and each case's
@@ -173,13 +176,13 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     the pre-run warnings (the discrete-time barrier's limits).  SIGINT (and SIGTERM, where the
     caller turns it into ``KeyboardInterrupt``) raise :class:`RunInterrupted` after the
     cleanup, with ``summary.csv`` describing exactly the case folders present."""
-    scenarios = select(load(path), cases, str(path))
+    scenarios = select(load(path, targets), cases, str(path))
     if ports is not None and ship is None:
         raise ScenarioError("--ports needs --ship (the project's plant has its own map)")
     pm = PortMap.load(ports) if ports is not None else None
     systems = _build_all(scenarios, ship, pm)
-    root = prepare(out, [sc.id for sc in scenarios], _inputs(path, scenarios, ship, ports)) \
-        if out is not None else None
+    root = (prepare(out, [sc.id for sc in scenarios],
+                    _inputs(path, scenarios, ship, ports, targets)) if out is not None else None)
     free = shutil.disk_usage(root).free if root is not None else None
     for sc, (system, _) in zip(scenarios, systems):
         _check_budget(sc, budget(sc, record_width(system, record_of(sc))), max_memory, free)

@@ -1,0 +1,346 @@
+"""Several and moving obstacles, target ships, COLREG classes and the Imazu suite (issue 11,
+docs/equations.md §9)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cosim.execution import Execution
+from cosim.system import SystemBuilder
+from guidance import barriers
+from guidance.colreg import classify
+from guidance.params import OMEGA_SAT, U_D
+from guidance.path import Path as GPath
+from guidance.qp import CvxpyFilter, solve_1d, solve_2d
+from guidance.targets import KinematicTarget, Target
+from guidance.vessels import (
+    TARGET_IN,
+    ModifiedObstacleVS,
+    Obstacle,
+    ParticleVS,
+    SynergisticVS,
+    VirtualVessel,
+    WindowedStagnation,
+    stop_conditions,
+)
+from scenarios import imazu
+from scenarios.cli import main
+from scenarios.encounters import encounter_rows
+from scenarios.scenario import Scenario, load
+
+ROOT = Path(__file__).resolve().parent.parent
+HEADER = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,obstacle_r,dt"
+THEAD = "id,target,x,y,course,speed,r"
+
+
+# ------------------------------------------------------------------ Lie derivatives, moving
+def _flow(q, Z, p, v, u, w, e):
+    """State after ``e`` seconds of the unicycle (speed u, heading rate w) and the obstacle
+    (velocity v), exactly (circular arc)."""
+    psi = math.atan2(Z[1], Z[0])
+    if w == 0.0:
+        qx, qy = q[0] + u * e * Z[0], q[1] + u * e * Z[1]
+    else:
+        R = u / w
+        qx = q[0] + R * (math.sin(psi + w * e) - math.sin(psi))
+        qy = q[1] - R * (math.cos(psi + w * e) - math.cos(psi))
+    return ((qx, qy), (math.cos(psi + w * e), math.sin(psi + w * e)),
+            (p[0] + v[0] * e, p[1] + v[1] * e))
+
+
+def _fd(fun, q, Z, p, v, u, w, e=1e-4):
+    a = fun(*_flow(q, Z, p, v, u, w, e))
+    b = fun(*_flow(q, Z, p, v, u, w, -e))
+    return (a - b) / (2 * e)
+
+
+def _configs():
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        q = tuple(rng.uniform(-500, 500, 2))
+        p = tuple(rng.uniform(-500, 500, 2))
+        psi = rng.uniform(-math.pi, math.pi)
+        v = tuple(rng.uniform(-3, 3, 2))
+        yield q, (math.cos(psi), math.sin(psi)), p, v, rng.uniform(-0.03, 0.03)
+
+
+@pytest.mark.parametrize("cfg", list(_configs()))
+def test_b0_lie_derivatives_with_a_moving_obstacle_match_finite_differences(cfg) -> None:
+    q, Z, p, v, w = cfg
+    r, t0, u = 150.0, 1.0 / OMEGA_SAT, U_D
+    B, Lf, Lg = barriers.b0(q, Z, p, r, t0, u, v)
+    num = _fd(lambda q_, Z_, p_: barriers.b0(q_, Z_, p_, r, t0, u, v)[0], q, Z, p, v, u, w)
+    assert Lf + Lg * w == pytest.approx(num, rel=1e-6, abs=1e-9)
+
+
+@pytest.mark.parametrize("cfg", list(_configs())[:20])
+@pytest.mark.parametrize("l1", [-1, 1])
+def test_b1_lie_derivatives_with_a_moving_obstacle_match_finite_differences(cfg, l1) -> None:
+    q, Z, p, v, w = cfg
+    r, t1, u, k1 = 150.0, 1.0 / OMEGA_SAT, U_D, math.pi / 2.5
+    _, Lf, Lg = barriers.b1(q, Z, p, r, t1, u, k1, l1, v)
+    num = _fd(lambda q_, Z_, p_: barriers.b1(q_, Z_, p_, r, t1, u, k1, l1, v)[0], q, Z, p, v,
+              u, w)
+    assert Lf + Lg * w == pytest.approx(num, rel=1e-6, abs=1e-9)
+
+
+def test_the_particle_row_with_a_moving_obstacle_is_the_barrier_rate() -> None:
+    """``dB/dt = n^T (q_dot - v)``: the row's bound at equality is the barrier's decay."""
+    path = GPath((0.0, 0.0), (3000.0, 0.0), 1.0)
+    tg = Target("a", 1500.0, 40.0, math.pi, 2.0, 100.0)
+    vs = ParticleVS(path, [], (0.0, 0.0), targets=[tg])
+    vs.setup(0.0)
+    vs.u[:] = [140.0, 10.0, -3.0, 0.5]  # closing fast: the row must act
+    vs.publish(0.0)
+    U = (vs.y[vs.output_index["U1"]], vs.y[vs.output_index["U2"]])
+    qd = path.q_dot(*U)
+    q = path.q(*vs.xi)
+
+    def B(e: float) -> float:
+        return math.hypot(q[0] + qd[0] * e - (140 - 3 * e), q[1] + qd[1] * e - (10 + .5 * e)) - 100
+
+    rate = (B(1e-4) - B(-1e-4)) / 2e-4
+    assert rate >= -vs.gamma * B(0.0) - 1e-9  # the row holds ...
+    assert vs.y[vs.output_index["qp_active"]] == 1.0  # ... and is active: at equality
+    assert rate == pytest.approx(-vs.gamma * B(0.0), rel=1e-6)
+
+
+@pytest.mark.parametrize("cfg", list(_configs())[:10])
+def test_with_v_zero_the_moving_forms_reduce_to_the_thesis_rows(cfg) -> None:
+    q, Z, p, _, _ = cfg
+    r, t0, u, k1 = 150.0, 1.0 / OMEGA_SAT, U_D, math.pi / 2.5
+    # the thesis' (4.22)-(4.23) written out here as the oracle
+    e = np.subtract(q, p)
+    rho = np.linalg.norm(e)
+    n = e / rho
+    a, b = n @ Z, n @ (-Z[1], Z[0])
+    oracle = (r - rho - t0 * u * a, -u * a - t0 * u * u * (1 - a * a) / rho, -t0 * u * b)
+    assert barriers.b0(q, Z, p, r, t0, u) == pytest.approx(oracle, rel=1e-13)
+    tiny = (1e-12, -1e-12)  # the moving branch, continuous at v = 0
+    assert barriers.b0(q, Z, p, r, t0, u, tiny) == pytest.approx(oracle, rel=1e-9, abs=1e-9)
+    for l1 in (-1, 1):
+        assert barriers.b1(q, Z, p, r, t0, u, k1, l1, tiny) == pytest.approx(
+            barriers.b1(q, Z, p, r, t0, u, k1, l1), rel=1e-9, abs=1e-9)
+
+
+# ------------------------------------------------------------------ the VS among targets
+def _run(vs: VirtualVessel, targets: list[Target], t_end: float, h: float = 0.1,
+         windowed: bool = True) -> pd.DataFrame:
+    b = SystemBuilder()
+    b.add(vs)
+    rec = {"x": "vs.x", "y": "vs.y", "feasible": "vs.qp_feasible", "clear": "vs.clearance"}
+    for t in targets:
+        b.add(KinematicTarget(t))
+        for port in TARGET_IN:
+            b.connect(f"tgt_{t.name}.{port}", f"vs.tgt_{t.name}_{port}")
+        rec[f"{t.name}_x"], rec[f"{t.name}_y"] = f"tgt_{t.name}.x", f"tgt_{t.name}.y"
+    stop = stop_conditions(vs, h if windowed else None)
+    return Execution(b.build(), h, record=rec, stop=stop).run(t_end).df
+
+
+def test_a_target_at_rest_steers_the_vs_exactly_as_the_same_static_obstacle() -> None:
+    path = GPath((0.0, 0.0), (2500.0, 0.0), 1.0)
+    still = Target("still", 1000.0, 0.0, 0.0, 0.0, 100.0)
+    for make in (lambda **k: SynergisticVS(path, start=(0.0, 0.0), **k),
+                 lambda **k: ModifiedObstacleVS(path, start=(0.0, 0.0), **k),
+                 lambda **k: ParticleVS(path, start=(0.0, 0.0), **k)):
+        a = _run(make(obstacles=[Obstacle(1000.0, 0.0, 100.0)]), [], 1500.0)
+        # the same (instantaneous) stagnation rule for both
+        b = _run(make(obstacles=[], targets=[still]), [still], 1500.0, windowed=False)
+        assert len(a) == len(b) > 1000
+        np.testing.assert_array_equal(a[["x", "y", "clear"]].to_numpy(),
+                                      b[["x", "y", "clear"]].to_numpy())
+
+
+def _encounter(draw_targets: list[tuple[float, float, float, float]]) -> list[Target]:
+    """Targets on collision courses with a VS going north at u_d from the origin: each
+    reaches the VS's path point (u_d T, 0) at T."""
+    out = []
+    for j, (T, course, rel_speed, r) in enumerate(draw_targets):
+        sp = rel_speed * U_D
+        x = U_D * T - T * sp * math.cos(course)
+        y = -T * sp * math.sin(course)
+        out.append(Target(f"T{j}", x, y, course, sp, r))
+    return out
+
+
+_target = st.tuples(st.floats(500.0, 1200.0), st.floats(0.0, 2 * math.pi),
+                    st.floats(0.2, 1.5), st.floats(50.0, 200.0))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(_target, min_size=1, max_size=3),
+       st.sampled_from(["modified_obstacle", "particle"]))
+def test_certified_steps_keep_the_vs_outside_every_target(draws, kind) -> None:
+    """Property (docs/equations.md §9): on every step up to the first infeasible one, the
+    VS's clearance to every target is >= -1e-6 m."""
+    targets = _encounter(draws)
+    path = GPath((0.0, 0.0), (2 * U_D * 1500.0, 0.0), 1.0)
+    # a VS that would start inside a (modified) circle or closing too fast is refused by the
+    # scenario format; skip those draws the same way
+    for t in targets:
+        if math.hypot(t.x, t.y) <= 1.9 * t.r + 5 * U_D / OMEGA_SAT:
+            return
+    if kind == "particle":
+        vs: VirtualVessel = ParticleVS(path, [], (0.0, 0.0), targets=targets)
+    else:
+        vs = ModifiedObstacleVS(path, [], (0.0, 0.0), targets=targets)
+    df = _run(vs, targets, 2000.0)
+    bad = np.nonzero(df["feasible"].to_numpy() == 0)[0]
+    upto = bad[0] + 1 if len(bad) else len(df)
+    for t in targets:
+        c = np.hypot(df["x"] - df[f"{t.name}_x"], df["y"] - df[f"{t.name}_y"]) - t.r
+        assert c.to_numpy()[:upto].min() >= -1e-6
+
+
+# ------------------------------------------------------------------ multi-row QP, oracle
+_row1 = st.tuples(st.floats(-3, 3), st.floats(-2, 2))
+_row2 = st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-2, 2))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-0.1, 0.1), st.lists(_row1, min_size=1, max_size=3))
+def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
+    ws = OMEGA_SAT
+    rows = [(a, b) for a, b in rows if abs(a) > 1e-3]
+    if not rows:
+        return
+    fast = solve_1d(V, rows, -ws, ws)
+    ref = CvxpyFilter(1, len(rows), [[1.0]], [-ws], [ws]).solve(
+        (V,), [[a] for a, _ in rows], [b for _, b in rows])
+    assert fast.feasible == ref.feasible
+    w = fast.u[0]
+    assert -ws <= w <= ws
+    if fast.feasible:  # the exact answer is feasible and at least as near V as Clarabel's
+        assert max(a * w - b for a, b in rows) <= 1e-12
+        assert abs(w - V) <= abs(ref.u[0] - V) + 1e-12
+    # Clarabel stops within about 1e-6 of the optimum when V lies on a row (degenerate)
+    assert w == pytest.approx(ref.u[0], abs=5e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.tuples(st.floats(-2, 2), st.floats(-2, 2)), st.lists(_row2, min_size=1, max_size=3))
+def test_the_exact_2d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
+    rows = [r for r in rows if math.hypot(r[0], r[1]) > 1e-2]
+    if not rows:
+        return
+    Q = [[7.0, 0.0], [0.0, 1.0]]
+    lo, hi = (-3.0, -3.0), (3.0, 3.0)
+    fast = solve_2d(V, Q, rows, lo, hi)
+    ref = CvxpyFilter(2, len(rows), Q, lo, hi).solve(V, [r[:2] for r in rows],
+                                                      [r[2] for r in rows])
+    assert fast.feasible == ref.feasible
+    rho = 1e4 * 7.0  # the soft fallback's weight (guidance/qp.py): SOFT_WEIGHT x max eig Q
+
+    def cost(u) -> float:
+        d = np.subtract(u, V)
+        viol = [max(0.0, (a1 * u[0] + a2 * u[1] - b) / math.hypot(a1, a2)) for a1, a2, b in rows]
+        soft = 0.0 if fast.feasible else 0.5 * rho * sum(v * v for v in viol)
+        return 0.5 * (7.0 * d[0] ** 2 + d[1] ** 2) + soft
+
+    assert all(lo[k] - 1e-12 <= fast.u[k] <= hi[k] + 1e-12 for k in (0, 1))
+    if fast.feasible:
+        assert max(a1 * fast.u[0] + a2 * fast.u[1] - b for a1, a2, b in rows) <= 1e-9
+    # the exact answer is at least as good as Clarabel's (whose argmin is only as precise as
+    # its gap tolerance allows on degenerate problems) and close to it
+    assert cost(fast.u) <= cost(ref.u) + 1e-8 * (1.0 + cost(ref.u))
+    np.testing.assert_allclose(fast.u, ref.u, atol=1e-3)
+
+
+# ------------------------------------------------------------------ classes and metrics
+@pytest.mark.parametrize(("tgt", "course", "speed", "cls"), [
+    ((3000.0, 0.0), math.pi, 2.0, "head_on"),
+    ((3000.0, 3000.0), 1.5 * math.pi, 2.0, "crossing_give_way"),
+    ((3000.0, -3000.0), 0.5 * math.pi, 2.0, "crossing_stand_on"),
+    ((2000.0, 0.0), 0.0, 1.0, "overtaking"),
+    ((-2000.0, 10.0), 0.0, 4.0, "overtaken"),
+    # astern and slower: it never comes up on us; we stand on as for one overtaking us
+    ((-2000.0, 10.0), 0.0, 1.0, "overtaken"),
+    ((2000.0, 0.0), 0.5 * math.pi, 2.0, "crossing_give_way"),  # crossing dead ahead
+    ((2000.0, 500.0), 0.0, 0.0, "static"),
+])
+def test_encounter_classes_follow_rules_13_to_15(tgt, course, speed, cls) -> None:
+    assert classify((0.0, 0.0), 0.0, 2.0, tgt, course, speed) == cls
+
+
+def _straight_df(t, os_xy, os_psi, tgt_xy, tgt_course):
+    df = pd.DataFrame({"os_x": os_xy[0], "os_y": os_xy[1], "os_psi": os_psi,
+                       "vs_x": os_xy[0], "vs_y": os_xy[1] + 1.0, "vs_psi": os_psi,
+                       "vs_x_dot": 2.0, "vs_y_dot": 0.0,
+                       "tgt_a_x": tgt_xy[0], "tgt_a_y": tgt_xy[1], "tgt_a_course": tgt_course,
+                       "tgt_a_speed": 1.0}, index=pd.Index(t, name="t"))
+    return df
+
+
+@pytest.mark.parametrize(("speed", "ahead"), [(0.1, True), (1.0, False)])
+def test_cpa_side_and_crossing_ahead_against_straight_lines(speed: float, ahead: bool) -> None:
+    """Own ship north at 2 m/s from the origin; a target from (1000, 100) heading west: a
+    slow one is crossed ahead of its bow, a fast one astern.  The CPA is the least distance
+    between centres minus r, by hand."""
+    t = np.arange(0.0, 1000.0, 0.1)
+    os_xy = (2.0 * t, 0.0 * t)
+    tg_xy = (np.full_like(t, 1000.0), 100.0 - speed * t)
+    sc = Scenario("c", "unicycle", "modified_obstacle", "los", (0.0, 0.0), (2000.0, 0.0), None,
+                  0.1, targets=(Target("a", 1000.0, 100.0, 1.5 * math.pi, speed, 30.0),))
+    (row,) = encounter_rows(sc, _straight_df(t, os_xy, 0.0 * t, tg_xy, 1.5 * math.pi + 0 * t),
+                            ["crossing_give_way"])
+    d = np.hypot(os_xy[0] - tg_xy[0], os_xy[1] - tg_xy[1])
+    assert row["cpa_os"] == pytest.approx(d.min() - 30.0, abs=1e-9)
+    assert row["tcpa_os"] == pytest.approx(t[np.argmin(d)], abs=1e-9)
+    k = int(np.argmin(d))  # heading north, east of us is starboard
+    assert row["side"] == ("starboard" if tg_xy[1][k] > os_xy[1][k] else "port")
+    assert row["side"] == ("starboard" if ahead else "port")
+    assert row["crossed_ahead"] is ahead
+    assert row["colreg_ok"] is (not ahead and not row["ahead_at_cpa"])
+
+
+def test_windowed_stagnation_fires_only_on_little_progress_over_the_window() -> None:
+    rule = WindowedStagnation(u_d=2.0, h=1.0, window=10.0, fraction=0.1)  # needs >= 2 m / 10 s
+    assert not any(rule(float(k) * 2.0) for k in range(50))  # steady progress
+    rule = WindowedStagnation(u_d=2.0, h=1.0, window=10.0, fraction=0.1)
+    fired = [rule(min(k, 20) * 2.0 + 0.01 * k) for k in range(40)]
+    assert not any(fired[:30]) and fired[31]  # stalls at k = 20, seen once 10 s have passed
+
+
+# ------------------------------------------------------------------ Imazu
+def test_the_committed_imazu_files_are_the_generators_output() -> None:
+    cases = imazu.generate(U_D, 200.0)
+    assert (ROOT / "scenarios" / "imazu.csv").read_text() == imazu.scenario_text(cases)
+    assert (ROOT / "scenarios" / "imazu.targets.csv").read_text() == imazu.targets_text(cases)
+
+
+@pytest.mark.parametrize("u", [1.0, U_D, 7.5])
+def test_every_imazu_target_reaches_the_collision_point_with_the_own_ship(u: float) -> None:
+    cases = imazu.generate(u, 150.0)
+    assert len(cases) == 22 and [len(c.targets) for c in cases] == [
+        len(v) for v in imazu.TABLE.values()]
+    for c in cases:
+        D = 1500.0 * u
+        assert c.end == (2 * D, 0.0)
+        for t in c.targets:
+            x, y = t.position(imazu.TCPA)
+            assert math.hypot(x - D, y) < 1e-9 * D
+            assert t.r == 150.0
+
+
+def test_generate_imazu_writes_a_suite_that_loads(tmp_path: Path) -> None:
+    assert main(["generate", "imazu", "--speed", "3", "--r", "100", "--out",
+                 str(tmp_path)]) == 0
+    scs = load(tmp_path / "imazu.csv")
+    assert len(scs) == 22 and sum(len(s.targets) for s in scs) == 4 + 7 * 2 + 11 * 3
+    assert {t.r for s in scs for t in s.targets} == {100.0}
+    assert scs[2].targets[0].speed == pytest.approx(1.2)  # case 3: overtaken at 0.4 x 3
+
+
+def test_generate_refuses_a_bad_speed(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["generate", "imazu", "--speed", "-1", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip() == ("shipcosim: error: --speed -1.0: must be a "
+                                               "positive number (m/s)")
+    assert not (tmp_path / "o").exists()
