@@ -95,14 +95,15 @@ class KinematicTarget(PythonSlave):
         self._write(t + h)
 
 
-_TRACK_IN = Ports("input", ("x", "m"), ("y", "m"), ("psi", "rad"), ("u", "m/s"),
-                  ("v", "m/s"))
-_TRACK_READ = _TRACK_IN.reader("x", "y", "psi", "u", "v")
+_TRACK_IN = Ports("input", ("ship_x", "m"), ("ship_y", "m"), ("ship_psi", "rad"),
+                  ("ship_u", "m/s"), ("ship_v", "m/s"))
+_TRACK_READ = _TRACK_IN.reader("ship_x", "ship_y", "ship_psi", "ship_u", "ship_v")
 _TRACK_WRITE = TARGET_OUT.writer("x", "y", "x_dot", "y_dot", "course", "speed")
 
 
 class GroundTrack(PythonSlave):
-    """A ship's pose and body velocity to :data:`TARGET_OUT`: ``p_dot = R(psi) [u, v]``,
+    """A ship's pose and body velocity (inputs ``ship_x, ship_y, ship_psi, ship_u, ship_v``)
+    to :data:`TARGET_OUT`: ``p_dot = R(psi) [u, v]``,
     course ``atan2(y_dot, x_dot)`` (the heading at rest), speed ``|p_dot|``."""
 
     def __init__(self, name: str) -> None:
@@ -136,7 +137,7 @@ def fmu_target(target: Target, plant: PythonSlave | object,
     track = GroundTrack(n)
     b.add(track)
     for port in ("x", "y", "psi", "u", "v"):
-        b.connect(f"{n}_loop.os_{port}", f"{n}.{port}")
+        b.connect(f"{n}_loop.os_{port}", f"{n}.ship_{port}")
     for port in TARGET_OUT.names:
         b.export_output(port, f"{n}.{port}")
     return b.build()

@@ -344,3 +344,144 @@ def test_generate_refuses_a_bad_speed(tmp_path: Path, capsys: pytest.CaptureFixt
     assert capsys.readouterr().err.strip() == ("shipcosim: error: --speed -1.0: must be a "
                                                "positive number (m/s)")
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------ end to end, the CLI
+IMAZU = ROOT / "scenarios" / "imazu.csv"
+
+
+@pytest.fixture(scope="module")
+def imazu_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("imazu") / "out"
+    assert main(["run", str(IMAZU), "--case", "imazu_1", "--case", "imazu_21", "--out",
+                 str(out), "--no-progress"]) == 0
+    return out
+
+
+def test_a_head_on_imazu_case_passes_port_to_port_and_says_so(imazu_run: Path) -> None:
+    enc = pd.read_csv(imazu_run / "encounters.csv")
+    row = enc[enc["id"] == "imazu_1"].iloc[0]
+    assert (row["target"], row["encounter"], row["side"]) == ("T1", "head_on", "port")
+    assert row["cpa_os"] >= 0.0 and bool(row["colreg_ok"])
+    ts = pd.read_parquet(imazu_run / "imazu_1" / "timeseries.parquet")
+    for col in ("tgt_T1_x", "tgt_T1_y", "tgt_T1_course", "tgt_T1_speed", "clearance_vs_T1",
+                "clearance_os_T1", "qp_infeasible", "qp_slack"):
+        assert col in ts
+    # the kinematic target is exactly where its course and speed put it
+    t = ts.index.to_numpy()
+    sc = [s for s in load(IMAZU) if s.id == "imazu_1"][0]
+    tg = sc.targets[0]
+    np.testing.assert_allclose(ts["tgt_T1_x"], tg.x + t * tg.velocity[0], atol=1e-9)
+    # the recorded clearance is the distance between centres minus r, recomputed here
+    c = np.hypot(ts["os_x"] - ts["tgt_T1_x"], ts["os_y"] - ts["tgt_T1_y"]) - tg.r
+    np.testing.assert_allclose(ts["clearance_os_T1"], c, atol=1e-9)
+    assert row["cpa_os"] == pytest.approx(c.min(), abs=1e-9)
+
+
+def test_infeasibility_is_reported_where_it_happens_and_the_promise_is_certified(
+        imazu_run: Path) -> None:
+    s = pd.read_csv(imazu_run / "summary.csv").set_index("id")
+    r = s.loc["imazu_21"]
+    assert r["targets"] == 3
+    ts = pd.read_parquet(imazu_run / "imazu_21" / "timeseries.parquet")
+    bad = ts.index[ts["qp_infeasible"] == 1]
+    assert r["infeasible_steps"] == len(bad) > 0
+    assert r["t_first_infeasible"] == pytest.approx(bad[0])
+    assert (ts.loc[bad, "qp_slack"] > 0).all() and (ts["qp_slack"][ts["qp_infeasible"] == 0]
+                                                     == 0).all()
+    upto = ts.loc[: bad[0]]
+    assert r["min_clearance_vs_certified"] == pytest.approx(upto["vs_clearance"].min())
+    assert r["min_clearance_vs_certified"] >= 0.0  # the certified promise held
+    assert r["min_clearance_vs"] < 0.0  # and after the first infeasible step it did not
+    least = min(ts[f"clearance_vs_{n}"].min() for n in ("T1", "T2", "T3"))
+    assert r["min_clearance_vs"] == pytest.approx(least)
+    assert s.loc["imazu_1", "infeasible_steps"] == 0
+    assert math.isnan(s.loc["imazu_1", "t_first_infeasible"])
+    figs = {p.stem for p in (imazu_run / "imazu_21" / "figures").iterdir()}
+    assert {"trajectory", "clearance"} <= figs
+
+
+def test_the_run_prints_the_cpa_and_colreg_table(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture) -> None:
+    assert main(["run", str(IMAZU), "--case", "imazu_3", "--out", str(tmp_path / "o"),
+                 "--no-progress", "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    line = [ln for ln in out.splitlines() if ln.split()[:3] == ["imazu_3", "T1", "overtaking"]]
+    assert len(line) == 1 and line[0].split()[-1] in ("ok", "FAIL")
+
+
+def _scenario(tmp_path: Path, targets: str, row: str = "c,unicycle,modified_obstacle,los,"
+              "0,0,6000,0,,,,0.1") -> Path:
+    (tmp_path / "s.csv").write_text(HEADER + "\n" + row + "\n")
+    (tmp_path / "s.targets.csv").write_text(targets)
+    return tmp_path / "s.csv"
+
+
+@pytest.mark.parametrize(("targets", "message"), [
+    (THEAD + "\nd,a,3000,0,3.14,2,200\n", "row 2 (id d, target a): column id: no case 'd' in "
+     "s.csv"),
+    (THEAD + "\nc,a,3000,0,north,2,200\n", "row 2 (id c, target a): column course: cannot "
+     "parse 'north' as a number"),
+    (THEAD + "\nc,a,3000,0,3.14,2,0\n", "row 2 (id c, target a): column r: 0 must be "
+     "positive"),
+    (THEAD + "\nc,a,3000,0,3.14,-2,200\n", "row 2 (id c, target a): column speed: -2 must be "
+     ">= 0"),
+    (THEAD + "\nc,a,3000,0,3.14,2,200\nc,a,4000,0,3.14,2,200\n", "row 3 (id c, target a): "
+     "column target: duplicate target 'a' in case c (first on row 2)"),
+    (THEAD + "\nc,a b,3000,0,3.14,2,200\n", "row 2 (id c, target a b): column target: 'a b' "
+     "must match [A-Za-z0-9_]+ (letters, digits, '_'; at most 64)"),
+    (THEAD + ",model\nc,a,3000,0,3.14,2,200,boat\n", "row 2 (id c, target a): column model: "
+     "unknown value 'boat' (allowed: kinematic, fmu)"),
+    ("id,target,x,y,course,speed\nc,a,3000,0,3.14,2\n", "header: required column 'r' is "
+     "missing"),
+    (THEAD + "\nc,a,100,50,3.14,2,200\n", "row 2 (id c, target a): columns x, y, r: the VS "
+     "starts inside the target's modified circle (distance 104.403 m <= 280 m)"),
+    # head-on, so l = -1: the modified circle about (380, 0) with r_m = 280; B0 by hand:
+    # 280 - 380 - t0 n^T w with n = (-1, 0), w = (u_d + 2, 0)
+    (THEAD + "\nc,a,380,80,3.141592653589793,2,200\n", "row 2 (id c, target a): columns x, "
+     "y, course, speed: the VS starts closing on the target too fast to be certified (B0 = "
+     f"{280 - 380 + (U_D + 2.0) / OMEGA_SAT:.6g} m > 0, docs/equations.md §9); start it "
+     "further away"),
+])
+def test_bad_targets_name_file_row_and_column_and_write_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture, targets: str, message: str) -> None:
+    csv = _scenario(tmp_path, targets)
+    out = tmp_path / "out"
+    assert main(["run", str(csv), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"shipcosim: error: {tmp_path / 's.targets.csv'}: "
+                   + message.replace(" s.csv", f" {tmp_path / 's.csv'}"))
+    assert not out.exists()
+
+
+def test_a_missing_targets_file_given_on_the_command_line_is_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    csv = _scenario(tmp_path, THEAD + "\nc,a,3000,0,3.14,2,200\n")
+    assert main(["run", str(csv), "--targets", str(tmp_path / "nope.csv"), "--out",
+                 str(tmp_path / "out"), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip() == (f"shipcosim: error: {tmp_path / 'nope.csv'}: "
+                                               "no such targets file")
+
+
+def test_an_fmu_target_is_a_second_ship_that_holds_its_course(tmp_path: Path) -> None:
+    """A target ship made of another instance of the plant FMU with its own LOS and
+    controller: it stays on its straight course at about its speed, in the same current."""
+    csv = _scenario(tmp_path, THEAD + ",model,t_start\nc,ship,2500,1500,3.9,2,150,fmu,0\n"
+                    "c,late,4000,-800,1.57,1.5,150,kinematic,300\n")
+    out = tmp_path / "out"
+    assert main(["run", str(csv), "--out", str(out), "--no-progress", "--no-figures"]) == 0
+    ts = pd.read_parquet(out / "c" / "timeseries.parquet")
+    t = ts.index.to_numpy()
+    chi = 3.9
+    ex, ey = ts["tgt_ship_x"] - 2500.0, ts["tgt_ship_y"] - 1500.0
+    lateral = -math.sin(chi) * ex + math.cos(chi) * ey
+    assert np.abs(lateral).max() < 10.0  # on its course line
+    along = math.cos(chi) * ex + math.sin(chi) * ey
+    assert along.iloc[-1] == pytest.approx(2.0 * t[-1], rel=0.02)  # at about its speed
+    assert ts["tgt_ship_speed"].iloc[len(ts) // 2] == pytest.approx(2.0, rel=0.05)
+    # the kinematic target waits at its start until t_start, then keeps course and speed
+    late = ts[["tgt_late_x", "tgt_late_y", "tgt_late_speed"]]
+    assert (late.loc[:299.95, "tgt_late_y"] == -800.0).all()
+    assert (late.loc[:299.9, "tgt_late_speed"] == 0.0).all()
+    k = ts.index.get_indexer([1000.0], method="nearest")[0]
+    assert late["tgt_late_y"].iloc[k] == pytest.approx(-800.0 + 1.5 * math.sin(1.57) * 700.0)
