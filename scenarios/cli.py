@@ -62,10 +62,11 @@ def _run(args: argparse.Namespace) -> int:
             what = "an obstacle or target's circle" if r.scenario.targets else "the obstacle"
             n = cast(int, r.metrics.get("infeasible_steps", 0))
             why = (f" after {n} infeasible QP steps from t = "
-                   f"{cast(float, r.metrics['t_first_infeasible']):.6g} s (the promise is "
-                   "for certified steps only, docs/equations.md §9)") if n else ""
+                   f"{cast(float, r.metrics['t_first_infeasible']):.6g} s: the QP could not "
+                   "keep the promise, which holds on certified steps only "
+                   "(docs/equations.md §9)") if n else ": the barrier's promise did not hold"
             print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
-                  f"{-clear:.3g} m inside {what}{why}: vs_safe = False in summary.csv",
+                  f"{-clear:.3g} m inside {what}{why} (vs_safe = False in summary.csv)",
                   file=sys.stderr)
     return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK
 

@@ -411,8 +411,12 @@ def test_a_vs_inside_the_obstacle_is_flagged(tmp_path: Path,
     assert summary.loc[0, "min_clearance_vs"] < 0
     assert not summary.loc[0, "vs_safe"]
     assert lines[-1].startswith("shipcosim: warning: case fast: the VS went ")
-    assert lines[-1].endswith("m inside the obstacle: the barrier's promise did not hold "
-                              "(vs_safe = False in summary.csv)")
+    n, t0 = summary.loc[0, "infeasible_steps"], summary.loc[0, "t_first_infeasible"]
+    assert n > 0  # at 1000 m/s the QP empties: the warning says where the promise ended
+    assert lines[-1].endswith(f"m inside the obstacle after {n} infeasible QP steps from t = "
+                              f"{t0:.6g} s: the QP could not keep the promise, which holds on "
+                              "certified steps only (docs/equations.md §9) (vs_safe = False "
+                              "in summary.csv)")
 
 
 # ============================================================ exit codes
