@@ -78,18 +78,24 @@ def case_metrics(sc: Scenario, df: pd.DataFrame,
 
 
 def _escort(sc: Scenario, df: pd.DataFrame) -> float:
-    """Seconds the VS spent within 20 m of a target's circle with a relative speed below
-    0.1 u_d (running alongside it); each communication step counts ``dt``."""
+    """Seconds the VS spent within 20 m of the circle it steers around with a relative speed
+    below 0.1 u_d (running alongside a target); each communication step counts ``dt``.  The
+    circle is the target's, or for the modified obstacle its modified circle, which reaches
+    up to ``2 sigma`` beyond it (docs/equations.md §9d)."""
     if not sc.targets or not len(df):
         return 0.0
-    u_d = sc.config.vs.u_d
+    p = sc.config.vs
+    u_d = p.u_d
     alongside = np.zeros(len(df), dtype=bool)
     for tg in sc.targets:
         n = tg.name
+        reach = ESCORT_DISTANCE
+        if sc.barrier == "modified_obstacle":
+            reach += 2.0 * (0.4 * tg.r if p.sigma is None else p.sigma)
         co, sp = df[f"tgt_{n}_course"].to_numpy(), df[f"tgt_{n}_speed"].to_numpy()
         wx = df["vs_x_dot"].to_numpy() - sp * np.cos(co)
         wy = df["vs_y_dot"].to_numpy() - sp * np.sin(co)
-        near = df[f"clearance_vs_{n}"].to_numpy() <= ESCORT_DISTANCE
+        near = df[f"clearance_vs_{n}"].to_numpy() <= reach
         alongside |= near & (np.hypot(wx, wy) < ESCORT_SPEED * u_d)
     return float(alongside[:-1].sum() * sc.dt)
 

@@ -485,3 +485,34 @@ def test_an_fmu_target_is_a_second_ship_that_holds_its_course(tmp_path: Path) ->
     assert (late.loc[:299.9, "tgt_late_speed"] == 0.0).all()
     k = ts.index.get_indexer([1000.0], method="nearest")[0]
     assert late["tgt_late_y"].iloc[k] == pytest.approx(-800.0 + 1.5 * math.sin(1.57) * 700.0)
+
+
+def test_escort_and_offsets_on_a_vs_running_beside_a_target() -> None:
+    """A VS 130 m beside a target's centre (r = 100: 30 m off its circle) at the same
+    velocity for 200 s, then pulling away at twice its speed: escort is the 200 s (the
+    modified circle reaches 2 sigma = 80 m beyond the circle; the plain unicycle's reach is 20 m
+    and sees none); the offsets are the own ship's, by hand."""
+    from scenarios.encounters import add_columns, case_metrics
+
+    t = np.round(np.arange(0.0, 400.0, 0.1), 9)
+    slow = t < 200.0
+    vx = np.where(slow, 2.0, 4.0)
+    x = np.concatenate([[0.0], np.cumsum(vx[:-1] * 0.1)])
+    df = pd.DataFrame({"vs_x": x, "vs_y": 130.0, "vs_x_dot": vx, "vs_y_dot": 0.0,
+                       "os_x": x, "os_y": 5.0 + t / 100.0, "vs_qp_feasible": 1.0,
+                       "vs_clearance": 30.0, "tgt_a_x": 2.0 * t, "tgt_a_y": 0.0,
+                       "tgt_a_course": 0.0, "tgt_a_speed": 2.0},
+                      index=pd.Index(t, name="t"))
+    for c in range(6):  # add_columns inserts os_clearance at position 6
+        df.insert(c, f"pad{c}", 0.0)
+    tg = Target("a", 0.0, 0.0, 0.0, 2.0, 100.0)
+    for barrier, expect in (("modified_obstacle", 200.0), ("synergistic", 0.0)):
+        sc = Scenario("c", "unicycle", barrier, "los", (0.0, 0.0), (5000.0, 0.0), None, 0.1,
+                      targets=(tg,))
+        d = df.copy()
+        add_columns(sc, d)
+        m = case_metrics(sc, d, [])
+        assert m["escort_s"] == pytest.approx(expect, abs=0.11)
+        assert m["max_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
+        assert m["final_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
+        assert m["infeasible_steps"] == 0 and math.isnan(m["t_first_infeasible"])
