@@ -118,10 +118,52 @@ def targets_text(cases: Sequence[Case]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R,
-          stem: str = "imazu") -> tuple[Path, Path]:
+def read_table(path: str | Path) -> dict[str, tuple[tuple[float, bool], ...]]:
+    """A table like :data:`TABLE` from a CSV file with the columns ``case,courses``: the
+    courses in degrees separated by spaces or ``;``, ``*`` after a target we overtake, e.g.
+    ``7,000* 315``.  Errors name the file, row and column."""
+    import csv
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except OSError as e:
+        raise UserError(f"--table {p}: cannot be read ({e.strerror})") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or [h.strip() for h in rows[0]] != ["case", "courses"]:
+        raise UserError(f"{p}: header: expected the columns case,courses")
+    out: dict[str, tuple[tuple[float, bool], ...]] = {}
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in row):
+            continue
+        if len(row) != 2 or not row[0].strip():
+            raise UserError(f"{p}: row {line}: expected a case id and its courses")
+        cid, cells = row[0].strip(), row[1].replace(";", " ").split()
+        if cid in out:
+            raise UserError(f"{p}: row {line}: column case: duplicate case {cid!r}")
+        where = f"{p}: row {line} (case {cid}): column courses"
+        if not cells:
+            raise UserError(f"{where}: no target")
+        out[cid] = tuple((_course(where, c), c.endswith("*")) for c in cells)
+    if not out:
+        raise UserError(f"{p}: no cases below the header")
+    return out
+
+
+def _course(where: str, c: str) -> float:
+    try:
+        deg = float(c.rstrip("*"))
+    except ValueError:
+        raise UserError(f"{where}: cannot parse {c!r} as a course in degrees") from None
+    if not math.isfinite(deg):
+        raise UserError(f"{where}: {c!r} is not a finite course")
+    return deg
+
+
+def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R, stem: str = "imazu",
+          table: Mapping[str, Sequence[tuple[float, bool]]] = TABLE) -> tuple[Path, Path]:
     """Write ``<out>/<stem>.csv`` and ``<out>/<stem>.targets.csv`` (each atomically)."""
-    cases = generate(u, r)
+    cases = generate(u, r, table)
     d = Path(out)
     if d.exists() and not d.is_dir():
         raise UserError(f"--out {d}: exists and is not a directory")

@@ -516,3 +516,21 @@ def test_escort_and_offsets_on_a_vs_running_beside_a_target() -> None:
         assert m["max_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
         assert m["final_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
         assert m["infeasible_steps"] == 0 and math.isnan(m["t_first_infeasible"])
+
+
+def test_generate_takes_another_table(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    table = tmp_path / "t.csv"
+    table.write_text("case,courses\n21,345 015 270\nA,000*;90\n")
+    assert main(["generate", "imazu", "--table", str(table), "--out", str(tmp_path / "o")]) == 0
+    scs = load(tmp_path / "o" / "imazu.csv")
+    assert [s.id for s in scs] == ["imazu_21", "imazu_A"]
+    ref = [s for s in load(ROOT / "scenarios" / "imazu.csv") if s.id == "imazu_21"][0]
+    assert scs[0].targets == ref.targets  # the same case as the shipped table's
+    assert scs[1].targets[0].speed == pytest.approx(0.4 * U_D)
+    table.write_text("case,courses\n1,18O\n")
+    capsys.readouterr()
+    assert main(["generate", "imazu", "--table", str(table), "--out", str(tmp_path / "p")]) == 2
+    assert capsys.readouterr().err.strip() == (f"shipcosim: error: {table}: row 2 (case 1): "
+                                               "column courses: cannot parse '18O' as a course "
+                                               "in degrees")
+    assert not (tmp_path / "p").exists()
