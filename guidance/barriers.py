@@ -60,6 +60,22 @@ def b0(q: Vec, Z: Vec, p: Vec, r: float, t0: float, u_d: float,
     return B, LfB, -t0 * u_d * b
 
 
+def b0_speed(q: Vec, Z: Vec, p: Vec, r: float, t0: float, u: float,
+             v: Vec = (0.0, 0.0)) -> tuple[float, float, float, float]:
+    """``B0`` of :func:`b0` for the variable-speed unicycle (docs/equations.md §10): speed
+    ``u`` a state with ``u_dot`` an input, ``w = u Z - v``.  Returns
+    ``(B0, L_f B0, L_g B0 for omega, L_g B0 for u_dot)``, the last ``-t0 n^T Z``
+    (from ``dw/dt = u_dot Z + u S Z omega``)."""
+    nx, ny, rho = _n(q, p)
+    a = nx * Z[0] + ny * Z[1]  # n^T Z
+    b = -nx * Z[1] + ny * Z[0]  # n^T S Z
+    wx, wy = u * Z[0] - v[0], u * Z[1] - v[1]
+    nw = nx * wx + ny * wy
+    B = r - rho - t0 * nw
+    LfB = -nw - t0 * (wx * wx + wy * wy - nw * nw) / rho
+    return B, LfB, -t0 * u * b, -t0 * a
+
+
 def b1(q: Vec, Z: Vec, p: Vec, r: float, t1: float, u_d: float, k1: float,
        l1: int, v: Vec = (0.0, 0.0)) -> tuple[float, float, float]:
     """(4.26–4.33) ``P = n^T R(l1 k1) Z``, ``B1 = r - |q - p| - t1 u_d (P - sin k1)``:

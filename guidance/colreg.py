@@ -65,3 +65,147 @@ def classify(own: tuple[float, float], own_heading: float, own_speed: float,
     # dead ahead (beta = 0) but neither head-on nor overtaking: a target crossing our bow
     # line; the starboard convention of rule 15 (give way) is the cautious choice
     return "crossing_give_way"
+
+
+# ============================================================================ the nominal
+#: the classes a COLREG nominal passes on the own ship's port side (turning to starboard,
+#: or slowing to let a crossing ship pass ahead): head-on, crossing give-way
+PASS_PORT = GIVE_WAY
+#: the classes left alone (stand on) until they come within the stand-on range
+STAND_ON = ("crossing_stand_on", "overtaken")
+
+
+@dataclass(frozen=True)
+class ColregTuning:
+    """The COLREG nominal's tuning (docs/equations.md §10b); the defaults are the ones the
+    Imazu suite was run with."""
+
+    range: float = 3000.0  #: m: targets nearer than this are considered
+    horizon: float = 1200.0  #: s: how far ahead straight-line relative motion is checked
+    margin: float = 50.0  #: m: kept beyond every (modified) circle
+    stand_on_range: float = 2000.0  #: m: a stand-on target is acted on only within this
+    heading_step: float = 1.0  #: deg: the candidate headings, all round
+    speeds: tuple[float, ...] = (1.0, 0.75, 0.5, 0.2)  #: candidate speeds, fractions of u_d
+    speed_cost: float = 60.0  #: deg of heading change one full unit of speed fraction costs
+    port_factor: float = 1.5  #: a turn to port costs this many times a turn to starboard
+    hysteresis: float = 3.0  #: deg: the last choice is kept unless another is this much better
+    update: float = 1.0  #: s: how often the choice is made
+    escort_distance: float = 50.0  #: m: a circle this near ...
+    escort_speed: float = 0.2  #: ... with relative speed below this fraction of u_d: slow down
+    escort_hold: float = 120.0  #: s: ... and stay slow this long after it was last seen
+
+
+class ColregNominal:
+    """Chooses the heading and speed closest to the path's LOS course whose straight-line
+    relative motion keeps every relevant target clear over the horizon and passes head-on and
+    give-way targets on the required side (docs/equations.md §10b).  ``u_min`` is the least
+    speed the VS can take (``speeds`` below it are raised to it)."""
+
+    def __init__(self, u_d: float, u_min: float, tuning: ColregTuning = ColregTuning()) -> None:
+        import numpy as np
+
+        self.np = np
+        self.t = tuning
+        self.u_d = u_d
+        k = np.arange(-180.0, 180.0, tuning.heading_step)
+        sp = np.array(sorted({max(f * u_d, u_min) for f in tuning.speeds}, reverse=True))
+        dpsi, U = np.meshgrid(np.radians(k), sp)  # rows: speeds, columns: headings
+        self.dpsi, self.U = dpsi.ravel(), U.ravel()
+        self._speeds, self._n, self._step = sp, k.size, math.radians(tuning.heading_step)
+        turn = np.abs(np.degrees(self.dpsi)) * np.where(self.dpsi < 0.0, tuning.port_factor, 1.0)
+        self.cost = turn + tuning.speed_cost * (1.0 - self.U / u_d)
+        self._cos, self._sin = np.cos(self.dpsi), np.sin(self.dpsi)
+        self._order = np.argsort(self.cost, kind="stable")
+        n = self.U.size
+        self._chunks = [(0, min(n, 160)), (min(n, 160), min(n, 640)), (min(n, 640), n)]
+        self.choice: int | None = None
+        self.next_t = -math.inf
+        self.escort_until = -math.inf
+        self.held = (0.0, u_d)
+
+    def _scores(self, idx: object, q: tuple[float, float], psi_los: float,
+                near: list[tuple[float, float, float, float, float, str, float]]) -> object:
+        """The worst clearance score of the candidates ``idx`` over the ``near`` circles:
+        the least distance of the straight-line relative motion over the horizon minus the
+        circle's radius and the margin; ``-1`` at most for a head-on or give-way target
+        that would pass on our starboard side while closing."""
+        np, tu = self.np, self.t
+        c, s = math.cos(psi_los), math.sin(psi_los)
+        U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
+        vx = U * (c * co - s * si)
+        vy = U * (s * co + c * si)
+        # every near circle at once: rows are circles, columns candidates
+        arr = np.array([cr[:5] for cr in near])
+        ex = (q[0] - arr[:, 0])[:, None]
+        ey = (q[1] - arr[:, 1])[:, None]
+        wx = vx[None, :] - arr[:, 3][:, None]
+        wy = vy[None, :] - arr[:, 4][:, None]
+        ew = ex * wx + ey * wy
+        ww = wx * wx + wy * wy + 1e-12
+        ts = np.clip(-ew / ww, 0.0, tu.horizon)
+        # the least squared distance over the horizon, |e + w t*|^2
+        d2 = (ex * ex + ey * ey) + ts * (2.0 * ew + ts * ww)
+        score = np.sqrt(np.maximum(d2, 0.0)) - (arr[:, 2] + tu.margin)[:, None]
+        port = np.array([cr[5] in PASS_PORT for cr in near])
+        if port.any():  # closing: the target must pass on our port side, (S w)^T e > 0
+            wrong = port[:, None] & (ew < 0.0) & (ey * wx - ex * wy <= 0.0)
+            score = np.where(wrong, np.minimum(score, -1.0), score)
+        return score.min(axis=0)
+
+    def _escorting(self, t: float, q: tuple[float, float], u: float, Z: tuple[float, float],
+                   near: list[tuple[float, float, float, float, float, str, float]]) -> bool:
+        """Whether the VS runs alongside a target (a circle within ``escort_distance``, the
+        relative speed below ``escort_speed u_d``), or did so less than ``escort_hold`` ago
+        (docs/equations.md §10b)."""
+        tu = self.t
+        for px, py, rm, tvx, tvy, _, _ in near:
+            rel = math.hypot(u * Z[0] - tvx, u * Z[1] - tvy)
+            if (math.hypot(q[0] - px, q[1] - py) - rm < tu.escort_distance
+                    and rel < tu.escort_speed * self.u_d):
+                self.escort_until = t + tu.escort_hold
+        return t < self.escort_until
+
+    def choose(self, t: float, q: tuple[float, float], u: float, Z: tuple[float, float],
+               psi_los: float, circles: list[tuple[float, float, float, float, float, str, float]]
+               ) -> tuple[float, float]:
+        """The desired heading and speed at ``t``.  ``circles``: per obstacle and target the
+        modified (or plain) circle's centre and radius, its velocity, its class and the
+        distance between centres.  Between updates the last choice is held (as an absolute
+        heading).  The candidates are tried in order of cost, a chunk at a time (the
+        cheapest admissible one is in the first chunk that has one), the held one always
+        with the first: the answer is the same as trying them all at once."""
+        if self.choice is not None and t < self.next_t:
+            return self.held
+        np, tu = self.np, self.t
+        self.next_t = t + tu.update
+        near = [cr for cr in circles
+                if cr[6] <= (tu.stand_on_range if cr[5] in STAND_ON else tu.range)]
+        held = None
+        if self.choice is not None:  # the candidate nearest the held heading and speed
+            off = math.remainder(self.held[0] - psi_los, 2.0 * math.pi)
+            j = int(round((off + math.pi) / self._step)) % self._n
+            held = int(np.argmin(np.abs(self._speeds - self.held[1]))) * self._n + j
+        k = None
+        if not near:  # nothing to keep clear of: the path's LOS course at full speed
+            k = int(self._order[0])
+        for a, b in self._chunks if near else ():
+            idx = self._order[a:b] if held is None else np.append(self._order[a:b], held)
+            worst = self._scores(idx, q, psi_los, near)
+            cost = self.cost[idx]
+            if held is not None:
+                cost[-1] -= tu.hysteresis
+            ok = worst >= 0.0
+            if ok.any():
+                k = int(idx[int(np.argmin(np.where(ok, cost, np.inf)))])
+                break
+        if k is None:  # no candidate clears everything: the one that violates least
+            idx = np.arange(self.U.size)
+            worst = self._scores(idx, q, psi_los, near)
+            k = int(np.argmin(np.where(worst >= worst.max() - 1e-9, self.cost, np.inf)))
+        self.choice = k
+        speed = float(self.U[k])
+        if self._escorting(t, q, u, Z, near):  # slow down and let it go
+            speed = float(self.U.min())
+        #: the choice held until the next update: absolute heading [rad] and speed [m/s]
+        self.held = (psi_los + float(self.dpsi[k]), speed)
+        return self.held

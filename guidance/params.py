@@ -53,7 +53,17 @@ class VSParams:
                                "initial_logic and switches", default_text="1 with targets",
                                choices=(0, 1), kind="int")
     stand_on_range: float = param(2000.0, "m", "range within which a stand-on or overtaken "
-                                  "target may be acted on (COLREG verdicts)", gt=0)
+                                  "target may be acted on (COLREG nominal and verdicts)", gt=0)
+    u_min: float | None = param(None, "m/s", "least speed of the variable-speed unicycle",
+                                default_text="0.2 u_d", gt=0)
+    a_max: float = param(0.01, "m/s2", "largest speed rate of the variable-speed unicycle",
+                         gt=0)
+    colreg_range: float = param(3000.0, "m", "COLREG nominal: targets nearer than this are "
+                                "considered", gt=0)
+    colreg_horizon: float = param(1200.0, "s", "COLREG nominal: how far ahead straight-line "
+                                  "relative motion is checked", gt=0)
+    colreg_margin: float = param(50.0, "m", "COLREG nominal: clearance kept beyond every "
+                                 "(modified) circle", ge=0)
 
 
 _M = (model.MASS + model.A11, model.MASS + model.A22, model.IZ + model.A33)

@@ -79,14 +79,18 @@ class KinematicTarget(PythonSlave):
     def __init__(self, target: Target, name: str | None = None) -> None:
         self.target = target
         super().__init__(name or target.slave_name(), _KIN_OUT.variables())
+        self._v = target.velocity
+        self._Z = (math.cos(target.course), math.sin(target.course))
 
     def _write(self, t: float) -> None:
         tg = self.target
-        x, y = tg.position(t)
-        moving = t >= tg.t_start
-        vx, vy = tg.velocity if moving else (0.0, 0.0)
-        _KIN_WRITE(self.y, x, y, vx, vy, tg.course, tg.speed if moving else 0.0,
-                   math.cos(tg.course), math.sin(tg.course))
+        if t >= tg.t_start:
+            vx, vy = self._v
+            dt = t - tg.t_start
+            _KIN_WRITE(self.y, tg.x + vx * dt, tg.y + vy * dt, vx, vy, tg.course, tg.speed,
+                       *self._Z)
+        else:
+            _KIN_WRITE(self.y, tg.x, tg.y, 0.0, 0.0, tg.course, 0.0, *self._Z)
 
     def _setup(self, t0: float) -> None:
         self._write(t0)

@@ -51,6 +51,7 @@ from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
 from guidance import barriers
+from guidance.colreg import ColregNominal, ColregTuning, classify
 from guidance.params import OMEGA_SAT, U_D, VSParams
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
@@ -324,8 +325,9 @@ class _Unicycle(VirtualVessel):
                  omega_sat: float, Delta: float, lam: float, psi0: float | None,
                  solver: str, targets: Sequence[Target] = ()) -> None:
         super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
-        if nominal not in ("los", "heading"):
-            raise ValueError(f"nominal {nominal!r}: the unicycle takes 'los' or 'heading'")
+        if nominal not in ("los", "heading", "colreg"):
+            raise ValueError(f"nominal {nominal!r}: the unicycle takes 'los', 'heading' or "
+                             "'colreg'")
         check(VSParams, "omega_sat", omega_sat)
         check(VSParams, "Delta", Delta)
         check(VSParams, "lam", lam)
@@ -345,9 +347,40 @@ class _Unicycle(VirtualVessel):
             return -(N1 * Zx + N2 * Zy)
         e2 = N1 * (qx - p.d1[0]) + N2 * (qy - p.d1[1])
         _, (Zdx, Zdy) = los_vectors(e2, p.T, self.Delta)  # Z_d = [T N] Z_LOS, N = S T
+        if self.nominal == "colreg":
+            psi, self._u_star = self._colreg_choice(qx, qy, Zx, Zy, math.atan2(Zdy, Zdx))
+            Zdx, Zdy = math.cos(psi), math.sin(psi)
         zt1 = Zdx * Zx + Zdy * Zy
         zt2 = -Zdy * Zx + Zdx * Zy  # (S Z_d)^T Z
         return -self.omega_sat * zt2 / math.sqrt(1.0 - self.lam * self.lam * zt1 * zt1)
+
+    #: the COLREG nominal (``nominal = "colreg"``), set by the subclasses that take it
+    colreg: ColregNominal | None = None
+    classes: tuple[str, ...] = ()
+    _u_star = 0.0
+
+    def _speed(self) -> float:
+        return self.u_d
+
+    def _circle(self, i: int) -> tuple[float, float, float]:
+        """The circle the VS steers around for obstacle ``i``: centre and radius."""
+        c = self._c[i]
+        return c[0], c[1], self.radii[i]
+
+    def _colreg_choice(self, qx: float, qy: float, Zx: float, Zy: float,
+                       psi_los: float) -> tuple[float, float]:
+        """The COLREG nominal's heading and speed (docs/equations.md §10b)."""
+        col = self.colreg
+        assert col is not None
+        if col.choice is not None and self._t < col.next_t:
+            return col.held  # between updates: nothing to compute
+        circles = []
+        for i, (c, v) in enumerate(zip(self._c, self._v)):
+            px, py, rm = self._circle(i)
+            circles.append((px, py, rm, v[0], v[1], self.classes[i],
+                            math.hypot(qx - c[0], qy - c[1])))
+        return self.colreg.choose(self._t, (qx, qy), self._speed(), (Zx, Zy), psi_los,
+                                  circles)
 
     def _init_state(self) -> None:
         self.q = list(self.start)
@@ -474,7 +507,9 @@ class ModifiedObstacleVS(_Unicycle):
                  t0: float | None = None, psi0: float | None = None, name: str = "vs",
                  solver: str = "fast", targets: Sequence[Target] = (),
                  logic: Sequence[int | None] | None = None,
-                 fixed: Sequence[bool] | None = None) -> None:
+                 fixed: Sequence[bool] | None = None,
+                 classes: Sequence[str] | None = None,
+                 colreg: ColregTuning | None = None, u_min: float | None = None) -> None:
         super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
                          lam, psi0, solver, targets)
         check(VSParams, "initial_logic", initial_logic)
@@ -497,9 +532,27 @@ class ModifiedObstacleVS(_Unicycle):
         self.d_beta = float(d_beta)
         self.deltas = [barriers.modified_delta(r, s_, self.t0, self.u_d, self.d_beta)
                        for r, s_ in zip(self.radii, self.sigmas)]
+        heading = math.atan2(path.T[1], path.T[0])
+        self.classes = tuple(classes) if classes is not None else (
+            ("static",) * len(self.obstacles)
+            + tuple(classify(self.start, heading, self.u_d, (t.x, t.y), t.course, t.speed)
+                    for t in self.targets))
+        if len(self.classes) != n:
+            raise ValueError(f"classes needs one entry per obstacle and target ({n})")
+        if nominal == "colreg":
+            self.colreg = ColregNominal(self.u_d, self.u_d if u_min is None else u_min,
+                                        colreg or ColregTuning())
 
     def _init_logic(self) -> None:
         self.l = list(self.initial_logics)
+        if self.colreg is not None:
+            self.colreg.choice = None
+            self.colreg.next_t = self.colreg.escort_until = -math.inf
+
+    def _circle(self, i: int) -> tuple[float, float, float]:
+        c = self._c[i]
+        pm = barriers.modified_obstacle((c[0], c[1]), self.path.N, self.sigmas[i], self.l[i])
+        return pm[0], pm[1], self.radii[i] + self.sigmas[i]
 
     def modified_circles(self) -> list[tuple[float, float, float, int]]:
         return [(*barriers.modified_obstacle((o.x, o.y), self.path.N, sg, l), o.r + sg, l)
@@ -508,9 +561,13 @@ class ModifiedObstacleVS(_Unicycle):
     def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
         if self.fixed[i]:
             return
-        c = self._c[i]
-        if barriers.modified_switch(q, (c[0], c[1]), self.path.N, self.sigmas[i], self.l[i],
-                                    self.deltas[i]):
+        # barriers.modified_switch, inlined (the inner loop): |q - p_m(l)| - |q - p_m(-l)|
+        c, N = self._c[i], self.path.N
+        l = self.l[i]
+        sl, sm = l * self.sigmas[i], -l * self.sigmas[i]  # the same arithmetic as there
+        da = math.hypot(q[0] - (c[0] + sl * N[0]), q[1] - (c[1] + sl * N[1]))
+        db = math.hypot(q[0] - (c[0] + sm * N[0]), q[1] - (c[1] + sm * N[1]))
+        if da - db <= -self.deltas[i]:
             self.l[i] = -self.l[i]
             self._count_jump()
 
@@ -523,6 +580,125 @@ class ModifiedObstacleVS(_Unicycle):
 
     def _logic_out(self, i: int) -> tuple[float, float]:
         return 0.0, float(self.l[i])
+
+
+# =============================================================================== 10
+#: the variable-speed unicycle's defaults: the least speed as a fraction of u_d, and the
+#: largest speed rate [m/s2] (the thesis ship's surge follows it with about 5 % of its
+#: thrust, 0.01 m/s2 x M11 = 52 kN)
+U_MIN_FRACTION = 0.2
+A_MAX = 0.01
+
+
+class SpeedUnicycleVS(ModifiedObstacleVS):
+    """The variable-speed unicycle with the modified-obstacle CBF (docs/equations.md §10):
+    ``q_dot = u Z``, ``Z_dot = S Z omega``, ``u_dot = a`` with ``u`` in ``[u_min, u_d]`` and
+    ``|a| <= a_max``; the 2-D QP in ``(omega, a)``::
+
+        min  (omega - V1)^2 / omega_sat^2 + (a - V2)^2 / a_max^2
+        s.t. L_g,omega B0_j omega + L_g,a B0_j a <= -gamma B0_j - L_f B0_j   (every j)
+             |omega| <= omega_sat,  a_lo <= a <= a_hi
+
+    ``a_lo``/``a_hi`` also keep ``u`` within ``[u_min, u_d]`` over the next step (the last
+    step's length; at t0 only the sign is bounded at the limits).  Solved exactly by
+    active-set enumeration (:func:`guidance.qp.solve_2d`; the fallback when the rows are
+    empty uses both inputs, so it slows down too).  ``U1 = omega``, ``U2 = a``; ``V2`` is the
+    nominal speed rate: towards the COLREG nominal's speed with time constant ``T_u``
+    (``u_d`` for the ``los``/``heading`` nominals).
+    """
+
+    input_units = ("rad/s", "m/s2")
+    T_u = 20.0  #: s: the nominal speed rate's time constant
+
+    def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
+                 nominal: str = "colreg", u_d: float = U_D, T_B: float = 50.0,
+                 omega_sat: float = OMEGA_SAT, Delta: float = 500.0, lam: float = 0.9,
+                 sigma: float | None = None, d_beta: float = 10.0, initial_logic: int = 1,
+                 psi0: float | None = None, name: str = "vs",
+                 targets: Sequence[Target] = (),
+                 logic: Sequence[int | None] | None = None,
+                 fixed: Sequence[bool] | None = None,
+                 classes: Sequence[str] | None = None,
+                 colreg: ColregTuning | None = None, u_min: float | None = None,
+                 a_max: float = A_MAX, solver: str = "fast") -> None:
+        self.u_min = U_MIN_FRACTION * u_d if u_min is None else check(VSParams, "u_min", u_min)
+        if not self.u_min <= u_d:
+            raise ValueError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
+        self.a_max = check(VSParams, "a_max", a_max)
+        super().__init__(path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta, lam,
+                         sigma, d_beta, initial_logic, None, psi0, name, "fast", targets,
+                         logic, fixed, classes, colreg, self.u_min)
+        self.Q = ((1.0 / (self.omega_sat * self.omega_sat), 0.0),
+                  (0.0, 1.0 / (self.a_max * self.a_max)))
+        self._cvx2 = (CvxpyFilter(2, len(self._c), self.Q, (-self.omega_sat, -self.a_max),
+                                  (self.omega_sat, self.a_max)) if solver == "cvxpy" else None)
+
+    def _init_state(self) -> None:
+        super()._init_state()
+        self.speed = self.u_d
+        self.a = 0.0
+        self._u_star = self.u_d
+
+    def _speed(self) -> float:
+        return self.speed
+
+    def _evaluate(self, h: float | None) -> None:
+        qx, qy = self.q
+        Zx, Zy = self.Z
+        q, Z = (qx, qy), (Zx, Zy)
+        u = self.speed
+        for i in range(len(self._c)):
+            self._jump(i, q, Z)
+        self._u_star = self.u_d
+        V1 = self._nominal(qx, qy, Zx, Zy)
+        am = self.a_max
+        V2 = min(max((self._u_star - u) / self.T_u, -am), am)
+        rows = []
+        Bs = []
+        g = self.gamma
+        N = self.path.N
+        for i, (c, v) in enumerate(zip(self._c, self._v)):
+            sl = self.sigmas[i] * self.l[i]
+            B, LfB, Lw, La = barriers.b0_speed(q, Z, (c[0] + sl * N[0], c[1] + sl * N[1]),
+                                               self.radii[i] + self.sigmas[i], self.t0, u,
+                                               (v[0], v[1]))
+            Bs.append(B)
+            rows.append((Lw, La, -g * B - LfB))
+        if h is None:
+            lo_a = 0.0 if u <= self.u_min else -am
+            hi_a = 0.0 if u >= self.u_d else am
+        else:
+            lo_a = max(-am, (self.u_min - u) / h)
+            hi_a = min(am, (self.u_d - u) / h)
+        ws = self.omega_sat
+        V2 = min(max(V2, lo_a), hi_a)  # the nominal rate within the speed limits
+        if self._cvx2 is None:
+            if -ws <= V1 <= ws and all(a1 * V1 + a2 * V2 <= b for a1, a2, b in rows):
+                res = QPResult((V1, V2), True, False)  # the nominal is admissible
+            else:
+                res = solve_2d((V1, V2), self.Q, rows, (-ws, lo_a), (ws, hi_a))
+        else:
+            self._cvx2.lo[:] = (-ws, lo_a)
+            self._cvx2.hi[:] = (ws, hi_a)
+            res = self._cvx2.solve((V1, V2), [r[:2] for r in rows], [r[2] for r in rows])
+        w, a = res.u
+        self.omega, self.a = w, a
+        self._publish_common(qx, qy, Zx, Zy, u * Zx, u * Zy, a * Zx - u * Zy * w,
+                             a * Zy + u * Zx * w, w, (w, a), (V1, V2), res)
+        y = self.y
+        for i, ((iB, il0, il1), B) in enumerate(zip(self._obs_out, Bs)):
+            y[iB] = B
+            y[il0], y[il1] = self._logic_out(i)
+
+    def _flow(self, h: float) -> None:
+        Zx, Zy = self.Z
+        w, u = self.omega, self.speed
+        self.q[0] += u * Zx * h
+        self.q[1] += u * Zy * h
+        zx, zy = Zx - Zy * w * h, Zy + Zx * w * h
+        nz = math.hypot(zx, zy)
+        self.Z[0], self.Z[1] = zx / nz, zy / nz
+        self.speed = min(max(u + self.a * h, self.u_min), self.u_d)
 
 
 # =============================================================================== 3d

@@ -155,6 +155,9 @@ def parser() -> argparse.ArgumentParser:
                    help="own-ship speed [m/s] (default: the thesis ship's u_d)")
     g.add_argument("--r", type=float, default=200.0, metavar="R",
                    help="targets' safety radius [m] (default 200)")
+    g.add_argument("--design", choices=("thesis", "colreg"), default="thesis",
+                   help="thesis: unicycle + modified obstacle + LOS (imazu.csv); colreg: the "
+                   "variable-speed unicycle with the COLREG nominal (imazu_colreg.csv)")
     g.add_argument("--table", metavar="FILE.csv", help="another table of the same shape: "
                    "columns case,courses (degrees, '*' after a target we overtake)")
     g.add_argument("--out", required=True, help="directory for imazu.csv and "
@@ -169,7 +172,7 @@ def _generate(args: argparse.Namespace) -> int:
 
     table = imazu.read_table(args.table) if args.table else imazu.TABLE
     a, b = imazu.write(args.out, U_D if args.speed is None else args.speed, args.r,
-                       table=table)
+                       table=table, design=args.design)
     print(f"{a}\n{b}")
     return EXIT_OK
 

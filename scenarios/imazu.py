@@ -53,8 +53,16 @@ TABLE: dict[str, tuple[tuple[float, bool], ...]] = {
     "22": ((0, True), (315, False), (270, False)),
 }
 
-#: the scenario columns of every generated case (the own ship's VS and its filter)
-VESSEL = ("unicycle", "modified_obstacle", "los")
+#: the scenario columns of every generated case (the own ship's VS and its filter), per
+#: design: the thesis' (the constant-speed unicycle with the modified obstacle and the LOS
+#: nominal) and the COLREG one (docs/equations.md §10: the variable-speed unicycle with the
+#: COLREG nominal); with the case-id prefix and the file stem of each
+DESIGNS = {
+    "thesis": (("unicycle", "modified_obstacle", "los"), "imazu_", "imazu"),
+    "colreg": (("variable_speed_unicycle", "modified_obstacle", "colreg"), "imazu_colreg_",
+               "imazu_colreg"),
+}
+VESSEL = DESIGNS["thesis"][0]
 DT = 0.1
 
 
@@ -66,11 +74,12 @@ class Case:
     start: tuple[float, float]
     end: tuple[float, float]
     targets: tuple[Target, ...]
+    vessel: tuple[str, str, str] = VESSEL
 
 
 def generate(u: float = U_D, r: float = DEFAULT_R,
              table: Mapping[str, Sequence[tuple[float, bool]]] = TABLE,
-             prefix: str = "imazu_") -> list[Case]:
+             design: str = "thesis") -> list[Case]:
     """The cases of ``table`` for own-ship speed ``u`` [m/s] and radius ``r`` [m]
     (docs/equations.md §9e): own path from (0, 0) north to ``(2 D, 0)``, ``D = TCPA u``; each
     target starts where, keeping its course and speed, it reaches ``(D, 0)`` at ``TCPA``."""
@@ -78,6 +87,9 @@ def generate(u: float = U_D, r: float = DEFAULT_R,
         raise UserError(f"--speed {u!r}: must be a positive number (m/s)")
     if not (r > 0 and math.isfinite(r)):
         raise UserError(f"--r {r!r}: must be a positive number (m)")
+    if design not in DESIGNS:
+        raise UserError(f"--design {design!r}: choose one of {', '.join(DESIGNS)}")
+    vessel, prefix, _ = DESIGNS[design]
     D = TCPA * u
     out = []
     for cid, row in table.items():
@@ -88,7 +100,8 @@ def generate(u: float = U_D, r: float = DEFAULT_R,
             x = D - TCPA * sp * math.cos(chi)
             y = -TCPA * sp * math.sin(chi)
             targets.append(Target(f"T{j}", _clean(x), _clean(y), chi, sp, r))
-        out.append(Case(f"{prefix}{cid}", (0.0, 0.0), (2.0 * D, 0.0), tuple(targets)))
+        out.append(Case(f"{prefix}{cid}", (0.0, 0.0), (2.0 * D, 0.0), tuple(targets),
+                        vessel))
     return out
 
 
@@ -104,7 +117,7 @@ def scenario_text(cases: Sequence[Case]) -> str:
              "obstacle_r,dt"]
     for c in cases:
         nums = ",".join(repr(float(v)) for v in (*c.start, *c.end))
-        lines.append(f"{c.id},{','.join(VESSEL)},{nums},,,,{DT!r}")
+        lines.append(f"{c.id},{','.join(c.vessel)},{nums},,,,{DT!r}")
     return "\n".join(lines) + "\n"
 
 
@@ -160,10 +173,13 @@ def _course(where: str, c: str) -> float:
     return deg
 
 
-def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R, stem: str = "imazu",
-          table: Mapping[str, Sequence[tuple[float, bool]]] = TABLE) -> tuple[Path, Path]:
-    """Write ``<out>/<stem>.csv`` and ``<out>/<stem>.targets.csv`` (each atomically)."""
-    cases = generate(u, r, table)
+def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R,
+          table: Mapping[str, Sequence[tuple[float, bool]]] = TABLE,
+          design: str = "thesis") -> tuple[Path, Path]:
+    """Write ``<out>/<stem>.csv`` and ``<out>/<stem>.targets.csv`` (each atomically): the
+    stem is ``imazu`` for the thesis design, ``imazu_colreg`` for the COLREG one."""
+    cases = generate(u, r, table, design)
+    stem = DESIGNS[design][2]
     d = Path(out)
     if d.exists() and not d.is_dir():
         raise UserError(f"--out {d}: exists and is not a directory")
@@ -179,4 +195,5 @@ def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R, stem: str = "im
 
 
 if __name__ == "__main__":  # regenerate the committed files: python -m scenarios.imazu
-    write(Path(__file__).parent)
+    for name in DESIGNS:
+        write(Path(__file__).parent, design=name)

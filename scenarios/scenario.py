@@ -29,7 +29,7 @@ from fmus import model
 from fmus.build import cached_fmu
 from fmus.model import MAX_SUBSTEPS, parameter_problem
 from guidance import barriers
-from guidance.colreg import GIVE_WAY, classify
+from guidance.colreg import GIVE_WAY, ColregTuning, classify
 from guidance.loop import ship_loop
 from guidance.params import VSParams
 from guidance.path import Path
@@ -42,6 +42,7 @@ from guidance.vessels import (
     Obstacle,
     ParticleVS,
     PotentialVS,
+    SpeedUnicycleVS,
     SynergisticVS,
     VirtualVessel,
     stop_conditions,
@@ -54,16 +55,17 @@ REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x",
 #: the static obstacle: all three given, or all three blank (or absent) for none
 OBSTACLE = ("obstacle_x", "obstacle_y", "obstacle_r")
 ENUMS = {
-    "vessel": ("particle", "unicycle", "potential"),
+    "vessel": ("particle", "unicycle", "variable_speed_unicycle", "potential"),
     "barrier": ("cbf", "synergistic", "modified_obstacle", "log_barrier"),
-    "nominal": ("tanh_return", "los", "heading", "gradient"),
+    "nominal": ("tanh_return", "los", "heading", "gradient", "colreg"),
     "integrator": ("rk4", "euler"),
 }
 #: the (vessel, barrier) pairs that exist, with the nominal laws each takes
 COMBINATIONS = {
     ("particle", "cbf"): ("tanh_return",),
     ("unicycle", "synergistic"): ("los", "heading"),
-    ("unicycle", "modified_obstacle"): ("los", "heading"),
+    ("unicycle", "modified_obstacle"): ("los", "heading", "colreg"),
+    ("variable_speed_unicycle", "modified_obstacle"): ("colreg", "los", "heading"),
     ("potential", "log_barrier"): ("gradient",),
 }
 
@@ -389,7 +391,7 @@ def _check_case(sc: Scenario) -> Scenario:
             raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): columns x, y, r: the "
                                 f"VS starts inside the target's {what} (distance {d:.6g} m "
                                 f"<= {r:.6g} m)")
-        if sc.vessel == "unicycle" and t.t_start == 0.0:
+        if sc.vessel in ("unicycle", "variable_speed_unicycle") and t.t_start == 0.0:
             B, _, _ = barriers.b0(sc.start, Z, centre, r, t0, p.u_d, t.velocity)
             if B > 0.0:
                 raise ScenarioError(
@@ -575,10 +577,18 @@ def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
                              p.Delta, p.lam, (int(p.initial_l0), int(p.initial_logic)),
                              targets=tg)
     if sc.barrier == "modified_obstacle":
-        logic, fixed, _ = colreg_logic(sc)
+        logic, fixed, classes = colreg_logic(sc)
+        tuning = ColregTuning(range=p.colreg_range, horizon=p.colreg_horizon,
+                              margin=p.colreg_margin, stand_on_range=p.stand_on_range)
+        if sc.vessel == "variable_speed_unicycle":
+            return SpeedUnicycleVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat,
+                                   p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic),
+                                   targets=tg, logic=logic, fixed=fixed, classes=classes,
+                                   colreg=tuning, u_min=p.u_min, a_max=p.a_max)
         return ModifiedObstacleVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat,
                                   p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic),
-                                  targets=tg, logic=logic, fixed=fixed)
+                                  targets=tg, logic=logic, fixed=fixed, classes=classes,
+                                  colreg=tuning, u_min=p.u_d)
     return PotentialVS(path, obs, sc.start, p.u_d, p.T_B, p.sigma, p.d_lim, p.beta_P,
                        int(p.initial_logic))
 
