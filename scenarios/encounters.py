@@ -18,6 +18,7 @@ import pandas as pd
 from scenarios.targets import STATIC_NAME
 
 if TYPE_CHECKING:
+    from guidance.targets import Target
     from scenarios.scenario import Scenario
 
 #: columns of encounters.csv, in order
@@ -77,25 +78,36 @@ def case_metrics(sc: Scenario, df: pd.DataFrame,
     }
 
 
+def _steered_clearance(sc: Scenario, df: pd.DataFrame, tg: Target) -> np.ndarray:
+    """The VS's clearance to the circle it steers around for target ``tg``: the target's
+    circle, or for the modified obstacle its modified circle ``p + l sigma N``, ``r + sigma``
+    with the recorded logic ``vs_l_<name>`` (docs/equations.md §3c)."""
+    n = tg.name
+    if sc.barrier != "modified_obstacle" or f"vs_l_{n}" not in df:
+        return df[f"clearance_vs_{n}"].to_numpy()
+    p = sc.config.vs
+    sigma = 0.4 * tg.r if p.sigma is None else p.sigma
+    _, _, N = _path_frame(sc)
+    sl = sigma * df[f"vs_l_{n}"].to_numpy()
+    cx = df[f"tgt_{n}_x"].to_numpy() + sl * N[0]
+    cy = df[f"tgt_{n}_y"].to_numpy() + sl * N[1]
+    return np.hypot(df["vs_x"].to_numpy() - cx, df["vs_y"].to_numpy() - cy) - (tg.r + sigma)
+
+
 def _escort(sc: Scenario, df: pd.DataFrame) -> float:
-    """Seconds the VS spent within 20 m of the circle it steers around with a relative speed
-    below 0.1 u_d (running alongside a target); each communication step counts ``dt``.  The
-    circle is the target's, or for the modified obstacle its modified circle, which reaches
-    up to ``2 sigma`` beyond it (docs/equations.md §9d)."""
+    """Seconds the VS spent within 20 m of the circle it steers around (the target's, or
+    its modified circle) with a relative speed below 0.1 u_d (running alongside a target);
+    each communication step counts ``dt`` (docs/equations.md §9d)."""
     if not sc.targets or not len(df):
         return 0.0
-    p = sc.config.vs
-    u_d = p.u_d
+    u_d = sc.config.vs.u_d
     alongside = np.zeros(len(df), dtype=bool)
     for tg in sc.targets:
         n = tg.name
-        reach = ESCORT_DISTANCE
-        if sc.barrier == "modified_obstacle":
-            reach += 2.0 * (0.4 * tg.r if p.sigma is None else p.sigma)
         co, sp = df[f"tgt_{n}_course"].to_numpy(), df[f"tgt_{n}_speed"].to_numpy()
         wx = df["vs_x_dot"].to_numpy() - sp * np.cos(co)
         wy = df["vs_y_dot"].to_numpy() - sp * np.sin(co)
-        near = df[f"clearance_vs_{n}"].to_numpy() <= reach
+        near = _steered_clearance(sc, df, tg) <= ESCORT_DISTANCE
         alongside |= near & (np.hypot(wx, wy) < ESCORT_SPEED * u_d)
     return float(alongside[:-1].sum() * sc.dt)
 

@@ -481,11 +481,16 @@ TARGET_RECORD = {"x": "x", "y": "y", "course": "course", "speed": "speed"}
 
 def record_of(sc: Scenario) -> dict[str, str]:
     """The recorded columns of a case: :data:`RECORD` and, per target, ``tgt_<name>_x``,
-    ``_y``, ``_course``, ``_speed``."""
+    ``_y``, ``_course``, ``_speed`` and, for the modified obstacle, ``vs_l_<name>`` (its
+    logic ``l``)."""
     rec = dict(RECORD)
-    for t in sc.targets:
+    first = 0 if sc.obstacle is None else 1
+    for j, t in enumerate(sc.targets):
         for col, out in TARGET_RECORD.items():
             rec[f"tgt_{t.name}_{col}"] = f"{t.slave_name()}.{out}"
+        if sc.barrier == "modified_obstacle":  # its logic: which way its circle is shifted
+            i = first + j
+            rec[f"vs_l_{t.name}"] = f"vs.l1{'' if i == 0 else f'_{i + 1}'}"
     return rec
 
 

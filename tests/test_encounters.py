@@ -488,31 +488,34 @@ def test_an_fmu_target_is_a_second_ship_that_holds_its_course(tmp_path: Path) ->
 
 
 def test_escort_and_offsets_on_a_vs_running_beside_a_target() -> None:
-    """A VS 130 m beside a target's centre (r = 100: 30 m off its circle) at the same
-    velocity for 200 s, then pulling away at twice its speed: escort is the 200 s (the
-    modified circle reaches 2 sigma = 80 m beyond the circle; the plain unicycle's reach is 20 m
-    and sees none); the offsets are the own ship's, by hand."""
+    """A VS 190 m east of a target's centre (r = 100 m: 90 m off its circle) at the same
+    velocity for 200 s, then pulling away at twice its speed.  With the modified obstacle
+    shifted east (l = +1, sigma = 40 m) its circle is 10 m away: 200 s of escort; shifted
+    west, or the plain circle, none.  The offsets are the own ship's, by hand."""
     from scenarios.encounters import add_columns, case_metrics
 
     t = np.round(np.arange(0.0, 400.0, 0.1), 9)
     slow = t < 200.0
     vx = np.where(slow, 2.0, 4.0)
     x = np.concatenate([[0.0], np.cumsum(vx[:-1] * 0.1)])
-    df = pd.DataFrame({"vs_x": x, "vs_y": 130.0, "vs_x_dot": vx, "vs_y_dot": 0.0,
+    df = pd.DataFrame({"vs_x": x, "vs_y": 190.0, "vs_x_dot": vx, "vs_y_dot": 0.0,
                        "os_x": x, "os_y": 5.0 + t / 100.0, "vs_qp_feasible": 1.0,
-                       "vs_clearance": 30.0, "tgt_a_x": 2.0 * t, "tgt_a_y": 0.0,
+                       "vs_clearance": 90.0, "tgt_a_x": 2.0 * t, "tgt_a_y": 0.0,
                        "tgt_a_course": 0.0, "tgt_a_speed": 2.0},
                       index=pd.Index(t, name="t"))
     for c in range(6):  # add_columns inserts os_clearance at position 6
         df.insert(c, f"pad{c}", 0.0)
     tg = Target("a", 0.0, 0.0, 0.0, 2.0, 100.0)
-    for barrier, expect in (("modified_obstacle", 200.0), ("synergistic", 0.0)):
+    for barrier, logic, expect in (("modified_obstacle", 1.0, 200.0),
+                                   ("modified_obstacle", -1.0, 0.0), ("synergistic", 0.0, 0.0)):
         sc = Scenario("c", "unicycle", barrier, "los", (0.0, 0.0), (5000.0, 0.0), None, 0.1,
                       targets=(tg,))
         d = df.copy()
+        if barrier == "modified_obstacle":
+            d["vs_l_a"] = logic
         add_columns(sc, d)
         m = case_metrics(sc, d, [])
-        assert m["escort_s"] == pytest.approx(expect, abs=0.11)
+        assert m["escort_s"] == pytest.approx(expect, abs=0.11), (barrier, logic)
         assert m["max_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
         assert m["final_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
         assert m["infeasible_steps"] == 0 and math.isnan(m["t_first_infeasible"])

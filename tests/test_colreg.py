@@ -1,0 +1,198 @@
+"""COLREG-compliant avoidance (issue 12, docs/equations.md §10): the variable-speed unicycle,
+its 2-D QP, the COLREG nominal and its verdicts."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from guidance import barriers
+from guidance.colreg import ColregNominal
+from guidance.params import OMEGA_SAT, U_D
+from guidance.path import Path as GPath
+from guidance.qp import SOFT_WEIGHT, CvxpyFilter, solve_2d
+from guidance.vessels import SpeedUnicycleVS
+from scenarios import imazu
+from scenarios.cli import main
+from tests.test_encounters import _encounter, _run
+
+ROOT = Path(__file__).resolve().parent.parent
+A_MAX = 0.01
+
+
+# ------------------------------------------------------------------ the barrier with speed
+def _rng_states(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        yield (tuple(rng.uniform(-600, 600, 2)), rng.uniform(-math.pi, math.pi),
+               rng.uniform(0.4, 2.3), tuple(rng.uniform(-600, 600, 2)),
+               tuple(rng.uniform(-3, 3, 2)), rng.uniform(-0.03, 0.03), rng.uniform(-0.01, 0.01))
+
+
+@pytest.mark.parametrize("state", list(_rng_states(30, 3)))
+def test_b0_with_speed_as_a_state_matches_finite_differences(state) -> None:
+    """dB0/dt along q_dot = u Z, Z_dot = S Z omega, u_dot = a and p_dot = v, from central
+    differences of B0 in every state variable, equals L_f + L_g,omega omega + L_g,a a."""
+    q, psi, u, p, v, w, a = state
+    r, t0 = 180.0, 1.0 / OMEGA_SAT
+
+    def B(qx, qy, ps, uu, px, py):
+        return barriers.b0_speed((qx, qy), (math.cos(ps), math.sin(ps)), (px, py), r, t0, uu,
+                                 v)[0]
+
+    x = np.array([q[0], q[1], psi, u, p[0], p[1]])
+    rate = np.array([u * math.cos(psi), u * math.sin(psi), w, a, v[0], v[1]])
+    grad = np.zeros(6)
+    for i in range(6):
+        e = np.zeros(6)
+        e[i] = 1e-5 * max(1.0, abs(x[i]))
+        grad[i] = (B(*(x + e)) - B(*(x - e))) / (2 * e[i])
+    _, Lf, Lw, La = barriers.b0_speed(q, (math.cos(psi), math.sin(psi)), p, r, t0, u, v)
+    assert Lf + Lw * w + La * a == pytest.approx(grad @ rate, rel=1e-6, abs=1e-8)
+    # at u = u_d it is the constant-speed barrier of docs/equations.md §9
+    B0, Lf0, Lg0 = barriers.b0(q, (math.cos(psi), math.sin(psi)), p, r, t0, u, v)
+    assert (B0, Lf0, Lg0) == pytest.approx(barriers.b0_speed(
+        q, (math.cos(psi), math.sin(psi)), p, r, t0, u, v)[:3], rel=1e-12, abs=1e-12)
+
+
+# ------------------------------------------------------------------ the 2-D QP, oracle
+_state = st.tuples(st.floats(-800, 800), st.floats(-800, 800), st.floats(-math.pi, math.pi),
+                   st.floats(0.46, 2.28), st.floats(-3, 3), st.floats(-3, 3),
+                   st.floats(150, 400))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_state, min_size=1, max_size=3), st.floats(-OMEGA_SAT, OMEGA_SAT),
+       st.floats(-A_MAX, A_MAX), st.floats(5.0, 100.0))
+def test_the_vs_2d_qp_equals_clarabel_feasible_or_not(obstacles, V1, V2, T_B) -> None:
+    """The variable-speed VS's QP, rows from random relative states (docs/equations.md §10):
+    the exact active-set answer is feasible exactly when Clarabel's is, and at least as good
+    (same objective, the soft fallback's when infeasible)."""
+    t0 = 1.0 / OMEGA_SAT
+    rows = []
+    for qx, qy, psi, u, vx, vy, r in obstacles:
+        if math.hypot(qx, qy) < 1.0:
+            return
+        B, Lf, Lw, La = barriers.b0_speed((qx, qy), (math.cos(psi), math.sin(psi)), (0.0, 0.0),
+                                          r, t0, u, (vx, vy))
+        rows.append((Lw, La, -B / T_B - Lf))
+    Q = [[1.0 / OMEGA_SAT**2, 0.0], [0.0, 1.0 / A_MAX**2]]
+    lo, hi = (-OMEGA_SAT, -A_MAX), (OMEGA_SAT, A_MAX)
+    fast = solve_2d((V1, V2), Q, rows, lo, hi)
+    ref = CvxpyFilter(2, len(rows), Q, lo, hi).solve((V1, V2), [r_[:2] for r_ in rows],
+                                                      [r_[2] for r_ in rows])
+    assert fast.feasible == ref.feasible
+    rho = SOFT_WEIGHT * max(Q[0][0], Q[1][1])
+
+    def cost(x) -> float:
+        dz = ((x[0] - V1) / OMEGA_SAT, (x[1] - V2) / A_MAX)
+        soft = 0.0
+        if not fast.feasible:
+            soft = 0.5 * rho * sum(max(0.0, (a1 * x[0] + a2 * x[1] - b) / math.hypot(a1, a2))
+                                   ** 2 for a1, a2, b in rows)
+        return 0.5 * (dz[0] ** 2 + dz[1] ** 2) + soft
+
+    assert all(lo[k] - 1e-15 <= fast.u[k] <= hi[k] + 1e-15 for k in (0, 1))
+    if fast.feasible:
+        assert max(a1 * fast.u[0] + a2 * fast.u[1] - b for a1, a2, b in rows) <= 1e-9
+    assert cost(fast.u) <= cost(ref.u) + 1e-7 * (1.0 + cost(ref.u))
+
+
+# ------------------------------------------------------------------ random encounters
+_target = st.tuples(st.floats(500.0, 1200.0), st.floats(0.0, 2 * math.pi),
+                    st.floats(0.2, 1.0), st.floats(50.0, 200.0))
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(_target, min_size=1, max_size=3))
+def test_targets_no_faster_than_the_vs_never_empty_its_qp(draws) -> None:
+    """Property (docs/equations.md §10): the variable-speed VS with the COLREG nominal among
+    1-3 targets on collision courses, none faster than it: no infeasible step, and (so every
+    step certified) the clearance to every target >= -1e-6 m."""
+    targets = _encounter(draws)
+    for t in targets:  # the starts the scenario format refuses (inside a circle, B0 > 0)
+        if math.hypot(t.x, t.y) <= 1.9 * t.r + 5 * U_D / OMEGA_SAT:
+            return
+    path = GPath((0.0, 0.0), (2 * U_D * 1500.0, 0.0), 1.0)
+    vs = SpeedUnicycleVS(path, [], (0.0, 0.0), "colreg", targets=targets)
+    df = _run(vs, targets, 2500.0)
+    assert (df["feasible"] == 1.0).all()
+    for t in targets:
+        c = np.hypot(df["x"] - df[f"{t.name}_x"], df["y"] - df[f"{t.name}_y"]) - t.r
+        assert c.min() >= -1e-6
+
+
+# ------------------------------------------------------------------ the nominal alone
+def test_the_nominal_passes_a_head_on_target_port_to_port_and_keeps_the_path_when_clear() -> None:
+    nom = ColregNominal(U_D, 0.2 * U_D)
+    far = [(9000.0, 0.0, 280.0, -U_D, 0.0, "head_on", 9000.0)]
+    assert nom.choose(0.0, (0.0, 0.0), U_D, (1.0, 0.0), 0.0, far) == (0.0, U_D)
+    near = [(2500.0, 0.0, 280.0, -U_D, 0.0, "head_on", 2500.0)]
+    psi, u = nom.choose(10.0, (0.0, 0.0), U_D, (1.0, 0.0), 0.0, near)
+    assert psi > 0.0  # a turn to starboard (east of north), not to port
+    # the straight-line relative track then keeps the circle plus the margin clear, by hand
+    w = np.array([u * math.cos(psi) + U_D, u * math.sin(psi)])
+    e = np.array([-2500.0, 0.0])
+    ts = min(max(-(e @ w) / (w @ w), 0.0), 1200.0)
+    assert np.linalg.norm(e + ts * w) >= 280.0 + 50.0 - 1e-9
+    # and a stand-on target beyond the stand-on range is left alone
+    stand = [(1500.0, -2100.0, 280.0, 0.0, U_D, "crossing_stand_on", 2600.0)]
+    assert nom.choose(20.0, (0.0, 0.0), U_D, (1.0, 0.0), 0.0, stand) == (0.0, U_D)
+
+
+# ------------------------------------------------------------------ verdicts end to end
+SINGLE = {  # one target per class, on a collision course (courses in degrees)
+    "head_on": (180.0, 1.0), "give_way": (270.0, 1.0), "stand_on": (45.0, 1.0),
+    "overtaking": (0.0, 0.4), "overtaken": (0.0, 1.6),
+}
+
+
+def test_each_colreg_class_on_a_single_target_gets_colreg_ok(tmp_path: Path) -> None:
+    table = tmp_path / "t.csv"
+    lines = ["case,courses"]
+    for name, (course, _) in SINGLE.items():
+        lines.append(f"{name},{course:g}")
+    table.write_text("\n".join(lines) + "\n")
+    imazu.write(tmp_path, U_D, 200.0, imazu.read_table(table), design="colreg")
+    # the speeds of the table: overtaking 0.4 u_d (the generator's), overtaken faster
+    tfile = tmp_path / "imazu_colreg.targets.csv"
+    rows = tfile.read_text().splitlines()
+    out = [rows[0]]
+    for row in rows[1:]:
+        f = row.split(",")
+        case = f[0].removeprefix("imazu_colreg_")
+        course, rel = SINGLE[case]
+        sp = rel * U_D
+        D = 1500.0 * U_D
+        f[2] = repr(D - 1500.0 * sp * math.cos(math.radians(course)))
+        f[3] = repr(-1500.0 * sp * math.sin(math.radians(course)))
+        f[5] = repr(sp)
+        out.append(",".join(f))
+    tfile.write_text("\n".join(out) + "\n")
+    res = tmp_path / "out"
+    assert main(["run", str(tmp_path / "imazu_colreg.csv"), "--out", str(res), "--no-progress",
+                 "--no-figures"]) == 0
+    enc = pd.read_csv(res / "encounters.csv").set_index("id")
+    want = {"head_on": "head_on", "give_way": "crossing_give_way",
+            "stand_on": "crossing_stand_on", "overtaking": "overtaking",
+            "overtaken": "overtaken"}
+    for case, cls in want.items():
+        row = enc.loc[f"imazu_colreg_{case}"]
+        assert row["encounter"] == cls
+        assert bool(row["colreg_ok"]), (case, row.to_dict())
+    s = pd.read_csv(res / "summary.csv").set_index("id")
+    assert (s["infeasible_steps"] == 0).all() and (s["min_clearance_vs"] > 0).all()
+    assert (s["stop_reason"] == "end_of_path").all()
+
+
+def test_the_committed_colreg_suite_is_the_generators_output() -> None:
+    cases = imazu.generate(U_D, 200.0, design="colreg")
+    assert (ROOT / "scenarios" / "imazu_colreg.csv").read_text() == imazu.scenario_text(cases)
+    assert (ROOT / "scenarios" / "imazu_colreg.targets.csv").read_text() == \
+        imazu.targets_text(cases)
