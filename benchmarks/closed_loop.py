@@ -1,6 +1,7 @@
 """Closed-loop throughput: plant FMU + virtual vessel with its QP + LOS + controller + master
 + recording (every time-series column of ``shipcosim run``), per thesis case and for Imazu
-case 21 (three kinematic target slaves, three QP rows), beside the bare plant loop through
+case 21 (three kinematic target slaves, three QP rows) with the thesis design and with the
+COLREG design (variable-speed VS, 2-D QP, COLREG nominal), beside the bare plant loop through
 FMPy (the FMU's ``doStep`` called by FMPy's own wrapper, nothing else).
 
 Prints communication steps per second of the loop (set-up excluded) for each case and the
@@ -33,6 +34,8 @@ ROOT = Path(__file__).resolve().parent.parent
 CSV = ROOT / "scenarios" / "thesis.csv"
 IMAZU = ROOT / "scenarios" / "imazu.csv"
 IMAZU_CASE = "imazu_21"
+COLREG = ROOT / "scenarios" / "imazu_colreg.csv"
+COLREG_CASE = "imazu_colreg_21"
 
 _OLD = """
 import importlib.util, sys
@@ -76,7 +79,8 @@ def bare_fmpy_rate(n: int = 30_000, repeats: int = 3) -> float:
 
 
 def _cases() -> list:
-    return load(CSV) + [s for s in load(IMAZU) if s.id == IMAZU_CASE]
+    return (load(CSV) + [s for s in load(IMAZU) if s.id == IMAZU_CASE]
+            + [s for s in load(COLREG) if s.id == COLREG_CASE])
 
 
 def main() -> None:
@@ -85,12 +89,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="best of N runs per case")
     args = ap.parse_args()
     if not args.against:
-        print(f"{'case':10s} {'steps/s':>10s} {'x bar':>7s}")
+        print(f"{'case':16s} {'steps/s':>10s} {'x bar':>7s}")
         for sc in _cases():
             r = rate(sc, args.repeats)
-            print(f"{sc.id:10s} {r:10.0f} {r / BAR:7.2f}")
+            print(f"{sc.id:16s} {r:10.0f} {r / BAR:7.2f}")
         r = bare_fmpy_rate(repeats=args.repeats)
-        print(f"{'bare FMPy':10s} {r:10.0f} {r / BAR:7.2f}   (plant doStep alone)")
+        print(f"{'bare FMPy':16s} {r:10.0f} {r / BAR:7.2f}   (plant doStep alone)")
         return
     with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
         tree = Path(tmp) / "tree"

@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 #: the encounter classes, in the order they are tried; ``static`` is a target at rest
 CLASSES = ("overtaken", "overtaking", "head_on", "crossing_give_way", "crossing_stand_on")
 ENCOUNTERS = (*CLASSES, "static")
@@ -102,9 +105,6 @@ class ColregNominal:
     speed the VS can take (``speeds`` below it are raised to it)."""
 
     def __init__(self, u_d: float, u_min: float, tuning: ColregTuning = ColregTuning()) -> None:
-        import numpy as np
-
-        self.np = np
         self.t = tuning
         self.u_d = u_d
         k = np.arange(-180.0, 180.0, tuning.heading_step)
@@ -123,13 +123,14 @@ class ColregNominal:
         self.escort_until = -math.inf
         self.held = (0.0, u_d)
 
-    def _scores(self, idx: object, q: tuple[float, float], psi_los: float,
-                near: list[tuple[float, float, float, float, float, str, float]]) -> object:
+    def _scores(self, idx: NDArray[np.intp], q: tuple[float, float], psi_los: float,
+                near: list[tuple[float, float, float, float, float, str, float]]
+                ) -> NDArray[np.float64]:
         """The worst clearance score of the candidates ``idx`` over the ``near`` circles:
         the least distance of the straight-line relative motion over the horizon minus the
         circle's radius and the margin; ``-1`` at most for a head-on or give-way target
         that would pass on our starboard side while closing."""
-        np, tu = self.np, self.t
+        tu = self.t
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
         vx = U * (c * co - s * si)
@@ -176,7 +177,7 @@ class ColregNominal:
         with the first: the answer is the same as trying them all at once."""
         if self.choice is not None and t < self.next_t:
             return self.held
-        np, tu = self.np, self.t
+        tu = self.t
         self.next_t = t + tu.update
         near = [cr for cr in circles
                 if cr[6] <= (tu.stand_on_range if cr[5] in STAND_ON else tu.range)]

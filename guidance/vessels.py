@@ -379,8 +379,7 @@ class _Unicycle(VirtualVessel):
             px, py, rm = self._circle(i)
             circles.append((px, py, rm, v[0], v[1], self.classes[i],
                             math.hypot(qx - c[0], qy - c[1])))
-        return self.colreg.choose(self._t, (qx, qy), self._speed(), (Zx, Zy), psi_los,
-                                  circles)
+        return col.choose(self._t, (qx, qy), self._speed(), (Zx, Zy), psi_los, circles)
 
     def _init_state(self) -> None:
         self.q = list(self.start)

@@ -281,7 +281,8 @@ def plot_case(res: Result, folder: Path) -> list[Path]:
     sc = res.scenario
     fig, ax = f.plt.subplots(figsize=(6, 8))
     f.trajectory(ax, False)
-    ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal}), stop: {res.stop_reason}")
+    ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal})\n"
+                 f"stop: {res.stop_reason}", fontsize=10)
     f.save(fig, "trajectory")
     fig, ax = f.plt.subplots(figsize=(7, 7))
     f.trajectory(ax, True)
