@@ -196,3 +196,17 @@ def test_the_committed_colreg_suite_is_the_generators_output() -> None:
     assert (ROOT / "scenarios" / "imazu_colreg.csv").read_text() == imazu.scenario_text(cases)
     assert (ROOT / "scenarios" / "imazu_colreg.targets.csv").read_text() == \
         imazu.targets_text(cases)
+
+
+def test_the_exact_qp_and_clarabel_steer_the_variable_speed_vs_alike() -> None:
+    """The same encounter with the exact 2-D QP and with cvxpy + Clarabel as the solver: the
+    same track to within Clarabel's tolerance, with the filter active on some steps."""
+    targets = _encounter([(400.0, math.pi, 1.0, 150.0)])  # head-on, close: the rows act
+    path = GPath((0.0, 0.0), (2 * U_D * 400.0, 0.0), 1.0)
+    runs = []
+    for solver in ("fast", "cvxpy"):
+        vs = SpeedUnicycleVS(path, [], (0.0, 0.0), "los", targets=targets, solver=solver)
+        runs.append(_run(vs, targets, 300.0, h=0.5))
+    a, b = runs
+    assert len(a) == len(b) and (a["active"] == 1.0).sum() > 10
+    np.testing.assert_allclose(a[["x", "y"]].to_numpy(), b[["x", "y"]].to_numpy(), atol=1e-3)

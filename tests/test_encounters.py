@@ -135,7 +135,8 @@ def _run(vs: VirtualVessel, targets: list[Target], t_end: float, h: float = 0.1,
          windowed: bool = True) -> pd.DataFrame:
     b = SystemBuilder()
     b.add(vs)
-    rec = {"x": "vs.x", "y": "vs.y", "feasible": "vs.qp_feasible", "clear": "vs.clearance"}
+    rec = {"x": "vs.x", "y": "vs.y", "feasible": "vs.qp_feasible", "clear": "vs.clearance",
+           "active": "vs.qp_active"}
     for t in targets:
         b.add(KinematicTarget(t))
         for port in TARGET_IN:

@@ -137,7 +137,7 @@ def _bad(tmp_path: Path, capsys: pytest.CaptureFixture, text: str) -> str:
      "row 2 (id a): column end_x: cannot parse '25OO' as a number"),
     (HEADER + "\n" + GOOD.replace("unicycle", "boat") + "\n",
      "row 2 (id a): column vessel: unknown value 'boat' (allowed: particle, unicycle, "
-     "potential)"),
+     "variable_speed_unicycle, potential)"),
     (HEADER + "\n" + GOOD + "\n" + GOOD + "\n",
      "row 3 (id a): column id: duplicate id 'a' (first on row 2)"),
     (HEADER + "\n" + GOOD.replace("0,0,2500", "950,10,2500") + "\n",
