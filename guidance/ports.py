@@ -33,6 +33,8 @@ DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
 POSE = ("x", "y", "psi")
 VELOCITY = ("u", "v", "r")
+#: the optional ``[initial]`` section: the FMU parameters that set the initial pose and surge
+INITIAL = ("x", "y", "psi", "u")
 UNITS = {"X": "N", "Y": "N", "N": "N.m", "x": "m", "y": "m", "psi": "rad",
          "u": "m/s", "v": "m/s", "r": "rad/s"}
 
@@ -66,6 +68,17 @@ class PortMap:
     start: dict[str, float] = field(default_factory=dict)
     feedthrough: bool | None = None
     source: str = "<port map>"
+    #: ``[initial]``: the parameters that set the initial ``x, y, psi`` (and ``u``), if any
+    initial: dict[str, Port] | None = None
+
+    def initial_start(self, x: float, y: float, psi: float, u: float) -> dict[str, float]:
+        """The FMU start values that put the ship at ``(x, y)`` heading ``psi`` at surge
+        ``u`` (SI), through ``[initial]``'s scale and offset (``FMU = (SI - offset) /
+        scale``); empty without an ``[initial]`` section."""
+        if not self.initial:
+            return {}
+        si = {"x": x, "y": y, "psi": psi, "u": u}
+        return {p.name: (si[k] - p.offset) / p.scale for k, p in self.initial.items()}
 
     @classmethod
     def load(cls, path: str | Path) -> PortMap:
@@ -89,7 +102,7 @@ class PortMap:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
-        known = {"forces", "pose", "velocity", "start", "options"}
+        known = {"forces", "pose", "velocity", "start", "options", "initial"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
@@ -100,7 +113,27 @@ class PortMap:
         vel, vf = (_section(data, source, "velocity", VELOCITY, True) if "velocity" in data
                    else (None, "body"))
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source)
+                   source, _initial(data, source))
+
+
+def _initial(data: Mapping[str, Any], source: str) -> dict[str, Port] | None:
+    """``[initial]``: ``x, y, psi`` required, ``u`` optional, each a parameter's name or
+    ``{ name, scale, offset }``."""
+    sec = data.get("initial")
+    if sec is None:
+        return None
+    if not isinstance(sec, Mapping):
+        raise PortMapError(f"{source}: [initial] must be a table (keys: {', '.join(INITIAL)})")
+    out: dict[str, Port] = {}
+    for k, v in sec.items():
+        if k not in INITIAL:
+            raise PortMapError(f"{source}: [initial] unknown key {k!r} (keys: "
+                               f"{', '.join(INITIAL)})")
+        out[k] = _port(source, "initial", k, v)
+    for k in ("x", "y", "psi"):
+        if k not in out:
+            raise PortMapError(f"{source}: [initial] is missing {k!r}")
+    return out
 
 
 def _section(data: Mapping[str, Any], source: str, name: str, keys: tuple[str, ...],
@@ -170,6 +203,16 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
     raise PortMapError(f"{source}: [{section}] {key} = {v!r}: expected a variable name")
 
 
+def _check_initial(pm: PortMap, by_name: Mapping[str, Any], fname: str) -> None:
+    """Every ``[initial]`` entry names a Real parameter (or input) of the FMU."""
+    for k, p in (pm.initial or {}).items():
+        var = by_name.get(p.name)
+        if var is None or var.causality not in ("parameter", "input", None) or \
+                var.type not in ("Real", "Float64", "Float32"):
+            raise PortMapError(f"{pm.source}: [initial] {k} = {p.name!r}: FMU {fname} has no "
+                               f"Real parameter {p.name!r}")
+
+
 def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) -> None:
     """Every mapped port names a Real variable of the right causality of the FMU, and every
     start value a parameter or input of it; else a :class:`PortMapError` naming them."""
@@ -187,6 +230,7 @@ def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) ->
                                    f"has no Real output {p.name!r} (outputs: "
                                    f"{', '.join(sorted(outs)) or 'none'})")
     by_name = {v.name: v for v in md.modelVariables}
+    _check_initial(pm, by_name, fname)
     for k in starts:
         where = f"{pm.source}: [start] {k!r}" if k in pm.start else f"column fmu:{k}"
         if k not in by_name:

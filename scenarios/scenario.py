@@ -33,7 +33,7 @@ from guidance.colreg import GIVE_WAY, ColregTuning, classify
 from guidance.loop import ship_loop
 from guidance.params import VSParams
 from guidance.path import Path
-from guidance.ports import PortMap, ShipPlant
+from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
 from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
 from guidance.vessels import (
@@ -553,13 +553,22 @@ def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPat
 def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
                   ports: str | FsPath | PortMap | None,
                   own_fmu: str | FsPath | None) -> ShipPlant:
-    """An FMU target's plant: another instance of the project's plant FMU, started at the
-    target's position, course and speed in the case's current."""
-    if fmu is not None or "ship_fmu" in sc.opts:
-        raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): column model: 'fmu' "
-                            "targets are instances of the project's plant FMU, whose initial "
-                            "pose the scenario sets; with another ship FMU use kinematic "
-                            "targets")
+    """An FMU target's plant: another instance of the ship FMU (the project's, or ``--ship``
+    / ``ship_fmu``), started at the target's position, course and speed (the project's plant
+    in the case's current; another ship through its port map's ``[initial]``)."""
+    ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
+                                        else None)
+    if ship is not None:
+        pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
+                                              else None)
+        pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+        if not pmap.initial:
+            raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): column model: an "
+                                f"'fmu' target of the ship {FsPath(ship).name} needs the "
+                                f"initial pose: add [initial] with x, y, psi (and u) to its "
+                                f"port map {pmap.source} (docs/ports.md)")
+        start = pmap.initial_start(t.x, t.y, t.course, t.speed)
+        return ShipPlant(ship, pmap, f"{t.slave_name()}_plant", start, (t.speed, 0.0, 0.0))
     pl = sc.config.plant
     start = {"U_c": pl.current_speed, "beta_c": pl.current_direction, "x0": t.x, "y0": t.y,
              "psi0": t.course, "u0": t.speed, "v0": 0.0, "r0": 0.0,
@@ -614,7 +623,11 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
     pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
                                           else None)
     if ship is not None:
-        return ShipPlant(ship, pm, "plant", sc.fmu_start, init_vel)
+        pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+        # a port map with [initial] starts the ship at the VS start, along the path
+        start = pmap.initial_start(sc.start[0], sc.start[1],
+                                   math.atan2(path.T[1], path.T[0]), init_vel[0])
+        return ShipPlant(ship, pmap, "plant", start | sc.fmu_start, init_vel)
     start = {
         "U_c": pl.current_speed, "beta_c": pl.current_direction,
         "x0": sc.start[0] if pl.os_x0 is None else pl.os_x0,

@@ -538,3 +538,35 @@ def test_generate_takes_another_table(tmp_path: Path, capsys: pytest.CaptureFixt
                                                "column courses: cannot parse '18O' as a course "
                                                "in degrees")
     assert not (tmp_path / "p").exists()
+
+
+def test_an_fmu_target_of_another_ship_starts_where_its_port_map_puts_it(
+        tmp_path: Path, other_fmu: Path, capsys: pytest.CaptureFixture) -> None:
+    """``--ship`` with a port map that has ``[initial]``: the target ship is another instance
+    of that FMU, started at its row's position, course and speed; without ``[initial]`` the
+    run is refused, naming the port map."""
+    ports = ROOT / "tests" / "data" / "othership.toml"
+    csv = _scenario(tmp_path, THEAD + ",model\nc,ship,2500,1500,3.9,2,150,fmu\n")
+    out = tmp_path / "out"
+    assert main(["run", str(csv), "--ship", str(other_fmu), "--ports", str(ports), "--out",
+                 str(out), "--no-progress", "--no-figures"]) == 0
+    ts = pd.read_parquet(out / "c" / "timeseries.parquet")
+    assert (ts["tgt_ship_x"].iloc[0], ts["tgt_ship_y"].iloc[0]) == (2500.0, 1500.0)
+    assert ts["tgt_ship_course"].iloc[0] == pytest.approx(3.9 - 2 * math.pi, abs=1e-9)
+    assert ts["tgt_ship_speed"].iloc[0] == pytest.approx(2.0)
+    lateral = (-math.sin(3.9) * (ts["tgt_ship_x"] - 2500.0)
+               + math.cos(3.9) * (ts["tgt_ship_y"] - 1500.0))
+    assert np.abs(lateral).max() < 10.0
+    # the own ship, the same FMU, starts at the VS start along the path at u_d
+    assert (ts["os_x"].iloc[0], ts["os_y"].iloc[0], ts["os_u"].iloc[0]) == pytest.approx(
+        (0.0, 0.0, U_D))
+    no_initial = tmp_path / "p.toml"
+    no_initial.write_text(ports.read_text().split("[initial]")[0] + "[options]\n"
+                          "feedthrough = false\n")
+    capsys.readouterr()
+    assert main(["run", str(csv), "--ship", str(other_fmu), "--ports", str(no_initial),
+                 "--out", str(tmp_path / "o2"), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"shipcosim: error: {tmp_path / 's.targets.csv'}: row 2 (id c, target ship): column "
+        f"model: an 'fmu' target of the ship {other_fmu.name} needs the initial pose: add "
+        f"[initial] with x, y, psi (and u) to its port map {no_initial} (docs/ports.md)")

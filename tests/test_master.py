@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -183,7 +184,10 @@ def test_velocity_estimated_from_pose_when_the_map_has_none(fmu2: Path) -> None:
     (PORTS.replace("scale = 1000.0 }\nY", "scale = 0.0 }\nY"),
      "[forces] X: scale must not be zero"),
     (PORTS + "[extra]\n",
-     "unknown section [extra] (sections: forces, options, pose, start, velocity)"),
+     "unknown section [extra] (sections: forces, initial, options, pose, start, velocity)"),
+    (PORTS.replace('x = "x_start"\n', ''), "[initial] is missing 'x'"),
+    (PORTS.replace('u = "u_start"', 'w = "u_start"'),
+     "[initial] unknown key 'w' (keys: x, y, psi, u)"),
 ])
 def test_port_map_errors_name_file_section_and_key(tmp_path: Path, text: str,
                                                    message: str) -> None:
@@ -192,6 +196,25 @@ def test_port_map_errors_name_file_section_and_key(tmp_path: Path, text: str,
     with pytest.raises(PortMapError) as e:
         PortMap.load(p)
     assert str(e.value) == f"{p}: {message}"
+
+
+def test_initial_start_values_invert_the_scale_and_offset() -> None:
+    pm = PortMap.from_dict({**tomllib.loads(PORTS),
+                            "initial": {"x": {"name": "a", "scale": 2.0, "offset": 10.0},
+                                        "y": "b", "psi": {"name": "c",
+                                                          "scale": math.pi / 180.0}}})
+    assert pm.initial_start(30.0, -4.0, math.pi / 2, 1.5) == pytest.approx(
+        {"a": 10.0, "b": -4.0, "c": 90.0})
+
+
+def test_an_initial_entry_that_is_no_parameter_of_the_fmu_is_named(other_fmu: Path,
+                                                                    tmp_path: Path) -> None:
+    p = tmp_path / "m.toml"
+    p.write_text(PORTS.replace('x = "x_start"', 'x = "q[1]"'))
+    with pytest.raises(PortMapError) as e:
+        ShipPlant(other_fmu, p)
+    assert str(e.value) == (f"{p}: [initial] x = 'q[1]': FMU {other_fmu.name} has no Real "
+                            "parameter 'q[1]'")
 
 
 def test_port_map_naming_a_missing_fmu_variable(fmu2: Path, tmp_path: Path) -> None:

@@ -2,7 +2,8 @@
 
 Same 3-DOF model as the project's plant (it integrates with :func:`fmus.oracle.step`), but:
 forces in {n} and in kN / kN·m on ``Thrust_d[1..3]``, pose ``q[1..3]`` with the heading in
-degrees, body velocities ``nu[1..3]`` with the yaw rate in deg/s.
+degrees, body velocities ``nu[1..3]`` with the yaw rate in deg/s; the initial pose from the
+parameters ``x_start``, ``y_start``, ``psi_start_deg`` (degrees) and ``u_start``.
 """
 
 import math
@@ -35,11 +36,14 @@ class OtherShip(Fmi2Slave):
             self.register_variable(Real(
                 f"nu[{i + 1}]", causality=Fmi2Causality.output,
                 getter=lambda i=i: self.s[3 + i] * conv[i]))
-        for name in ("U_c", "beta_c", "u_start"):
+        self.x_start = self.y_start = self.psi_start_deg = 0.0
+        for name in ("U_c", "beta_c", "u_start", "x_start", "y_start", "psi_start_deg"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.tunable))
 
     def exit_initialization_mode(self):
+        self.s[0], self.s[1] = self.x_start, self.y_start
+        self.s[2] = math.radians(self.psi_start_deg)
         self.s[3] = self.u_start
 
     def do_step(self, current_time, step_size):
