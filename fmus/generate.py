@@ -34,7 +34,7 @@ class Entry:
 def variables() -> list[Entry]:
     """All variables in model-description order; value reference = position (0 is time)."""
     time = model.Var("time", "independent", 0.0, "s", "simulation time")  # type: ignore[arg-type]
-    allv = [time, *model.PARAMETERS, *model.INPUTS, *model.OUTPUTS]
+    allv = [time, *model.PARAMETERS, *model.INPUTS, *model.OUTPUTS, *model.ACTUATOR_OUTPUTS]
     return [Entry(i, v) for i, v in enumerate(allv)]
 
 
@@ -76,7 +76,8 @@ def _feedthrough_inputs() -> dict[str, list[str]]:
             elif n in deps:
                 d |= deps[n]
         deps[name] = d
-    return {v.name: sorted(deps.get(v.name, set())) for v in model.OUTPUTS}
+    out = {v.name: sorted(deps.get(v.name, set())) for v in model.OUTPUTS}
+    return out | {v.name: [] for v in model.ACTUATOR_OUTPUTS}  # they describe the last step
 
 
 _DESCRIPTION = ("3-DOF own-ship maneuvering model with current, Munk moment, linear + quadratic "
@@ -137,7 +138,7 @@ def _md_structure(fmi_version: int, ents: list[Entry]) -> list[str]:
     index = {e.var.name: i + 1 for i, e in enumerate(ents)}  # FMI 2 indices are 1-based
     vr = {e.var.name: e.vr for e in ents}
     fdeps = _feedthrough_inputs()
-    outputs = [v.name for v in model.OUTPUTS]
+    outputs = [v.name for v in (*model.OUTPUTS, *model.ACTUATOR_OUTPUTS)]
     out = ["  <ModelStructure>"]
     if fmi_version == 2:
         out.append("    <Outputs>")
@@ -409,6 +410,7 @@ typedef struct {
     double s[NS];   /* states x, y, psi, u, v, r */
     double time;
     int outputs_valid;
+    int stepped;    /* a step was taken: v[VR_X_applied..] hold its applied force */
 } ShipData;
 
 static void core_reset(ShipData *d)
@@ -417,6 +419,7 @@ static void core_reset(ShipData *d)
     for (int i = 0; i < NS; i++) d->s[i] = d->v[STATE_START_VR[i]];
     d->time = 0.0;
     d->outputs_valid = 0;
+    d->stepped = 0;
 }
 
 static void core_states_from_parameters(ShipData *d)
@@ -605,10 +608,38 @@ static int core_do_step(ShipData *d, int *mode, double t, double h, const char *
         return 0;
     }
     d->time = t;
-    if (!core_step(d, h, msg, n)) {
+    /* docs/equations.md §11: the actuators apply the requested force within their rate limits
+       (from the force applied over the last step) and magnitude limits (0: none), held over
+       the step; the inputs keep the requested values */
+    static const int TAU_VR[3] = {VR_tau_X, VR_tau_Y, VR_tau_N};
+    static const int APPLIED_VR[3] = {VR_X_applied, VR_Y_applied, VR_N_applied};
+    static const int MAX_VR[3] = {VR_X_max, VR_Y_max, VR_N_max};
+    static const int RATE_VR[3] = {VR_X_rate_max, VR_Y_rate_max, VR_N_rate_max};
+    double req[3];
+    int cut = 0;
+    for (int j = 0; j < 3; j++) {
+        double a = req[j] = d->v[TAU_VR[j]];
+        const double rate = d->v[RATE_VR[j]], mx = d->v[MAX_VR[j]];
+        if (rate > 0.0 && d->stepped) {
+            const double last = d->v[APPLIED_VR[j]];
+            a = fmin(fmax(a, last - rate * h), last + rate * h);
+        }
+        if (mx > 0.0) a = fmin(fmax(a, -mx), mx);
+        if (a != req[j]) cut = 1;
+        d->v[TAU_VR[j]] = a;
+    }
+    const int ok = core_step(d, h, msg, n);
+    for (int j = 0; j < 3; j++) {
+        d->v[APPLIED_VR[j]] = d->v[TAU_VR[j]];
+        d->v[TAU_VR[j]] = req[j];
+    }
+    d->v[VR_saturated] = cut ? 1.0 : 0.0;
+    if (cut) d->outputs_valid = 0;  /* the outputs at the requested force, as before a step */
+    if (!ok) {
         *mode = MODE_ERROR;
         return 0;
     }
+    d->stepped = 1;
     return 1;
 }
 

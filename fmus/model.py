@@ -104,6 +104,13 @@ PARAMETERS: tuple[Var, ...] = (
         type="Boolean"),
     Var("quadratic_damping", "parameter", 1, "", "include the quadratic damping",
         type="Boolean"),
+    # actuator limits (docs/equations.md §11): 0 = no limit, the default
+    *(Var(f"{k}_max", "parameter", 0.0, u, f"largest |{k}| the actuators deliver; 0: no limit",
+          check=f"{k}_max >= 0", check_text="must be non-negative (0 = no limit)")
+      for k, u in (("X", "N"), ("Y", "N"), ("N", "N.m"))),
+    *(Var(f"{k}_rate_max", "parameter", 0.0, u, f"largest rate of the applied {k}; 0: no limit",
+          check=f"{k}_rate_max >= 0", check_text="must be non-negative (0 = no limit)")
+      for k, u in (("X", "N/s"), ("Y", "N/s"), ("N", "N.m/s"))),
 )
 
 STATES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
@@ -128,6 +135,37 @@ _OUTPUT_UNITS = {
 OUTPUTS: tuple[Var, ...] = tuple(
     Var(n, "output", 0.0, u, d) for n, (u, d) in _OUTPUT_UNITS.items()
 )
+#: the force the actuators applied over the last communication step, and whether a limit cut
+#: it (docs/equations.md §11); no direct feedthrough: they describe the step just taken
+ACTUATOR_OUTPUTS: tuple[Var, ...] = (
+    Var("X_applied", "output", 0.0, "N", "surge force applied over the last step"),
+    Var("Y_applied", "output", 0.0, "N", "sway force applied over the last step"),
+    Var("N_applied", "output", 0.0, "N.m", "yaw moment applied over the last step"),
+    Var("saturated", "output", 0.0, "", "1 when a limit cut the force of the last step"),
+)
+FORCE_NAMES = ("X", "Y", "N")
+
+
+def limit(tau: tuple[float, float, float], prev: tuple[float, float, float] | None, h: float,
+          p: dict[str, float]) -> tuple[tuple[float, float, float], bool]:
+    """The force the actuators apply over a step ``h`` when ``tau`` is asked for
+    (docs/equations.md §11): first within ``rate_max h`` of the force applied over the last
+    step (``prev``; none before the first step), then within ``+-max``; a limit of 0 is
+    none.  Returns the applied force and whether a limit cut it.  The C code does the same,
+    operation for operation."""
+    out = []
+    cut = False
+    for k, req, last in zip(FORCE_NAMES, tau, prev or (0.0, 0.0, 0.0)):
+        a = req
+        rate = p[f"{k}_rate_max"]
+        if rate > 0.0 and prev is not None:
+            a = min(max(a, last - rate * h), last + rate * h)
+        mx = p[f"{k}_max"]
+        if mx > 0.0:
+            a = min(max(a, -mx), mx)
+        cut = cut or a != req
+        out.append(a)
+    return (out[0], out[1], out[2]), cut
 
 # ---------------------------------------------------------------------------------------------
 # The equations (docs/equations.md §1, thesis 6.13).  Each is (name, expression); later lines

@@ -352,3 +352,52 @@ def test_non_physical_parameter_is_an_error_with_message(fmu_path: Path, params:
         assert f.messages[-1] == message
     finally:
         f.close()
+
+
+def test_actuator_limits_apply_inside_the_fmu_as_the_oracle_says(fmu_path: Path) -> None:
+    """docs/equations.md §11: with magnitude and rate limits the FMU applies the limited force
+    (its X/Y/N_applied outputs, saturated = 1) and its state moves as the oracle's with that
+    force, while the inputs keep the requested values."""
+    rng = np.random.default_rng(5)
+    lim = {"X_max": 2e5, "Y_max": 1e5, "N_max": 2e7, "X_rate_max": 5e4, "Y_rate_max": 0.0,
+           "N_rate_max": 1e6}
+    P = model.defaults() | lim
+    s = _random_state(rng)
+    f = RawFMU(fmu_path)
+    try:
+        f.init(lim | dict(zip(STATE_PARAMS, s)))
+        prev = None
+        cuts = 0
+        for k in range(40):
+            tau = tuple(_random_tau(rng))
+            h = 0.1
+            applied, cut = model.limit(tau, prev, h, P)
+            cuts += cut
+            f.set(dict(zip(("tau_X", "tau_Y", "tau_N"), tau)))
+            f.step(k * h, h)
+            s = list(oracle.step(s, applied, h, P))
+            got = f.get(["X_applied", "Y_applied", "N_applied", "saturated", *model.STATES,
+                         "tau_X"])
+            assert got[:3] == pytest.approx(applied, rel=1e-15, abs=0.0)
+            assert got[3] == (1.0 if cut else 0.0)
+            for n, a, b in zip(model.STATES, got[4:10], s):
+                assert _rel(a, b) < 1e-9, n
+            assert got[10] == tau[0]  # the input is what was asked for
+            prev = applied
+        assert cuts > 20  # the limits did act
+    finally:
+        f.close()
+
+
+def test_without_limits_the_applied_force_is_the_requested_one(fmu_path: Path) -> None:
+    rng = np.random.default_rng(6)
+    f = RawFMU(fmu_path)
+    try:
+        f.init({})
+        for k in range(5):
+            tau = _random_tau(rng)
+            f.set(dict(zip(("tau_X", "tau_Y", "tau_N"), tau)))
+            f.step(k * 0.1, 0.1)
+            assert f.get(["X_applied", "Y_applied", "N_applied", "saturated"]) == [*tau, 0.0]
+    finally:
+        f.close()

@@ -277,3 +277,19 @@ def test_progress_without_a_terminal_is_plain_lines(tmp_path: Path,
 def test_times_in_the_summary_are_rounded_to_the_step(thesis: dict) -> None:
     assert thesis["7.3.2"].metrics["t_end"] == 1158.1  # not 1158.1000000000001
     assert repr(thesis["7.3.2"].metrics["t_end"]) == "1158.1"
+
+
+def test_the_thesis_time_series_are_bit_for_bit_those_before_the_extensions(
+        thesis: dict) -> None:
+    """Targets, the ship-level filter and the actuator limits are off by default: the seven
+    thesis cases give exactly the time series recorded before they existed (fingerprints of
+    commit 26256f8 in tests/data/thesis_fingerprints.json)."""
+    import hashlib
+    import json
+
+    ref = json.loads((ROOT / "tests" / "data" / "thesis_fingerprints.json").read_text())
+    for cid, want in ref["cases"].items():
+        df = thesis[cid].df
+        h = hashlib.sha256(np.ascontiguousarray(df.index.to_numpy(dtype=float)).tobytes())
+        h.update(np.ascontiguousarray(df[ref["columns"]].to_numpy(dtype=float)).tobytes())
+        assert (len(df), h.hexdigest()) == (want["rows"], want["sha256"]), cid
