@@ -50,7 +50,8 @@ def rate(sc, repeats: int = 3) -> float:
     best = 0.0
     for _ in range(repeats):
         system, vs = build(sc)
-        ex = Execution(system, sc.dt, record=record_of(sc), stop=stop_conditions(vs, sc.dt))
+        ex = Execution(system, sc.dt, record=record_of(sc, system),
+                       stop=stop_conditions(vs, sc.dt))
         res = ex.run(t_end_of(sc))
         best = max(best, res.steps / res.wall_s)
     return best

@@ -39,7 +39,7 @@ class Spec:
     lt: float | None = None
     le: float | None = None
     choices: tuple[Any, ...] | None = None
-    kind: str = "float"  # float | int | enum | path
+    kind: str = "float"  # float | int | enum | path | margin (a float or "auto")
     column: str | None = None
 
     def range_text(self) -> str:
@@ -50,6 +50,8 @@ class Spec:
             f">= {_fmt(self.ge)}" if self.ge is not None else "")
         hi = f"< {_fmt(self.hi_value)}" if self.lt is not None else (
             f"<= {_fmt(self.le)}" if self.le is not None else "")
+        if self.kind == "margin":
+            return f"{lo or 'any'} or auto"
         if lo and hi:
             left = "(" if self.gt is not None else "["
             right = ")" if self.lt is not None else "]"
@@ -100,15 +102,21 @@ def spec_of(cls: type, name: str) -> Spec:
 
 def why(spec: Spec, x: Any) -> str | None:
     """Why ``x`` is not a valid value for ``spec``, or ``None``."""
-    if spec.kind in ("float", "int"):
+    if spec.kind == "margin" and x == "auto":
+        return None
+    if spec.kind in ("float", "int", "margin"):
         if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
             return "is not a finite number"
         if spec.kind == "int" and x != int(x):
             return "is not an integer"
     if spec.choices is not None and x not in spec.choices:
         return "must be one of " + ", ".join(_fmt(c) for c in spec.choices)
-    if spec.kind not in ("float", "int"):
+    if spec.kind not in ("float", "int", "margin"):
         return None
+    return _out_of_range(spec, x)
+
+
+def _out_of_range(spec: Spec, x: float) -> str | None:
     for bound, ok, text in ((spec.gt, lambda b: x > b, "above"), (spec.ge, lambda b: x >= b,
                                                                    "at least"),
                             (spec.lt, lambda b: x < b, "below"), (spec.le, lambda b: x <= b,
@@ -130,7 +138,7 @@ def check(cls: type, name: str, x: Any) -> Any:
     if reason is not None:
         shown = f"{x:g}" if isinstance(x, float) else repr(x) if isinstance(x, str) else x
         raise ParamError(f"{spec.column or name} = {shown} {reason}")
-    return float(x) if spec.kind == "float" else x
+    return float(x) if spec.kind == "float" or (spec.kind == "margin" and x != "auto") else x
 
 
 def check_all(obj: Any) -> None:

@@ -92,3 +92,9 @@ class TrackingParams:
     ctrl_D11: float = param(_D[0], "kg/s", "controller's linear damping D11", ge=0)
     ctrl_D22: float = param(_D[1], "kg/s", "controller's linear damping D22", ge=0)
     ctrl_D33: float = param(_D[2], "kg.m2/s", "controller's linear damping D33", ge=0)
+    ship_filter: str = param("off", "", "ship-level safety filter between controller and "
+                             "plant (docs/equations.md §12)", choices=("off", "hocbf"))
+    ship_T_h: float = param(30.0, "s", "ship filter's time constant 1/a1 = 1/a2", gt=0)
+    os_margin: float | str = param(0.0, "m", "added to every radius the VS sees: metres, or "
+                                   "auto (a tracking-error bound, docs/equations.md §12b)",
+                                   kind="margin", ge=0)

@@ -244,13 +244,16 @@ class ShipPlant(Slave):
     """A ship FMU behind a port map: logical ports in, logical ports out (SI, {b} and {n}).
 
     ``start`` adds FMU start values to the port map's ``[start]`` (scenario settings such as
-    the current or the initial state).
+    the current or the initial state).  ``extra`` names further FMU outputs passed through
+    unchanged as outputs of the same name (the project's plant: the applied forces and the
+    saturation flag, docs/equations.md §11).
     """
 
     def __init__(self, fmu_path: str | Path, ports: PortMap | str | Path | None = None,
                  name: str = "plant", start: Mapping[str, float] | None = None,
                  initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 dimensions: tuple[float, float] | None = None) -> None:
+                 dimensions: tuple[float, float] | None = None,
+                 extra: tuple[str, ...] = ()) -> None:
         pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
         self.ports = pm
         #: length and beam [m] for drawing the ship, where known
@@ -260,11 +263,19 @@ class ShipPlant(Slave):
         _check_map(pm, md, Path(fmu_path).name, starts)
         wanted = {p.name for p in pm.pose.values()}
         wanted |= {p.name for p in (pm.velocity or {}).values()}
+        outs = {v.name for v in md.modelVariables if v.causality == "output"}
+        for k in extra:
+            if k not in outs or k in _OUT.names:
+                raise PortMapError(f"FMU {Path(fmu_path).name} has no output {k!r} to pass "
+                                   "through")
         self.fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
-                            outputs=sorted(wanted), model_description=md)  # what the map uses
-        super().__init__(name, _IN.variables() + [Variable(k, "output", UNITS[k], None)
-                                                   for k in _OUT.names])
+                            outputs=sorted(wanted | set(extra)),
+                            model_description=md)  # what the map uses
+        super().__init__(name, _IN.variables()
+                         + [Variable(k, "output", UNITS[k], None) for k in _OUT.names]
+                         + [Variable(k, "output", "", 0.0) for k in extra])
         self._bind(pm, initial_velocity)
+        self._extra = tuple((self.output_index[k], self.fmu.output_index[k]) for k in extra)
 
     def _bind(self, pm: PortMap, initial_velocity: tuple[float, float, float]) -> None:
         """The FMU indices, scales and frames of the logical ports, and their feedthrough."""
@@ -343,6 +354,8 @@ class ShipPlant(Slave):
         self._prev = (x, y, psi)
         o = _OUT
         out[o.x], out[o.y], out[o.psi], out[o.u], out[o.v], out[o.r] = x, y, psi, a, b, r
+        for i, j in self._extra:
+            out[i] = fy[j]
 
     def _setup(self, t0: float) -> None:
         self.fmu.setup(t0)

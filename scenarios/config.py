@@ -40,6 +40,12 @@ class PlantOptions:
     integrator: str = param("rk4", "", "plant integrator", choices=("rk4", "euler"))
     h_int: float | None = param(None, "s", "plant internal step; dt / h_int at most 100,000 "
                                 "sub-steps", default_text="dt", gt=0)
+    X_max: float = param(0.0, "N", "largest |X| the actuators deliver (0: no limit)", ge=0)
+    Y_max: float = param(0.0, "N", "largest |Y| the actuators deliver (0: no limit)", ge=0)
+    N_max: float = param(0.0, "N.m", "largest |N| the actuators deliver (0: no limit)", ge=0)
+    X_rate_max: float = param(0.0, "N/s", "largest rate of X (0: no limit)", ge=0)
+    Y_rate_max: float = param(0.0, "N/s", "largest rate of Y (0: no limit)", ge=0)
+    N_rate_max: float = param(0.0, "N.m/s", "largest rate of N (0: no limit)", ge=0)
 
 
 @dataclass(frozen=True)
@@ -56,7 +62,10 @@ class RunOptions:
 
 #: columns that configure the project's own plant FMU (errors with ``ship_fmu``)
 OWN_PLANT = ("current_speed", "current_direction", "os_x0", "os_y0", "os_psi0", "os_u0",
-             "os_v0", "os_r0", "integrator", "h_int")
+             "os_v0", "os_r0", "integrator", "h_int", "X_max", "Y_max", "N_max", "X_rate_max",
+             "Y_rate_max", "N_rate_max")
+#: the actuator-limit columns, named as the plant FMU's parameters
+LIMITS = ("X_max", "Y_max", "N_max", "X_rate_max", "Y_rate_max", "N_rate_max")
 
 
 class Column(NamedTuple):

@@ -44,6 +44,13 @@ def add_columns(sc: Scenario, df: pd.DataFrame) -> None:
         df[f"clearance_os_{t.name}"] = c_os
         os_all.append(c_os)
     df.insert(6, "os_clearance", np.minimum.reduce([np.asarray(c) for c in os_all]))
+    if sc.config.tracking.os_margin not in (0.0, "auto"):
+        # the VS sees radii grown by the margin; its clearance here is to the real circles
+        vs_all = [np.asarray(df[f"clearance_vs_{t.name}"]) for t in sc.targets]
+        if sc.obstacle is not None:
+            ox, oy, r = sc.obstacle
+            vs_all.append(np.hypot(df["vs_x"] - ox, df["vs_y"] - oy).to_numpy() - r)
+        df["vs_clearance"] = np.minimum.reduce(vs_all)
     df["qp_infeasible"] = (df["vs_qp_feasible"] == 0.0).astype(np.int8)
 
 

@@ -34,6 +34,7 @@ from guidance.loop import ship_loop
 from guidance.params import VSParams
 from guidance.path import Path
 from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
+from guidance.shipfilter import ShipFilter
 from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
 from guidance.vessels import (
@@ -47,7 +48,7 @@ from guidance.vessels import (
     VirtualVessel,
     stop_conditions,
 )
-from scenarios.config import COLUMNS, OWN_PLANT, CaseConfig
+from scenarios.config import COLUMNS, LIMITS, OWN_PLANT, CaseConfig
 from scenarios.encounters import add_columns, case_metrics, encounter_rows
 from scenarios.targets import companion, load_targets
 
@@ -325,7 +326,7 @@ def _optional(where: str, cells: dict[str, str]
             fmu_start[col[4:]] = _num(where, col, text)
             continue
         spec = COLUMNS[col].spec
-        if spec.kind == "path":
+        if spec.kind == "path" or (spec.kind == "margin" and text == "auto"):
             opts[col] = text
             continue
         if spec.kind == "enum":
@@ -456,7 +457,8 @@ SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
 SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_safe",
                  "targets", "infeasible_steps", "t_first_infeasible",
                  "min_clearance_vs_certified", "colreg_violations", "escort_s", "max_offset",
-                 "final_offset")
+                 "final_offset", "ship_filter_active_steps", "ship_filter_infeasible_steps",
+                 "saturated_steps", "os_margin")
 #: every column of summary.csv, in order
 SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 
@@ -479,11 +481,22 @@ RECORD = {
 TARGET_RECORD = {"x": "x", "y": "y", "course": "course", "speed": "speed"}
 
 
-def record_of(sc: Scenario) -> dict[str, str]:
+def record_of(sc: Scenario, system: System | None = None) -> dict[str, str]:
     """The recorded columns of a case: :data:`RECORD` and, per target, ``tgt_<name>_x``,
     ``_y``, ``_course``, ``_speed`` and, for the modified obstacle, ``vs_l_<name>`` (its
-    logic ``l``)."""
+    logic ``l``); with the project's plant in ``system``, the applied forces
+    ``tau_X_applied, tau_Y_applied, tau_N_applied`` and ``saturated``
+    (docs/equations.md §11); with a ship-level filter, its columns (docs/equations.md §12)."""
     rec = dict(RECORD)
+    if system is not None and "ship_filter" in system.slaves:
+        # tau_* are the filter's force (the plant's input); ctrl_* what the controller asked
+        rec |= {"ctrl_X": "ctrl.X", "ctrl_Y": "ctrl.Y", "ctrl_N": "ctrl.N",
+                "sf_active": "ship_filter.active", "sf_infeasible": "ship_filter.infeasible",
+                "sf_slack": "ship_filter.slack", "sf_h_min": "ship_filter.h_min"}
+    plant = system.slaves.get("plant") if system is not None else None
+    if plant is not None and "X_applied" in plant.output_index:
+        rec |= {"tau_X_applied": "plant.X_applied", "tau_Y_applied": "plant.Y_applied",
+                "tau_N_applied": "plant.N_applied", "saturated": "plant.saturated"}
     first = 0 if sc.obstacle is None else 1
     for j, t in enumerate(sc.targets):
         for col, out in TARGET_RECORD.items():
@@ -514,7 +527,7 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
         raise ScenarioError(f"{sc.where}: {_gain_columns(str(e))}: {e}") from None
     try:
         system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
-                           BacksteppingController(params))
+                           BacksteppingController(params), ship_filter(sc, fmu))
         if sc.targets:
             system = _with_targets(sc, system, vs, fmu, ports, own_fmu, params)
     except AlgebraicLoopError:
@@ -525,6 +538,25 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
             "through the controller; if the ship has no direct feedthrough, say so in its "
             f"port map {plant.ports.source}: [options] feedthrough = false") from None
     return system, vs
+
+
+def ship_filter(sc: Scenario, fmu: str | FsPath | None = None) -> ShipFilter | None:
+    """The ship-level filter of a case (docs/equations.md §12), or ``None`` (``ship_filter =
+    off``, the default).  Its design model is the project's plant with the case's current
+    and actuator limits (for another ship: the project's plant's parameters, no limits)."""
+    cfg = sc.config
+    if cfg.tracking.ship_filter == "off":
+        return None
+    pl = cfg.plant
+    own = fmu is None and "ship_fmu" not in sc.opts
+    params = {"U_c": pl.current_speed, "beta_c": pl.current_direction} if own else {}
+    limits = {k: getattr(pl, k) for k in LIMITS} if own else {}
+    return ShipFilter(_statics_xyr(sc), [(t.name, t.r) for t in sc.targets],
+                      cfg.tracking.ship_T_h, params, limits)
+
+
+def _statics_xyr(sc: Scenario) -> list[tuple[float, float, float]]:
+    return [] if sc.obstacle is None else [sc.obstacle]
 
 
 def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPath | None,
@@ -547,6 +579,8 @@ def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPat
                              BacksteppingController(params, name=f"{n}_ctrl")), f"{n}_ship")
         for port in TARGET_IN:
             b.connect(f"{n}.{port}", f"{vs.name}.tgt_{t.name}_{port}")
+            if "ship_filter" in own.slaves:
+                b.connect(f"{n}.{port}", f"ship_filter.tgt_{t.name}_{port}")
     return b.build()
 
 
@@ -580,9 +614,10 @@ def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
 
 def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
     """The VS of a scenario (docs/equations.md §3 and docs/equations.md §9) with its typed
-    parameters."""
-    obs = _statics(sc)
-    tg = sc.targets
+    parameters; every radius it sees grows by ``os_margin`` (docs/equations.md §12b)."""
+    m = os_margin(sc)
+    obs = [Obstacle(o.x, o.y, o.r + m) for o in _statics(sc)]
+    tg = tuple(replace(t, r=t.r + m) for t in sc.targets) if m else sc.targets
     path = Path(sc.start, sc.end, p.L_p)
     if sc.vessel == "particle":
         return ParticleVS(path, obs, sc.start, p.u_d, p.T_B, p.k, p.Q11, p.Q22, targets=tg)
@@ -607,10 +642,14 @@ def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
                        int(p.initial_logic))
 
 
+#: the project's plant's outputs of the force it applied (docs/equations.md §11)
+APPLIED = ("X_applied", "Y_applied", "N_applied", "saturated")
+
 #: the own plant's FMU parameters -> the scenario columns that set them
 _PLANT_COLUMNS = {"U_c": "current_speed", "beta_c": "current_direction", "h_int": "h_int",
                   "x0": "os_x0", "y0": "os_y0", "psi0": "os_psi0", "u0": "os_u0",
-                  "v0": "os_v0", "r0": "os_r0", "integrator": "integrator"}
+                  "v0": "os_v0", "r0": "os_r0", "integrator": "integrator"} | {
+                      k: k for k in LIMITS}
 
 
 def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
@@ -636,14 +675,14 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
         "u0": init_vel[0], "v0": init_vel[1], "r0": init_vel[2],
         "h_int": sc.dt if pl.h_int is None else pl.h_int,
         "integrator": 1 if pl.integrator == "euler" else 0,
-    } | sc.fmu_start
+    } | {k: getattr(pl, k) for k in LIMITS} | sc.fmu_start
     bad = parameter_problem(start)
     if bad is not None:
         col = f"fmu:{bad[0]}" if bad[0] in sc.fmu_start else _PLANT_COLUMNS.get(
             bad[0], f"fmu:{bad[0]}")
         raise ScenarioError(f"{sc.where}: column {col}: the plant refuses parameter {bad[1]}")
     return ShipPlant(own_fmu or cached_fmu(), pm, "plant", start, init_vel,
-                     dimensions=(model.L_PP, model.BEAM))
+                     dimensions=(model.L_PP, model.BEAM), extra=APPLIED)
 
 
 def prerun_warnings(sc: Scenario) -> list[str]:
@@ -698,7 +737,8 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     ``built`` is the not yet run result of :func:`build` for the same arguments, if at hand."""
     t0 = time.perf_counter()
     system, vs = built if built is not None else build(sc, fmu, ports)
-    ex = Execution(system, sc.dt, record=record_of(sc), stop=stop_conditions(vs, sc.dt))
+    ex = Execution(system, sc.dt, record=record_of(sc, system),
+                   stop=stop_conditions(vs, sc.dt))
     error = None
     try:
         res = ex.run(t_end_of(sc), progress=progress)
@@ -707,12 +747,19 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
         error = res.error
     df, reason = res.df, res.stop_reason
     add_columns(sc, df)
+    if "saturated" in df:
+        # the plant reports the force of the step it has just taken: moved up a row, row k
+        # holds the force applied over [t_k, t_k+1) like the requested tau_* (none after
+        # the last row)
+        for c in ("tau_X_applied", "tau_Y_applied", "tau_N_applied", "saturated"):
+            df[c] = df[c].shift(-1)
     _, _, classes = colreg_logic(sc)
     enc = encounter_rows(sc, df, classes)
     wall = time.perf_counter() - t0
     m = metrics(sc, df, reason, vs.jumps, wall, res.wall_s)
     m["error"] = error or ""
     m.update(case_metrics(sc, df, enc))
+    m.update(ship_metrics(sc, df))
     plant = system.slaves.get("plant")
     dims = getattr(plant, "dimensions", None)
     return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims,
@@ -758,6 +805,28 @@ def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,
         # the VS's own promise (docs/outputs.md): its clearance never went negative
         "vs_safe": bool(df["vs_clearance"].min() >= 0.0) if len(df) else False,
     }
+
+
+def ship_metrics(sc: Scenario, df: pd.DataFrame) -> dict[str, object]:
+    """The ship-level columns of ``summary.csv`` (docs/equations.md §11–12): steps on which
+    the ship filter changed the force or could not meet its rows, steps on which an actuator
+    limit cut the force, and the margin added to the radii the VS sees."""
+    def count(c: str) -> int:
+        return int((df[c].fillna(0.0) != 0.0).sum()) if c in df else 0
+
+    return {"ship_filter_active_steps": count("sf_active"),
+            "ship_filter_infeasible_steps": count("sf_infeasible"),
+            "saturated_steps": count("saturated"), "os_margin": os_margin(sc)}
+
+
+def os_margin(sc: Scenario) -> float:
+    """The margin [m] added to every radius the VS sees (``os_margin``, docs/equations.md
+    §12b)."""
+    m = sc.config.tracking.os_margin
+    if m == "auto":
+        raise ScenarioError(f"{sc.where}: column os_margin: 'auto' is not available yet "
+                            "(docs/equations.md §12b says why); give the margin in metres")
+    return float(m)
 
 
 def select(scenarios: Sequence[Scenario], cases: Iterable[str] | None,

@@ -87,7 +87,7 @@ def budget(sc: Scenario, width: int) -> Budget:
     the metrics about two more; the disk holds them as CSV and Parquet."""
     steps = math.ceil(t_end_of(sc) / sc.dt - 1e-9)
     rows = steps + 1
-    cols = len(record_of(sc)) + 3 * len(sc.targets) + 2
+    cols = len(record_of(sc)) + 3 * len(sc.targets) + 6
     return Budget(steps, int(rows * (width + 3 * cols) * 8),
                   int(rows * cols * (_CSV_BYTES + _PARQUET_BYTES)))
 
@@ -185,7 +185,8 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
                     _inputs(path, scenarios, ship, ports, targets)) if out is not None else None)
     free = shutil.disk_usage(root).free if root is not None else None
     for sc, (system, _) in zip(scenarios, systems):
-        _check_budget(sc, budget(sc, record_width(system, record_of(sc))), max_memory, free)
+        width = record_width(system, record_of(sc, system))
+        _check_budget(sc, budget(sc, width), max_memory, free)
     for sc in scenarios:
         for w in prerun_warnings(sc):
             (warn or (lambda m: None))(w)

@@ -27,9 +27,17 @@ def thesis() -> dict[str, Result]:
     return {sc.id: run_scenario(sc) for sc in load(THESIS)}
 
 
-def test_thesis_file_holds_the_seven_cases() -> None:
-    assert [s.id for s in load(THESIS)] == ["7.3.1", "7.3.2", "7.4", "7.5.1", "7.5.2", "7.6.1",
-                                            "7.6.2"]
+SEVEN = ["7.3.1", "7.3.2", "7.4", "7.5.1", "7.5.2", "7.6.1", "7.6.2"]
+
+
+def test_thesis_file_holds_the_seven_cases_and_each_with_the_ship_filter() -> None:
+    scs = load(THESIS)
+    assert [s.id for s in scs] == SEVEN + [f"{c}-ship" for c in SEVEN]
+    for a, b in zip(scs[:7], scs[7:]):  # the same case, the ship-level filter on
+        assert (a.config.tracking.ship_filter, b.config.tracking.ship_filter) == ("off",
+                                                                                 "hocbf")
+        assert (a.vessel, a.barrier, a.nominal, a.start, a.obstacle, a.dt) == (
+            b.vessel, b.barrier, b.nominal, b.start, b.obstacle, b.dt)
 
 
 def test_7_3_1_particle_stagnates_and_the_os_settles_inside(thesis: dict) -> None:
