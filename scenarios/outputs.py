@@ -89,7 +89,8 @@ def is_case_folder(f: Path) -> bool:
 def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object],
                       fill: Callable[[Path], object],
                       done: Callable[[], object] | None = None,
-                      encounters: Sequence[Mapping[str, object]] = ()) -> Path:
+                      encounters: Sequence[Mapping[str, object]] = (),
+                      geometry: Mapping[str, object] | None = None) -> Path:
     """Write ``root/<case_id>`` atomically: ``fill(folder)`` writes the files into a fresh
     hidden folder beside it, the marker goes in, then the folder replaces the old one in two
     renames with SIGINT/SIGTERM held back, and ``done()`` (if given) is called before they are
@@ -114,7 +115,8 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
                               "before it stay written") from None
         (tmp / MARKER).write_text(json.dumps(
             {"id": case_id, "summary": jsonable(summary_row),
-             "encounters": [jsonable(e) for e in encounters]}, indent=1), encoding="utf-8")
+             "encounters": [jsonable(e) for e in encounters],
+             "geometry": dict(geometry or {})}, indent=1), encoding="utf-8")
         with deferred():
             if final.exists():
                 old = _mkdtemp(root, f".{case_id}.", ".old")
@@ -166,6 +168,17 @@ def _markers(root: Path) -> Iterable[tuple[Path, dict[str, object] | None]]:
             continue
         if isinstance(data, dict):
             yield f, data
+
+
+def case_geometry(root: Path) -> dict[str, dict[str, object]]:
+    """Per case folder of ``root``, the geometry its marker keeps for the report (static
+    obstacle, targets' radii, the ship's length and beam)."""
+    out: dict[str, dict[str, object]] = {}
+    for f, data in _markers(root):
+        g = data.get("geometry") if data is not None else None
+        if isinstance(g, dict):
+            out[f.name] = g
+    return out
 
 
 def write_encounters_file(root: Path, columns: Sequence[str], order: Sequence[str]) -> Path:

@@ -7,16 +7,28 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from cosim.interrupt import deferred
 from scenarios.encounters import ENCOUNTER_COLUMNS
-from scenarios.outputs import write_case_folder, write_encounters_file, write_summary_file
+from scenarios.outputs import (
+    SUMMARY,
+    case_geometry,
+    write_case_folder,
+    write_encounters_file,
+    write_summary_file,
+)
 from scenarios.scenario import SUMMARY_ALL, Result
 
+REPORT = "report.html"
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
            "vs_inputs", "clearance")
+#: timeseries.csv holds 10 significant digits, what the data resolve (the Parquet file keeps
+#: every bit): a fifth of the size and the time of 17 digits
+CSV_FORMAT = "%.10g"
 TIME_MARK = 100.0  #: s: a dot on every track every this often ...
 TIME_LABEL = 500.0  #: ... and a label every this often
 _TARGET_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
@@ -34,12 +46,16 @@ def write_case(res: Result, out: Path, figures: bool = True,
         df = res.df
         # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it triples the time
         df.to_parquet(tmp / "timeseries.parquet", index=True, use_dictionary=False)
-        df.to_csv(tmp / "timeseries.csv", index=True)
+        df.to_csv(tmp / "timeseries.csv", index=True, float_format=CSV_FORMAT)
         if figures:
             plot_case(res, tmp / "figures")
 
-    return write_case_folder(root, res.scenario.id, {c: res.metrics.get(c) for c in cols}, fill,
-                             done, res.encounters)
+    sc = res.scenario
+    geometry = {"obstacle": list(sc.obstacle) if sc.obstacle is not None else None,
+                "radii": {t.name: t.r for t in sc.targets},
+                "dims": list(res.ship_dimensions or (100.0, 10.0))}
+    return write_case_folder(root, sc.id, {c: res.metrics.get(c) for c in cols}, fill,
+                             done, res.encounters, geometry)
 
 
 def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
@@ -48,7 +64,7 @@ def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
     return pd.DataFrame([{c: r.metrics.get(c) for c in cols} for r in results], columns=cols)
 
 
-def write_summary(results: Sequence[Result], out: Path) -> Path:
+def write_summary(results: Sequence[Result], out: Path, report: bool = True) -> Path:
     """``out/summary.csv`` and ``out/encounters.csv``, rebuilt atomically from the case
     folders present (this run's cases first, in their order), so they describe exactly what
     is on disk."""
@@ -57,7 +73,27 @@ def write_summary(results: Sequence[Result], out: Path) -> Path:
     order = [r.scenario.id for r in results]
     path = write_summary_file(out.resolve(), cols, order)
     write_encounters_file(out.resolve(), ENCOUNTER_COLUMNS, order)
+    if report:
+        write_report_file(out.resolve())
     return path
+
+
+def write_report_file(root: Path) -> Path:
+    """``root/report.html`` from ``summary.csv`` and the case folders present
+    (:mod:`scenarios.htmlreport`), written aside and renamed."""
+    from scenarios.htmlreport import write_report
+
+    summary = pd.read_csv(root / SUMMARY, dtype={"id": str})
+    geo = case_geometry(root)
+    cases = [(cid, root / cid) for cid in summary["id"]]
+    g: dict[str, Any] = {}
+    for cid, v in geo.items():
+        obs, radii, dims = v.get("obstacle"), v.get("radii"), v.get("dims")
+        g[cid] = (tuple(obs) if isinstance(obs, list) else None,
+                  dict(radii) if isinstance(radii, dict) else {},
+                  tuple(dims) if isinstance(dims, list) else (100.0, 10.0))
+    with deferred():
+        return write_report(root, summary, cases, g, root / REPORT)
 
 
 def format_encounters(results: Sequence[Result]) -> str:

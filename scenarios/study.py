@@ -23,7 +23,7 @@ from cosim.system import System
 from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
 from scenarios.outputs import prepare
-from scenarios.report import format_summary, write_case, write_summary
+from scenarios.report import format_summary, write_case, write_report_file, write_summary
 from scenarios.scenario import (
     Result,
     Scenario,
@@ -198,7 +198,11 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     except KeyboardInterrupt as e:
         if root is not None:  # the last case folder may be in place, its summary row not yet
             with deferred():
-                write_summary(results, root)
+                write_summary(results, root, report=False)
+            try:  # the report of what is there; a second signal leaves the old one whole
+                write_report_file(root)
+            except (KeyboardInterrupt, OSError, UserError):
+                pass
         raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],
                              len(scenarios), root) from None
     if root is not None:
@@ -235,7 +239,7 @@ def _case(sc: Scenario, built: tuple[System, VirtualVessel], ship: str | Path | 
             results.append(res)
         else:
             write_case(res, root, figures, done=partial(results.append, res))
-            write_summary(results, root)
+            write_summary(results, root, report=False)  # the report once, at the end
     finally:
         if bar is not None:
             bar.close(res)

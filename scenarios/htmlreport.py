@@ -1,0 +1,217 @@
+"""``DIR/report.html``: one self-contained page per run (no network needed to open it), made
+with Bokeh (``docs/outputs.md``).
+
+* the summary table of every case in the folder, sortable by any column;
+* per case, a tab with an interactive **replay** of the encounter: a time slider and a play
+  button move the VS, the ship's outline, the targets with their circles and the static
+  obstacle along their tracks, with the clearances at that instant written beside it; and
+  every figure of the case, embedded.
+
+The replay's data are each case's time series thinned to at most :data:`FRAMES` instants;
+the page is rebuilt from the case folders present, like ``summary.csv``.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: at most this many instants per case in the replay
+FRAMES = 600
+_COLOURS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
+#: the summary columns the table shows first (the others follow)
+_FIRST = ("id", "stop_reason", "t_end", "min_clearance_vs", "min_clearance_os",
+          "min_clearance_vs_certified", "infeasible_steps", "max_abs_tau_X", "max_abs_tau_Y",
+          "max_abs_tau_N", "targets", "colreg_violations", "ship_filter_active_steps")
+
+
+def _outline(L: float, B: float) -> tuple[np.ndarray, np.ndarray]:
+    """A ship outline in body coordinates (bow at +L/2), as (forward, starboard)."""
+    f = np.array([L / 2, L / 4, -L / 2, -L / 2, L / 4, L / 2])
+    s = np.array([0.0, B / 2, B / 2, -B / 2, -B / 2, 0.0])
+    return f, s
+
+
+def _targets(df: pd.DataFrame) -> list[str]:
+    return [c[len("clearance_vs_"):] for c in df.columns if c.startswith("clearance_vs_")]
+
+
+def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | None,
+            radii: dict[str, float], dims: tuple[float, float]):
+    """The replay of one case: a plot with the tracks and the moving glyphs, a slider, a play
+    button and a text of the clearances; its layout."""
+    from bokeh.layouts import column, row
+    from bokeh.models import (
+        Button,
+        ColumnDataSource,
+        CustomJS,
+        Div,
+        Slider,
+    )
+    from bokeh.plotting import figure
+
+    k = np.unique(np.linspace(0, len(df) - 1, min(FRAMES, len(df))).round().astype(int))
+    d = df.iloc[k]
+    t = d.index.to_numpy()
+    names = _targets(df)
+    fig = figure(title=f"{case}: replay", match_aspect=True, width=620, height=620,
+                 x_axis_label="East y [m]", y_axis_label="North x [m]",
+                 tools="pan,wheel_zoom,box_zoom,reset,save")
+    if obstacle is not None:
+        ox, oy, r = obstacle
+        fig.circle(x=[oy], y=[ox], radius=r, fill_color="#cccccc", line_color="black",
+                   legend_label="obstacle")
+    fig.line(d["vs_y"], d["vs_x"], color="#1f77b4", legend_label="VS")
+    fig.line(d["os_y"], d["os_x"], color="#ff7f0e", line_dash="dashed",
+             legend_label="own ship")
+    series: dict[str, list[float]] = {
+        "t": t.tolist(), "vs_x": d["vs_x"].tolist(), "vs_y": d["vs_y"].tolist(),
+        "os_x": d["os_x"].tolist(), "os_y": d["os_y"].tolist(),
+        "os_psi": d["os_psi"].tolist(), "os_clearance": d["os_clearance"].tolist(),
+        "vs_clearance": d["vs_clearance"].tolist()}
+    now = {"x": [float(d["vs_x"].iloc[0])], "y": [float(d["vs_y"].iloc[0])]}
+    vs_now = ColumnDataSource(data={"x": [now["y"][0]], "y": [now["x"][0]]})
+    fig.scatter("x", "y", source=vs_now, size=9, color="#1f77b4")
+    f, s = _outline(*dims)
+    psi0 = float(d["os_psi"].iloc[0])
+    c, sn = math.cos(psi0), math.sin(psi0)
+    ship = ColumnDataSource(data={
+        "x": (float(d["os_y"].iloc[0]) + sn * f + c * s).tolist(),
+        "y": (float(d["os_x"].iloc[0]) + c * f - sn * s).tolist()})
+    fig.patch("x", "y", source=ship, fill_color="#ff7f0e", fill_alpha=0.5, line_color="black",
+              legend_label=f"ship {dims[0]:g} x {dims[1]:g} m")
+    tg = ColumnDataSource(data={"x": [], "y": [], "r": [], "c": []})
+    for i, n in enumerate(names):
+        fig.line(d[f"tgt_{n}_y"], d[f"tgt_{n}_x"], color=_COLOURS[i % len(_COLOURS)],
+                 legend_label=n)
+        series[f"{n}_x"] = d[f"tgt_{n}_x"].tolist()
+        series[f"{n}_y"] = d[f"tgt_{n}_y"].tolist()
+        series[f"{n}_os"] = d[f"clearance_os_{n}"].tolist()
+        series[f"{n}_vs"] = d[f"clearance_vs_{n}"].tolist()
+    if names:
+        tg.data = {"x": [series[f"{n}_y"][0] for n in names],
+                   "y": [series[f"{n}_x"][0] for n in names],
+                   "r": [radii.get(n, 0.0) for n in names],
+                   "c": [_COLOURS[i % len(_COLOURS)] for i in range(len(names))]}
+        fig.circle("x", "y", radius="r", source=tg, fill_alpha=0.15, fill_color="c",
+                   line_color="c")
+    fig.legend.location = "top_left"
+    fig.legend.click_policy = "hide"
+    data = ColumnDataSource(data=series)
+    slider = Slider(start=0, end=len(t) - 1, value=0, step=1, title="frame", width=620,
+                    name=f"slider-{case}")
+    text = Div(text="", width=620, name=f"clearance-{case}")
+    button = Button(label="► Play", width=90, name=f"play-{case}")
+    update = CustomJS(args={"d": data, "vs": vs_now, "ship": ship, "tg": tg, "text": text,
+                            "slider": slider, "names": names, "f": f.tolist(), "s": s.tolist()},
+                      code="""
+const k = slider.value, D = d.data;
+vs.data = {x: [D.vs_y[k]], y: [D.vs_x[k]]};
+const c = Math.cos(D.os_psi[k]), sn = Math.sin(D.os_psi[k]);
+ship.data = {x: f.map((fi, i) => D.os_y[k] + sn * fi + c * s[i]),
+             y: f.map((fi, i) => D.os_x[k] + c * fi - sn * s[i])};
+if (names.length) {
+  tg.data = {x: names.map(n => D[n + '_y'][k]), y: names.map(n => D[n + '_x'][k]),
+             r: tg.data.r, c: tg.data.c};
+}
+let html = '<b>t = ' + D.t[k].toFixed(1) + ' s</b> &nbsp; clearance VS '
+  + D.vs_clearance[k].toFixed(1) + ' m, own ship ' + D.os_clearance[k].toFixed(1) + ' m';
+for (const n of names)
+  html += '<br>' + n + ': own ship ' + D[n + '_os'][k].toFixed(1) + ' m, VS '
+    + D[n + '_vs'][k].toFixed(1) + ' m';
+text.text = html;
+""")
+    slider.js_on_change("value", update)
+    button.js_on_event("button_click", CustomJS(args={"slider": slider, "button": button},
+                                                code="""
+if (button.tags.length) { clearInterval(button.tags[0]); button.tags = [];
+                          button.label = '► Play'; return; }
+button.label = '❚❚ Pause';
+const id = setInterval(() => {
+  if (slider.value >= slider.end) { clearInterval(id); button.tags = [];
+                                    button.label = '► Play'; return; }
+  slider.value = slider.value + 1; }, 40);
+button.tags = [id];
+"""))
+    text.text = (f"<b>t = {t[0]:.1f} s</b> &nbsp; clearance VS {series['vs_clearance'][0]:.1f} m, "
+                 f"own ship {series['os_clearance'][0]:.1f} m")
+    return column(fig, row(button, slider), text)
+
+
+def _figures(folder: Path) -> str:
+    """The case's figures as embedded images (PNG inline; PDF/SVG named)."""
+    parts = []
+    for p in sorted((folder / "figures").glob("*")) if (folder / "figures").is_dir() else []:
+        if p.suffix == ".png":
+            b64 = base64.b64encode(p.read_bytes()).decode()
+            parts.append(f'<figure><img alt="{p.stem}" style="max-width:600px" '
+                         f'src="data:image/png;base64,{b64}"><figcaption>{p.stem}'
+                         "</figcaption></figure>")
+        elif p.suffix == ".svg":
+            parts.append(f"<figure>{p.read_text(encoding='utf-8')}<figcaption>{p.stem}"
+                         "</figcaption></figure>")
+    return "".join(parts) or "<p>(no figures written for this case)</p>"
+
+
+def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, Path]],
+                 geometry: dict[str, tuple[tuple[float, float, float] | None,
+                                           dict[str, float], tuple[float, float]]],
+                 out: Path) -> Path:
+    """Write the report of ``summary`` (one row per case) with a tab per case folder in
+    ``cases`` (``(id, folder)``); ``geometry`` gives per case the static obstacle, the targets'
+    radii and the ship's length and beam.  Returns ``out``."""
+    from bokeh.embed import file_html
+    from bokeh.layouts import column
+    from bokeh.models import (
+        ColumnDataSource,
+        DataTable,
+        Div,
+        ScientificFormatter,
+        TableColumn,
+        TabPanel,
+        Tabs,
+    )
+    from bokeh.resources import INLINE
+
+    cols = [c for c in _FIRST if c in summary] + [c for c in summary if c not in _FIRST]
+    shown = summary[cols].copy()
+    for c in shown:
+        if shown[c].dtype == object:
+            shown[c] = shown[c].astype(str)
+    def column_of(c: str) -> TableColumn:
+        width = max(80, 8 * len(c))
+        if shown[c].dtype.kind == "f":
+            return TableColumn(field=c, title=c, width=width,
+                               formatter=ScientificFormatter(precision=4))
+        return TableColumn(field=c, title=c, width=width)
+
+    table = DataTable(source=ColumnDataSource(data={c: shown[c].tolist() for c in cols}),
+                      name="summary",
+                      columns=[column_of(c) for c in cols], sortable=True, width=1250,
+                      height=min(60 + 28 * len(shown), 500), index_position=None,
+                      autosize_mode="none")
+    tabs = []
+    for cid, folder in cases:
+        ts = folder / "timeseries.parquet"
+        if not ts.is_file():
+            continue
+        df = pd.read_parquet(ts)
+        if not len(df):
+            continue
+        obstacle, radii, dims = geometry.get(cid, (None, {}, (100.0, 10.0)))
+        panel = column(_replay(cid, df, obstacle, radii, dims),
+                       Div(text=_figures(folder), width=1250))
+        tabs.append(TabPanel(child=panel, title=cid))
+    head = Div(text=f"<h1>shipcosim run: {root.name}</h1><p>{len(summary)} cases. Click a "
+                    "column to sort; each tab replays one case (drag the slider or press "
+                    "play).</p>", width=1200)
+    layout = column(head, table, Tabs(tabs=tabs, name="cases")) if tabs else column(head, table)
+    html = file_html(layout, INLINE, title=f"shipcosim report: {root.name}")
+    from cosim.files import atomic_write
+
+    return atomic_write(out, lambda p: p.write_text(html, encoding="utf-8"))

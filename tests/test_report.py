@@ -1,0 +1,87 @@
+"""``DIR/report.html`` in a real browser (issue 16): Debian's Chromium, headless, driven by
+Playwright: the sortable summary table, the replay's slider, no console errors, and a
+screenshot kept as a test artifact (``$SHIPCOSIM_ARTIFACTS``, default ``build/artifacts``)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scenarios.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+#: the flags a closed network needs (no background connections) and root needs (no sandbox)
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("report") / "out"
+    assert main(["run", str(ROOT / "scenarios" / "imazu.csv"), "--case", "imazu_1", "--out",
+                 str(out), "--no-progress"]) == 0
+    assert main(["run", str(ROOT / "scenarios" / "thesis.csv"), "--case", "7.3.1", "--case",
+                 "7.3.1-ship", "--out", str(out), "--no-progress"]) == 0
+    return out / "report.html"
+
+
+def test_the_report_is_one_self_contained_page_of_every_case(report: Path) -> None:
+    import re
+
+    html = report.read_text(encoding="utf-8")
+    # no script or style sheet from elsewhere: Bokeh's code is inline (the browser test also
+    # checks that opening it asks the network for nothing)
+    assert not re.search(r"<(script|link)[^>]+(src|href)=[\"']https?:", html)
+    for cid in ("imazu_1", "7.3.1", "7.3.1-ship"):  # a --case rerun adds, never drops
+        assert f'"{cid}"' in html
+
+
+def test_the_report_works_in_a_real_browser(report: Path) -> None:
+    assert Path(CHROMIUM).is_file(), (f"{CHROMIUM} not found: the browser test needs Debian's "
+                                      "chromium (.ci/run installs it: apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    art = Path(os.environ.get("SHIPCOSIM_ARTIFACTS", ROOT / "build" / "artifacts"))
+    art.mkdir(parents=True, exist_ok=True)
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1300, "height": 1400})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            remote: list[str] = []
+            page.on("request", lambda r: remote.append(r.url)
+                    if not r.url.startswith(("file:", "data:", "blob:")) else None)
+            page.goto(report.as_uri())
+            page.wait_for_selector(".slick-header-column", timeout=30_000)
+            headers = page.locator(".slick-header-column").all_inner_texts()
+            assert headers[:3] == ["id", "stop_reason", "t_end"]
+            assert page.locator(".slick-row").count() == 3
+            # sorting by a column reorders the rows: 7.3.1 (-4.9 m) first by min_clearance_os
+            page.locator(".slick-header-column", has_text="min_clearance_os").first.click()
+            first = page.locator(".slick-row").first.locator(".slick-cell").first.inner_text()
+            assert first == "7.3.1"
+            # the replay of the first tab: the slider moves the encounter on
+            text = page.get_by_text("clearance VS").first
+            assert text.inner_text().startswith("t = 0.0 s")
+            handle = page.locator(".noUi-handle").first
+            box = handle.bounding_box()
+            assert box is not None
+            y = box["y"] + box["height"] / 2
+            page.mouse.move(box["x"] + box["width"] / 2, y)
+            page.mouse.down()
+            page.mouse.move(box["x"] + 300, y, steps=10)
+            page.mouse.up()
+            page.wait_for_timeout(300)
+            moved = text.inner_text()
+            assert not moved.startswith("t = 0.0 s") and "own ship" in moved
+            page.screenshot(path=str(art / "report_replay.png"))
+        finally:
+            browser.close()
+    assert errors == [] and remote == []
+    assert (art / "report_replay.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
