@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cosim.files import atomic_write
 from cosim.interrupt import deferred
 from scenarios.encounters import ENCOUNTER_COLUMNS
 from scenarios.outputs import (
@@ -53,7 +54,8 @@ def write_case(res: Result, out: Path, figures: bool = True,
     sc = res.scenario
     geometry = {"obstacle": list(sc.obstacle) if sc.obstacle is not None else None,
                 "radii": {t.name: t.r for t in sc.targets},
-                "dims": list(res.ship_dimensions or (100.0, 10.0))}
+                "dims": list(res.ship_dimensions or (100.0, 10.0)),
+                "limits": {k: getattr(sc.config.plant, f"{k}_max") for k in ("X", "Y", "N")}}
     return write_case_folder(root, sc.id, {c: res.metrics.get(c) for c in cols}, fill,
                              done, res.encounters, geometry)
 
@@ -74,7 +76,66 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True) -> 
     path = write_summary_file(out.resolve(), cols, order)
     write_encounters_file(out.resolve(), ENCOUNTER_COLUMNS, order)
     if report:
+        write_comparison(out.resolve())
         write_report_file(out.resolve())
+    return path
+
+
+#: the order of the forces of plain transit for the thesis ship (Ch. 8: 1e5 N, 1e7 N.m);
+#: "feasible for the ship" is drawn up to ten times it where no actuator limit is set
+PLAIN_TRANSIT = {"X": 1e5, "Y": 1e5, "N": 1e7}
+
+
+def write_comparison(root: Path, fmt: str = "png") -> Path | None:
+    """``root/comparison.<fmt>``: every case of ``summary.csv`` as the thesis' feasibility map
+    (Ch. 8) in one picture, per force axis: the least clearance of the VS and of the ship
+    against the largest force, log scales, with what the ship can deliver drawn (its actuator
+    limit where the case sets one, else the order of plain transit)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = pd.read_csv(root / SUMMARY, dtype={"id": str})
+    if not len(s):
+        return None
+    limits: dict[str, list[float]] = {}
+    for g in case_geometry(root).values():
+        for k, v in (g.get("limits") or {}).items():  # type: ignore[attr-defined]
+            limits.setdefault(k, []).append(float(v))
+    fig, axs = plt.subplots(1, 3, figsize=(15, 5.2), sharey=True)
+    for ax, k, unit in zip(axs, ("X", "Y", "N"), ("N", "N", "N.m")):
+        f = s[f"max_abs_tau_{k}"].to_numpy(dtype=float)
+        ok = np.isfinite(f) & (f > 0)
+        cap = 10.0 * PLAIN_TRANSIT[k]
+        lo = PLAIN_TRANSIT[k] / 100.0
+        ax.axvspan(lo, cap, color="tab:green", alpha=0.07, lw=0)
+        ax.axvline(cap, color="tab:green", lw=1.0, ls="--",
+                   label=f"10 x plain transit ({PLAIN_TRANSIT[k]:.0e} {unit})")
+        for lim in sorted({float(v) for v in limits.get(k, []) if v > 0}):
+            ax.axvline(lim, color="k", lw=1.0, ls=":", label=f"actuator limit {lim:.3g}")
+        ax.axhline(0.0, color="tab:red", lw=0.8)
+        for who, m, c in (("vs", "o", "tab:blue"), ("os", "^", "tab:orange")):
+            y = s[f"min_clearance_{who}"].to_numpy(dtype=float)
+            ax.scatter(f[ok], y[ok], marker=m, color=c, s=36, zorder=3,
+                       label="VS" if who == "vs" else "ship")
+        for i in np.nonzero(ok)[0]:
+            ax.annotate(str(s["id"].iloc[i]), (f[i], s["min_clearance_os"].iloc[i]),
+                        fontsize=7, xytext=(4, -8), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_xlim(left=lo)
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_xlabel(f"largest |tau_{k}| [{unit}]")
+        ax.grid(alpha=0.3, which="major")
+        ax.set_title(f"{k}: feasible for the ship = green band, above the red line")
+    axs[0].set_ylabel("least clearance [m] (symlog: negative is inside)")
+    axs[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{root.name}: clearance against force, every case")
+    fig.tight_layout()
+    path = root / f"comparison.{fmt}"
+    with deferred():
+        atomic_write(path, lambda p: fig.savefig(p, dpi=110, format=fmt))
+    plt.close(fig)
     return path
 
 
