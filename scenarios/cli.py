@@ -50,12 +50,13 @@ def _run(args: argparse.Namespace) -> int:
                        figures=not args.no_figures, progress=not args.no_progress,
                        max_memory=parse_size(args.max_memory),
                        warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr),
-                       targets=args.targets)
+                       targets=args.targets, fmt=args.figure_format,
+                       outputs=_outputs(args.outputs))
     print_summary(results)
     if any(r.scenario.targets for r in results):
         print("\n" + format_encounters(results))
     print(f"\nresults in {args.out}/ (per case: timeseries.parquet, timeseries.csv, "
-          "figures/; summary.csv, encounters.csv)")
+          "figures/; summary.csv, encounters.csv, comparison.png, report.html)")
     for r in results:
         clear = cast(float, r.metrics.get("min_clearance_vs", 0.0))
         if not r.metrics.get("vs_safe", True) and clear < 0:
@@ -69,6 +70,17 @@ def _run(args: argparse.Namespace) -> int:
                   f"{-clear:.3g} m inside {what}{why} (vs_safe = False in summary.csv)",
                   file=sys.stderr)
     return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK
+
+
+def _outputs(text: str) -> tuple[str, ...]:
+    from scenarios.report import OUTPUTS
+
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    for n in names:
+        if n not in OUTPUTS:
+            raise UserError(f"--outputs {text!r}: unknown output {n!r} (choose from "
+                            f"{', '.join(OUTPUTS)})")
+    return names
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -116,7 +128,13 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--ports", metavar="MAP.toml", help="port map of --ship (docs/ports.md)")
     r.add_argument("--targets", metavar="FILE.csv", help="the targets file (default: "
                    "<stem>.targets.csv beside the scenario file, if there is one)")
-    r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    r.add_argument("--no-figures", action="store_true", help="skip the figures (an older "
+                   "run's stay)")
+    r.add_argument("--figure-format", choices=("png", "pdf", "svg"), default="png",
+                   help="the figures' file format (default png)")
+    r.add_argument("--outputs", default="parquet,csv,figures,report", metavar="LIST",
+                   help="what to write, of parquet,csv,figures,report (default all; what an "
+                   "older run wrote and this one does not is kept)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--max-memory", default="4G", metavar="SIZE",
                    help="refuse a case whose estimated memory exceeds SIZE (default 4G)")

@@ -5,7 +5,11 @@ into place, so an interrupted run never leaves a half-written case behind."""
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import textwrap
 from collections.abc import Callable, Sequence
+from dataclasses import replace as _replace
 from pathlib import Path
 from typing import Any
 
@@ -28,28 +32,76 @@ REPORT = "report.html"
 FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
            "vs_inputs", "clearance")
 #: timeseries.csv holds 10 significant digits, what the data resolve (the Parquet file keeps
-#: every bit): a fifth of the size and the time of 17 digits
-CSV_FORMAT = "%.10g"
+#: every bit)
+CSV_DIGITS = 10
+
+
+def _significant(a: np.ndarray, n: int = CSV_DIGITS) -> np.ndarray:
+    """``a`` rounded to ``n`` significant digits (zeros, NaN and infinities as they are)."""
+    a = np.asarray(a, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        e = np.floor(np.log10(np.abs(a)))
+        scale = 10.0 ** (n - 1 - np.where(np.isfinite(e), e, 0.0))
+        r = np.round(a * scale) / scale
+    return np.where(np.isfinite(a) & (a != 0.0) & np.isfinite(r), r, a)
+
+
+def write_csv(df: pd.DataFrame, path: Path) -> None:
+    """The time series as CSV, ``t`` first, every number at :data:`CSV_DIGITS` significant
+    digits, written by Arrow (seven times faster than pandas' formatted writer)."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    d = df.reset_index()
+    cols = {}
+    for c in d.columns:
+        v = d[c].to_numpy()
+        cols[str(c)] = _significant(v) if v.dtype.kind == "f" else v
+    pacsv.write_csv(pa.table(cols), str(path),
+                    write_options=pacsv.WriteOptions(quoting_style="needed"))
 TIME_MARK = 100.0  #: s: a dot on every track every this often ...
 TIME_LABEL = 500.0  #: ... and a label every this often
 _TARGET_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
 
+#: what ``--outputs`` can name; a case folder holds the first three, the run the report
+OUTPUTS = ("parquet", "csv", "figures", "report")
+_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv", "figures": "figures"}
+
+
 def write_case(res: Result, out: Path, figures: bool = True,
-               done: Callable[[], object] | None = None) -> Path:
+               done: Callable[[], object] | None = None, fmt: str = "png",
+               outputs: Sequence[str] = OUTPUTS, figures_from: Path | None = None) -> Path:
     """Write one case's files into ``out/<id>`` (replacing an older run of it whole, and only
-    a folder this project wrote: ``docs/outputs.md``)."""
+    a folder this project wrote: ``docs/outputs.md``).  Of ``outputs`` (``parquet``, ``csv``,
+    ``figures``) only the ones named are written; the others an older run wrote are kept,
+    never deleted.  ``figures_from`` is a folder of figures drawn elsewhere (a worker
+    process), moved in."""
     out.mkdir(parents=True, exist_ok=True)
     root = out.resolve()
     cols = list(SUMMARY_ALL)
+    want = set(outputs) - ({"figures"} if not figures else set())
+    old = root / res.scenario.id
 
     def fill(tmp: Path) -> None:
         df = res.df
-        # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it triples the time
-        df.to_parquet(tmp / "timeseries.parquet", index=True, use_dictionary=False)
-        df.to_csv(tmp / "timeseries.csv", index=True, float_format=CSV_FORMAT)
-        if figures:
-            plot_case(res, tmp / "figures")
+        if "parquet" in want:
+            # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it
+            # triples the time
+            df.to_parquet(tmp / "timeseries.parquet", index=True, use_dictionary=False)
+        if "csv" in want:
+            write_csv(df, tmp / "timeseries.csv")
+        if "figures" in want:
+            if figures_from is not None:
+                os.replace(figures_from, tmp / "figures")
+            else:
+                plot_case(res, tmp / "figures", fmt)
+        for kind, name in _FILES.items():  # what this run does not write stays
+            if kind not in want and (old / name).exists() and not (old / name).is_symlink():
+                if (old / name).is_dir():
+                    shutil.copytree(old / name, tmp / name)
+                else:
+                    shutil.copy2(old / name, tmp / name)
 
     sc = res.scenario
     geometry = {"obstacle": list(sc.obstacle) if sc.obstacle is not None else None,
@@ -66,18 +118,25 @@ def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
     return pd.DataFrame([{c: r.metrics.get(c) for c in cols} for r in results], columns=cols)
 
 
-def write_summary(results: Sequence[Result], out: Path, report: bool = True) -> Path:
+def write_summary(results: Sequence[Result], out: Path, report: bool = True,
+                  pool: Any = None) -> Path:
     """``out/summary.csv`` and ``out/encounters.csv``, rebuilt atomically from the case
     folders present (this run's cases first, in their order), so they describe exactly what
-    is on disk."""
+    is on disk; with ``report``, then ``comparison.png`` and ``report.html`` from them (the
+    two side by side in ``pool``'s worker processes when one is given)."""
     out.mkdir(parents=True, exist_ok=True)
     cols = list(SUMMARY_ALL)
     order = [r.scenario.id for r in results]
-    path = write_summary_file(out.resolve(), cols, order)
-    write_encounters_file(out.resolve(), ENCOUNTER_COLUMNS, order)
-    if report:
-        write_comparison(out.resolve())
-        write_report_file(out.resolve())
+    root = out.resolve()
+    path = write_summary_file(root, cols, order)
+    write_encounters_file(root, ENCOUNTER_COLUMNS, order)
+    if report and pool is not None:
+        jobs = [pool.submit(write_comparison, root), pool.submit(write_report_file, root)]
+        for j in jobs:
+            j.result()
+    elif report:
+        write_comparison(root)
+        write_report_file(root)
     return path
 
 
@@ -179,15 +238,17 @@ def format_summary(results: Sequence[Result]) -> str:
 
 
 # ================================================================================ figures
-def _ship(ax, x: float, y: float, psi: float, L: float, color: str) -> None:
-    """A ship outline (bow at +L/2) at north ``x``, east ``y``; plotted east right, north up."""
-    b = L / 10.0
+def _ship(ax, x: float, y: float, psi: float, L: float, color: str, b: float | None = None,
+          label: str | None = None) -> None:
+    """A ship outline (bow at +L/2, beam ``b``, default L/10) at north ``x``, east ``y``;
+    plotted east right, north up."""
+    b = L / 10.0 if b is None else b
     body = np.array([[L / 2, 0], [L / 4, b / 2], [-L / 2, b / 2], [-L / 2, -b / 2],
                      [L / 4, -b / 2], [L / 2, 0]])
     c, s = math.cos(psi), math.sin(psi)
     n = x + c * body[:, 0] - s * body[:, 1]
     e = y + s * body[:, 0] + c * body[:, 1]
-    ax.fill(e, n, facecolor="none", edgecolor=color, linewidth=0.8)
+    ax.fill(e, n, facecolor="none", edgecolor=color, linewidth=0.8, label=label)
 
 
 def _obstacles(ax, res: Result) -> None:
@@ -203,25 +264,58 @@ def _obstacles(ax, res: Result) -> None:
                             label=f"modified obstacle l = {l:+d}"))
 
 
+#: the figures' resolution (a 8 x 5 in panel is then 720 x 450 pixels)
+DPI = 90
+#: a figure's line holds at most about this many points: far more than a page resolves
+FIGURE_POINTS = 2500
+
+
+def _thin(df: pd.DataFrame) -> pd.DataFrame:
+    """Every k-th row so that about :data:`FIGURE_POINTS` remain, plus the first and last
+    rows and the rows of every column's least and largest value (no extreme is lost)."""
+    n = len(df)
+    if n <= FIGURE_POINTS:
+        return df
+    keep = np.zeros(n, dtype=bool)
+    keep[:: max(1, n // FIGURE_POINTS)] = True
+    keep[-1] = True
+    num = df.select_dtypes("number").to_numpy()
+    with np.errstate(invalid="ignore"):
+        finite = np.where(np.isfinite(num), num, np.nan)
+        ok = ~np.all(np.isnan(finite), axis=0)
+        if ok.any():
+            keep[np.nanargmin(finite[:, ok], axis=0)] = True
+            keep[np.nanargmax(finite[:, ok], axis=0)] = True
+    return df.iloc[np.nonzero(keep)[0]]
+
+
 class _Figures:
     """Saves one case's figures into a folder, in order."""
 
-    def __init__(self, res: Result, folder: Path) -> None:
+    def __init__(self, res: Result, folder: Path, fmt: str = "png") -> None:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
         self.plt, self.res, self.folder = plt, res, folder
-        self.df, self.sc = res.df, res.scenario
-        self.t = res.df.index.to_numpy()
+        self.full, self.sc = res.df, res.scenario
+        self.df = _thin(res.df)  # what a line of a figure shows (the extremes kept)
+        self.t = self.df.index.to_numpy()
         self.paths: list[Path] = []
-        self.length = res.ship_dimensions[0] if res.ship_dimensions else 100.0
+        self.length, self.beam = res.ship_dimensions or (100.0, 10.0)
+        self.fmt = fmt
 
-    def save(self, fig, name: str) -> None:
-        fig.tight_layout()
-        p = self.folder / f"{name}.png"
-        fig.savefig(p, dpi=110)
+    def save(self, fig, name: str, margins: tuple[float, float, float, float] | None = None
+             ) -> None:
+        """Save and close ``fig``.  Fixed margins (left, bottom, right, top) instead of
+        ``tight_layout``, which draws every figure twice; PNGs with light compression: the two
+        took two thirds of the writing time."""
+        left, bottom, right, top = margins or (0.13, 0.08, 0.97, 0.93)
+        fig.subplots_adjust(left=left, bottom=bottom, right=right, top=top, hspace=0.28)
+        p = self.folder / f"{name}.{self.fmt}"
+        kw = {"pil_kwargs": {"compress_level": 1}} if self.fmt == "png" else {}
+        fig.savefig(p, dpi=DPI, format=self.fmt, **kw)
         self.plt.close(fig)
         self.paths.append(p)
 
@@ -274,13 +368,19 @@ class _Figures:
         _obstacles(ax, self.res)
         ax.plot(df["vs_y"], df["vs_x"], "tab:blue", lw=1.2, label="VS q")
         ax.plot(df["os_y"], df["os_x"], "tab:orange", lw=1.0, ls="--", label="OS p")
-        for k in np.linspace(0, len(df) - 1, 12 if not zoom else 40).astype(int):
+        outlines = np.linspace(0, len(df) - 1, 12 if not zoom else 10).astype(int)
+        for j, k in enumerate(outlines):
             _ship(ax, df["os_x"].iloc[k], df["os_y"].iloc[k], df["os_psi"].iloc[k],
-                  self.length, "tab:orange")
+                  self.length, "tab:orange", self.beam,
+                  f"ship {self.length:g} x {self.beam:g} m" if j == 0 else None)
+        # where the VS and the ship were at the same instants, and which way they went
+        self._marks(ax, "os_x", "os_y", "tab:orange", True)
+        self._marks(ax, "vs_x", "vs_y", "tab:blue", False)
+        self._travel(ax)
         if sc.targets:
-            self._marks(ax, "os_x", "os_y", "tab:orange", True)
-            self._marks(ax, "vs_x", "vs_y", "tab:blue", False)
             self.targets(ax)
+        if zoom:
+            self._least(ax)
         ax.set_xlabel("East y [m]")
         ax.set_ylabel("North x [m]")
         ax.set_aspect("equal", adjustable="box" if zoom else "datalim")
@@ -290,6 +390,38 @@ class _Figures:
             ax.set_ylim(cx - 3 * r, cx + 3 * r)
         ax.legend(loc="best", fontsize=8)
         ax.grid(alpha=0.3)
+
+    def _travel(self, ax) -> None:
+        """Start and goal, the direction of travel, and the current."""
+        sc, df = self.sc, self.df
+        ax.plot([sc.start[1]], [sc.start[0]], "k^", ms=7, label="start")
+        ax.plot([sc.end[1]], [sc.end[0]], "k*", ms=10, label="goal")
+        for k in np.linspace(0, len(df) - 1, 6).astype(int)[1:-1]:
+            x, y = df["vs_x"].iloc[k], df["vs_y"].iloc[k]
+            dx, dy = df["vs_x_dot"].iloc[k], df["vs_y_dot"].iloc[k]
+            sp = math.hypot(dx, dy)
+            if sp > 0:
+                ax.annotate("", (y + 60 * dy / sp, x + 60 * dx / sp), (y, x),
+                            arrowprops={"arrowstyle": "->", "color": "tab:blue"})
+        pl = sc.config.plant
+        if "ship_fmu" not in sc.opts and pl.current_speed > 0:
+            b = pl.current_direction
+            ax.annotate(f"current {pl.current_speed:g} m/s", xy=(0.93, 0.06),
+                        xytext=(0.93 - 0.08 * math.sin(b), 0.06 - 0.08 * math.cos(b)),
+                        xycoords="axes fraction", textcoords="axes fraction", fontsize=7,
+                        ha="right", arrowprops={"arrowstyle": "<-", "color": "tab:cyan"})
+
+    def _least(self, ax) -> None:
+        """The least clearance of the VS and of the ship, written where it happened."""
+        df = self.full
+        for who, c in (("vs", "tab:blue"), ("os", "tab:orange")):
+            k = int(np.argmin(df[f"{who}_clearance"].to_numpy()))
+            v = float(df[f"{who}_clearance"].iloc[k])
+            x, y = df[f"{who}_x"].iloc[k], df[f"{who}_y"].iloc[k]
+            ax.plot([y], [x], "o", color=c, ms=5)
+            ax.annotate(f"least {'VS' if who == 'vs' else 'ship'} clearance {v:.2f} m\n"
+                        f"at t = {df.index[k]:.0f} s", (y, x), fontsize=8, color=c,
+                        xytext=(8, -14 if who == "vs" else 8), textcoords="offset points")
 
     def _focus(self) -> tuple[float, float, float]:
         """Where the close-up looks: the static obstacle, else the own ship at its closest
@@ -332,6 +464,22 @@ class _Figures:
             a.set_ylabel(lab)
         self.finish(fig, axs, name, title, legend=False)
 
+    def forces(self) -> None:
+        """|tau| per axis on a log scale, with the order of plain transit and any actuator
+        limit drawn: whether the ship can deliver it reads off the plot (Ch. 8)."""
+        t, df, pl = self.t, self.df, self.sc.config.plant
+        fig, axs = self.plt.subplots(3, 1, figsize=(8, 7.7), sharex=True)
+        for a, k, unit in zip(axs, ("X", "Y", "N"), ("N", "N", "N·m")):
+            a.semilogy(t, np.maximum(df[f"tau_{k}"].abs(), 1e-3), label=f"|{k}| requested")
+            if f"tau_{k}_applied" in df and getattr(pl, f"{k}_max") > 0:
+                a.semilogy(t, np.maximum(df[f"tau_{k}_applied"].abs(), 1e-3), ls="--",
+                           label=f"|{k}| applied")
+                a.axhline(getattr(pl, f"{k}_max"), color="k", ls=":", label="actuator limit")
+            a.axhline(PLAIN_TRANSIT[k], color="tab:green", ls="--", lw=0.8,
+                      label="plain transit")
+            a.set_ylabel(f"|{k}| [{unit}]")
+        self.finish(fig, axs, "forces", "OS control forces (log scale)")
+
     def velocities(self) -> None:
         t, df = self.t, self.df
         fig, axs = self.plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -345,50 +493,79 @@ class _Figures:
     def yaw_course(self) -> None:
         t, df = self.t, self.df
         fig, axs = self.plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="psi")
-        axs[0].plot(t, np.degrees(np.unwrap(df["chi_d"])), ls="--", label="chi_d")
+        axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="heading psi")
+        c, s_ = np.cos(df["os_psi"]), np.sin(df["os_psi"])
+        chi = np.arctan2(s_ * df["os_u"] + c * df["os_v"], c * df["os_u"] - s_ * df["os_v"])
+        axs[0].plot(t, np.degrees(np.unwrap(chi)), label="course chi (over ground)")
+        axs[0].plot(t, np.degrees(np.unwrap(df["chi_d"])), ls="--", label="desired course chi_d")
         axs[0].set_ylabel("[deg]")
         axs[1].plot(t, np.degrees(df["os_r"]), label="r")
         axs[1].plot(t, np.degrees(df["chi_d_dot"]), ls="--", label="chi_d_dot")
         axs[1].set_ylabel("[deg/s]")
-        self.finish(fig, axs, "yaw_course", "yaw and course")
+        self.finish(fig, axs, "yaw_course", "heading, course (the gap is the crab angle) and "
+                    "desired course")
 
     def vs_inputs(self) -> None:
-        t, df = self.t, self.df
-        fig, axs = self.plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-        axs[0].plot(t, df["vs_U1"], label="U1 applied")
-        axs[0].plot(t, df["vs_V1"], ls="--", label="V1 nominal")
-        axs[1].plot(t, df["vs_U2"], label="U2 applied")
-        axs[1].plot(t, df["vs_V2"], ls="--", label="V2 nominal")
-        axs[2].step(t, df["vs_l0"], where="post", label="l0")
-        axs[2].step(t, df["vs_l1"], where="post", label="l1 / l")
-        axs[2].set_ylabel("logic")
+        t, df, sc = self.t, self.df, self.sc
+        units = {"particle": ("U1 = xi1_dot [m/s]", "U2 = xi2_dot [m/s]"),
+                 "unicycle": ("omega [rad/s]", ""),
+                 "variable_speed_unicycle": ("omega [rad/s]", "u_dot [m/s2]"),
+                 "potential": ("x_dot [m/s]", "y_dot [m/s]")}[sc.vessel]
+        two = bool(units[1]) and (df["vs_U2"].abs().max() > 0 or df["vs_V2"].abs().max() > 0)
+        fig, axs = self.plt.subplots(3 if two else 2, 1, figsize=(8, 7 if two else 5),
+                                     sharex=True)
+        axs[0].plot(t, df["vs_U1"], label="applied")
+        axs[0].plot(t, df["vs_V1"], ls="--", label="nominal")
+        axs[0].set_ylabel(units[0])
+        if two:
+            axs[1].plot(t, df["vs_U2"], label="applied")
+            axs[1].plot(t, df["vs_V2"], ls="--", label="nominal")
+            axs[1].set_ylabel(units[1])
+        axs[-1].step(t, df["vs_l0"], where="post", label="l0")
+        axs[-1].step(t, df["vs_l1"], where="post", label="l1 / l")
+        axs[-1].set_ylabel("logic")
         for tj in self.res.jump_times:
             for a in axs:
                 a.axvline(tj, color="tab:red", lw=0.8, alpha=0.6)
         self.finish(fig, axs, "vs_inputs", "VS inputs", "t [s]  (red: logic jumps)")
 
 
-def plot_case(res: Result, folder: Path) -> list[Path]:
-    """The thesis-style figures of one case into ``folder``; returns their paths."""
+def replace_df(res: Result, df: pd.DataFrame) -> Result:
+    """``res`` with another time series (the rows a figure can draw)."""
+    return _replace(res, df=df)
+
+
+def plot_case(res: Result, folder: Path, fmt: str = "png") -> list[Path]:
+    """The thesis-style figures of one case into ``folder`` (``fmt``: png, pdf or svg);
+    returns their paths.  A case that stopped on an error draws what it recorded up to the
+    last finite row and writes the error on the trajectory."""
     folder.mkdir(parents=True, exist_ok=True)
     if len(res.df) == 0:  # a case that failed before its first row: nothing to draw
         return []
-    f = _Figures(res, folder)
+    if res.error:
+        finite = np.isfinite(res.df.select_dtypes("number").to_numpy()).all(axis=1)
+        far = (res.df[["vs_x", "vs_y", "os_x", "os_y"]].abs() > 1e7).any(axis=1).to_numpy()
+        keep = finite & ~far
+        if not keep.any():
+            return []
+        res = replace_df(res, res.df[keep])
+    f = _Figures(res, folder, fmt)
     sc = res.scenario
     fig, ax = f.plt.subplots(figsize=(6, 8))
     f.trajectory(ax, False)
     ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal})\n"
                  f"stop: {res.stop_reason}", fontsize=10)
-    f.save(fig, "trajectory")
+    if res.error:
+        ax.text(0.02, 0.02, "\n".join(textwrap.wrap(f"error: {res.error}", 70)),
+                transform=ax.transAxes, fontsize=7, color="tab:red", va="bottom")
+    f.save(fig, "trajectory", (0.16, 0.07, 0.97, 0.92))
     fig, ax = f.plt.subplots(figsize=(7, 7))
     f.trajectory(ax, True)
     ax.set_title(f"{sc.id}: close-up")
-    f.save(fig, "closeup")
+    f.save(fig, "closeup", (0.13, 0.08, 0.97, 0.94))
     f.panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
              ("along-track x_e [m]", "cross-track y_e [m]"))
-    f.panels("forces", "OS control forces", ("tau_X", "tau_Y", "tau_N"),
-             ("X [N]", "Y [N]", "N [N·m]"))
+    f.forces()
     f.velocities()
     f.yaw_course()
     f.vs_inputs()

@@ -8,22 +8,32 @@ after each one its folder and ``summary.csv`` are written atomically (``docs/out
 from __future__ import annotations
 
 import math
+import os
 import re
 import shutil
 import sys
+import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 from cosim.errors import BudgetError, UserError
 from cosim.execution import record_width
-from cosim.interrupt import check, deferred, requested
+from cosim.interrupt import check, deferred, remove_tree, requested
 from cosim.system import System
 from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
 from scenarios.outputs import prepare
-from scenarios.report import format_summary, write_case, write_report_file, write_summary
+from scenarios.report import (
+    OUTPUTS,
+    format_summary,
+    plot_case,
+    write_case,
+    write_report_file,
+    write_summary,
+)
 from scenarios.scenario import (
     Result,
     Scenario,
@@ -167,15 +177,18 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
              ports: str | Path | None = None, figures: bool = True,
              progress: bool = False, max_memory: int = DEFAULT_MAX_MEMORY,
              warn: Callable[[str], None] | None = None,
-             targets: str | Path | None = None) -> list[Result]:
+             targets: str | Path | None = None, fmt: str = "png",
+             outputs: Iterable[str] = OUTPUTS) -> list[Result]:
     """Run the cases of a scenario CSV; with ``out``, write every case and ``summary.csv``.
 
     The file, the case selection, ``ship``, ``ports``, the output folder and each case's
     memory and disk budget are all checked before anything is run or written: invalid input
     raises a :class:`~cosim.errors.UserError` and leaves no output behind.  ``warn`` receives
-    the pre-run warnings (the discrete-time barrier's limits).  SIGINT (and SIGTERM, where the
-    caller turns it into ``KeyboardInterrupt``) raise :class:`RunInterrupted` after the
-    cleanup, with ``summary.csv`` describing exactly the case folders present."""
+    the pre-run warnings (the discrete-time barrier's limits).  ``outputs`` names what is
+    written (``parquet``, ``csv``, ``figures``, ``report``; figures in ``fmt``).  SIGINT (and
+    SIGTERM, where the caller turns it into ``KeyboardInterrupt``) raise
+    :class:`RunInterrupted` after the cleanup, with ``summary.csv`` describing exactly the
+    case folders present."""
     scenarios = select(load(path, targets), cases, str(path))
     if ports is not None and ship is None:
         raise ScenarioError("--ports needs --ship (the project's plant has its own map)")
@@ -183,31 +196,132 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     systems = _build_all(scenarios, ship, pm)
     root = (prepare(out, [sc.id for sc in scenarios],
                     _inputs(path, scenarios, ship, ports, targets)) if out is not None else None)
-    free = shutil.disk_usage(root).free if root is not None else None
-    for sc, (system, _) in zip(scenarios, systems):
-        width = record_width(system, record_of(sc, system))
-        _check_budget(sc, budget(sc, width), max_memory, free)
+    _check_budgets(scenarios, systems, root, max_memory)
     for sc in scenarios:
         for w in prerun_warnings(sc):
             (warn or (lambda m: None))(w)
     results: list[Result] = []
+    outs = tuple(outputs)
+    figs = figures and "figures" in outs
+    pipe = _Writer(root, figs and len(scenarios) > 1, fmt, outs, results) if root else None
     try:
         for sc, built in zip(scenarios, systems):
-            _case(sc, built, ship, pm, root, figures, progress, results)
+            res = _case(sc, built, ship, pm, progress)
+            if pipe is None:
+                results.append(res)
+            else:
+                pipe.submit(res, figs)
             check()  # a signal during the writing: stop before the next case
+        if pipe is not None:
+            pipe.drain()
     except KeyboardInterrupt as e:
-        if root is not None:  # the last case folder may be in place, its summary row not yet
-            with deferred():
-                write_summary(results, root, report=False)
-            try:  # the report of what is there; a second signal leaves the old one whole
-                write_report_file(root)
-            except (KeyboardInterrupt, OSError, UserError):
-                pass
+        _interrupted(pipe, root, outs, results)
         raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],
                              len(scenarios), root) from None
-    if root is not None:
-        write_summary(results, root)
+        if root is not None:
+            write_summary(results, root, report="report" in outs,
+                          pool=pipe.pool if pipe is not None else None)
+    finally:
+        if pipe is not None:
+            pipe.close()
     return results
+
+
+def _check_budgets(scenarios: list[Scenario], systems: list[tuple[System, VirtualVessel]],
+                   root: Path | None, max_memory: int) -> None:
+    free = shutil.disk_usage(root).free if root is not None else None
+    for sc, (system, _) in zip(scenarios, systems):
+        width = record_width(system, record_of(sc, system))
+        _check_budget(sc, budget(sc, width), max_memory, free)
+
+
+def _interrupted(pipe: _Writer | None, root: Path | None, outs: tuple[str, ...],
+                 results: list[Result]) -> None:
+    """After SIGINT/SIGTERM: the cases already simulated are written (a second signal skips
+    that), then the summary and the report describe the folders present."""
+    if pipe is not None:
+        pipe.abort()
+    if root is None:
+        return
+    with deferred():  # the last case folder may be in place, its summary row not yet
+        write_summary(results, root, report=False)
+    if "report" in outs:
+        try:  # the report of what is there; a second signal leaves the old one whole
+            write_report_file(root)
+        except (KeyboardInterrupt, OSError, UserError):
+            pass
+
+
+def _draw(res: Result, folder: str, fmt: str) -> str:
+    """A worker process draws one case's figures into ``folder``."""
+    plot_case(res, Path(folder), fmt)
+    return folder
+
+
+class _Writer:
+    """Writes the case folders, drawing the figures of one case in worker processes while the
+    next case simulates: at most two cases in flight, each folder written whole and in order
+    (``docs/outputs.md``).  ``results`` grows as the folders land."""
+
+    def __init__(self, root: Path, pool: bool, fmt: str, outputs: tuple[str, ...],
+                 results: list[Result]) -> None:
+        self.root, self.fmt, self.outputs, self.results = root, fmt, outputs, results
+        self.pending: list[tuple[Result, Any, Path | None]] = []
+        self.pool = None
+        if pool:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            import matplotlib  # imported once here, inherited by the forked workers
+
+            matplotlib.use("Agg")
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            self.pool = ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                                            mp_context=ctx)
+
+    def submit(self, res: Result, figures: bool) -> None:
+        fut, stage = None, None
+        if figures and self.pool is not None and len(res.df):
+            stage = Path(tempfile.mkdtemp(prefix=f".{res.scenario.id}.", suffix=".figs",
+                                          dir=self.root))
+            fut = self.pool.submit(_draw, res, str(stage / "figures"), self.fmt)
+        self.pending.append((res, fut, stage))
+        while len(self.pending) > 1:
+            self._finish(*self.pending.pop(0), figures)
+        self._figures = figures
+
+    def drain(self) -> None:
+        while self.pending:
+            self._finish(*self.pending.pop(0), self._figures)
+
+    def _finish(self, res: Result, fut: Any, stage: Path | None, figures: bool) -> None:
+        try:
+            drawn = Path(fut.result()) if fut is not None else None
+            write_case(res, self.root, figures, done=partial(self.results.append, res),
+                       fmt=self.fmt, outputs=self.outputs, figures_from=drawn)
+            write_summary(self.results, self.root, report=False)  # the report at the end
+        finally:
+            if stage is not None:
+                remove_tree(stage)
+
+    def abort(self) -> None:
+        """After a signal: write the cases already simulated (their figures are under way),
+        unless a second signal says stop now."""
+        try:
+            self.drain()
+        except KeyboardInterrupt:
+            pass
+
+    def close(self) -> None:
+        for _, fut, stage in self.pending:
+            if fut is not None:
+                fut.cancel()
+            if stage is not None:
+                remove_tree(stage)
+        self.pending = []
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
 
 
 def _build_all(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None
@@ -227,19 +341,13 @@ def _build_all(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap |
 
 
 def _case(sc: Scenario, built: tuple[System, VirtualVessel], ship: str | Path | None,
-          pm: PortMap | None, root: Path | None, figures: bool, progress: bool,
-          results: list[Result]) -> None:
-    """Run one case and write its folder and the summary (``results`` grows when the folder
-    is in place)."""
+          pm: PortMap | None, progress: bool) -> Result:
+    """Run one case, with its progress bar."""
     bar = _Progress(sc) if progress else None
     res = None
     try:
         res = _run_one(sc, ship, pm, built, bar)
-        if root is None:
-            results.append(res)
-        else:
-            write_case(res, root, figures, done=partial(results.append, res))
-            write_summary(results, root, report=False)  # the report once, at the end
+        return res
     finally:
         if bar is not None:
             bar.close(res)
