@@ -66,14 +66,13 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
         ox, oy, r = obstacle
         fig.circle(x=[oy], y=[ox], radius=r, fill_color="#cccccc", line_color="black",
                    legend_label="obstacle")
-    fig.line(d["vs_y"], d["vs_x"], color="#1f77b4", legend_label="VS")
-    fig.line(d["os_y"], d["os_x"], color="#ff7f0e", line_dash="dashed",
+    fig.line(d["vs_y"].to_numpy(), d["vs_x"].to_numpy(), color="#1f77b4", legend_label="VS")
+    fig.line(d["os_y"].to_numpy(), d["os_x"].to_numpy(), color="#ff7f0e", line_dash="dashed",
              legend_label="own ship")
-    series: dict[str, list[float]] = {
-        "t": t.tolist(), "vs_x": d["vs_x"].tolist(), "vs_y": d["vs_y"].tolist(),
-        "os_x": d["os_x"].tolist(), "os_y": d["os_y"].tolist(),
-        "os_psi": d["os_psi"].tolist(), "os_clearance": d["os_clearance"].tolist(),
-        "vs_clearance": d["vs_clearance"].tolist()}
+    # numpy columns: Bokeh sends them as binary arrays, not JSON lists (the report's time)
+    series: dict[str, np.ndarray] = {
+        "t": t, **{c: d[c].to_numpy(dtype=float) for c in (
+            "vs_x", "vs_y", "os_x", "os_y", "os_psi", "os_clearance", "vs_clearance")}}
     now = {"x": [float(d["vs_x"].iloc[0])], "y": [float(d["vs_y"].iloc[0])]}
     vs_now = ColumnDataSource(data={"x": [now["y"][0]], "y": [now["x"][0]]})
     fig.scatter("x", "y", source=vs_now, size=9, color="#1f77b4")
@@ -87,15 +86,15 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
               legend_label=f"ship {dims[0]:g} x {dims[1]:g} m")
     tg = ColumnDataSource(data={"x": [], "y": [], "r": [], "c": []})
     for i, n in enumerate(names):
-        fig.line(d[f"tgt_{n}_y"], d[f"tgt_{n}_x"], color=_COLOURS[i % len(_COLOURS)],
-                 legend_label=n)
-        series[f"{n}_x"] = d[f"tgt_{n}_x"].tolist()
-        series[f"{n}_y"] = d[f"tgt_{n}_y"].tolist()
-        series[f"{n}_os"] = d[f"clearance_os_{n}"].tolist()
-        series[f"{n}_vs"] = d[f"clearance_vs_{n}"].tolist()
+        fig.line(d[f"tgt_{n}_y"].to_numpy(), d[f"tgt_{n}_x"].to_numpy(),
+                 color=_COLOURS[i % len(_COLOURS)], legend_label=n)
+        series[f"{n}_x"] = d[f"tgt_{n}_x"].to_numpy(dtype=float)
+        series[f"{n}_y"] = d[f"tgt_{n}_y"].to_numpy(dtype=float)
+        series[f"{n}_os"] = d[f"clearance_os_{n}"].to_numpy(dtype=float)
+        series[f"{n}_vs"] = d[f"clearance_vs_{n}"].to_numpy(dtype=float)
     if names:
-        tg.data = {"x": [series[f"{n}_y"][0] for n in names],
-                   "y": [series[f"{n}_x"][0] for n in names],
+        tg.data = {"x": [float(series[f"{n}_y"][0]) for n in names],
+                   "y": [float(series[f"{n}_x"][0]) for n in names],
                    "r": [radii.get(n, 0.0) for n in names],
                    "c": [_COLOURS[i % len(_COLOURS)] for i in range(len(names))]}
         fig.circle("x", "y", radius="r", source=tg, fill_alpha=0.15, fill_color="c",
@@ -138,8 +137,8 @@ const id = setInterval(() => {
   slider.value = slider.value + 1; }, 40);
 button.tags = [id];
 """))
-    text.text = (f"<b>t = {t[0]:.1f} s</b> &nbsp; clearance VS {series['vs_clearance'][0]:.1f} m, "
-                 f"own ship {series['os_clearance'][0]:.1f} m")
+    text.text = (f"<b>t = {t[0]:.1f} s</b> &nbsp; clearance VS "
+                 f"{series['vs_clearance'][0]:.1f} m, own ship {series['os_clearance'][0]:.1f} m")
     return column(fig, row(button, slider), text)
 
 

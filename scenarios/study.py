@@ -214,13 +214,13 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             check()  # a signal during the writing: stop before the next case
         if pipe is not None:
             pipe.drain()
+        if root is not None:
+            write_summary(results, root, report="report" in outs,
+                          pool=pipe.pool if pipe is not None else None)
     except KeyboardInterrupt as e:
         _interrupted(pipe, root, outs, results)
         raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],
                              len(scenarios), root) from None
-        if root is not None:
-            write_summary(results, root, report="report" in outs,
-                          pool=pipe.pool if pipe is not None else None)
     finally:
         if pipe is not None:
             pipe.close()
