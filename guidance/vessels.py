@@ -425,19 +425,27 @@ class _Unicycle(VirtualVessel):
         ud = self.u_d
         self._publish_common(qx, qy, Zx, Zy, ud * Zx, ud * Zy, -ud * Zy * w, ud * Zx * w, w,
                              (w, 0.0), (V1, 0.0), res)
+        self._publish_obstacles(Bs)
+
+    def _publish_obstacles(self, Bs: Sequence[float]) -> None:
+        """Each obstacle's barrier value and logic into the outputs."""
         y = self.y
         for i, ((iB, il0, il1), B) in enumerate(zip(self._obs_out, Bs)):
             y[iB] = B
             y[il0], y[il1] = self._logic_out(i)
 
-    def _flow(self, h: float) -> None:
+    def _advance(self, h: float, u: float) -> None:
+        """Euler step of ``q_dot = u Z`` and ``Z_dot = S Z omega`` (renormalized)."""
         Zx, Zy = self.Z
-        w, ud = self.omega, self.u_d
-        self.q[0] += ud * Zx * h
-        self.q[1] += ud * Zy * h
+        w = self.omega
+        self.q[0] += u * Zx * h
+        self.q[1] += u * Zy * h
         zx, zy = Zx - Zy * w * h, Zy + Zx * w * h
         nz = math.hypot(zx, zy)
         self.Z[0], self.Z[1] = zx / nz, zy / nz
+
+    def _flow(self, h: float) -> None:
+        self._advance(h, self.u_d)
 
 
 class SynergisticVS(_Unicycle):
@@ -684,19 +692,11 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
         self.omega, self.a = w, a
         self._publish_common(qx, qy, Zx, Zy, u * Zx, u * Zy, a * Zx - u * Zy * w,
                              a * Zy + u * Zx * w, w, (w, a), (V1, V2), res)
-        y = self.y
-        for i, ((iB, il0, il1), B) in enumerate(zip(self._obs_out, Bs)):
-            y[iB] = B
-            y[il0], y[il1] = self._logic_out(i)
+        self._publish_obstacles(Bs)
 
     def _flow(self, h: float) -> None:
-        Zx, Zy = self.Z
-        w, u = self.omega, self.speed
-        self.q[0] += u * Zx * h
-        self.q[1] += u * Zy * h
-        zx, zy = Zx - Zy * w * h, Zy + Zx * w * h
-        nz = math.hypot(zx, zy)
-        self.Z[0], self.Z[1] = zx / nz, zy / nz
+        u = self.speed
+        self._advance(h, u)
         self.speed = min(max(u + self.a * h, self.u_min), self.u_d)
 
 
