@@ -119,24 +119,29 @@ def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
 
 
 def write_summary(results: Sequence[Result], out: Path, report: bool = True,
-                  pool: Any = None) -> Path:
+                  pool: Any = None, comparison: bool | None = None) -> Path:
     """``out/summary.csv`` and ``out/encounters.csv``, rebuilt atomically from the case
     folders present (this run's cases first, in their order), so they describe exactly what
-    is on disk; with ``report``, then ``comparison.png`` and ``report.html`` from them (the
-    two side by side in ``pool``'s worker processes when one is given)."""
+    is on disk; then ``comparison.png`` (``comparison``, default: as ``report``) and, with
+    ``report``, ``report.html`` from them (side by side in ``pool``'s worker processes when
+    one is given)."""
     out.mkdir(parents=True, exist_ok=True)
     cols = list(SUMMARY_ALL)
     order = [r.scenario.id for r in results]
     root = out.resolve()
     path = write_summary_file(root, cols, order)
     write_encounters_file(root, ENCOUNTER_COLUMNS, order)
-    if report and pool is not None:
-        jobs = [pool.submit(write_comparison, root), pool.submit(write_report_file, root)]
-        for j in jobs:
+    jobs: list[Callable[[Path], object]] = []
+    if report if comparison is None else comparison:
+        jobs.append(write_comparison)
+    if report:
+        jobs.append(write_report_file)
+    if pool is not None:
+        for j in [pool.submit(job, root) for job in jobs]:
             j.result()
-    elif report:
-        write_comparison(root)
-        write_report_file(root)
+    else:
+        for job in jobs:
+            job(root)
     return path
 
 

@@ -216,7 +216,8 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             pipe.drain()
         if root is not None:
             write_summary(results, root, report="report" in outs,
-                          pool=pipe.pool if pipe is not None else None)
+                          pool=pipe.pool if pipe is not None else None,
+                          comparison="figures" in outs and figures)
     except KeyboardInterrupt as e:
         _interrupted(pipe, root, outs, results)
         raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],

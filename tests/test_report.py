@@ -85,3 +85,47 @@ def test_the_report_works_in_a_real_browser(report: Path) -> None:
             browser.close()
     assert errors == [] and remote == []
     assert (art / "report_replay.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_rerun_keeps_what_it_does_not_write(tmp_path: Path) -> None:
+    """``--no-figures`` and ``--outputs`` rewrite only what they name: an older run's figures
+    and CSV stay; ``--figure-format svg`` writes SVG figures; the comparison figure is there."""
+    thesis = ROOT / "scenarios" / "thesis.csv"
+    out = tmp_path / "out"
+    assert main(["run", str(thesis), "--case", "7.6.1", "--out", str(out), "--no-progress",
+                 "--outputs", "parquet,csv,figures"]) == 0
+    case = out / "7.6.1"
+    figs = sorted(p.name for p in (case / "figures").iterdir())
+    csv = (case / "timeseries.csv").read_bytes()
+    assert not (out / "report.html").exists() and (out / "comparison.png").is_file()
+    assert main(["run", str(thesis), "--case", "7.6.1", "--out", str(out), "--no-progress",
+                 "--no-figures", "--outputs", "parquet"]) == 0
+    assert sorted(p.name for p in (case / "figures").iterdir()) == figs
+    assert (case / "timeseries.csv").read_bytes() == csv
+    assert main(["run", str(thesis), "--case", "7.6.1", "--out", str(out), "--no-progress",
+                 "--figure-format", "svg", "--outputs", "figures"]) == 0
+    assert sorted(p.suffix for p in (case / "figures").iterdir()) == [".svg"] * len(figs)
+
+
+def test_the_csv_holds_ten_significant_digits_of_the_parquet(tmp_path: Path) -> None:
+    import numpy as np
+    import pandas as pd
+
+    out = tmp_path / "out"
+    assert main(["run", str(ROOT / "scenarios" / "thesis.csv"), "--case", "7.5.1", "--out",
+                 str(out), "--no-progress", "--outputs", "parquet,csv"]) == 0
+    pq = pd.read_parquet(out / "7.5.1" / "timeseries.parquet").reset_index()
+    csv = pd.read_csv(out / "7.5.1" / "timeseries.csv")
+    assert list(csv.columns) == list(pq.columns)
+    a, b = csv.to_numpy(dtype=float), pq.to_numpy(dtype=float)
+    np.testing.assert_allclose(a, b, rtol=6e-10, atol=1e-300)
+    assert not np.array_equal(a, b)  # rounded, not the 17 digits
+
+
+def test_an_unknown_output_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["run", str(ROOT / "scenarios" / "thesis.csv"), "--out", str(tmp_path / "o"),
+                 "--outputs", "parquet,pictures"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "shipcosim: error: --outputs 'parquet,pictures': unknown output 'pictures' (choose "
+        "from parquet, csv, figures, report)")
+    assert not (tmp_path / "o").exists()
