@@ -145,6 +145,15 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
     return path
 
 
+def _plain_log_ticks(axis: Any) -> None:
+    """Log-axis labels as plain ``1e+05`` text and no minor labels: matplotlib's default
+    typesets each as mathtext, which took a third of the figures' time."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.0e}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 #: the order of the forces of plain transit for the thesis ship (Ch. 8: 1e5 N, 1e7 N.m);
 #: "feasible for the ship" is drawn up to ten times it where no actuator limit is set
 PLAIN_TRANSIT = {"X": 1e5, "Y": 1e5, "N": 1e7}
@@ -188,7 +197,12 @@ def write_comparison(root: Path, fmt: str = "png") -> Path | None:
                         fontsize=7, xytext=(4, -8), textcoords="offset points")
         ax.set_xscale("log")
         ax.set_xlim(left=lo)
+        _plain_log_ticks(ax.xaxis)
         ax.set_yscale("symlog", linthresh=1.0)
+        from matplotlib.ticker import FuncFormatter, NullFormatter
+
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(f"largest |tau_{k}| [{unit}]")
         ax.grid(alpha=0.3, which="major")
         ax.set_title(f"{k}: feasible for the ship = green band, above the red line")
@@ -483,6 +497,7 @@ class _Figures:
             a.axhline(PLAIN_TRANSIT[k], color="tab:green", ls="--", lw=0.8,
                       label="plain transit")
             a.set_ylabel(f"|{k}| [{unit}]")
+            _plain_log_ticks(a.yaxis)
         self.finish(fig, axs, "forces", "OS control forces (log scale)")
 
     def velocities(self) -> None:
