@@ -428,7 +428,7 @@ class _Figures:
             ax.annotate(f"current {pl.current_speed:g} m/s", xy=(0.93, 0.06),
                         xytext=(0.93 - 0.08 * math.sin(b), 0.06 - 0.08 * math.cos(b)),
                         xycoords="axes fraction", textcoords="axes fraction", fontsize=7,
-                        ha="right", arrowprops={"arrowstyle": "<-", "color": "tab:cyan"})
+                        ha="right", arrowprops={"arrowstyle": "->", "color": "tab:cyan"})
 
     def _least(self, ax) -> None:
         """The least clearance of the VS and of the ship, written where it happened."""
