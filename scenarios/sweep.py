@@ -291,6 +291,9 @@ WORKER_CONFIG = {
     "distributed.admin.tick.interval": "2s",
     "distributed.worker.memory.monitor-interval": "2s",
     "distributed.admin.system-monitor.interval": "5s",
+    # runs of one sweep are alike: the scheduler's work stealing (every 100 ms) only wakes
+    # the processes that compete with the runs for the cores
+    "distributed.scheduler.work-stealing": False,
 }
 
 
