@@ -129,3 +129,20 @@ def test_an_unknown_output_is_one_line(tmp_path: Path, capsys: pytest.CaptureFix
         "shipcosim: error: --outputs 'parquet,pictures': unknown output 'pictures' (choose "
         "from parquet, csv, figures, report)")
     assert not (tmp_path / "o").exists()
+
+
+def test_compare_draws_two_runs_of_an_encounter_side_by_side(
+        report: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from scenarios import compare
+
+    runs = report.parent
+    out = tmp_path / "pair.png"
+    assert compare.main([str(runs / "imazu_1"), str(runs / "imazu_1"), str(out),
+                         "--titles", "a", "b"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a case without targets, or a folder that is no case folder: one line, exit 2
+    assert compare.main([str(runs / "7.3.1"), str(tmp_path / "x.png")]) == 2
+    assert capsys.readouterr().err.strip().endswith("the case has no targets")
+    assert compare.main([str(tmp_path), str(tmp_path / "y.png")]) == 2
+    assert "no timeseries.parquet" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists() and not (tmp_path / "y.png").exists()
