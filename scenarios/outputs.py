@@ -152,62 +152,81 @@ def from_json(v: object) -> object:
     return v
 
 
-def _markers(root: Path) -> Iterable[tuple[Path, dict[str, object] | None]]:
+Markers = list[tuple[Path, dict[str, object] | None]]
+
+
+def read_markers(root: Path) -> Markers:
     """Each case folder of ``root`` with its marker's content (``None``: written before the
-    marker existed); a damaged marker leaves its folder out."""
+    marker existed); a damaged marker leaves its folder out.  Read once per rebuild and
+    passed to what the markers feed (``summary.csv``, ``encounters.csv``)."""
+    out: Markers = []
     for f in sorted(root.iterdir()):
         if f.name.startswith(".") or not is_case_folder(f):
             continue
         m = f / MARKER
         if not m.is_file():
-            yield f, None
+            out.append((f, None))
             continue
         try:
             data = json.loads(m.read_text(encoding="utf-8"))
         except ValueError:
             continue
         if isinstance(data, dict):
-            yield f, data
+            out.append((f, data))
+    return out
+
+
+def _ordered(have: Iterable[str], order: Sequence[str]) -> list[str]:
+    """The ids of ``have``: those in ``order`` first, in its order, then the others by id."""
+    have = set(have)
+    return [i for i in order if i in have] + sorted(i for i in have if i not in order)
+
+
+def _write_table(path: Path, df: pd.DataFrame, what: str) -> Path:
+    """``df`` as CSV at ``path``, atomically and never cut in half by a signal (a few
+    milliseconds); an error names the path and says ``what`` is unchanged."""
+    try:
+        with deferred():
+            return atomic_write(path, lambda p: df.to_csv(p, index=False))
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write ({e.strerror}); {what} as it was is "
+                          "unchanged") from None
 
 
 def case_geometry(root: Path) -> dict[str, dict[str, object]]:
     """Per case folder of ``root``, the geometry its marker keeps for the report (static
     obstacle, targets' radii, the ship's length and beam)."""
     out: dict[str, dict[str, object]] = {}
-    for f, data in _markers(root):
+    for f, data in read_markers(root):
         g = data.get("geometry") if data is not None else None
         if isinstance(g, dict):
             out[f.name] = g
     return out
 
 
-def write_encounters_file(root: Path, columns: Sequence[str], order: Sequence[str]) -> Path:
-    """Rewrite ``root/encounters.csv`` atomically from the case folders present: one row per
-    (case, target), the cases in ``order`` first, then any others by id."""
+def write_encounters_file(root: Path, columns: Sequence[str], order: Sequence[str],
+                          markers: Markers | None = None) -> Path:
+    """Rewrite ``root/encounters.csv`` atomically from the case folders present (``markers``:
+    their markers, if already read): one row per (case, target), the cases in ``order``
+    first, then any others by id."""
     per: dict[str, list[dict[str, object]]] = {}
-    for f, data in _markers(root):
+    for f, data in read_markers(root) if markers is None else markers:
         rows = data.get("encounters") if data is not None else None
         if isinstance(rows, list):
             per[f.name] = [{k: from_json(v) for k, v in r.items()} for r in rows
                            if isinstance(r, dict)]
-    ids = [i for i in order if i in per] + sorted(i for i in per if i not in order)
-    df = pd.DataFrame([{c: r.get(c) for c in columns} for i in ids for r in per[i]],
-                      columns=list(columns))
-    path = root / ENCOUNTERS
-    try:
-        with deferred():
-            return atomic_write(path, lambda p: df.to_csv(p, index=False))
-    except OSError as e:
-        raise OutputError(f"{path}: cannot write ({e.strerror}); the file as it was is "
-                          "unchanged") from None
+    df = pd.DataFrame([{c: r.get(c) for c in columns} for i in _ordered(per, order)
+                       for r in per[i]], columns=list(columns))
+    return _write_table(root / ENCOUNTERS, df, "the file")
 
 
-def case_rows(root: Path) -> dict[str, dict[str, object]]:
-    """The summary rows of the case folders in ``root``, by id: from their markers, or for a
-    folder an older version wrote, from the ``summary.csv`` beside it."""
+def case_rows(root: Path, markers: Markers | None = None) -> dict[str, dict[str, object]]:
+    """The summary rows of the case folders in ``root``, by id: from their markers (if already
+    read: ``markers``), or for a folder an older version wrote, from the ``summary.csv``
+    beside it."""
     rows: dict[str, dict[str, object]] = {}
     legacy: list[str] = []
-    for f, data in _markers(root):
+    for f, data in read_markers(root) if markers is None else markers:
         if data is None:
             legacy.append(f.name)
             continue
@@ -228,16 +247,11 @@ def case_rows(root: Path) -> dict[str, dict[str, object]]:
     return rows
 
 
-def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str]) -> Path:
-    """Rewrite ``root/summary.csv`` atomically from the case folders present: the cases in
-    ``order`` first, then any others by id."""
-    rows = case_rows(root)
-    ids = [i for i in order if i in rows] + sorted(i for i in rows if i not in order)
-    df = pd.DataFrame([{c: rows[i].get(c) for c in columns} for i in ids], columns=columns)
-    path = root / SUMMARY
-    try:
-        with deferred():  # a few milliseconds: never cut in half
-            return atomic_write(path, lambda p: df.to_csv(p, index=False))
-    except OSError as e:
-        raise OutputError(f"{path}: cannot write ({e.strerror}); the summary as it was is "
-                          "unchanged") from None
+def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str],
+                       markers: Markers | None = None) -> Path:
+    """Rewrite ``root/summary.csv`` atomically from the case folders present (``markers``:
+    their markers, if already read): the cases in ``order`` first, then any others by id."""
+    rows = case_rows(root, markers)
+    df = pd.DataFrame([{c: rows[i].get(c) for c in columns} for i in _ordered(rows, order)],
+                      columns=columns)
+    return _write_table(root / SUMMARY, df, "the summary")

@@ -22,6 +22,7 @@ from scenarios.encounters import ENCOUNTER_COLUMNS
 from scenarios.outputs import (
     SUMMARY,
     case_geometry,
+    read_markers,
     write_case_folder,
     write_encounters_file,
     write_summary_file,
@@ -129,8 +130,9 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
     cols = list(SUMMARY_ALL)
     order = [r.scenario.id for r in results]
     root = out.resolve()
-    path = write_summary_file(root, cols, order)
-    write_encounters_file(root, ENCOUNTER_COLUMNS, order)
+    markers = read_markers(root)  # one read of every marker for both files
+    path = write_summary_file(root, cols, order, markers)
+    write_encounters_file(root, ENCOUNTER_COLUMNS, order, markers)
     jobs: list[Callable[[Path], object]] = []
     if report if comparison is None else comparison:
         jobs.append(write_comparison)
