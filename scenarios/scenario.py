@@ -9,7 +9,6 @@ written.
 
 from __future__ import annotations
 
-import csv
 import functools
 import math
 import re
@@ -49,6 +48,7 @@ from guidance.vessels import (
     stop_conditions,
 )
 from scenarios.config import COLUMNS, LIMITS, OWN_PLANT, CaseConfig
+from scenarios.csvfile import number, read_rows
 from scenarios.encounters import add_columns, case_metrics, encounter_rows
 from scenarios.targets import companion, load_targets
 
@@ -188,26 +188,7 @@ def _load_cases(path: str | FsPath) -> list[Scenario]:
 
 
 def _read_rows(p: FsPath) -> list[list[str]]:
-    try:
-        if p.exists() and not p.is_file() and not p.is_dir():
-            raise ScenarioError(f"{p}: not a regular file")
-        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark (Excel) is not data
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}: no such scenario file") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") \
-            from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{p}: is a directory, not a scenario file") from None
-    except OSError as e:
-        raise ScenarioError(f"{p}: cannot be read ({e.strerror})") from None
-    try:
-        rows = list(csv.reader(text.splitlines()))
-    except csv.Error as e:
-        raise ScenarioError(f"{p}: not a readable CSV file ({e})") from None
-    if not rows:
-        raise ScenarioError(f"{p}: the file is empty (expected a header row)")
-    return rows
+    return read_rows(p, "scenario file", ScenarioError)
 
 
 def _check_header(p: FsPath, header: list[str]) -> None:
@@ -247,14 +228,7 @@ def _check_new_id(p: FsPath, line: int, rid: str, ids: dict[str, tuple[int, str]
 
 
 def _num(where: str, col: str, text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise ScenarioError(f"{where}: column {col}: cannot parse {text!r} as a number") \
-            from None
-    if not math.isfinite(x):
-        raise ScenarioError(f"{where}: column {col}: {text!r} is not a finite number")
-    return x
+    return number(where, col, text, ScenarioError)
 
 
 def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:

@@ -6,12 +6,12 @@ the file, the row and the column.
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
 from cosim.errors import UserError
 from guidance.targets import MODELS, NAME_PATTERN, Target
+from scenarios.csvfile import number, read_rows
 
 REQUIRED = ("id", "target", "x", "y", "course", "speed", "r")
 OPTIONAL = ("model", "t_start")
@@ -39,27 +39,15 @@ def _where(p: Path, line: int, rid: str | None = None, name: str | None = None) 
 def _num(where: str, col: str, text: str) -> float:
     if not text:
         raise TargetsError(f"{where}: column {col}: missing required value")
-    try:
-        x = float(text)
-    except ValueError:
-        raise TargetsError(f"{where}: column {col}: cannot parse {text!r} as a number") \
-            from None
-    if not math.isfinite(x):
-        raise TargetsError(f"{where}: column {col}: {text!r} is not a finite number")
-    return x
+    return number(where, col, text, TargetsError)
 
 
 def load_targets(path: str | Path, ids: list[str], scenario_file: str
                  ) -> dict[str, list[tuple[int, Target]]]:
     """Parse and check a targets file against the case ids of ``scenario_file``: per case id
     the ``(row, Target)`` pairs in file order."""
-    from scenarios.scenario import _read_rows  # the same reading rules as the scenario file
-
     p = Path(path)
-    try:
-        rows = _read_rows(p)
-    except UserError as e:
-        raise TargetsError(str(e).replace("scenario file", "targets file")) from None
+    rows = read_rows(p, "targets file", TargetsError)  # the scenario file's reading rules
     header = [h.strip() for h in rows[0]]
     _check_header(p, header)
     known = set(ids)

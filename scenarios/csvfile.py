@@ -1,0 +1,46 @@
+"""Reading the project's CSV inputs (the scenario file and its targets file) with the same
+rules and the same one-line errors: the file, then the row and the column."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from cosim.errors import UserError
+
+
+def read_rows(p: Path, kind: str, error: type[UserError]) -> list[list[str]]:
+    """The rows of the CSV file ``p`` (a ``kind`` such as ``scenario file``); every problem
+    is one ``error`` naming the file.  A byte-order mark (Excel) is not data."""
+    try:
+        if p.exists() and not p.is_file() and not p.is_dir():
+            raise error(f"{p}: not a regular file")
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise error(f"{p}: no such {kind}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
+    except IsADirectoryError:
+        raise error(f"{p}: is a directory, not a {kind}") from None
+    except OSError as e:
+        raise error(f"{p}: cannot be read ({e.strerror})") from None
+    try:
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as e:
+        raise error(f"{p}: not a readable CSV file ({e})") from None
+    if not rows:
+        raise error(f"{p}: the file is empty (expected a header row)")
+    return rows
+
+
+def number(where: str, col: str, text: str, error: type[UserError]) -> float:
+    """The finite number in cell ``text`` of column ``col``; else one ``error`` naming
+    ``where`` (file and row) and the column."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise error(f"{where}: column {col}: cannot parse {text!r} as a number") from None
+    if not math.isfinite(x):
+        raise error(f"{where}: column {col}: {text!r} is not a finite number")
+    return x
