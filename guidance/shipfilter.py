@@ -45,11 +45,14 @@ _UNITS = {"X_c": "N", "Y_c": "N", "N_c": "N.m", "x": "m", "y": "m", "psi": "rad"
 
 
 def barrier_rates(s: Sequence[float], tau_xy: tuple[float, float], p_j: tuple[float, float],
-                  v_j: tuple[float, float], r_j: float, params: Mapping[str, float]
+                  v_j: tuple[float, float], r_j: float, params: Mapping[str, float],
+                  nu_dot: tuple[float, float] | None = None
                   ) -> tuple[float, float, float, tuple[float, float]]:
     """``(h, h_dot, h_ddot at tau_xy, d h_ddot / d[X, Y])`` of the ship barrier
     (docs/equations.md §12) at the plant state ``s = [x, y, psi, u, v, r]`` under the design
-    model ``params`` (the plant's parameter names), the obstacle moving at ``v_j``."""
+    model ``params`` (the plant's parameter names), the obstacle moving at ``v_j``.
+    ``nu_dot``: the design model's ``[u_dot, v_dot]`` at ``tau_xy`` if already computed (it
+    is the same for every obstacle)."""
     x, y, psi, u, v, r = s
     c, sn = math.cos(psi), math.sin(psi)
     ex, ey = x - p_j[0], y - p_j[1]
@@ -57,8 +60,7 @@ def barrier_rates(s: Sequence[float], tau_xy: tuple[float, float], p_j: tuple[fl
     nx, ny = ex / rho, ey / rho
     Vx, Vy = c * u - sn * v - v_j[0], sn * u + c * v - v_j[1]  # e_dot
     h_dot = nx * Vx + ny * Vy
-    d0 = oracle.derivatives(s, (tau_xy[0], tau_xy[1], 0.0), params)
-    ud, vd = d0[3], d0[4]
+    ud, vd = nu_dot if nu_dot is not None else surge_sway_rates(s, tau_xy, params)
     # p_ddot = R(psi) ([u_dot, v_dot] + r S [u, v]),  S [u, v] = (-v, u)
     ax, ay = ud - r * v, vd + r * u
     pdd_x, pdd_y = c * ax - sn * ay, sn * ax + c * ay
@@ -69,6 +71,14 @@ def barrier_rates(s: Sequence[float], tau_xy: tuple[float, float], p_j: tuple[fl
     bX = (nx * c + ny * sn) / M11
     bY = (-nx * sn + ny * c) / M22
     return rho - r_j, h_dot, h_ddot, (bX, bY)
+
+
+def surge_sway_rates(s: Sequence[float], tau_xy: tuple[float, float],
+                     params: Mapping[str, float]) -> tuple[float, float]:
+    """``[u_dot, v_dot]`` of the design model at state ``s`` with force ``[X, Y]`` (``N``
+    does not enter them)."""
+    d = oracle.derivatives(s, (tau_xy[0], tau_xy[1], 0.0), params)
+    return d[3], d[4]
 
 
 class ShipFilter(PythonSlave):
@@ -98,8 +108,6 @@ class ShipFilter(PythonSlave):
         self.Q = ((1.0 / self.M11**2, 0.0), (0.0, 1.0 / self.M22**2))
         self._prev: tuple[float, float, float] | None = None
         self._h: float | None = None
-        self.active_steps = 0
-        self.infeasible_steps = 0
 
     def _bounds(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """The force the actuators can apply over the next step (docs/equations.md §11)."""
@@ -119,7 +127,6 @@ class ShipFilter(PythonSlave):
     def _setup(self, t0: float) -> None:
         self._prev = None
         self._h = None
-        self.active_steps = self.infeasible_steps = 0
 
     def _circles(self) -> list[tuple[tuple[float, float], tuple[float, float], float]]:
         out = [((ox, oy), (0.0, 0.0), r) for ox, oy, r in self.obstacles]
@@ -137,8 +144,10 @@ class ShipFilter(PythonSlave):
         a1 = a2 = self.alpha
         rows = []
         h_min = math.inf
+        nu_dot = surge_sway_rates(s, (0.0, 0.0), self.params)  # the same for every obstacle
         for p_j, v_j, r_j in self._circles():
-            h, hd, hdd0, (bX, bY) = barrier_rates(s, (0.0, 0.0), p_j, v_j, r_j, self.params)
+            h, hd, hdd0, (bX, bY) = barrier_rates(s, (0.0, 0.0), p_j, v_j, r_j, self.params,
+                                                  nu_dot)
             h_min = min(h_min, h)
             # h_ddot(0) + bX X + bY Y + (a1 + a2) h_dot + a1 a2 h >= 0
             rows.append((-bX, -bY, hdd0 + (a1 + a2) * hd + a1 * a2 * h))
@@ -151,8 +160,6 @@ class ShipFilter(PythonSlave):
             X, Y = res.u
             feasible, slack = res.feasible, res.margin
         active = (X, Y, N) != (Xc, Yc, Nc)
-        self.active_steps += active
-        self.infeasible_steps += not feasible
         y = self.y
         y[0], y[1], y[2] = X, Y, N
         y[3], y[4], y[5] = float(active), 0.0 if feasible else 1.0, slack
