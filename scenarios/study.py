@@ -201,8 +201,9 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
         for w in prerun_warnings(sc):
             (warn or (lambda m: None))(w)
     results: list[Result] = []
-    outs = tuple(outputs)
-    figs = figures and "figures" in outs
+    # --no-figures is the figures left out of the outputs: one flag below, not two
+    outs = tuple(o for o in outputs if figures or o != "figures")
+    figs = "figures" in outs
     pipe = _Writer(root, figs and len(scenarios) > 1, fmt, outs, results) if root else None
     try:
         for sc, built in zip(scenarios, systems):
@@ -210,14 +211,14 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             if pipe is None:
                 results.append(res)
             else:
-                pipe.submit(res, figs)
+                pipe.submit(res)
             check()  # a signal during the writing: stop before the next case
         if pipe is not None:
             pipe.drain()
         if root is not None:
             write_summary(results, root, report="report" in outs,
                           pool=pipe.pool if pipe is not None else None,
-                          comparison="figures" in outs and figures)
+                          comparison=figs)
     except KeyboardInterrupt as e:
         _interrupted(pipe, root, outs, results)
         raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],
@@ -280,26 +281,25 @@ class _Writer:
             self.pool = ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
                                             mp_context=ctx)
 
-    def submit(self, res: Result, figures: bool) -> None:
+    def submit(self, res: Result) -> None:
         fut, stage = None, None
-        if figures and self.pool is not None and len(res.df):
+        if self.pool is not None and len(res.df):  # a pool only when figures are drawn
             stage = Path(tempfile.mkdtemp(prefix=f".{res.scenario.id}.", suffix=".figs",
                                           dir=self.root))
             fut = self.pool.submit(_draw, res, str(stage / "figures"), self.fmt)
         self.pending.append((res, fut, stage))
         while len(self.pending) > 1:
-            self._finish(*self.pending.pop(0), figures)
-        self._figures = figures
+            self._finish(*self.pending.pop(0))
 
     def drain(self) -> None:
         while self.pending:
-            self._finish(*self.pending.pop(0), self._figures)
+            self._finish(*self.pending.pop(0))
 
-    def _finish(self, res: Result, fut: Any, stage: Path | None, figures: bool) -> None:
+    def _finish(self, res: Result, fut: Any, stage: Path | None) -> None:
         try:
             drawn = Path(fut.result()) if fut is not None else None
-            write_case(res, self.root, figures, done=partial(self.results.append, res),
-                       fmt=self.fmt, outputs=self.outputs, figures_from=drawn)
+            write_case(res, self.root, done=partial(self.results.append, res), fmt=self.fmt,
+                       outputs=self.outputs, figures_from=drawn)
             write_summary(self.results, self.root, report=False)  # the report at the end
         finally:
             if stage is not None:
