@@ -147,12 +147,13 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
     return path
 
 
-def _plain_log_ticks(axis: Any) -> None:
-    """Log-axis labels as plain ``1e+05`` text and no minor labels: matplotlib's default
-    typesets each as mathtext, which took a third of the figures' time."""
+def _plain_log_ticks(axis: Any, fmt: str = ".0e") -> None:
+    """Log-axis labels as plain text (``1e+05``; ``fmt`` another format) and no minor labels:
+    matplotlib's default typesets each as mathtext, which took a third of the figures'
+    time."""
     from matplotlib.ticker import FuncFormatter, NullFormatter
 
-    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.0e}"))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: format(v, fmt)))
     axis.set_minor_formatter(NullFormatter())
 
 
@@ -201,10 +202,7 @@ def write_comparison(root: Path, fmt: str = "png") -> Path | None:
         ax.set_xlim(left=lo)
         _plain_log_ticks(ax.xaxis)
         ax.set_yscale("symlog", linthresh=1.0)
-        from matplotlib.ticker import FuncFormatter, NullFormatter
-
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.yaxis.set_minor_formatter(NullFormatter())
+        _plain_log_ticks(ax.yaxis, "g")
         ax.set_xlabel(f"largest |tau_{k}| [{unit}]")
         ax.grid(alpha=0.3, which="major")
         ax.set_title(f"{k}: feasible for the ship = green band, above the red line")
