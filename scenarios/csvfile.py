@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 from cosim.errors import UserError
@@ -44,3 +45,17 @@ def number(where: str, col: str, text: str, error: type[UserError]) -> float:
     if not math.isfinite(x):
         raise error(f"{where}: column {col}: {text!r} is not a finite number")
     return x
+
+
+def records(p: Path, rows: list[list[str]], header: list[str], error: type[UserError]
+            ) -> Iterator[tuple[int, dict[str, str]]]:
+    """The data rows below ``header`` as ``(line, {column: stripped cell})``, blank rows
+    skipped, missing trailing cells blank; a row with more cells than the header is one
+    ``error`` naming the file and the row."""
+    for line, raw in enumerate(rows[1:], start=2):
+        if not raw or all(not c.strip() for c in raw):
+            continue
+        if len(raw) > len(header):
+            raise error(f"{p}: row {line}: {len(raw)} fields but the header has "
+                        f"{len(header)}")
+        yield line, {h: (raw[i].strip() if i < len(raw) else "") for i, h in enumerate(header)}

@@ -48,7 +48,7 @@ from guidance.vessels import (
     stop_conditions,
 )
 from scenarios.config import COLUMNS, LIMITS, OWN_PLANT, CaseConfig
-from scenarios.csvfile import number, read_rows
+from scenarios.csvfile import number, read_rows, records
 from scenarios.encounters import add_columns, case_metrics, encounter_rows
 from scenarios.targets import companion, load_targets
 
@@ -168,13 +168,7 @@ def _load_cases(path: str | FsPath) -> list[Scenario]:
     _check_header(p, header)
     out: list[Scenario] = []
     ids: dict[str, tuple[int, str]] = {}
-    for line, raw in enumerate(rows[1:], start=2):
-        if not raw or all(not c.strip() for c in raw):
-            continue
-        if len(raw) > len(header):
-            raise ScenarioError(f"{_where(str(p), line, None)}: {len(raw)} fields but the "
-                                f"header has {len(header)}")
-        cells = {h: (raw[i].strip() if i < len(raw) else "") for i, h in enumerate(header)}
+    for line, cells in records(p, rows, header, ScenarioError):
         rid = cells["id"]
         for col in REQUIRED:
             if not cells[col]:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from cosim.errors import UserError
 from guidance.targets import MODELS, NAME_PATTERN, Target
-from scenarios.csvfile import number, read_rows
+from scenarios.csvfile import number, read_rows, records
 
 REQUIRED = ("id", "target", "x", "y", "course", "speed", "r")
 OPTIONAL = ("model", "t_start")
@@ -52,13 +52,7 @@ def load_targets(path: str | Path, ids: list[str], scenario_file: str
     _check_header(p, header)
     known = set(ids)
     out: dict[str, list[tuple[int, Target]]] = {}
-    for line, raw in enumerate(rows[1:], start=2):
-        if not raw or all(not c.strip() for c in raw):
-            continue
-        if len(raw) > len(header):
-            raise TargetsError(f"{_where(p, line)}: {len(raw)} fields but the header has "
-                               f"{len(header)}")
-        cells = {h: (raw[i].strip() if i < len(raw) else "") for i, h in enumerate(header)}
+    for line, cells in records(p, rows, header, TargetsError):
         rid, name = cells["id"], cells["target"]
         if not rid:
             raise TargetsError(f"{_where(p, line)}: column id: missing required value")

@@ -435,6 +435,7 @@ def _scenario(tmp_path: Path, targets: str, row: str = "c,unicycle,modified_obst
      "unknown value 'boat' (allowed: kinematic, fmu)"),
     ("id,target,x,y,course,speed\nc,a,3000,0,3.14,2\n", "header: required column 'r' is "
      "missing"),
+    (THEAD + "\nc,a,3000,0,3.14,2,200,9\n", "row 2: 8 fields but the header has 7"),
     (THEAD + "\nc,a,100,50,3.14,2,200\n", "row 2 (id c, target a): columns x, y, r: the VS "
      "starts inside the target's modified circle (distance 104.403 m <= 280 m)"),
     # head-on, so l = -1: the modified circle about (380, 0) with r_m = 280; B0 by hand:

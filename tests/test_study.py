@@ -141,6 +141,7 @@ def _bad(tmp_path: Path, capsys: pytest.CaptureFixture, text: str) -> str:
      "targets: nothing to avoid (give a static obstacle or rows in the targets file)"),
     (HEADER + "\n" + GOOD.replace(",0.1", ",") + "\n",
      "row 2 (id a): column dt: missing required value"),
+    (HEADER + "\n" + GOOD + ",7\n", "row 2: 13 fields but the header has 12"),
     (HEADER + "\n" + GOOD.replace("2500", "25OO") + "\n",
      "row 2 (id a): column end_x: cannot parse '25OO' as a number"),
     (HEADER + "\n" + GOOD.replace("unicycle", "boat") + "\n",
