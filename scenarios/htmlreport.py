@@ -2,24 +2,31 @@
 with Bokeh (``docs/outputs.md``).
 
 * the summary table of every case in the folder, sortable by any column;
-* per case, a tab with an interactive **replay** of the encounter: a time slider and a play
-  button move the VS, the ship's outline, the targets with their circles and the static
-  obstacle along their tracks, with the clearances at that instant written beside it; and
-  every figure of the case, embedded.
+* links to the cases, then per case a section with an interactive **replay** of the
+  encounter: a time slider and a play button move the VS, the ship's outline, the targets
+  with their circles and the static obstacle along their tracks, with the clearances at that
+  instant written beside it; and every figure of the case, embedded.
 
-The replay's data are each case's time series thinned to at most :data:`FRAMES` instants;
-the page is rebuilt from the case folders present, like ``summary.csv``.
+The replay's data are each case's time series thinned to at most :data:`FRAMES` instants.
+Each replay is a Bokeh JSON item made when its case is written (in the worker process that
+draws its figures) and kept in the case folder as ``replay.json``; the page is rebuilt from
+the case folders present, like ``summary.csv``, and only assembles them.
 """
 
 from __future__ import annotations
 
 import base64
+import html
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from scenarios.outputs import REPLAY
 
 #: at most this many instants per case in the replay
 FRAMES = 600
@@ -157,31 +164,78 @@ def _figures(folder: Path) -> str:
     return "".join(parts) or "<p>(no figures written for this case)</p>"
 
 
+def _unique_ids() -> None:
+    """Bokeh model ids unique across processes: the replays are made in forked workers, each
+    with a copy of the same id counter, and embedded side by side in one page."""
+    from bokeh.settings import settings
+
+    settings.simple_ids = False
+
+
+def replay_item(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | None,
+                radii: dict[str, float], dims: tuple[float, float]) -> dict[str, Any]:
+    """The replay of one case as a Bokeh JSON item (``bokeh.embed.json_item``): made where the
+    case's figures are drawn, kept in its folder as ``replay.json``, embedded in the page."""
+    from bokeh.embed import json_item
+
+    _unique_ids()
+    return dict(json_item(_replay(case, df, obstacle, radii, dims)))
+
+
+def write_replay(path: Path, case: str, df: pd.DataFrame,
+                 obstacle: tuple[float, float, float] | None, radii: dict[str, float],
+                 dims: tuple[float, float]) -> Path:
+    """``path`` (a case's ``replay.json``) from its time series."""
+    path.write_text(json.dumps(replay_item(case, df, obstacle, radii, dims)), encoding="utf-8")
+    return path
+
+
+def _item(cid: str, folder: Path, geometry: dict[str, Any]) -> dict[str, Any] | None:
+    """A case's replay: its ``replay.json``, else made from its time series (a folder an
+    older version or ``--outputs`` without ``report`` wrote); ``None`` when it has neither."""
+    rp = folder / REPLAY
+    if rp.is_file() and not rp.is_symlink():
+        try:
+            item = json.loads(rp.read_text(encoding="utf-8"))
+            if isinstance(item, dict) and "doc" in item:
+                return item
+        except (OSError, ValueError):
+            pass  # damaged: made again below
+    ts = folder / "timeseries.parquet"
+    if not ts.is_file():
+        return None
+    df = pd.read_parquet(ts)
+    if not len(df):
+        return None
+    obstacle, radii, dims = geometry.get(cid, (None, {}, (100.0, 10.0)))
+    return replay_item(cid, df, obstacle, radii, dims)
+
+
+_STYLE = """body{font-family:sans-serif;margin:16px;max-width:1300px}
+nav a{margin-right:12px} section{border-top:1px solid #bbb;margin-top:24px}
+figure{display:inline-block;margin:6px;vertical-align:top} figcaption{font-size:12px}"""
+
+
 def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, Path]],
                  geometry: dict[str, tuple[tuple[float, float, float] | None,
                                            dict[str, float], tuple[float, float]]],
                  out: Path) -> Path:
-    """Write the report of ``summary`` (one row per case) with a tab per case folder in
-    ``cases`` (``(id, folder)``); ``geometry`` gives per case the static obstacle, the targets'
-    radii and the ship's length and beam.  Returns ``out``."""
-    from bokeh.embed import file_html
-    from bokeh.layouts import column
-    from bokeh.models import (
-        ColumnDataSource,
-        DataTable,
-        Div,
-        ScientificFormatter,
-        TableColumn,
-        TabPanel,
-        Tabs,
-    )
+    """Write the report of ``summary`` (one row per case) with a section per case folder in
+    ``cases`` (``(id, folder)``): its replay (its ``replay.json``, or made from its time
+    series) and its figures; ``geometry`` gives per case the static obstacle, the targets'
+    radii and the ship's length and beam.  The page is Bokeh's inline code, the items and one
+    call per item to Bokeh's ``embed_item``.  Returns ``out``."""
+    from bokeh.embed import json_item
+    from bokeh.models import ColumnDataSource, DataTable, ScientificFormatter, TableColumn
     from bokeh.resources import INLINE
 
+    _unique_ids()
     cols = [c for c in _FIRST if c in summary] + [c for c in summary if c not in _FIRST]
     shown = summary[cols].copy()
     for c in shown:
         if shown[c].dtype == object:
             shown[c] = shown[c].astype(str)
+
     def column_of(c: str) -> TableColumn:
         width = max(80, 8 * len(c))
         if shown[c].dtype.kind == "f":
@@ -194,23 +248,35 @@ def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, P
                       columns=[column_of(c) for c in cols], sortable=True, width=1250,
                       height=min(60 + 28 * len(shown), 500), index_position=None,
                       autosize_mode="none")
-    tabs = []
-    for cid, folder in cases:
-        ts = folder / "timeseries.parquet"
-        if not ts.is_file():
+    items: dict[str, Any] = {"summary": json_item(table)}
+    nav, sections = [], []
+    for k, (cid, folder) in enumerate(cases):
+        item = _item(cid, folder, geometry)
+        if item is None:
             continue
-        df = pd.read_parquet(ts)
-        if not len(df):
-            continue
-        obstacle, radii, dims = geometry.get(cid, (None, {}, (100.0, 10.0)))
-        panel = column(_replay(cid, df, obstacle, radii, dims),
-                       Div(text=_figures(folder), width=1250))
-        tabs.append(TabPanel(child=panel, title=cid))
-    head = Div(text=f"<h1>shipcosim run: {root.name}</h1><p>{len(summary)} cases. Click a "
-                    "column to sort; each tab replays one case (drag the slider or press "
-                    "play).</p>", width=1200)
-    layout = column(head, table, Tabs(tabs=tabs, name="cases")) if tabs else column(head, table)
-    html = file_html(layout, INLINE, title=f"shipcosim report: {root.name}")
+        items[f"replay-{k}"] = item
+        name = html.escape(cid)
+        nav.append(f'<a href="#case-{k}">{name}</a>')
+        sections.append(f'<section id="case-{k}"><h2>{name}</h2><div id="replay-{k}"></div>'
+                        f"{_figures(folder)}</section>")
+    data = json.dumps(items).replace("</", "<\\/")  # no early end of the script element
+    title = html.escape(f"shipcosim report: {root.name}")
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+{INLINE.render()}
+<style>{_STYLE}</style></head>
+<body><h1>shipcosim run: {html.escape(root.name)}</h1>
+<p>{len(summary)} cases. Click a column of the table to sort; below it each case replays its
+encounter (drag the slider or press play), then shows its figures.</p>
+<div id="summary"></div>
+<nav>{" ".join(nav)}</nav>
+{"".join(sections)}
+<script type="application/json" id="shipcosim-items">{data}</script>
+<script>
+const items = JSON.parse(document.getElementById("shipcosim-items").textContent);
+for (const [id, item] of Object.entries(items)) Bokeh.embed.embed_item(item, id);
+</script></body></html>
+"""
     from cosim.files import atomic_write
 
-    return atomic_write(out, lambda p: p.write_text(html, encoding="utf-8"))
+    return atomic_write(out, lambda p: p.write_text(page, encoding="utf-8"))

@@ -26,6 +26,8 @@ from cosim.interrupt import deferred, remove_tree
 MARKER = ".shipcosim-case.json"
 SUMMARY = "summary.csv"
 ENCOUNTERS = "encounters.csv"
+#: a case's replay for ``report.html`` (a Bokeh JSON item), beside its time series
+REPLAY = "replay.json"
 #: what a case folder written before the marker existed holds (recognized as ours)
 _LEGACY_FILES = frozenset({"timeseries.parquet", "timeseries.csv", "figures"})
 _LEGACY_FIGURES = frozenset({"trajectory", "closeup", "tracking_errors", "forces",

@@ -8,7 +8,7 @@ import math
 import os
 import shutil
 import textwrap
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import replace as _replace
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from cosim.files import atomic_write
 from cosim.interrupt import deferred
 from scenarios.encounters import ENCOUNTER_COLUMNS
 from scenarios.outputs import (
+    REPLAY,
     SUMMARY,
     case_geometry,
     read_markers,
@@ -67,7 +68,30 @@ _TARGET_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:oliv
 
 #: what ``--outputs`` can name; a case folder holds the first three, the run the report
 OUTPUTS = ("parquet", "csv", "figures", "report")
-_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv", "figures": "figures"}
+_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv", "figures": "figures",
+          "report": "replay.json"}
+
+
+def _fill(res: Result, tmp: Path, want: set[str], fmt: str, drawn: Path | None) -> None:
+    """The files of ``want`` into the fresh case folder ``tmp``; the figures and the replay
+    from ``drawn`` (a worker's folder) where it holds them, else made here."""
+    df = res.df
+    if "parquet" in want:
+        # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it triples
+        # the time
+        df.to_parquet(tmp / "timeseries.parquet", index=True, use_dictionary=False)
+    if "csv" in want:
+        write_csv(df, tmp / "timeseries.csv")
+    if "figures" in want:
+        if drawn is not None and (drawn / "figures").is_dir():
+            os.replace(drawn / "figures", tmp / "figures")
+        else:
+            plot_case(res, tmp / "figures", fmt)
+    if "report" in want and len(df):
+        if drawn is not None and (drawn / REPLAY).is_file():
+            os.replace(drawn / REPLAY, tmp / REPLAY)
+        else:
+            write_case_replay(res, tmp)
 
 
 def write_case(res: Result, out: Path, figures: bool = True,
@@ -76,8 +100,8 @@ def write_case(res: Result, out: Path, figures: bool = True,
     """Write one case's files into ``out/<id>`` (replacing an older run of it whole, and only
     a folder this project wrote: ``docs/outputs.md``).  Of ``outputs`` (``parquet``, ``csv``,
     ``figures``) only the ones named are written; the others an older run wrote are kept,
-    never deleted.  ``figures_from`` is a folder of figures drawn elsewhere (a worker
-    process), moved in."""
+    never deleted.  ``figures_from`` is a folder where a worker process drew the case's
+    ``figures`` and made its ``replay.json``; what it holds is moved in, the rest made here."""
     out.mkdir(parents=True, exist_ok=True)
     root = out.resolve()
     cols = list(SUMMARY_ALL)
@@ -85,18 +109,7 @@ def write_case(res: Result, out: Path, figures: bool = True,
     old = root / res.scenario.id
 
     def fill(tmp: Path) -> None:
-        df = res.df
-        if "parquet" in want:
-            # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it
-            # triples the time
-            df.to_parquet(tmp / "timeseries.parquet", index=True, use_dictionary=False)
-        if "csv" in want:
-            write_csv(df, tmp / "timeseries.csv")
-        if "figures" in want:
-            if figures_from is not None:
-                os.replace(figures_from, tmp / "figures")
-            else:
-                plot_case(res, tmp / "figures", fmt)
+        _fill(res, tmp, want, fmt, figures_from)
         for kind, name in _FILES.items():  # what this run does not write stays
             if kind not in want and (old / name).exists() and not (old / name).is_symlink():
                 if (old / name).is_dir():
@@ -113,6 +126,16 @@ def write_case(res: Result, out: Path, figures: bool = True,
                              done, res.encounters, geometry)
 
 
+def write_case_replay(res: Result, folder: Path) -> Path:
+    """``folder/replay.json``: the case's replay for ``report.html``
+    (:func:`scenarios.htmlreport.replay_item`)."""
+    from scenarios.htmlreport import write_replay
+
+    sc = res.scenario
+    return write_replay(folder / REPLAY, sc.id, res.df, sc.obstacle,
+                        {t.name: t.r for t in sc.targets}, res.ship_dimensions or (100.0, 10.0))
+
+
 def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
     """One row per case with :data:`SUMMARY_COLUMNS` then :data:`SUMMARY_EXTRA`."""
     cols = list(SUMMARY_ALL)
@@ -120,12 +143,13 @@ def summary_frame(results: Sequence[Result]) -> pd.DataFrame:
 
 
 def write_summary(results: Sequence[Result], out: Path, report: bool = True,
-                  pool: Any = None, comparison: bool | None = None) -> Path:
+                  pool: Any = None, comparison: bool | None = None,
+                  report_pool: Any = None) -> Path:
     """``out/summary.csv`` and ``out/encounters.csv``, rebuilt atomically from the case
     folders present (this run's cases first, in their order), so they describe exactly what
     is on disk; then ``comparison.png`` (``comparison``, default: as ``report``) and, with
-    ``report``, ``report.html`` from them (side by side in ``pool``'s worker processes when
-    one is given)."""
+    ``report``, ``report.html`` from them (side by side in worker processes when ``pool`` is
+    given: the report in ``report_pool`` if that is given too)."""
     out.mkdir(parents=True, exist_ok=True)
     cols = list(SUMMARY_ALL)
     order = [r.scenario.id for r in results]
@@ -133,16 +157,16 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
     markers = read_markers(root)  # one read of every marker for both files
     path = write_summary_file(root, cols, order, markers)
     write_encounters_file(root, ENCOUNTER_COLUMNS, order, markers)
-    jobs: list[Callable[[Path], object]] = []
+    jobs: list[tuple[Callable[[Path], object], Any]] = []
     if report if comparison is None else comparison:
-        jobs.append(write_comparison)
+        jobs.append((write_comparison, pool))
     if report:
-        jobs.append(write_report_file)
+        jobs.append((write_report_file, report_pool or pool))
     if pool is not None:
-        for j in [pool.submit(job, root) for job in jobs]:
+        for j in [where.submit(job, root) for job, where in jobs]:
             j.result()
     else:
-        for job in jobs:
+        for job, _ in jobs:
             job(root)
     return path
 
@@ -167,10 +191,7 @@ def write_comparison(root: Path, fmt: str = "png") -> Path | None:
     (Ch. 8) in one picture, per force axis: the least clearance of the VS and of the ship
     against the largest force, log scales, with what the ship can deliver drawn (its actuator
     limit where the case sets one, else the order of plain transit)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # not pyplot: no backend, nothing to close
 
     s = pd.read_csv(root / SUMMARY, dtype={"id": str})
     if not len(s):
@@ -179,7 +200,8 @@ def write_comparison(root: Path, fmt: str = "png") -> Path | None:
     for g in case_geometry(root).values():
         for k, v in (g.get("limits") or {}).items():  # type: ignore[attr-defined]
             limits.setdefault(k, []).append(float(v))
-    fig, axs = plt.subplots(1, 3, figsize=(15, 5.2), sharey=True)
+    fig = Figure(figsize=(15, 5.2))
+    axs = fig.subplots(1, 3, sharey=True)
     for ax, k, unit in zip(axs, ("X", "Y", "N"), ("N", "N", "N.m")):
         f = s[f"max_abs_tau_{k}"].to_numpy(dtype=float)
         ok = np.isfinite(f) & (f > 0)
@@ -209,11 +231,10 @@ def write_comparison(root: Path, fmt: str = "png") -> Path | None:
     axs[0].set_ylabel("least clearance [m] (symlog: negative is inside)")
     axs[0].legend(fontsize=8, loc="lower right")
     fig.suptitle(f"{root.name}: clearance against force, every case")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.06, bottom=0.11, right=0.99, top=0.87, wspace=0.06)
     path = root / f"comparison.{fmt}"
     with deferred():
         atomic_write(path, lambda p: fig.savefig(p, dpi=110, format=fmt))
-    plt.close(fig)
     return path
 
 
@@ -285,8 +306,9 @@ def _obstacles(ax, res: Result) -> None:
 
 #: the figures' resolution (a 8 x 5 in panel is then 720 x 450 pixels)
 DPI = 90
-#: a figure's line holds at most about this many points: far more than a page resolves
-FIGURE_POINTS = 2500
+#: a figure's line holds at most about this many points (with every column's extremes): two
+#: per pixel of the widest panel, more than a page resolves
+FIGURE_POINTS = 1500
 
 
 def _thin(df: pd.DataFrame) -> pd.DataFrame:
@@ -308,16 +330,36 @@ def _thin(df: pd.DataFrame) -> pd.DataFrame:
     return df.iloc[np.nonzero(keep)[0]]
 
 
+#: the figures made in this process, reused case after case (:meth:`_Figures.subplots`)
+_DRAWN: dict[tuple[object, ...], tuple[Any, Any]] = {}
+
+
+def _clear(ax: Any) -> None:
+    """``ax`` as :func:`matplotlib.pyplot.subplots` made it: no artists, legend, titles or
+    labels; linear scales with their default ticks; automatic limits; the colour cycle from
+    its start."""
+    for a in [*ax.lines, *ax.collections, *ax.patches, *ax.texts, *ax.images]:
+        a.remove()
+    if ax.get_legend() is not None:
+        ax.get_legend().remove()
+    for loc in ("left", "center", "right"):
+        ax.set_title("", loc=loc)
+    ax.set_xlabel("")
+    ax.set_ylabel("")
+    ax.set_xscale("linear")
+    ax.set_yscale("linear")
+    ax.set_aspect("auto", adjustable="box")
+    ax.set_prop_cycle(None)
+    ax.relim()
+    ax.set_autoscale_on(True)
+    ax.grid(False)
+
+
 class _Figures:
     """Saves one case's figures into a folder, in order."""
 
     def __init__(self, res: Result, folder: Path, fmt: str = "png") -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        self.plt, self.res, self.folder = plt, res, folder
+        self.res, self.folder = res, folder
         self.full, self.sc = res.df, res.scenario
         self.df = _thin(res.df)  # what a line of a figure shows (the extremes kept)
         self.t = self.df.index.to_numpy()
@@ -335,14 +377,30 @@ class _Figures:
         p = self.folder / f"{name}.{self.fmt}"
         kw = {"pil_kwargs": {"compress_level": 1}} if self.fmt == "png" else {}
         fig.savefig(p, dpi=DPI, format=self.fmt, **kw)
-        self.plt.close(fig)
         self.paths.append(p)
+
+    def subplots(self, name: str, rows: int, size: tuple[float, float]) -> tuple[Any, Any]:
+        """The figure ``name`` with ``rows`` panels sharing the time axis (0: one plot, its
+        axes returned alone), made once per process and cleared for each case: a figure
+        reused costs a third less to draw than a new one (its ticks and text exist)."""
+        key = (name, rows, size, self.fmt)
+        hit = _DRAWN.get(key)
+        if hit is None:
+            from matplotlib.figure import Figure  # not pyplot's: kept, never closed
+
+            fig = Figure(figsize=size)
+            axs = fig.subplots(max(rows, 1), 1, sharex=rows > 0)
+            _DRAWN[key] = hit = (fig, axs)
+            return hit
+        for ax in hit[0].axes:
+            _clear(ax)
+        return hit
 
     def finish(self, fig, axs, name: str, title: str, xlabel: str = "t [s]",
                legend: bool = True) -> None:
         for a in axs:
             if legend:
-                a.legend(fontsize=8)
+                a.legend(fontsize=8, loc="upper right")  # "best" searches: a tenth of the time
             a.grid(alpha=0.3)
         axs[-1].set_xlabel(xlabel)
         axs[0].set_title(f"{self.sc.id}: {title}")
@@ -456,7 +514,7 @@ class _Figures:
         """The clearance of the VS and of the own ship to each obstacle and target over time;
         the QP's infeasible steps shaded."""
         t, df, sc = self.t, self.df, self.sc
-        fig, axs = self.plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+        fig, axs = self.subplots("clearance", 2, (8, 5.5))
         for a, who in zip(axs, ("vs", "os")):
             if sc.obstacle is not None:
                 ox, oy, r = sc.obstacle
@@ -476,8 +534,7 @@ class _Figures:
 
     def panels(self, name: str, title: str, cols: tuple[str, ...],
                labels: tuple[str, ...]) -> None:
-        fig, axs = self.plt.subplots(len(cols), 1, figsize=(8, 2.4 * len(cols) + 0.5),
-                                     sharex=True)
+        fig, axs = self.subplots(name, len(cols), (8, 2.4 * len(cols) + 0.5))
         for a, c, lab in zip(axs, cols, labels):
             a.plot(self.t, self.df[c])
             a.set_ylabel(lab)
@@ -487,7 +544,7 @@ class _Figures:
         """|tau| per axis on a log scale, with the order of plain transit and any actuator
         limit drawn: whether the ship can deliver it reads off the plot (Ch. 8)."""
         t, df, pl = self.t, self.df, self.sc.config.plant
-        fig, axs = self.plt.subplots(3, 1, figsize=(8, 7.7), sharex=True)
+        fig, axs = self.subplots("forces", 3, (8, 7.7))
         for a, k, unit in zip(axs, ("X", "Y", "N"), ("N", "N", "N·m")):
             a.semilogy(t, np.maximum(df[f"tau_{k}"].abs(), 1e-3), label=f"|{k}| requested")
             if f"tau_{k}_applied" in df and getattr(pl, f"{k}_max") > 0:
@@ -502,7 +559,7 @@ class _Figures:
 
     def velocities(self) -> None:
         t, df = self.t, self.df
-        fig, axs = self.plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        fig, axs = self.subplots("velocities", 2, (8, 5))
         axs[0].plot(t, df["os_u"], label="u")
         axs[0].axhline(self.sc.config.vs.u_d, color="k", ls=":", label="u_d")
         axs[0].set_ylabel("surge u [m/s]")
@@ -512,7 +569,7 @@ class _Figures:
 
     def yaw_course(self) -> None:
         t, df = self.t, self.df
-        fig, axs = self.plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        fig, axs = self.subplots("yaw_course", 2, (8, 5))
         axs[0].plot(t, np.degrees(np.unwrap(df["os_psi"])), label="heading psi")
         c, s_ = np.cos(df["os_psi"]), np.sin(df["os_psi"])
         chi = np.arctan2(s_ * df["os_u"] + c * df["os_v"], c * df["os_u"] - s_ * df["os_v"])
@@ -532,8 +589,7 @@ class _Figures:
                  "variable_speed_unicycle": ("omega [rad/s]", "u_dot [m/s2]"),
                  "potential": ("x_dot [m/s]", "y_dot [m/s]")}[sc.vessel]
         two = bool(units[1]) and (df["vs_U2"].abs().max() > 0 or df["vs_V2"].abs().max() > 0)
-        fig, axs = self.plt.subplots(3 if two else 2, 1, figsize=(8, 7 if two else 5),
-                                     sharex=True)
+        fig, axs = self.subplots("vs_inputs", 3 if two else 2, (8, 7 if two else 5))
         axs[0].plot(t, df["vs_U1"], label="applied")
         axs[0].plot(t, df["vs_V1"], ls="--", label="nominal")
         axs[0].set_ylabel(units[0])
@@ -555,10 +611,12 @@ def replace_df(res: Result, df: pd.DataFrame) -> Result:
     return _replace(res, df=df)
 
 
-def plot_case(res: Result, folder: Path, fmt: str = "png") -> list[Path]:
-    """The thesis-style figures of one case into ``folder`` (``fmt``: png, pdf or svg);
-    returns their paths.  A case that stopped on an error draws what it recorded up to the
-    last finite row and writes the error on the trajectory."""
+def plot_case(res: Result, folder: Path, fmt: str = "png",
+              only: Collection[str] | None = None) -> list[Path]:
+    """The thesis-style figures of one case into ``folder`` (``fmt``: png, pdf or svg), those
+    of :data:`FIGURES` named in ``only`` (default all); returns their paths.  A case that
+    stopped on an error draws what it recorded up to the last finite row and writes the
+    error on the trajectory."""
     folder.mkdir(parents=True, exist_ok=True)
     if len(res.df) == 0:  # a case that failed before its first row: nothing to draw
         return []
@@ -571,23 +629,25 @@ def plot_case(res: Result, folder: Path, fmt: str = "png") -> list[Path]:
         res = replace_df(res, res.df[keep])
     f = _Figures(res, folder, fmt)
     sc = res.scenario
-    fig, ax = f.plt.subplots(figsize=(6, 8))
-    f.trajectory(ax, False)
-    ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal})\n"
-                 f"stop: {res.stop_reason}", fontsize=10)
-    if res.error:
-        ax.text(0.02, 0.02, "\n".join(textwrap.wrap(f"error: {res.error}", 70)),
-                transform=ax.transAxes, fontsize=7, color="tab:red", va="bottom")
-    f.save(fig, "trajectory", (0.16, 0.07, 0.97, 0.92))
-    fig, ax = f.plt.subplots(figsize=(7, 7))
-    f.trajectory(ax, True)
-    ax.set_title(f"{sc.id}: close-up")
-    f.save(fig, "closeup", (0.13, 0.08, 0.97, 0.94))
-    f.panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
-             ("along-track x_e [m]", "cross-track y_e [m]"))
-    f.forces()
-    f.velocities()
-    f.yaw_course()
-    f.vs_inputs()
-    f.clearance()
+    want = set(FIGURES if only is None else only)
+    if "trajectory" in want:
+        fig, ax = f.subplots("trajectory", 0, (6, 8))
+        f.trajectory(ax, False)
+        ax.set_title(f"{sc.id}: {sc.vessel} + {sc.barrier} ({sc.nominal})\n"
+                     f"stop: {res.stop_reason}", fontsize=10)
+        if res.error:
+            ax.text(0.02, 0.02, "\n".join(textwrap.wrap(f"error: {res.error}", 70)),
+                    transform=ax.transAxes, fontsize=7, color="tab:red", va="bottom")
+        f.save(fig, "trajectory", (0.16, 0.07, 0.97, 0.92))
+    if "closeup" in want:
+        fig, ax = f.subplots("closeup", 0, (7, 7))
+        f.trajectory(ax, True)
+        ax.set_title(f"{sc.id}: close-up")
+        f.save(fig, "closeup", (0.13, 0.08, 0.97, 0.94))
+    if "tracking_errors" in want:
+        f.panels("tracking_errors", "tracking errors", ("x_e", "y_e"),
+                 ("along-track x_e [m]", "cross-track y_e [m]"))
+    for name in ("forces", "velocities", "yaw_course", "vs_inputs", "clearance"):
+        if name in want:
+            getattr(f, name)()
     return f.paths

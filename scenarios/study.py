@@ -13,7 +13,7 @@ import re
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -31,6 +31,7 @@ from scenarios.report import (
     format_summary,
     plot_case,
     write_case,
+    write_case_replay,
     write_report_file,
     write_summary,
 )
@@ -204,7 +205,8 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     # --no-figures is the figures left out of the outputs: one flag below, not two
     outs = tuple(o for o in outputs if figures or o != "figures")
     figs = "figures" in outs
-    pipe = _Writer(root, figs and len(scenarios) > 1, fmt, outs, results) if root else None
+    pool = (figs or "report" in outs) and len(scenarios) > 1
+    pipe = _Writer(root, pool, fmt, outs, results) if root else None
     try:
         for sc, built in zip(scenarios, systems):
             res = _case(sc, built, ship, pm, progress)
@@ -218,7 +220,8 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
         if root is not None:
             write_summary(results, root, report="report" in outs,
                           pool=pipe.pool if pipe is not None else None,
-                          comparison=figs)
+                          comparison=figs,
+                          report_pool=pipe.replays if pipe is not None else None)
     except KeyboardInterrupt as e:
         _interrupted(pipe, root, outs, results)
         raise RunInterrupted(requested() or str(e) or "SIGINT", [r.scenario.id for r in results],
@@ -254,22 +257,52 @@ def _interrupted(pipe: _Writer | None, root: Path | None, outs: tuple[str, ...],
             pass
 
 
-def _draw(res: Result, folder: str, fmt: str) -> str:
-    """A worker process draws one case's figures into ``folder``."""
-    plot_case(res, Path(folder), fmt)
-    return folder
+def _worker_start(report: bool) -> None:
+    """A drawing worker gives way to the simulation (``nice``): the cases run at full speed
+    and the figures use the CPU time left, then every core once the last case has run.  It
+    imports its plotting libraries while the first case simulates (the pool is started
+    before it)."""
+    try:
+        os.nice(10)
+    except (AttributeError, OSError):
+        pass
+    import matplotlib.figure  # noqa: F401
+
+    if report:
+        import bokeh.embed
+        import bokeh.plotting  # noqa: F401
+
+
+#: a case's figures in two halves of about equal drawing time, one per worker process,
+#: the replay with the first: the last case's figures take half as long after its run
+_HALVES = (("trajectory", "closeup", "tracking_errors", "clearance"),
+           ("forces", "velocities", "yaw_course", "vs_inputs"))
+
+
+def _draw(res: Result, stage: str, fmt: str, figures: Collection[str], replay: bool) -> str:
+    """A worker process draws the case's ``figures`` into ``stage/figures`` and, with
+    ``replay``, makes its ``stage/replay.json``."""
+    if figures:
+        plot_case(res, Path(stage) / "figures", fmt, figures)
+    if replay:
+        write_case_replay(res, Path(stage))
+    return stage
 
 
 class _Writer:
-    """Writes the case folders, drawing the figures of one case in worker processes while the
-    next case simulates: at most two cases in flight, each folder written whole and in order
-    (``docs/outputs.md``).  ``results`` grows as the folders land."""
+    """Writes the case folders while the next cases simulate: worker processes draw each
+    case's figures (two, a half each) and make its replay (a third, the only one that
+    imports Bokeh); at most one case per drawing worker in flight beside the one simulating,
+    each folder written whole and in order (``docs/outputs.md``).  ``results`` grows as the
+    folders land."""
 
     def __init__(self, root: Path, pool: bool, fmt: str, outputs: tuple[str, ...],
                  results: list[Result]) -> None:
         self.root, self.fmt, self.outputs, self.results = root, fmt, outputs, results
-        self.pending: list[tuple[Result, Any, Path | None]] = []
-        self.pool = None
+        self.pending: list[tuple[Result, list[Any], Path | None]] = []
+        self.pool: Any = None
+        self.replays: Any = None
+        self.depth = 1
         if pool:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
@@ -278,28 +311,43 @@ class _Writer:
 
             matplotlib.use("Agg")
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            self.pool = ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
-                                            mp_context=ctx)
+            workers = max(1, min(2, os.cpu_count() or 1))
+            self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                            initializer=_worker_start, initargs=(False,))
+            if "report" in outputs:
+                self.replays = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
+                                                   initializer=_worker_start,
+                                                   initargs=(True,))
+            for p in (self.pool, self.replays):  # started now, not after the first case
+                if p is not None:
+                    p.submit(int)
+            self.depth = workers  # cases drawn while the next one simulates
 
     def submit(self, res: Result) -> None:
-        fut, stage = None, None
-        if self.pool is not None and len(res.df):  # a pool only when figures are drawn
+        fut: list[Any] = []
+        stage = None
+        if self.pool is not None and len(res.df):  # a pool only for figures and replays
             stage = Path(tempfile.mkdtemp(prefix=f".{res.scenario.id}.", suffix=".figs",
                                           dir=self.root))
-            fut = self.pool.submit(_draw, res, str(stage / "figures"), self.fmt)
+            if "figures" in self.outputs:
+                fut += [self.pool.submit(_draw, res, str(stage), self.fmt, half, False)
+                        for half in _HALVES]
+            if self.replays is not None:
+                fut.append(self.replays.submit(_draw, res, str(stage), self.fmt, (), True))
         self.pending.append((res, fut, stage))
-        while len(self.pending) > 1:
+        while len(self.pending) > self.depth:
             self._finish(*self.pending.pop(0))
 
     def drain(self) -> None:
         while self.pending:
             self._finish(*self.pending.pop(0))
 
-    def _finish(self, res: Result, fut: Any, stage: Path | None) -> None:
+    def _finish(self, res: Result, fut: list[Any], stage: Path | None) -> None:
         try:
-            drawn = Path(fut.result()) if fut is not None else None
+            for f in fut:
+                f.result()
             write_case(res, self.root, done=partial(self.results.append, res), fmt=self.fmt,
-                       outputs=self.outputs, figures_from=drawn)
+                       outputs=self.outputs, figures_from=stage)
             write_summary(self.results, self.root, report=False)  # the report at the end
         finally:
             if stage is not None:
@@ -315,14 +363,15 @@ class _Writer:
 
     def close(self) -> None:
         for _, fut, stage in self.pending:
-            if fut is not None:
-                fut.cancel()
+            for f in fut:
+                f.cancel()
             if stage is not None:
                 remove_tree(stage)
         self.pending = []
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=True)
-            self.pool = None
+        for p in (self.pool, self.replays):
+            if p is not None:
+                p.shutdown(wait=True, cancel_futures=True)
+        self.pool = self.replays = None
 
 
 def _build_all(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None

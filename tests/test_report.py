@@ -146,3 +146,59 @@ def test_compare_draws_two_runs_of_an_encounter_side_by_side(
     assert compare.main([str(tmp_path), str(tmp_path / "y.png")]) == 2
     assert "no timeseries.parquet" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "y.png").exists()
+
+
+def test_every_case_folder_holds_its_figures_and_replay(report: Path) -> None:
+    """The two-case run drew its figures and replays in worker processes (the pool), the
+    one-case run in the process itself: both hold all of them."""
+    import json
+
+    from scenarios.report import FIGURES
+
+    for cid in ("imazu_1", "7.3.1", "7.3.1-ship"):
+        case = report.parent / cid
+        assert sorted(p.stem for p in (case / "figures").iterdir()) == sorted(FIGURES), cid
+        item = json.loads((case / "replay.json").read_text(encoding="utf-8"))
+        names = json.dumps(item)
+        assert f"slider-{cid}" in names and f"clearance-{cid}" in names, cid
+
+
+def test_a_report_of_folders_without_a_replay_makes_it_from_the_time_series(
+        report: Path, tmp_path: Path) -> None:
+    """A case folder without ``replay.json`` (an older version, ``--outputs`` without
+    ``report``) still gets its replay, made from its time series, the same as the kept one."""
+    import json
+    import re
+
+    from scenarios.report import write_report_file
+
+    out = tmp_path / "copy"
+    shutil.copytree(report.parent, out)
+    kept = json.loads((out / "7.3.1" / "replay.json").read_text(encoding="utf-8"))
+    (out / "7.3.1" / "replay.json").unlink()
+    html = write_report_file(out).read_text(encoding="utf-8")
+    items = json.loads(re.search(r'id="shipcosim-items">(.*?)</script>', html, re.S)[1])
+    assert sorted(items) == ["replay-0", "replay-1", "replay-2", "summary"]
+
+    def shape(item: dict) -> list[str]:  # the models of the item, ids aside
+        return sorted(re.findall(r'"name": "([A-Za-z]+)"', json.dumps(item["doc"])))
+
+    made = [v for k, v in items.items() if "slider-7.3.1\"" in json.dumps(v)]
+    assert len(made) == 1 and shape(made[0]) == shape(kept)
+
+
+def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path) -> None:
+    """Figures are made once per process and cleared for the next case: nothing of a case
+    with targets (legends, texts, aspect, limits, colours) is left in the next one's."""
+    from scenarios import report as rp
+    from scenarios.scenario import load, run_scenario
+
+    thesis = {s.id: s for s in load(ROOT / "scenarios" / "thesis.csv")}
+    imazu = {s.id: s for s in load(ROOT / "scenarios" / "imazu.csv")}
+    a, b = run_scenario(thesis["7.3.1"]), run_scenario(imazu["imazu_5"])
+    rp._DRAWN.clear()
+    fresh = {p.name: p.read_bytes() for p in rp.plot_case(a, tmp_path / "fresh")}
+    rp.plot_case(b, tmp_path / "b")
+    again = {p.name: p.read_bytes() for p in rp.plot_case(a, tmp_path / "again")}
+    assert sorted(fresh) == sorted(f"{n}.png" for n in rp.FIGURES)
+    assert [n for n in fresh if fresh[n] != again[n]] == []
