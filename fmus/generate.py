@@ -60,6 +60,18 @@ def _q(s: str) -> str:
     return sx.quoteattr(s)
 
 
+def _base_unit(name: str) -> str:
+    """The SI ``<BaseUnit>`` of a unit name (its exponents; our units are all SI, factor 1),
+    so that a tool reading the FMU knows what ``N.m`` or ``rad/s`` is."""
+    from cosim.units import BASE, parse
+
+    u = parse(name)
+    if u is None or u.factor != 1.0:
+        raise ValueError(f"unit {name!r} is not an SI unit cosim.units knows")
+    attrs = " ".join(f'{b}="{e}"' for b, e in zip(BASE, u.dims) if e)
+    return f"<BaseUnit {attrs}/>" if attrs else "<BaseUnit/>"
+
+
 def _units(entries: list[Entry]) -> list[str]:
     return sorted({e.var.unit for e in entries if e.var.unit})
 
@@ -92,7 +104,7 @@ def model_description(fmi_version: int) -> str:
     out = ['<?xml version="1.0" encoding="UTF-8"?>', *_md_header(fmi_version)]
     out.append("  <UnitDefinitions>")
     for u in _units(ents):
-        out.append(f"    <Unit name={_q(u)}/>")
+        out.append(f"    <Unit name={_q(u)}>{_base_unit(u)}</Unit>")
     out.append("  </UnitDefinitions>")
     out.append("  <LogCategories>")
     out.append('    <Category name="logStatusError" description="errors"/>')

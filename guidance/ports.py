@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,11 +49,15 @@ class PortMapError(UserError):
 
 @dataclass(frozen=True)
 class Port:
-    """One logical port mapped to an FMU variable with ``SI = scale * fmu + offset``."""
+    """One logical port mapped to an FMU variable with ``SI = scale * fmu + offset``;
+    ``unit`` is the unit the port map states for it (checked against the FMU's), ``given``
+    which of scale and offset the port map wrote (the others come from the FMU's unit)."""
 
     name: str
     scale: float = 1.0
     offset: float = 0.0
+    unit: str | None = None
+    given: tuple[bool, bool] = (False, False)
 
 
 @dataclass(frozen=True)
@@ -188,10 +192,14 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
     if isinstance(v, str):
         return Port(v)
     if isinstance(v, Mapping):
-        extra = set(v) - {"name", "scale", "offset"}
+        extra = set(v) - {"name", "scale", "offset", "unit"}
         if "name" not in v or extra or not isinstance(v["name"], str):
             raise PortMapError(f"{source}: [{section}] {key}: write a variable name or "
-                               "{ name = ..., scale = ..., offset = ... }")
+                               "{ name = ..., unit = ..., scale = ..., offset = ... }")
+        unit = v.get("unit")
+        if unit is not None and not isinstance(unit, str):
+            raise PortMapError(f"{source}: [{section}] {key}: unit = {unit!r} must be a "
+                               "string such as \"kN\"")
         scale, offset = v.get("scale", 1.0), v.get("offset", 0.0)
         for what, x in (("scale", scale), ("offset", offset)):
             if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
@@ -199,7 +207,8 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
                                    "finite number")
         if scale == 0:
             raise PortMapError(f"{source}: [{section}] {key}: scale must not be zero")
-        return Port(str(v["name"]), float(scale), float(offset))
+        return Port(str(v["name"]), float(scale), float(offset), unit,
+                    ("scale" in v, "offset" in v))
     raise PortMapError(f"{source}: [{section}] {key} = {v!r}: expected a variable name")
 
 
@@ -240,6 +249,31 @@ def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) ->
                                "and cannot be given a start value (only parameters and inputs)")
 
 
+def with_units(pm: PortMap, md: Any, fmu_path: str | Path) -> PortMap:
+    """``pm`` with every port's scale and offset checked against the unit its FMU variable
+    declares (the FMU's unit definitions, else an OSP sidecar, :mod:`guidance.units`) and
+    filled in from it where the map gives none; a unit of another kind, a stated unit that
+    is not the FMU's or a contradicting scale is a :class:`PortMapError` naming both."""
+    from cosim.units import conversion, declared_units
+
+    declared = declared_units(md, fmu_path)
+
+    def fix(section: str, ports_: Mapping[str, Port], kinds: Mapping[str, str]
+            ) -> dict[str, Port]:
+        out = {}
+        for k, p in ports_.items():
+            c = conversion(f"{pm.source}: [{section}] {k} = {p.name!r}", kinds[k], p.name,
+                           declared.get(p.name), p.scale if p.given[0] else None,
+                           p.offset if p.given[1] else None, p.unit)
+            out[k] = replace(p, scale=c.scale, offset=c.offset, unit=c.unit or p.unit)
+        return out
+
+    same = {k: k for k in (*FORCES, *POSE, *VELOCITY)}
+    return replace(pm, forces=fix("forces", pm.forces, same), pose=fix("pose", pm.pose, same),
+                   velocity=fix("velocity", pm.velocity, same) if pm.velocity else None,
+                   initial=fix("initial", pm.initial, same) if pm.initial else None)
+
+
 class ShipPlant(Slave):
     """A ship FMU behind a port map: logical ports in, logical ports out (SI, {b} and {n}).
 
@@ -261,6 +295,7 @@ class ShipPlant(Slave):
         starts = dict(pm.start) | dict(start or {})
         md = read_description(fmu_path)
         _check_map(pm, md, Path(fmu_path).name, starts)
+        pm = self.ports = with_units(pm, md, fmu_path)
         wanted = {p.name for p in pm.pose.values()}
         wanted |= {p.name for p in (pm.velocity or {}).values()}
         outs = {v.name for v in md.modelVariables if v.causality == "output"}

@@ -44,7 +44,7 @@ def add_columns(sc: Scenario, df: pd.DataFrame) -> None:
         df[f"clearance_os_{t.name}"] = c_os
         os_all.append(c_os)
     df.insert(6, "os_clearance", np.minimum.reduce([np.asarray(c) for c in os_all]))
-    if sc.config.tracking.os_margin not in (0.0, "auto"):
+    if sc.config.tracking.os_margin != 0.0:
         # the VS sees radii grown by the margin; its clearance here is to the real circles
         vs_all = [np.asarray(df[f"clearance_vs_{t.name}"]) for t in sc.targets]
         if sc.obstacle is not None:

@@ -22,6 +22,7 @@ import pandas as pd
 
 from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
+from cosim.fmu import read_description
 from cosim.params import why
 from cosim.system import AlgebraicLoopError, System, SystemBuilder
 from fmus import model
@@ -30,9 +31,10 @@ from fmus.model import MAX_SUBSTEPS, parameter_problem
 from guidance import barriers
 from guidance.colreg import GIVE_WAY, ColregTuning, classify
 from guidance.loop import ship_loop
+from guidance.margin import Envelope, disturbance_bound, envelope_for, premise, tracking_bound
 from guidance.params import VSParams
 from guidance.path import Path
-from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
+from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant, with_units
 from guidance.shipfilter import ShipFilter
 from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
@@ -426,7 +428,7 @@ SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_s
                  "targets", "infeasible_steps", "t_first_infeasible",
                  "min_clearance_vs_certified", "colreg_violations", "escort_s", "max_offset",
                  "final_offset", "ship_filter_active_steps", "ship_filter_infeasible_steps",
-                 "saturated_steps", "os_margin")
+                 "saturated_steps", "os_margin", "os_margin_premise")
 #: every column of summary.csv, in order
 SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 
@@ -487,6 +489,10 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     ``--ship``/``--ports``) override the row's ``ship_fmu``/``ports``; ``own_fmu`` is the
     project's plant FMU to use (default: the cached build, ``fmus.build.cached_fmu``)."""
     cfg = sc.config
+    if fmu is not None and cfg.tracking.os_margin == "auto":
+        raise ScenarioError(f"{sc.where}: column os_margin: 'auto' needs the project's plant "
+                            "(its equations bound the unmodelled force), not --ship; give "
+                            "the margin in metres")
     vs = virtual_vessel(sc, cfg.vs)
     plant = _plant(sc, cfg, vs.path, fmu, ports, own_fmu)
     try:
@@ -569,7 +575,7 @@ def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
                                 f"'fmu' target of the ship {FsPath(ship).name} needs the "
                                 f"initial pose: add [initial] with x, y, psi (and u) to its "
                                 f"port map {pmap.source} (docs/ports.md)")
-        start = pmap.initial_start(t.x, t.y, t.course, t.speed)
+        start = _in_units(pmap, ship).initial_start(t.x, t.y, t.course, t.speed)
         return ShipPlant(ship, pmap, f"{t.slave_name()}_plant", start, (t.speed, 0.0, 0.0))
     pl = sc.config.plant
     start = {"U_c": pl.current_speed, "beta_c": pl.current_direction, "x0": t.x, "y0": t.y,
@@ -620,6 +626,14 @@ _PLANT_COLUMNS = {"U_c": "current_speed", "beta_c": "current_direction", "h_int"
                       k: k for k in LIMITS}
 
 
+def _in_units(pmap: PortMap, ship: str | FsPath) -> PortMap:
+    """The port map with its scales from the ship's declared units (the ``[initial]``
+    parameters too), when the map has an ``[initial]`` section to convert."""
+    if not pmap.initial:
+        return pmap
+    return with_units(pmap, read_description(ship), ship)
+
+
 def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
            ports: str | FsPath | PortMap | None, own_fmu: str | FsPath | None) -> ShipPlant:
     """The ship plant: the project's FMU set up from the plant columns, or another ship."""
@@ -632,8 +646,9 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
     if ship is not None:
         pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
         # a port map with [initial] starts the ship at the VS start, along the path
-        start = pmap.initial_start(sc.start[0], sc.start[1],
-                                   math.atan2(path.T[1], path.T[0]), init_vel[0])
+        start = _in_units(pmap, ship).initial_start(sc.start[0], sc.start[1],
+                                                    math.atan2(path.T[1], path.T[0]),
+                                                    init_vel[0])
         return ShipPlant(ship, pmap, "plant", start | sc.fmu_start, init_vel)
     start = {
         "U_c": pl.current_speed, "beta_c": pl.current_direction,
@@ -782,19 +797,58 @@ def ship_metrics(sc: Scenario, df: pd.DataFrame) -> dict[str, object]:
     def count(c: str) -> int:
         return int((df[c].fillna(0.0) != 0.0).sum()) if c in df else 0
 
+    auto = sc.config.tracking.os_margin == "auto"
     return {"ship_filter_active_steps": count("sf_active"),
             "ship_filter_infeasible_steps": count("sf_infeasible"),
-            "saturated_steps": count("saturated"), "os_margin": os_margin(sc)}
+            "saturated_steps": count("saturated"), "os_margin": os_margin(sc),
+            "os_margin_premise": premise(df, auto_margin(sc)[1]) if auto else ""}
 
 
 def os_margin(sc: Scenario) -> float:
     """The margin [m] added to every radius the VS sees (``os_margin``, docs/equations.md
-    §12b)."""
+    §12b): the metres given, or for ``auto`` the tracking-error bound of
+    :func:`guidance.margin.tracking_bound` over the scenario's envelope."""
     m = sc.config.tracking.os_margin
     if m == "auto":
-        raise ScenarioError(f"{sc.where}: column os_margin: 'auto' is not available yet "
-                            "(docs/equations.md §12b says why); give the margin in metres")
+        return auto_margin(sc)[0]
     return float(m)
+
+
+def margin_envelope(sc: Scenario) -> Envelope:
+    """The motion ``os_margin = auto`` assumes (docs/equations.md §12b): the yaw rate of a
+    unicycle VS is its ``omega_sat`` and a quarter, of the other VSs 3 deg/s."""
+    env = envelope_for(sc.config.vs.u_d)
+    if "unicycle" in sc.vessel:
+        env = replace(env, r_max=1.25 * sc.config.vs.omega_sat)
+    return env
+
+
+def auto_margin(sc: Scenario) -> tuple[float, Envelope]:
+    """``os_margin = auto``: the bound and the envelope it holds in, for the project's plant
+    with the scenario's current and the controller's gains; refused (one line naming the
+    column) where the design model is not the plant's."""
+    tr, pl = sc.config.tracking, sc.config.plant
+    if "ship_fmu" in sc.opts:
+        raise ScenarioError(f"{sc.where}: column os_margin: 'auto' needs the project's plant "
+                            "(its equations bound the unmodelled force); give the margin in "
+                            "metres for another ship")
+    p = model.defaults()
+    design = {"ctrl_M11": p["m"] + p["a11"], "ctrl_M22": p["m"] + p["a22"],
+              "ctrl_D11": p["d11"], "ctrl_D22": p["d22"]}
+    for col, v in design.items():
+        if not math.isclose(getattr(tr, col), v, rel_tol=1e-12):
+            raise ScenarioError(f"{sc.where}: column os_margin: 'auto' needs the design model "
+                                f"of the plant ({col} = {v:g}, not {getattr(tr, col):g})")
+    env = margin_envelope(sc)
+    return _bound((p["m"] + p["a11"], p["m"] + p["a22"]), (tr.T1_x, tr.T1_y),
+                  (tr.T2_u, tr.T2_v), (tr.KI_x, tr.KI_y),
+                  disturbance_bound(p, pl.current_speed, env), env), env
+
+
+@functools.lru_cache(maxsize=64)
+def _bound(M: tuple[float, float], T1: tuple[float, float], T2: tuple[float, float],
+           KI: tuple[float, float], w: tuple[float, float], env: Envelope) -> float:
+    return tracking_bound(M, T1, T2, KI, w, env)
 
 
 def select(scenarios: Sequence[Scenario], cases: Iterable[str] | None,

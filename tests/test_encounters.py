@@ -222,8 +222,9 @@ def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     if fast.feasible:  # the exact answer is feasible and at least as near V as Clarabel's
         assert max(a * w - b for a, b in rows) <= 1e-12
         assert abs(w - V) <= abs(ref.u[0] - V) + 1e-12
-    # Clarabel stops within about 1e-6 of the optimum when V lies on a row (degenerate)
-    assert w == pytest.approx(ref.u[0], abs=5e-6)
+    # Clarabel stops within about 1e-5 of the optimum when V lies on a row (degenerate:
+    # V = 0 on the row w <= 0 came back as -6.4e-6); the exact answer is the nearer one
+    assert w == pytest.approx(ref.u[0], abs=2e-5)
 
 
 @settings(max_examples=40, deadline=None)

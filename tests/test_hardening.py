@@ -525,7 +525,9 @@ def test_a_bad_ship_fmu_is_one_line_naming_it(tmp_path: Path, capsys: pytest.Cap
     ("options = 5\n", "[options] must be a table (keys: feedthrough), not 5"),
     ("[start]\nU_c = nan\n", "[start] 'U_c' = nan is not a finite number"),
     ("[forces]\nX = { name = 5 }\n", "[forces] X: write a variable name or { name = ..., "
-                                      "scale = ..., offset = ... }"),
+                                      "unit = ..., scale = ..., offset = ... }"),
+    ("[forces]\nX = { name = 'X', unit = 5 }\n", "[forces] X: unit = 5 must be a string "
+                                                  "such as \"kN\""),
     ("\xff\xfe", "not a UTF-8 text file"),
 ])
 def test_bad_port_maps_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture,
@@ -540,7 +542,7 @@ def test_bad_port_maps_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixtur
         pm.write_text(base.replace("U_c = 1.0", "U_c = nan"))
     else:
         pm.write_text(base.replace('X = { name = "Thrust_d[1]", scale = 1000.0 }',
-                                   "X = { name = 5 }"))
+                                   text.split("\n")[1]))
     csv = tmp_path / "s.csv"
     csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
     code, _, err = run_cli(capsys, "run", str(csv), "--ship", str(other_fmu), "--ports",

@@ -185,14 +185,18 @@ def test_os_margin_in_metres_grows_every_radius_the_vs_sees(tmp_path: Path) -> N
     assert a.metrics["min_clearance_os"] > b.metrics["min_clearance_os"]
 
 
-def test_os_margin_auto_is_refused_with_one_line(tmp_path: Path,
-                                                 capsys: pytest.CaptureFixture) -> None:
+def test_os_margin_auto_with_another_ship_is_refused_with_one_line(
+        tmp_path: Path, other_fmu: Path, capsys: pytest.CaptureFixture) -> None:
+    """``auto`` bounds the unmodelled force from the project's plant's equations
+    (docs/equations.md §12b): another ship's FMU has none it could use."""
     (tmp_path / "s.csv").write_text(HEADER + ",os_margin\n"
                                     "a,unicycle,modified_obstacle,los,0,0,2500,0,1000,0,100,"
                                     "0.1,auto\n")
-    assert main(["run", str(tmp_path / "s.csv"), "--out", str(tmp_path / "o"),
-                 "--no-progress"]) == 2
+    ports = ROOT / "tests" / "data" / "othership.toml"
+    assert main(["run", str(tmp_path / "s.csv"), "--out", str(tmp_path / "o"), "--ship",
+                 str(other_fmu), "--ports", str(ports), "--no-progress"]) == 2
     assert capsys.readouterr().err.strip() == (
-        f"shipcosim: error: {tmp_path / 's.csv'}: row 2 (id a): column os_margin: 'auto' is "
-        "not available yet (docs/equations.md §12b says why); give the margin in metres")
+        f"shipcosim: error: {tmp_path / 's.csv'}: row 2 (id a): column os_margin: 'auto' "
+        "needs the project's plant (its equations bound the unmodelled force), not --ship; "
+        "give the margin in metres")
     assert not (tmp_path / "o").exists()
