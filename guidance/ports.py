@@ -74,6 +74,27 @@ class PortMap:
     source: str = "<port map>"
     #: ``[initial]``: the parameters that set the initial ``x, y, psi`` (and ``u``), if any
     initial: dict[str, Port] | None = None
+    #: ``[plant]``: a plant of several FMUs (:func:`cosim.plant_system.from_section`)
+    plant: Mapping[str, Any] | None = None
+    #: ``[environment]``: the variables the scenario's current goes to, if any
+    environment: dict[str, Port] | None = None
+    #: ``[environment] convention``: the current's direction is where it flows ``towards``
+    #: (the scenario's own convention) or where it comes ``from``
+    convention: str = "towards"
+
+    def current_start(self, speed: float, direction: float) -> dict[str, float]:
+        """The FMU start values of the scenario's current (``speed`` m/s flowing towards
+        ``direction`` rad from north) through ``[environment]``; empty without it."""
+        env = self.environment or {}
+        out: dict[str, float] = {}
+        if "current_speed" in env:
+            p = env["current_speed"]
+            out[p.name] = (speed - p.offset) / p.scale
+        if "current_direction" in env:
+            p = env["current_direction"]
+            d = direction if self.convention == "towards" else direction + math.pi
+            out[p.name] = (math.remainder(d, 2 * math.pi) - p.offset) / p.scale
+        return out
 
     def initial_start(self, x: float, y: float, psi: float, u: float) -> dict[str, float]:
         """The FMU start values that put the ship at ``(x, y)`` heading ``psi`` at surge
@@ -106,7 +127,8 @@ class PortMap:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
-        known = {"forces", "pose", "velocity", "start", "options", "initial"}
+        known = {"forces", "pose", "velocity", "start", "options", "initial", "plant",
+                 "environment"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
@@ -116,8 +138,41 @@ class PortMap:
         pose, _ = _section(data, source, "pose", POSE, False)
         vel, vf = (_section(data, source, "velocity", VELOCITY, True) if "velocity" in data
                    else (None, "body"))
+        plant = data.get("plant")
+        if plant is not None and not isinstance(plant, Mapping):
+            raise PortMapError(f"{source}: [plant] must be a table (keys: instances, "
+                               "connections, start)")
+        env, conv = _environment(data, source)
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source, _initial(data, source))
+                   source, _initial(data, source), plant, env, conv)
+
+
+ENVIRONMENT = ("current_speed", "current_direction")
+
+
+def _environment(data: Mapping[str, Any], source: str) -> tuple[dict[str, Port] | None, str]:
+    """``[environment]``: ``current_speed`` and ``current_direction``, each a variable's name
+    or ``{ name, unit, scale, offset }``, and ``convention = "towards" | "from"``."""
+    sec = data.get("environment")
+    if sec is None:
+        return None, "towards"
+    if not isinstance(sec, Mapping):
+        raise PortMapError(f"{source}: [environment] must be a table (keys: "
+                           f"{', '.join(ENVIRONMENT)}, convention)")
+    out: dict[str, Port] = {}
+    conv = "towards"
+    for k, v in sec.items():
+        if k == "convention":
+            if v not in ("towards", "from"):
+                raise PortMapError(f"{source}: [environment] convention = {v!r}: must be "
+                                   "'towards' (where the current flows) or 'from'")
+            conv = v
+        elif k in ENVIRONMENT:
+            out[k] = _port(source, "environment", k, v)
+        else:
+            raise PortMapError(f"{source}: [environment] unknown key {k!r} (keys: "
+                               f"{', '.join(ENVIRONMENT)}, convention)")
+    return out, conv
 
 
 def _initial(data: Mapping[str, Any], source: str) -> dict[str, Port] | None:
@@ -213,13 +268,15 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
 
 
 def _check_initial(pm: PortMap, by_name: Mapping[str, Any], fname: str) -> None:
-    """Every ``[initial]`` entry names a Real parameter (or input) of the FMU."""
-    for k, p in (pm.initial or {}).items():
-        var = by_name.get(p.name)
-        if var is None or var.causality not in ("parameter", "input", None) or \
-                var.type not in ("Real", "Float64", "Float32"):
-            raise PortMapError(f"{pm.source}: [initial] {k} = {p.name!r}: FMU {fname} has no "
-                               f"Real parameter {p.name!r}")
+    """Every ``[initial]`` and ``[environment]`` entry names a Real parameter (or input) of
+    the FMU."""
+    for sec, ports_ in (("initial", pm.initial or {}), ("environment", pm.environment or {})):
+        for k, p in ports_.items():
+            var = by_name.get(p.name)
+            if var is None or var.causality not in ("parameter", "input", None) or \
+                    var.type not in ("Real", "Float64", "Float32"):
+                raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} has "
+                                   f"no Real parameter {p.name!r}")
 
 
 def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) -> None:
@@ -249,14 +306,16 @@ def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) ->
                                "and cannot be given a start value (only parameters and inputs)")
 
 
-def with_units(pm: PortMap, md: Any, fmu_path: str | Path) -> PortMap:
+def with_units(pm: PortMap, md: Any, fmu_path: str | Path,
+               declared: Mapping[str, Any] | None = None) -> PortMap:
     """``pm`` with every port's scale and offset checked against the unit its FMU variable
     declares (the FMU's unit definitions, else an OSP sidecar, :mod:`guidance.units`) and
     filled in from it where the map gives none; a unit of another kind, a stated unit that
     is not the FMU's or a contradicting scale is a :class:`PortMapError` naming both."""
     from cosim.units import conversion, declared_units
 
-    declared = declared_units(md, fmu_path)
+    if declared is None:
+        declared = declared_units(md, fmu_path)
 
     def fix(section: str, ports_: Mapping[str, Port], kinds: Mapping[str, str]
             ) -> dict[str, Port]:
@@ -269,9 +328,12 @@ def with_units(pm: PortMap, md: Any, fmu_path: str | Path) -> PortMap:
         return out
 
     same = {k: k for k in (*FORCES, *POSE, *VELOCITY)}
+    env_kinds = {"current_speed": "u", "current_direction": "psi"}
     return replace(pm, forces=fix("forces", pm.forces, same), pose=fix("pose", pm.pose, same),
                    velocity=fix("velocity", pm.velocity, same) if pm.velocity else None,
-                   initial=fix("initial", pm.initial, same) if pm.initial else None)
+                   initial=fix("initial", pm.initial, same) if pm.initial else None,
+                   environment=(fix("environment", pm.environment, env_kinds)
+                                if pm.environment else None))
 
 
 class ShipPlant(Slave):
@@ -287,25 +349,48 @@ class ShipPlant(Slave):
                  name: str = "plant", start: Mapping[str, float] | None = None,
                  initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  dimensions: tuple[float, float] | None = None,
-                 extra: tuple[str, ...] = ()) -> None:
+                 extra: tuple[str, ...] = (),
+                 initial: tuple[float, float, float, float] | None = None,
+                 current: tuple[float, float] | None = None) -> None:
+        from cosim.plant_system import FMUSystem, from_section, is_structure, load_structure
+
         pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
         self.ports = pm
         #: length and beam [m] for drawing the ship, where known
         self.dimensions = dimensions
         starts = dict(pm.start) | dict(start or {})
-        md = read_description(fmu_path)
-        _check_map(pm, md, Path(fmu_path).name, starts)
-        pm = self.ports = with_units(pm, md, fmu_path)
+        system = None
+        if Path(fmu_path).suffix.lower() == ".toml" or pm.plant is not None:
+            if pm.plant is None:
+                raise PortMapError(f"{pm.source}: --ship {fmu_path} is a port map without a "
+                                   "[plant] section (docs/ports.md)")
+            system = from_section(pm.plant, Path(pm.source).parent, pm.source)
+        elif is_structure(fmu_path):
+            system = load_structure(fmu_path)
+        if system is not None:
+            plant: Any = FMUSystem(system, name, feedthrough=pm.feedthrough)
+            md, declared, label = plant.description(), plant.declared_units(), system.source
+        else:
+            md = read_description(fmu_path)
+            declared, label = None, Path(fmu_path).name
+        _check_map(pm, md, label, starts)
+        pm = self.ports = with_units(pm, md, fmu_path, declared)
+        # [initial]'s and [environment]'s parameters in the FMU's own units; the caller's
+        # start values (a scenario's fmu:NAME columns) win
+        starts = (dict(pm.start) | (pm.initial_start(*initial) if initial else {})
+                  | (pm.current_start(*current) if current else {}) | dict(start or {}))
         wanted = {p.name for p in pm.pose.values()}
         wanted |= {p.name for p in (pm.velocity or {}).values()}
         outs = {v.name for v in md.modelVariables if v.causality == "output"}
         for k in extra:
             if k not in outs or k in _OUT.names:
-                raise PortMapError(f"FMU {Path(fmu_path).name} has no output {k!r} to pass "
-                                   "through")
-        self.fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
-                            outputs=sorted(wanted | set(extra)),
-                            model_description=md)  # what the map uses
+                raise PortMapError(f"FMU {label} has no output {k!r} to pass through")
+        if system is not None:
+            self.fmu: Any = FMUSystem(system, name, start=starts, feedthrough=pm.feedthrough)
+        else:
+            self.fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
+                                outputs=sorted(wanted | set(extra)),
+                                model_description=md)  # what the map uses
         super().__init__(name, _IN.variables()
                          + [Variable(k, "output", UNITS[k], None) for k in _OUT.names]
                          + [Variable(k, "output", "", 0.0) for k in extra])

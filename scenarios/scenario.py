@@ -22,7 +22,6 @@ import pandas as pd
 
 from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
-from cosim.fmu import read_description
 from cosim.params import why
 from cosim.system import AlgebraicLoopError, System, SystemBuilder
 from fmus import model
@@ -34,7 +33,7 @@ from guidance.loop import ship_loop
 from guidance.margin import Envelope, disturbance_bound, envelope_for, premise, tracking_bound
 from guidance.params import VSParams
 from guidance.path import Path
-from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant, with_units
+from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
 from guidance.shipfilter import ShipFilter
 from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
@@ -323,7 +322,7 @@ def _consistent(where: str, cells: dict[str, str], dt: float,
         raise ScenarioError(f"{where}: column ports: given without ship_fmu")
     if "ship_fmu" in opts:
         for col in OWN_PLANT:
-            if col in opts:
+            if col in opts and col not in ("current_speed", "current_direction"):
                 raise ScenarioError(
                     f"{where}: column {col}: applies to the project's own plant FMU only; with "
                     "ship_fmu set the ship's own variables with fmu:NAME columns or in the "
@@ -575,8 +574,10 @@ def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
                                 f"'fmu' target of the ship {FsPath(ship).name} needs the "
                                 f"initial pose: add [initial] with x, y, psi (and u) to its "
                                 f"port map {pmap.source} (docs/ports.md)")
-        start = _in_units(pmap, ship).initial_start(t.x, t.y, t.course, t.speed)
-        return ShipPlant(ship, pmap, f"{t.slave_name()}_plant", start, (t.speed, 0.0, 0.0))
+        pl = sc.config.plant
+        return ShipPlant(ship, pmap, f"{t.slave_name()}_plant", {}, (t.speed, 0.0, 0.0),
+                         initial=(t.x, t.y, t.course, t.speed),
+                         current=(pl.current_speed, pl.current_direction))
     pl = sc.config.plant
     start = {"U_c": pl.current_speed, "beta_c": pl.current_direction, "x0": t.x, "y0": t.y,
              "psi0": t.course, "u0": t.speed, "v0": 0.0, "r0": 0.0,
@@ -626,14 +627,6 @@ _PLANT_COLUMNS = {"U_c": "current_speed", "beta_c": "current_direction", "h_int"
                       k: k for k in LIMITS}
 
 
-def _in_units(pmap: PortMap, ship: str | FsPath) -> PortMap:
-    """The port map with its scales from the ship's declared units (the ``[initial]``
-    parameters too), when the map has an ``[initial]`` section to convert."""
-    if not pmap.initial:
-        return pmap
-    return with_units(pmap, read_description(ship), ship)
-
-
 def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
            ports: str | FsPath | PortMap | None, own_fmu: str | FsPath | None) -> ShipPlant:
     """The ship plant: the project's FMU set up from the plant columns, or another ship."""
@@ -646,10 +639,10 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
     if ship is not None:
         pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
         # a port map with [initial] starts the ship at the VS start, along the path
-        start = _in_units(pmap, ship).initial_start(sc.start[0], sc.start[1],
-                                                    math.atan2(path.T[1], path.T[0]),
-                                                    init_vel[0])
-        return ShipPlant(ship, pmap, "plant", start | sc.fmu_start, init_vel)
+        return ShipPlant(ship, pmap, "plant", sc.fmu_start, init_vel,
+                         initial=(sc.start[0], sc.start[1], math.atan2(path.T[1], path.T[0]),
+                                  init_vel[0]),
+                         current=(pl.current_speed, pl.current_direction))
     start = {
         "U_c": pl.current_speed, "beta_c": pl.current_direction,
         "x0": sc.start[0] if pl.os_x0 is None else pl.os_x0,
@@ -666,6 +659,26 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
         raise ScenarioError(f"{sc.where}: column {col}: the plant refuses parameter {bad[1]}")
     return ShipPlant(own_fmu or cached_fmu(), pm, "plant", start, init_vel,
                      dimensions=(model.L_PP, model.BEAM), extra=APPLIED)
+
+
+def dropped_current(sc: Scenario, ship: str | FsPath | None,
+                    ports: str | FsPath | PortMap | None) -> str | None:
+    """The warning that another ship (``--ship`` or the row's ``ship_fmu``) does not get the
+    scenario's current: its port map has no ``[environment]`` (docs/ports.md)."""
+    pl = sc.config.plant
+    ship = ship if ship is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
+                                          else None)
+    if ship is None or pl.current_speed == 0.0:
+        return None
+    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
+                                          else None)
+    pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+    if pmap.environment:
+        return None
+    return (f"{sc.where}: the scenario's current ({pl.current_speed:g} m/s towards "
+            f"{math.degrees(pl.current_direction):g} deg) is dropped: the port map "
+            f"{pmap.source} of the ship {FsPath(ship).name} has no [environment] section "
+            "(docs/ports.md)")
 
 
 def prerun_warnings(sc: Scenario) -> list[str]:

@@ -42,6 +42,7 @@ from scenarios.scenario import (
     _resolve,
     _where,
     build,
+    dropped_current,
     load,
     prerun_warnings,
     record_of,
@@ -191,15 +192,14 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     :class:`RunInterrupted` after the cleanup, with ``summary.csv`` describing exactly the
     case folders present."""
     scenarios = select(load(path, targets), cases, str(path))
-    if ports is not None and ship is None:
-        raise ScenarioError("--ports needs --ship (the project's plant has its own map)")
-    pm = PortMap.load(ports) if ports is not None else None
+    ship, pm = _ship_and_map(ship, ports)
     systems = _build_all(scenarios, ship, pm)
     root = (prepare(out, [sc.id for sc in scenarios],
                     _inputs(path, scenarios, ship, ports, targets)) if out is not None else None)
     _check_budgets(scenarios, systems, root, max_memory)
     for sc in scenarios:
-        for w in prerun_warnings(sc):
+        dropped = dropped_current(sc, ship, pm)
+        for w in [*prerun_warnings(sc), *([dropped] if dropped else [])]:
             (warn or (lambda m: None))(w)
     results: list[Result] = []
     # --no-figures is the figures left out of the outputs: one flag below, not two
@@ -230,6 +230,21 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
         if pipe is not None:
             pipe.close()
     return results
+
+
+def _ship_and_map(ship: str | Path | None, ports: str | Path | None
+                  ) -> tuple[str | Path | None, PortMap | None]:
+    """``--ship`` and ``--ports`` as the run uses them: a port map with a ``[plant]`` section
+    is the ship itself when ``--ship`` is not given (docs/ports.md)."""
+    if ports is None:
+        return ship, None
+    if ship is None:
+        pm = PortMap.load(ports) if Path(ports).is_file() else None
+        if pm is None or pm.plant is None:
+            raise ScenarioError("--ports needs --ship (the project's plant has its own map), "
+                                "or a [plant] section in the port map")
+        return ports, pm
+    return ship, PortMap.load(ports)
 
 
 def _check_budgets(scenarios: list[Scenario], systems: list[tuple[System, VirtualVessel]],

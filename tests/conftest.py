@@ -37,3 +37,16 @@ def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def fmu1(fmu_dir: Path) -> Path:
     return build_fmu(fmu_dir, 1)
+
+
+@pytest.fixture(scope="session")
+def two_fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A plant of two FMUs built here (PythonFMU): a thrust allocator in front of a
+    thruster-driven variant of the project's plant (``tests/data``)."""
+    from pythonfmu.builder import FmuBuilder
+
+    dest = tmp_path_factory.mktemp("two")
+    data = Path(__file__).parent / "data"
+    return (FmuBuilder.build_FMU(data / "allocator.py", dest=dest, needsExecutionTool="false"),
+            FmuBuilder.build_FMU(data / "thrustership.py", dest=dest,
+                                 needsExecutionTool="false"))

@@ -259,10 +259,13 @@ def test_ports_without_ship_and_own_plant_columns_with_a_ship_are_errors(
     assert main(["run", str(THESIS), "--ports", "x.toml", "--out", str(out),
                  "--no-progress"]) == 2
     assert capsys.readouterr().err.strip() == ("shipcosim: error: --ports needs --ship (the "
-                                               "project's plant has its own map)")
-    text = HEADER + ",ship_fmu,current_speed\n" + GOOD + ",other.fmu,1\n"
+                                               "project's plant has its own map), or a "
+                                               "[plant] section in the port map")
+    # the current goes to another ship through [environment]; the other plant columns are
+    # the project's plant's own
+    text = HEADER + ",ship_fmu,os_v0\n" + GOOD + ",other.fmu,1\n"
     err = _bad(tmp_path, capsys, text)
-    assert err.startswith("shipcosim: error: s.csv: row 2 (id a): column current_speed: applies "
+    assert err.startswith("shipcosim: error: s.csv: row 2 (id a): column os_v0: applies "
                           "to the project's own plant FMU only")
 
 

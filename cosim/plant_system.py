@@ -1,0 +1,483 @@
+"""A plant made of several FMUs: their instances, connections and initial values read from an
+OSP ``OspSystemStructure.xml``, an SSP ``.ssd``/``.ssp`` or a port map's ``[plant]`` section,
+run as one slave (``docs/ports.md``, "A plant of several FMUs").
+
+Its variables are ``instance.variable``: the inputs no connection feeds, and every output.
+Within a communication step the instances are visited in the order of their connections
+(sources first): each takes its connected inputs from its sources' outputs and, where it has
+direct feedthrough, publishes; then every instance steps from ``t`` to ``t + h``.  That is
+the master's own scheme (Gauss–Seidel at ``t``, all states advanced with the inputs held),
+inside the plant.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from cosim.errors import UserError
+from cosim.fmu import FMUSlave, read_description
+from cosim.interrupt import remove_tree
+from cosim.slave import Slave, Variable
+
+
+class StructureError(UserError):
+    """A system structure is malformed or does not fit its FMUs; names file and element."""
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One FMU instance of a plant: its name, FMU file and start values."""
+
+    name: str
+    source: Path
+    start: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Structure:
+    """A plant's instances and its connections ``(from instance, variable, to instance,
+    variable)``; ``source`` names where they were read (for messages)."""
+
+    instances: tuple[Instance, ...]
+    connections: tuple[tuple[str, str, str, str], ...]
+    source: str
+    #: a folder the structure unpacked (an ``.ssp``), removed with the plant
+    scratch: str | None = None
+
+
+STRUCTURE_SUFFIXES = (".xml", ".ssd", ".ssp")
+
+
+def is_structure(path: str | Path) -> bool:
+    """Whether ``--ship`` names a system structure (or a folder holding one), not an FMU."""
+    p = Path(path)
+    if p.suffix.lower() == ".fmu":
+        return False
+    return p.is_dir() or p.suffix.lower() in STRUCTURE_SUFFIXES
+
+
+def _tag(el: ET.Element) -> str:
+    return el.tag.rsplit("}", 1)[-1]
+
+
+def _children(el: ET.Element, name: str) -> list[ET.Element]:
+    return [c for c in el if _tag(c) == name]
+
+
+def _value(el: ET.Element, where: str) -> float:
+    """The number of an ``<Real value=...>`` (``Integer``, ``Boolean``) element."""
+    kind, v = _tag(el), el.get("value")
+    if v is None:
+        raise StructureError(f"{where}: <{kind}> has no value")
+    if kind == "Boolean":
+        if v.lower() not in ("true", "false", "1", "0"):
+            raise StructureError(f"{where}: Boolean value {v!r} is not true or false")
+        return 1.0 if v.lower() in ("true", "1") else 0.0
+    if kind not in ("Real", "Integer", "Float64", "Float32", "Int32", "Enumeration"):
+        raise StructureError(f"{where}: a <{kind}> initial value is not supported (numbers "
+                             "and Booleans only)")
+    try:
+        return float(v)
+    except ValueError:
+        raise StructureError(f"{where}: {kind} value {v!r} is not a number") from None
+
+
+def load_structure(path: str | Path) -> Structure:
+    """The plant of an ``OspSystemStructure.xml`` (or a folder holding one), an SSP
+    ``SystemStructure.ssd`` or an ``.ssp`` archive."""
+    p = Path(path)
+    if p.is_dir():
+        for name in ("OspSystemStructure.xml", "SystemStructure.ssd"):
+            if (p / name).is_file():
+                return load_structure(p / name)
+        raise StructureError(f"--ship {p}: a folder without OspSystemStructure.xml or "
+                             "SystemStructure.ssd")
+    if not p.is_file():
+        raise StructureError(f"--ship {p}: no such file")
+    if p.suffix.lower() == ".ssp":
+        return _load_ssp(p)
+    try:
+        root = ET.parse(p).getroot()
+    except ET.ParseError as e:
+        raise StructureError(f"{p}: not well-formed XML ({e})") from None
+    except OSError as e:
+        raise StructureError(f"{p}: cannot be read ({e.strerror})") from None
+    if _tag(root) == "OspSystemStructure":
+        return _osp(root, p)
+    if _tag(root) == "SystemStructureDescription":
+        return _ssd(root, p, None)
+    raise StructureError(f"{p}: <{_tag(root)}> is neither an OspSystemStructure nor an SSP "
+                         "SystemStructureDescription")
+
+
+def _osp_simulator(sim: ET.Element, p: Path) -> Instance:
+    name, src = sim.get("name"), sim.get("source")
+    where = f"{p}: <Simulator name={name!r}>"
+    if not name or not src:
+        raise StructureError(f"{where}: needs a name and a source")
+    start: dict[str, float] = {}
+    for iv in (v for vs in _children(sim, "InitialValues") for v in _children(vs, "InitialValue")):
+        var = iv.get("variable")
+        if not var or len(list(iv)) != 1:
+            raise StructureError(f"{where}: an <InitialValue> needs a variable and one value")
+        start[var] = _value(list(iv)[0], f"{where} <InitialValue {var!r}>")
+    return Instance(name, (p.parent / src).resolve(), start)
+
+
+def _osp_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
+    if _tag(c) != "VariableConnection":
+        raise StructureError(f"{p}: <{_tag(c)}> is not supported (connect the variables one "
+                             "by one with <VariableConnection>)")
+    vs = _children(c, "Variable")
+    if len(vs) != 2 or any(not v.get("simulator") or not v.get("name") for v in vs):
+        raise StructureError(f"{p}: a <VariableConnection> needs two <Variable simulator=... "
+                             "name=...>")
+    return (vs[0].get("simulator", ""), vs[0].get("name", ""), vs[1].get("simulator", ""),
+            vs[1].get("name", ""))
+
+
+def _osp(root: ET.Element, p: Path) -> Structure:
+    insts = [_osp_simulator(sim, p) for sims in _children(root, "Simulators")
+             for sim in _children(sims, "Simulator")]
+    conns = [_osp_connection(c, p) for cs in _children(root, "Connections") for c in cs]
+    return Structure(tuple(insts), tuple(conns), str(p))
+
+
+def _ssd_component(comp: ET.Element, p: Path) -> Instance:
+    if _tag(comp) != "Component":
+        raise StructureError(f"{p}: <{_tag(comp)}> is not supported (components only)")
+    name, src = comp.get("name"), comp.get("source")
+    where = f"{p}: <Component name={name!r}>"
+    if not name or not src:
+        raise StructureError(f"{where}: needs a name and a source")
+    start: dict[str, float] = {}
+    for pb in (b for bs in _children(comp, "ParameterBindings") for b in bs):
+        if pb.get("source"):
+            raise StructureError(f"{where}: parameter files (source=) are not supported; give "
+                                 "the values inline")
+        for par in pb.iter():
+            if _tag(par) == "Parameter" and par.get("name") and len(list(par)) == 1:
+                start[par.get("name", "")] = _value(list(par)[0],
+                                                    f"{where} parameter {par.get('name')}")
+    return Instance(name, (p.parent / src).resolve(), start)
+
+
+def _ssd_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
+    a, b = c.get("startElement"), c.get("endElement")
+    if not a or not b:
+        raise StructureError(f"{p}: a <Connection> to the system's own connector "
+                             f"{c.get('startConnector') or c.get('endConnector')!r} is not "
+                             "supported: map it in the port map instead")
+    return (a, c.get("startConnector", ""), b, c.get("endConnector", ""))
+
+
+def _ssd(root: ET.Element, p: Path, scratch: str | None) -> Structure:
+    systems = _children(root, "System")
+    if len(systems) != 1:
+        raise StructureError(f"{p}: needs one <System>")
+    insts = [_ssd_component(c, p) for els in _children(systems[0], "Elements") for c in els]
+    conns = [_ssd_connection(c, p) for cs in _children(systems[0], "Connections")
+             for c in _children(cs, "Connection")]
+    return Structure(tuple(insts), tuple(conns), str(p), scratch)
+
+
+def _load_ssp(p: Path) -> Structure:
+    scratch = tempfile.mkdtemp(prefix="shipcosim-ssp-")
+    try:
+        with zipfile.ZipFile(p) as z:
+            z.extractall(scratch)
+    except (zipfile.BadZipFile, OSError) as e:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise StructureError(f"{p}: not a readable SSP archive ({e})") from None
+    ssd = Path(scratch) / "SystemStructure.ssd"
+    if not ssd.is_file():
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise StructureError(f"{p}: the archive holds no SystemStructure.ssd")
+    try:
+        root = ET.parse(ssd).getroot()
+        s = _ssd(root, ssd, scratch)
+    except (ET.ParseError, StructureError) as e:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise StructureError(f"{p}: {e}") from None
+    return Structure(s.instances, s.connections, str(p), scratch)
+
+
+def from_section(sec: Mapping[str, Any], base: Path, source: str) -> Structure:
+    """A port map's ``[plant]`` section: ``instances = { name = "file.fmu", ... }``,
+    ``connections = [["a.out", "b.in"], ...]`` and ``[plant.start]`` with ``"a.var" =
+    value``; files relative to the port map."""
+    known = {"instances", "connections", "start"}
+    for k in sec:
+        if k not in known:
+            raise StructureError(f"{source}: [plant] unknown key {k!r} (keys: "
+                                 f"{', '.join(sorted(known))})")
+    inst = sec.get("instances")
+    if not isinstance(inst, Mapping) or not inst:
+        raise StructureError(f"{source}: [plant] needs instances = {{ name = \"file.fmu\", "
+                             "... }")
+    start = _section_start(sec.get("start") or {}, list(inst), source)
+    insts = []
+    for k, v in inst.items():
+        if not isinstance(v, str):
+            raise StructureError(f"{source}: [plant] instances.{k} must be a file name")
+        insts.append(Instance(str(k), (base / v).resolve(), start[k]))
+    return Structure(tuple(insts), _section_connections(sec.get("connections") or (), source),
+                     source)
+
+
+def _section_start(values: Mapping[str, Any], names: list[str], source: str
+                   ) -> dict[str, dict[str, float]]:
+    start: dict[str, dict[str, float]] = {k: {} for k in names}
+    for k, v in values.items():
+        i, _, var = str(k).partition(".")
+        if i not in start or not var:
+            raise StructureError(f"{source}: [plant.start] {k!r}: write instance.variable "
+                                 f"with an instance of [plant] ({', '.join(names)})")
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise StructureError(f"{source}: [plant.start] {k!r} = {v!r} is not a number")
+        start[i][var] = float(v)
+    return start
+
+
+def _section_connections(items: Any, source: str) -> tuple[tuple[str, str, str, str], ...]:
+    conns = []
+    for c in items:
+        if (not isinstance(c, Sequence) or isinstance(c, str) or len(c) != 2
+                or not all(isinstance(x, str) and "." in x for x in c)):
+            raise StructureError(f"{source}: [plant] connections: {c!r} is not "
+                                 "[\"instance.output\", \"instance.input\"]")
+        a, _, av = c[0].partition(".")
+        b, _, bv = c[1].partition(".")
+        conns.append((a, av, b, bv))
+    return tuple(conns)
+
+
+class FMUSystem(Slave):
+    """The instances of a :class:`Structure` as one slave (module docstring).
+
+    ``start`` adds start values by ``instance.variable``; ``feedthrough = False`` says the
+    plant has no direct feedthrough from its inputs to its outputs whatever its FMUs declare
+    (the port map's ``[options] feedthrough``)."""
+
+    def __init__(self, structure: Structure, name: str = "plant",
+                 start: Mapping[str, float] | None = None,
+                 feedthrough: bool | None = None) -> None:
+        self.structure = structure
+        src = structure.source
+        names = [i.name for i in structure.instances]
+        for n in names:
+            if not n or "." in n or names.count(n) > 1:
+                raise StructureError(f"{src}: instance name {n!r} must be unique, non-empty "
+                                     "and without '.'")
+        extra: dict[str, dict[str, float]] = {n: {} for n in names}
+        for k, v in (start or {}).items():
+            i, _, var = k.partition(".")
+            if i not in extra or not var:
+                raise StructureError(f"{src}: start value {k!r}: write instance.variable with "
+                                     f"an instance of the plant ({', '.join(names)})")
+            extra[i][var] = float(v)
+        self.descriptions: dict[str, Any] = {}
+        self.members = [self._member(inst, extra[inst.name]) for inst in structure.instances]
+        self._links: list[tuple[int, int, int, int]] = []  # (from member, out, to member, in)
+        fed: set[tuple[str, str]] = set()
+        for conn in structure.connections:
+            self._links.append(self._link(conn, fed))
+        self._order = self._visit_order()
+        self._free = [(k, m.input_index[v.name]) for k, m in enumerate(self.members)
+                      for v in m.inputs if (m.name, v.name) not in fed]
+        ins = [Variable(f"{self.members[k].name}.{self.members[k].inputs[i].name}", "input",
+                        self.members[k].inputs[i].unit, self.members[k].inputs[i].start)
+               for k, i in self._free]
+        outs = [Variable(f"{m.name}.{v.name}", "output", v.unit, v.start)
+                for m in self.members for v in m.outputs]
+        super().__init__(name, ins + outs)
+        self._outs = [(k, i) for k, m in enumerate(self.members) for i in range(len(m.outputs))]
+        self._ft_override = feedthrough
+        self._ft_in, self._ft_out = self._feedthrough()
+        self._scratch = structure.scratch
+
+    # -------------------------------------------------------------------- structure
+    def _member(self, inst: Instance, extra: Mapping[str, float]) -> FMUSlave:
+        src = self.structure.source
+        try:
+            md = read_description(inst.source)
+        except UserError as e:
+            raise StructureError(f"{src}: instance {inst.name!r}: {e}") from None
+        self.descriptions[inst.name] = md
+        values = dict(inst.start) | dict(extra)
+        by = {v.name for v in md.modelVariables}
+        for k in values:
+            if k not in by:
+                raise StructureError(f"{src}: instance {inst.name!r}: FMU {inst.source.name} "
+                                     f"has no variable {k!r} to start")
+        return FMUSlave(inst.source, inst.name, start=values, model_description=md)
+
+    def _link(self, conn: tuple[str, str, str, str], fed: set[tuple[str, str]]
+              ) -> tuple[int, int, int, int]:
+        """A connection as member and port indices; the output end first, whichever end
+        the file wrote first."""
+        src = self.structure.source
+        a, av, b, bv = conn
+        by_inst = {m.name: m for m in self.members}
+        for i in (a, b):
+            if i not in by_inst:
+                raise StructureError(f"{src}: connection {a}.{av} -> {b}.{bv}: no instance "
+                                     f"{i!r} (instances: {', '.join(by_inst)})")
+        ma, mb = by_inst[a], by_inst[b]
+        if av not in ma.output_index and av in ma.input_index and bv in mb.output_index:
+            a, av, b, bv, ma, mb = b, bv, a, av, mb, ma
+        if av not in ma.output_index:
+            raise StructureError(f"{src}: connection {a}.{av} -> {b}.{bv}: {a}.{av} is not a "
+                                 f"Real output of {ma.path.name}")
+        if bv not in mb.input_index:
+            raise StructureError(f"{src}: connection {a}.{av} -> {b}.{bv}: {b}.{bv} is not a "
+                                 f"Real input of {mb.path.name}")
+        if (b, bv) in fed:
+            raise StructureError(f"{src}: {b}.{bv} is connected twice")
+        fed.add((b, bv))
+        return (self.members.index(ma), ma.output_index[av], self.members.index(mb),
+                mb.input_index[bv])
+
+    def _visit_order(self) -> list[int]:
+        """Sources before the instances they feed (file order among equals; a cycle keeps
+        file order, each instance then reads what its sources held)."""
+        n = len(self.members)
+        after: dict[int, set[int]] = {k: set() for k in range(n)}
+        for a, _, b, _ in self._links:
+            if a != b:
+                after[b].add(a)
+        order: list[int] = []
+        done: set[int] = set()
+        while len(order) < n:
+            ready = [k for k in range(n) if k not in done and after[k] <= done]
+            k = ready[0] if ready else min(k for k in range(n) if k not in done)
+            order.append(k)
+            done.add(k)
+        return order
+
+    def _feedthrough(self) -> tuple[frozenset[str], frozenset[str]]:
+        """The plant's inputs that reach one of its outputs within the instant (through the
+        instances' declared feedthrough and the connections), and those outputs."""
+        if self._ft_override is False:
+            return frozenset(), frozenset()
+        reach_in: set[str] = set()
+        reach_out: set[str] = set()
+        for k, i in self._free:
+            m = self.members[k]
+            name = m.inputs[i].name
+            if name not in m.feedthrough_inputs:
+                continue
+            stack, seen = [k], {k}
+            while stack:
+                j = stack.pop()
+                mj = self.members[j]
+                for o in mj.feedthrough_outputs:
+                    reach_out.add(f"{mj.name}.{o}")
+                for a, oi, b, bi in self._links:
+                    if (a == j and mj.outputs[oi].name in mj.feedthrough_outputs
+                            and self.members[b].inputs[bi].name
+                            in self.members[b].feedthrough_inputs and b not in seen):
+                        seen.add(b)
+                        stack.append(b)
+            reach_in.add(f"{m.name}.{name}")
+        return frozenset(reach_in), frozenset(reach_out) if reach_in else frozenset()
+
+    @property
+    def feedthrough_inputs(self) -> frozenset[str]:
+        return self._ft_in
+
+    @property
+    def feedthrough_outputs(self) -> frozenset[str]:
+        return self._ft_out
+
+    @property
+    def needs_publish(self) -> bool:
+        return bool(self._ft_out)
+
+    def description(self) -> Any:
+        """A model description of the plant as one FMU would have it: its variables named
+        ``instance.variable`` (inputs no connection feeds, outputs, parameters), for the port
+        map's checks."""
+        fed = {(self.members[b].name, self.members[b].inputs[i].name)
+               for _, _, b, i in self._links}
+        out = []
+        for m in self.members:
+            md = self.descriptions[m.name]
+            for v in md.modelVariables:
+                if v.causality == "input" and (m.name, v.name) in fed:
+                    continue
+                out.append(SimpleNamespace(name=f"{m.name}.{v.name}", causality=v.causality,
+                                           type=v.type, unit=v.unit,
+                                           declaredType=v.declaredType))
+        return SimpleNamespace(modelVariables=out, unitDefinitions=[])
+
+    def declared_units(self) -> dict[str, Any]:
+        """Each instance's declared units (its FMU, else its OSP sidecar) by
+        ``instance.variable``."""
+        from cosim.units import declared_units
+
+        out: dict[str, Any] = {}
+        for m in self.members:
+            for k, u in declared_units(self.descriptions[m.name], m.path).items():
+                out[f"{m.name}.{k}"] = u
+        return out
+
+    # -------------------------------------------------------------------- lifecycle
+    def _setup(self, t0: float) -> None:
+        for m in self.members:
+            m.setup(t0)
+        self._calls = [m.hot_calls() for m in self.members]
+        for j, (k, i) in enumerate(self._free):  # the free inputs start where the FMUs do
+            if self.u[j] != self.u[j]:
+                self.u[j] = self.members[k].u[i]
+        self._propagate(t0, publish=False)
+        self._gather()
+
+    def _propagate(self, t: float, publish: bool = True) -> None:
+        mem, u = self.members, self.u
+        for j, (k, i) in enumerate(self._free):
+            mem[k].u[i] = u[j]
+        for k in self._order:
+            for a, oi, b, bi in self._links:
+                if b == k:
+                    mem[b].u[bi] = mem[a].y[oi]
+            pub = self._calls[k][0]
+            if publish and pub is not None:
+                pub(t)
+
+    def _gather(self) -> None:
+        y, mem = self.y, self.members
+        for j, (k, i) in enumerate(self._outs):
+            y[j] = mem[k].y[i]
+
+    def _publish(self, t: float) -> None:
+        self._propagate(t)
+        self._gather()
+
+    def _do_step(self, t: float, h: float) -> None:
+        self._propagate(t)
+        for k in self._order:
+            self._calls[k][1](t, h)
+        self._gather()
+
+    def _terminate(self) -> None:
+        try:
+            for m in self.members:
+                m.terminate()
+        finally:
+            if self._scratch:
+                remove_tree(self._scratch)
+                self._scratch = None
+
+    @property
+    def messages(self) -> list[str]:
+        """The instances' log messages, each prefixed with its instance."""
+        return [f"{m.name}: {x}" for m in self.members for x in m.messages]

@@ -1,0 +1,231 @@
+"""A plant of several FMUs (issue 13, ``docs/ports.md`` "A plant of several FMUs"): a thrust
+allocator in front of a thruster-driven ship, both built here with PythonFMU, wired by an OSP
+``OspSystemStructure.xml``, an SSP ``.ssd`` or a port map's ``[plant]``, run from the CLI
+against the same physics in the project's one FMU."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from scenarios.cli import main
+
+HEADER = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
+          "obstacle_r,dt,t_end\n")
+ROW = "a,unicycle,modified_obstacle,los,0,0,2500,0,1000,0,100,0.1,300\n"
+
+#: the ship's geometry, set on both FMUs by the structure (their defaults are 2.5 m and
+#: 40 m: an allocation that missed it would not invert the ship's)
+OSP = """<?xml version="1.0" encoding="utf-8"?>
+<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+                    version="0.1">
+  <BaseStepSize>0.1</BaseStepSize>
+  <Simulators>
+    <Simulator name="alloc" source="Allocator.fmu">
+      <InitialValues>
+        <InitialValue variable="l_main"><Real value="3.0"/></InitialValue>
+        <InitialValue variable="l_bow"><Real value="45.0"/></InitialValue>
+      </InitialValues>
+    </Simulator>
+    <Simulator name="ship" source="ThrusterShip.fmu">
+      <InitialValues>
+        <InitialValue variable="l_main"><Real value="3.0"/></InitialValue>
+        <InitialValue variable="l_bow"><Real value="45.0"/></InitialValue>
+      </InitialValues>
+    </Simulator>
+  </Simulators>
+  <Connections>
+{connections}
+  </Connections>
+</OspSystemStructure>
+"""
+CONNECTION = """    <VariableConnection>
+      <Variable simulator="alloc" name="T[{k}]"/>
+      <Variable simulator="ship" name="T[{k}]"/>
+    </VariableConnection>"""
+
+SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0"
+    name="thruster-ship">
+  <ssd:System name="plant">
+    <ssd:Elements>
+{components}
+    </ssd:Elements>
+    <ssd:Connections>
+{connections}
+    </ssd:Connections>
+  </ssd:System>
+</ssd:SystemStructureDescription>
+"""
+COMPONENT = """      <ssd:Component name="{name}" source="{fmu}">
+        <ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet
+            version="1.0" name="geometry"><ssv:Parameters>
+          <ssv:Parameter name="l_main"><ssv:Real value="3.0"/></ssv:Parameter>
+          <ssv:Parameter name="l_bow"><ssv:Real value="45.0"/></ssv:Parameter>
+        </ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>
+        </ssd:ParameterBindings>
+      </ssd:Component>"""
+
+#: the logical ports on instance.variable; the scenario's current through [environment]
+MAP = """[forces]
+X = "alloc.X"
+Y = "alloc.Y"
+N = "alloc.N"
+[pose]
+x = "ship.x"
+y = "ship.y"
+psi = "ship.psi"
+[velocity]
+u = "ship.u"
+v = "ship.v"
+r = "ship.r"
+[initial]
+x = "ship.x0"
+y = "ship.y0"
+psi = "ship.psi0"
+u = "ship.u0"
+[environment]
+current_speed = "ship.U_c"
+current_direction = "ship.beta_c"
+[options]
+feedthrough = false
+"""
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory: pytest.TempPathFactory, two_fmus: tuple[Path, Path]) -> Path:
+    """A folder with the two FMUs, ``OspSystemStructure.xml``, ``plant.ssd`` and the port
+    maps ``system.toml`` (for both) and ``plant.toml`` (the same with ``[plant]``)."""
+    d = tmp_path_factory.mktemp("plant")
+    for f in two_fmus:
+        shutil.copy(f, d / f.name)
+    conns = "\n".join(CONNECTION.format(k=k) for k in (1, 2, 3))
+    (d / "OspSystemStructure.xml").write_text(OSP.format(connections=conns), encoding="utf-8")
+    comps = "\n".join(COMPONENT.format(name=n, fmu=f) for n, f in
+                      (("alloc", "Allocator.fmu"), ("ship", "ThrusterShip.fmu")))
+    ssd_conns = "\n".join(
+        f'      <ssd:Connection startElement="alloc" startConnector="T[{k}]" '
+        f'endElement="ship" endConnector="T[{k}]"/>' for k in (1, 2, 3))
+    (d / "plant.ssd").write_text(SSD.format(components=comps, connections=ssd_conns),
+                                 encoding="utf-8")
+    (d / "system.toml").write_text(MAP, encoding="utf-8")
+    (d / "plant.toml").write_text(MAP + """[plant]
+instances = { alloc = "Allocator.fmu", ship = "ThrusterShip.fmu" }
+connections = [["alloc.T[1]", "ship.T[1]"], ["alloc.T[2]", "ship.T[2]"],
+               ["alloc.T[3]", "ship.T[3]"]]
+[plant.start]
+"alloc.l_main" = 3.0
+"alloc.l_bow" = 45.0
+"ship.l_main" = 3.0
+"ship.l_bow" = 45.0
+""", encoding="utf-8")
+    return d
+
+
+def _run(tmp_path: Path, name: str, *extra: str) -> pd.DataFrame:
+    csv = tmp_path / "s.csv"
+    if not csv.exists():
+        csv.write_text(HEADER + ROW)
+    out = tmp_path / name
+    assert main(["run", str(csv), "--out", str(out), "--no-progress", "--outputs", "parquet",
+                 *extra]) == 0
+    return pd.read_parquet(out / "a" / "timeseries.parquet")
+
+
+@pytest.fixture(scope="module")
+def runs(plant: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, pd.DataFrame]:
+    tmp = tmp_path_factory.mktemp("runs")
+    return {
+        "one": _run(tmp, "one"),
+        "osp": _run(tmp, "osp", "--ship", str(plant / "OspSystemStructure.xml"), "--ports",
+                    str(plant / "system.toml")),
+        "folder": _run(tmp, "folder", "--ship", str(plant), "--ports",
+                       str(plant / "system.toml")),
+        "ssd": _run(tmp, "ssd", "--ship", str(plant / "plant.ssd"), "--ports",
+                    str(plant / "system.toml")),
+        "section": _run(tmp, "section", "--ports", str(plant / "plant.toml")),
+    }
+
+
+def test_the_two_fmu_plant_is_the_one_fmu_plant(runs: dict[str, pd.DataFrame]) -> None:
+    """Allocator and thruster ship through the OSP structure follow the case as the
+    project's one FMU does (same model, same integrator; the allocation inverts the
+    thrusters to rounding): the pose, the forces asked for and the tracking error agree to
+    a millionth of their range, and the ship did turn (the bow thruster and the yaw moment
+    were used)."""
+    one, two = runs["one"], runs["osp"]
+    assert len(one) == len(two)
+    for c in ("os_x", "os_y", "os_psi", "os_u", "os_r", "tau_X", "tau_Y", "tau_N", "y_e"):
+        span = float(np.ptp(one[c]))
+        assert span > 0, c
+        assert np.max(np.abs(two[c].to_numpy() - one[c].to_numpy())) < 1e-6 * span, c
+    assert float(np.ptp(one["os_psi"])) > 0.05
+
+
+def test_the_structure_formats_and_the_plant_section_build_the_same_plant(
+        runs: dict[str, pd.DataFrame]) -> None:
+    """The OSP file, its folder, the SSP description and the port map's ``[plant]`` are four
+    spellings of one plant: bit-identical runs."""
+    for k in ("folder", "ssd", "section"):
+        assert runs[k].equals(runs["osp"]), k
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (("ThrusterShip.fmu", "Missing.fmu"),
+     "OspSystemStructure.xml: instance 'ship': FMU {d}/Missing.fmu: no such file"),
+    (('<Variable simulator="ship" name="T[2]"/>', '<Variable simulator="ship" name="T[9]"/>'),
+     "OspSystemStructure.xml: connection alloc.T[2] -> ship.T[9]: ship.T[9] is not a Real "
+     "input of ThrusterShip.fmu"),
+    (('<Variable simulator="alloc" name="T[3]"/>', '<Variable simulator="rudder" name="T[3]"/>'),
+     "OspSystemStructure.xml: connection rudder.T[3] -> ship.T[3]: no instance 'rudder' "
+     "(instances: alloc, ship)"),
+    (("<Real value=\"45.0\"/>", "<Real value=\"forty\"/>"),
+     "OspSystemStructure.xml: <Simulator name='alloc'> <InitialValue 'l_bow'>: Real value "
+     "'forty' is not a number"),
+])
+def test_a_broken_structure_is_one_line_naming_it(
+        plant: Path, tmp_path: Path, capsys: pytest.CaptureFixture, change: tuple[str, str],
+        message: str) -> None:
+    d = tmp_path / "p"
+    shutil.copytree(plant, d)
+    st = d / "OspSystemStructure.xml"
+    st.write_text(st.read_text(encoding="utf-8").replace(*change, 1), encoding="utf-8")
+    (tmp_path / "s.csv").write_text(HEADER + ROW)
+    assert main(["run", str(tmp_path / "s.csv"), "--ship", str(st), "--ports",
+                 str(d / "system.toml"), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].endswith(message.format(d=d)), err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_port_map_naming_no_variable_of_the_plant_is_one_line(
+        plant: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    pm = tmp_path / "m.toml"
+    pm.write_text(MAP.replace('X = "alloc.X"', 'X = "alloc.Fx"'), encoding="utf-8")
+    (tmp_path / "s.csv").write_text(HEADER + ROW)
+    assert main(["run", str(tmp_path / "s.csv"), "--ship", str(plant), "--ports", str(pm),
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"{pm}: [forces] X = 'alloc.Fx': FMU {plant / 'OspSystemStructure.xml'}"
+                        " has no Real input 'alloc.Fx' (inputs: alloc.X, alloc.Y, alloc.N)")
+
+
+def test_a_ship_without_environment_warns_that_the_current_is_dropped(
+        tmp_path: Path, other_fmu: Path, capsys: pytest.CaptureFixture) -> None:
+    """The scenario's current (1 m/s, the thesis') has nowhere to go in a port map without
+    ``[environment]``: a warning names what is dropped."""
+    ports = Path(__file__).parent / "data" / "othership.toml"
+    (tmp_path / "s.csv").write_text(HEADER + ROW.replace(",300", ",20"))
+    assert main(["run", str(tmp_path / "s.csv"), "--ship", str(other_fmu), "--ports",
+                 str(ports), "--out", str(tmp_path / "o"), "--no-progress",
+                 "--outputs", "parquet"]) == 0
+    err = capsys.readouterr().err
+    assert (f"shipcosim: warning: {tmp_path / 's.csv'}: row 2 (id a): the scenario's current "
+            f"(1 m/s towards 45 deg) is dropped: the port map {ports} of the ship "
+            f"{other_fmu.name} has no [environment] section (docs/ports.md)") in err
