@@ -28,6 +28,7 @@ from typing import Any
 from cosim.errors import UserError
 from cosim.fmu import FMUSlave, read_description
 from cosim.slave import Ports, Slave, Variable
+from guidance.adapters import body_to_ned, ned_to_body, velocity_from_pose
 
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
@@ -81,6 +82,10 @@ class PortMap:
     #: ``[environment] convention``: the current's direction is where it flows ``towards``
     #: (the scenario's own convention) or where it comes ``from``
     convention: str = "towards"
+    #: ``[allocation]`` instead of ``[forces]``: FMU inputs ``f = A [X, Y, N] + f0``
+    #: (:class:`~guidance.adapters.LinearAllocation`), as ``(inputs, A, f0)``
+    allocation: tuple[tuple[str, ...], tuple[tuple[float, float, float], ...],
+                      tuple[float, ...]] | None = None
 
     def current_start(self, speed: float, direction: float) -> dict[str, float]:
         """The FMU start values of the scenario's current (``speed`` m/s flowing towards
@@ -128,13 +133,18 @@ class PortMap:
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
         known = {"forces", "pose", "velocity", "start", "options", "initial", "plant",
-                 "environment"}
+                 "environment", "allocation"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
                                    f"{', '.join(sorted(known))})")
 
-        forces, ff = _section(data, source, "forces", FORCES, True)
+        alloc = _allocation(data, source)
+        if alloc is not None and "forces" in data:
+            raise PortMapError(f"{source}: [forces] and [allocation] both map the forces; "
+                               "keep one")
+        forces, ff = (({}, "body") if alloc is not None
+                      else _section(data, source, "forces", FORCES, True))
         pose, _ = _section(data, source, "pose", POSE, False)
         vel, vf = (_section(data, source, "velocity", VELOCITY, True) if "velocity" in data
                    else (None, "body"))
@@ -144,7 +154,38 @@ class PortMap:
                                "connections, start)")
         env, conv = _environment(data, source)
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source, _initial(data, source), plant, env, conv)
+                   source, _initial(data, source), plant, env, conv, alloc)
+
+
+def _allocation(data: Mapping[str, Any], source: str
+                ) -> tuple[tuple[str, ...], tuple[tuple[float, float, float], ...],
+                           tuple[float, ...]] | None:
+    """``[allocation]``: ``inputs = [...]`` (FMU inputs), ``matrix = [[a_X, a_Y, a_N], ...]``
+    (a row per input, in the FMU's own units) and optional ``offsets``."""
+    sec = data.get("allocation")
+    if sec is None:
+        return None
+    keys = ("inputs", "matrix", "offsets")
+    if not isinstance(sec, Mapping) or set(sec) - set(keys):
+        raise PortMapError(f"{source}: [allocation] takes {', '.join(keys)}")
+    ins, mat = sec.get("inputs"), sec.get("matrix")
+    if not isinstance(ins, list) or not ins or not all(isinstance(x, str) for x in ins):
+        raise PortMapError(f"{source}: [allocation] inputs must be a list of FMU input names")
+    if (not isinstance(mat, list) or len(mat) != len(ins)
+            or not all(isinstance(r, list) and len(r) == 3 for r in mat)):
+        raise PortMapError(f"{source}: [allocation] matrix must have {len(ins)} rows (one per "
+                           "input) of three numbers (X, Y, N)")
+    off = sec.get("offsets", [0.0] * len(ins))
+    for what, vals in (("matrix", [x for r in mat for x in r]), ("offsets", off)):
+        if not isinstance(vals, list) or any(
+                isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x)
+                for x in vals):
+            raise PortMapError(f"{source}: [allocation] {what} holds something that is not a "
+                               "finite number")
+    if len(off) != len(ins):
+        raise PortMapError(f"{source}: [allocation] offsets must have {len(ins)} numbers")
+    return (tuple(ins), tuple((float(a), float(b), float(c)) for a, b, c in mat),
+            tuple(float(x) for x in off))
 
 
 ENVIRONMENT = ("current_speed", "current_direction")
@@ -285,10 +326,12 @@ def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) ->
     real = ("Real", "Float64", "Float32")
     ins = [v.name for v in md.modelVariables if v.causality == "input" and v.type in real]
     outs = [v.name for v in md.modelVariables if v.causality == "output" and v.type in real]
-    for k, p in pm.forces.items():
-        if p.name not in ins:
-            raise PortMapError(f"{pm.source}: [forces] {k} = {p.name!r}: FMU {fname} has "
-                               f"no Real input {p.name!r} (inputs: {', '.join(ins) or 'none'})")
+    wanted = [(f"[forces] {k} = {p.name!r}", p.name) for k, p in pm.forces.items()]
+    wanted += [(f"[allocation] inputs {n!r}", n) for n in (pm.allocation or ((),))[0]]
+    for where, name in wanted:
+        if name not in ins:
+            raise PortMapError(f"{pm.source}: {where}: FMU {fname} has no Real input {name!r} "
+                               f"(inputs: {', '.join(ins) or 'none'})")
     for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {})):
         for k, p in ports_.items():
             if p.name not in outs:
@@ -400,7 +443,13 @@ class ShipPlant(Slave):
     def _bind(self, pm: PortMap, initial_velocity: tuple[float, float, float]) -> None:
         """The FMU indices, scales and frames of the logical ports, and their feedthrough."""
         f = self.fmu
-        self._fin = [(f.input_index[pm.forces[k].name], pm.forces[k]) for k in FORCES]
+        self._alloc = None
+        if pm.allocation is not None:
+            names, A, f0 = pm.allocation
+            self._alloc = tuple((f.input_index[n], a, o) for n, a, o in zip(names, A, f0))
+            self._fin = []
+        else:
+            self._fin = [(f.input_index[pm.forces[k].name], pm.forces[k]) for k in FORCES]
         self._pose = [(f.output_index[pm.pose[k].name], pm.pose[k]) for k in POSE]
         self._vel = ([(f.output_index[pm.velocity[k].name], pm.velocity[k]) for k in VELOCITY]
                      if pm.velocity else None)
@@ -414,7 +463,10 @@ class ShipPlant(Slave):
         self._h = 0.0
         ft_in = f.feedthrough_inputs
         ft_out = f.feedthrough_outputs
-        self._ft_in = frozenset(k for k in FORCES if pm.forces[k].name in ft_in)
+        if pm.allocation is not None:
+            self._ft_in = frozenset(FORCES) if set(pm.allocation[0]) & ft_in else frozenset()
+        else:
+            self._ft_in = frozenset(k for k in FORCES if pm.forces[k].name in ft_in)
         mapped = [(k, pm.pose[k]) for k in POSE] + [(k, p) for k, p in
                                                    (pm.velocity or {}).items()]
         self._ft_out = frozenset(k for k, p in mapped if p.name in ft_out)
@@ -436,11 +488,13 @@ class ShipPlant(Slave):
 
     def _forces_to_fmu(self) -> None:
         X, Y, N = self.u[_IN.X], self.u[_IN.Y], self.u[_IN.N]
-        if self._ned_forces:
-            psi = self.y[_OUT.psi]
-            c, s = math.cos(psi), math.sin(psi)
-            X, Y = c * X - s * Y, s * X + c * Y
         fu = self.fmu.u
+        if self._alloc is not None:  # f = A [X, Y, N] + f0, in the FMU's units
+            for i, (a, b, c), o in self._alloc:
+                fu[i] = a * X + b * Y + c * N + o
+            return
+        if self._ned_forces:
+            X, Y = body_to_ned(X, Y, self.y[_OUT.psi])
         (iX, sX, oX), (iY, sY, oY), (iN, sN, oN) = self._fin_fast
         fu[iX] = (X - oX) / sX
         fu[iY] = (Y - oY) / sY
@@ -457,20 +511,14 @@ class ShipPlant(Slave):
             (iu, su, ou), (iv, sv, ov), (ir, sr, o_r) = self._vel_fast
             a, b, r = fy[iu] * su + ou, fy[iv] * sv + ov, fy[ir] * sr + o_r
             if self._ned_vel:
-                c, s = math.cos(psi), math.sin(psi)
-                a, b = c * a + s * b, -s * a + c * b
+                a, b = ned_to_body(a, b, psi)
         elif mode == "init":
             a, b, r = self._v0
         elif mode == "refresh":
             out[_OUT.x], out[_OUT.y], out[_OUT.psi] = x, y, psi
             return
         else:
-            px, py, ppsi = self._prev
-            h = self._h
-            dx, dy = (x - px) / h, (y - py) / h
-            c, s = math.cos(psi), math.sin(psi)
-            a, b = c * dx + s * dy, -s * dx + c * dy
-            r = math.remainder(psi - ppsi, 2.0 * math.pi) / h
+            a, b, r = velocity_from_pose(self._prev, (x, y, psi), self._h)
         self._prev = (x, y, psi)
         o = _OUT
         out[o.x], out[o.y], out[o.psi], out[o.u], out[o.v], out[o.r] = x, y, psi, a, b, r
