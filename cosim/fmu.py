@@ -5,6 +5,10 @@ functions with preallocated ctypes arrays.  Every FMI status is checked: anythin
 a warning becomes an :class:`FMUError` naming the FMU instance, the call and the messages the
 FMU logged during it.
 
+Every numeric variable goes through the call of its own type (FMI 3.0 Float32, the integer
+types and Boolean; FMI 2.0/1.0 Integer and Boolean), converted to and from the master's
+doubles; an FMU of Float64 (Real) variables only keeps one call per direction.
+
 Direct feedthrough is read from ``ModelStructure`` (FMI 2.0/3.0): an output depends on an input
 when the input is among its ``dependencies``; an output without the attribute depends on
 every input, as the standard says.  FMI 1.0 Co-Simulation has no such information and its
@@ -30,6 +34,48 @@ from cosim.interrupt import deferred, remove_tree
 from cosim.slave import Slave, Variable
 
 _REAL_TYPES = ("Real", "Float64", "Float32")
+#: the numeric variable types a slave signal can carry, and per FMI version the get/set call
+#: (its name's suffix) and the C type of its values: the master's signals are doubles; an
+#: integer input is rounded, a Boolean is ``value != 0``
+_FMI3_KINDS: dict[str, tuple[str, Any]] = {
+    "Float64": ("Float64", ctypes.c_double), "Float32": ("Float32", ctypes.c_float),
+    "Int8": ("Int8", ctypes.c_int8), "UInt8": ("UInt8", ctypes.c_uint8),
+    "Int16": ("Int16", ctypes.c_int16), "UInt16": ("UInt16", ctypes.c_uint16),
+    "Int32": ("Int32", ctypes.c_int32), "UInt32": ("UInt32", ctypes.c_uint32),
+    "Int64": ("Int64", ctypes.c_int64), "UInt64": ("UInt64", ctypes.c_uint64),
+    "Enumeration": ("Int64", ctypes.c_int64), "Boolean": ("Boolean", ctypes.c_bool)}
+_FMI2_KINDS: dict[str, tuple[str, Any]] = {
+    "Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
+    "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_int)}
+_FMI1_KINDS: dict[str, tuple[str, Any]] = {
+    "Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
+    "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_char)}
+
+
+class _Group:
+    """The variables of one FMI type among a slave's inputs or outputs: their value
+    references, a value buffer of the type's C type, and their indices in ``u`` or ``y``."""
+
+    def __init__(self, kind: str, ctype: Any, vrs: list[int], idx: list[int]) -> None:
+        self.kind, self.ctype, self.idx = kind, ctype, tuple(idx)
+        self.n = len(idx)
+        self.vr = (ctypes.c_uint * self.n)(*vrs)
+        self.val = (ctype * self.n)()
+        self.integer = ctype not in (ctypes.c_double, ctypes.c_float)
+        self.boolean = kind == "Boolean"
+        self.get: Any = None
+        self.set: Any = None
+
+
+def _groups(fmi_version: int, variables: list[Any]) -> list[_Group]:
+    kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[fmi_version]
+    by: dict[str, tuple[Any, list[int], list[int]]] = {}
+    for i, v in enumerate(variables):
+        kind, ctype = kinds[v.type]
+        g = by.setdefault(kind, (ctype, [], []))
+        g[1].append(v.valueReference)
+        g[2].append(i)
+    return [_Group(k, c, vrs, idx) for k, (c, vrs, idx) in by.items()]
 _FMI1_STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep", "fmi1CancelStep",
                           "fmi1GetStatus", "fmi1GetRealStatus", "fmi1GetIntegerStatus",
                           "fmi1GetBooleanStatus", "fmi1GetStringStatus",
@@ -102,6 +148,10 @@ def _check_binary(p: Path, md: Any, names: list[str]) -> None:
                            f"has binaries for: {', '.join(have) or 'none'})")
 
 
+#: at most this many log messages of an FMU are kept (a broken plant can log thousands)
+LOG_CAP = 1000
+
+
 class FMUSlave(Slave):
     """A Co-Simulation FMU as a slave.
 
@@ -132,14 +182,15 @@ class FMUSlave(Slave):
             if caus not in ("parameter", "input", None):
                 raise FMULoadError(f"FMU {self.path}: variable {k!r} is an {caus} and cannot be "
                                    "given a start value (only parameters and inputs)")
+        kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[self.fmi_version]
         in_vars = [v for v in self.md.modelVariables
-                   if v.causality == "input" and v.type in _REAL_TYPES]
+                   if v.causality == "input" and v.type in kinds]
         out_vars = [v for v in self.md.modelVariables
-                    if v.causality == "output" and v.type in _REAL_TYPES]
+                    if v.causality == "output" and v.type in kinds]
         if outputs is not None:
             missing = [o for o in outputs if o not in {v.name for v in out_vars}]
             if missing:
-                raise KeyError(f"FMU {self.path.name} has no Real output {missing[0]!r}")
+                raise KeyError(f"FMU {self.path.name} has no numeric output {missing[0]!r}")
             out_vars = [v for v in out_vars if v.name in outputs]
         params = [v for v in self.md.modelVariables if v.causality == "parameter"]
         super().__init__(name, [_declare(v, c) for c, vs in (
@@ -148,11 +199,21 @@ class FMUSlave(Slave):
         self._ft_in, self._ft_out = self._read_feedthrough(in_vars, out_vars)
         self._buffers(in_vars, out_vars)
         self.messages: list[str] = []
+        self.dropped = 0
         self._fmu: Any = None
         self._dir: str | None = None
 
     def _buffers(self, in_vars: list[Any], out_vars: list[Any]) -> None:
-        """The preallocated ctypes arrays of the inner loop's value references and values."""
+        """The preallocated ctypes arrays of the inner loop's value references and values:
+        one array of doubles when every input and output is Float64 (FMI 2.0 Real), else a
+        group per FMI type, each read and written with its own call (:class:`_Group`)."""
+        double = ("Float64", "Real")
+        self._in_groups = _groups(self.fmi_version, in_vars)
+        self._out_groups = _groups(self.fmi_version, out_vars)
+        self._typed = any(g.kind not in double for g in (*self._in_groups, *self._out_groups))
+        if self._typed:
+            in_vars = [v for v in in_vars if v.type in double]
+            out_vars = [v for v in out_vars if v.type in double]
         self._in_vr = (ctypes.c_uint * max(len(in_vars), 1))(
             *(v.valueReference for v in in_vars))
         self._out_vr = (ctypes.c_uint * max(len(out_vars), 1))(
@@ -211,6 +272,11 @@ class FMUSlave(Slave):
             raise self._fail(call, None, n0, f" ({e})") from None
 
     def _log(self, *args: Any) -> None:
+        """The FMU's log callback: kept (the first :data:`LOG_CAP` messages; the others
+        counted in :attr:`dropped`) for the case's ``fmu.log``, never printed."""
+        if len(self.messages) >= LOG_CAP:
+            self.dropped += 1
+            return
         message = args[-1]
         self.messages.append(message.decode(errors="replace") if message else "")
 
@@ -267,7 +333,7 @@ class FMUSlave(Slave):
         cb.logger = self._logger_ref
         cb.allocateMemory, cb.freeMemory = defaults2.allocateMemory, defaults2.freeMemory
         self._cb = cb
-        self._checked("fmi2Instantiate", self._fmu.instantiate, False, cb)
+        self._checked("fmi2Instantiate", self._fmu.instantiate, False, cb, True)
         self._checked("fmi2SetupExperiment", self._fmu.setupExperiment, None, t0)
         self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
         self._set_start(self.start)
@@ -278,7 +344,7 @@ class FMUSlave(Slave):
         from fmpy.fmi3 import FMU3Slave
 
         self._fmu = FMU3Slave(**kw)
-        self._checked("fmi3InstantiateCoSimulation", self._fmu.instantiate, False, False,
+        self._checked("fmi3InstantiateCoSimulation", self._fmu.instantiate, False, True,
                       False, False, self._log)
         self._checked("fmi3EnterInitializationMode", self._fmu.enterInitializationMode,
                       None, t0)
@@ -300,29 +366,44 @@ class FMUSlave(Slave):
         else:
             self._get_f, self._set_f = f[prefix + "GetReal"], f[prefix + "SetReal"]
             self._step_f = f[prefix + "DoStep"]
+        for g in (*self._in_groups, *self._out_groups):
+            g.get, g.set = f[f"{prefix}Get{g.kind}"], f[f"{prefix}Set{g.kind}"]
+
+    def _kind(self, var: Any) -> tuple[str, Any]:
+        kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[self.fmi_version]
+        if var.type not in kinds:
+            raise FMUError(f"FMU {self.path.name}: variable {var.name} has type {var.type}, "
+                           "which is not a number")
+        return kinds[var.type]
 
     def _get_one(self, name: str) -> float:
-        vr = (ctypes.c_uint * 1)(self.by_name[name].valueReference)
-        val = (ctypes.c_double * 1)()
-        self._call_get(vr, 1, val, f"{self._prefix}Get {name}")
-        return float(val[0])
+        """One variable's value through the call of its own type."""
+        var = self.by_name[name]
+        kind, ctype = self._kind(var)
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        val = (ctype * 1)()
+        fn = self._fmu._functions[f"{self._prefix}Get{kind}"]
+        n0 = len(self.messages)
+        st = fn(self._comp, vr, 1, val, 1) if self.fmi_version == 3 else fn(self._comp, vr, 1, val)
+        if st > 1:
+            raise self._fail(f"{self._prefix}Get{kind} {name}", st, n0)
+        x = val[0]
+        return float(ord(x) if isinstance(x, bytes) else x)
 
     def _set_start(self, values: Mapping[str, float]) -> None:
+        """Start values through the setter of each variable's own type (FMPy's)."""
         for k, x in values.items():
             var = self.by_name[k]
-            t = var.type
+            kind, ctype = self._kind(var)
             f = self._fmu
-            if t in _REAL_TYPES:
-                fn = f.setFloat64 if self.fmi_version == 3 else f.setReal
-                self._checked(f"set {k} = {x!r}", fn, [var.valueReference], [float(x)])
-            elif t in ("Integer", "Int32", "Enumeration"):
-                fn = f.setInt32 if self.fmi_version == 3 else f.setInteger
-                self._checked(f"set {k} = {x!r}", fn, [var.valueReference], [int(x)])
-            elif t == "Boolean":
-                self._checked(f"set {k} = {x!r}", f.setBoolean, [var.valueReference],
-                              [bool(x)])
+            if kind == "Boolean":
+                arg: Any = bool(x)
+            elif ctype in (ctypes.c_double, ctypes.c_float):
+                arg = float(x)
             else:
-                raise FMUError(f"FMU {self.path.name}: cannot set {k} of type {t}")
+                arg = int(round(x))
+            fn = getattr(f, f"set{kind}")
+            self._checked(f"set {k} = {x!r}", fn, [var.valueReference], [arg])
 
     def _call_get(self, vr: Any, n: int, val: Any, what: str) -> None:
         n0 = len(self.messages)
@@ -334,12 +415,52 @@ class FMUSlave(Slave):
             raise self._fail(what, st, n0)
 
     def _read_outputs(self) -> None:
+        if self._typed:
+            self._read_typed()
+            return
         n = len(self.outputs)
         if n:
             self._call_get(self._out_vr, n, self._out_val, f"{self._prefix}Get(outputs)")
             self.y[:] = self._out_val[:n]
 
+    def _read_typed(self) -> None:
+        """Every output group through its own call (Float32, integers, Booleans)."""
+        y, v3 = self.y, self.fmi_version == 3
+        for g in self._out_groups:
+            n0 = len(self.messages)
+            st = (g.get(self._comp, g.vr, g.n, g.val, g.n) if v3 else
+                  g.get(self._comp, g.vr, g.n, g.val))
+            if st > 1:
+                raise self._fail(f"{self._prefix}Get{g.kind}(outputs)", st, n0)
+            val = g.val
+            for j, i in enumerate(g.idx):
+                x = val[j]
+                y[i] = float(ord(x) if isinstance(x, bytes) else x)
+
+    def _write_typed(self) -> None:
+        """Every input group through its own call: a Float32 rounded to single precision by
+        C, an integer to the nearest one, a Boolean true where the signal is not 0."""
+        u, v3 = self.u, self.fmi_version == 3
+        for g in self._in_groups:
+            val = g.val
+            for j, i in enumerate(g.idx):
+                x = u[i]
+                if g.boolean:
+                    val[j] = (b"\x01" if x else b"\x00") if g.ctype is ctypes.c_char else bool(x)
+                elif g.integer:
+                    val[j] = round(x)
+                else:
+                    val[j] = x
+            n0 = len(self.messages)
+            st = (g.set(self._comp, g.vr, g.n, g.val, g.n) if v3 else
+                  g.set(self._comp, g.vr, g.n, g.val))
+            if st > 1:
+                raise self._fail(f"{self._prefix}Set{g.kind}(inputs)", st, n0)
+
     def _write_inputs(self) -> None:
+        if self._typed:
+            self._write_typed()
+            return
         n = len(self.inputs)
         if not n:
             return
@@ -355,6 +476,10 @@ class FMUSlave(Slave):
     # ------------------------------------------------------------------ the loop
     def _publish(self, t: float) -> None:
         self._write_inputs()
+        if self._typed:
+            if self._ft_out:
+                self._read_typed()
+            return
         nft = len(self._ft_idx)
         if nft:
             n0 = len(self.messages)

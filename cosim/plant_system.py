@@ -132,10 +132,57 @@ def _osp_simulator(sim: ET.Element, p: Path) -> Instance:
     return Instance(name, (p.parent / src).resolve(), start)
 
 
+def variable_groups(fmu: Path) -> dict[str, list[str]]:
+    """The variable groups of an FMU's OSP sidecar ``<stem>_OspModelDescription.xml``: each
+    group's name and the ``ref`` of its variables in document order (nested groups
+    flattened); empty without a sidecar."""
+    side = fmu.with_name(f"{fmu.stem}_OspModelDescription.xml")
+    if not side.is_file():
+        return {}
+    try:
+        root = ET.parse(side).getroot()
+    except (ET.ParseError, OSError) as e:
+        raise StructureError(f"{side}: not a readable OspModelDescription ({e})") from None
+    out: dict[str, list[str]] = {}
+    for vg in (c for c in root if _tag(c) == "VariableGroups"):
+        for el in vg.iter():
+            name = el.get("name")
+            if name and _tag(el) not in ("Variable", "VariableGroups"):
+                out.setdefault(name, [v.get("ref", "") for v in el.iter()
+                                      if _tag(v) == "Variable"])
+    return out
+
+
+def _osp_group_connection(c: ET.Element, p: Path, sources: dict[str, Path]
+                          ) -> list[tuple[str, str, str, str]]:
+    """A ``<VariableGroupConnection>``: the two groups' variables (from the simulators' OSP
+    sidecars) connected pairwise, in order."""
+    gs = _children(c, "VariableGroup")
+    if len(gs) != 2 or any(not g.get("simulator") or not g.get("name") for g in gs):
+        raise StructureError(f"{p}: a <VariableGroupConnection> needs two <VariableGroup "
+                             "simulator=... name=...>")
+    ends = []
+    for g in gs:
+        sim, name = g.get("simulator", ""), g.get("name", "")
+        if sim not in sources:
+            raise StructureError(f"{p}: <VariableGroup simulator={sim!r}>: no such simulator")
+        groups = variable_groups(sources[sim])
+        if name not in groups:
+            raise StructureError(f"{p}: <VariableGroup simulator={sim!r} name={name!r}>: "
+                                 f"{sources[sim].stem}_OspModelDescription.xml has no group "
+                                 f"{name!r} (groups: {', '.join(groups) or 'none'})")
+        ends.append((sim, groups[name]))
+    (a, va), (b, vb) = ends
+    if len(va) != len(vb):
+        raise StructureError(f"{p}: <VariableGroupConnection> {a}.{gs[0].get('name')} has "
+                             f"{len(va)} variables, {b}.{gs[1].get('name')} {len(vb)}")
+    return [(a, x, b, y) for x, y in zip(va, vb)]
+
+
 def _osp_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
     if _tag(c) != "VariableConnection":
-        raise StructureError(f"{p}: <{_tag(c)}> is not supported (connect the variables one "
-                             "by one with <VariableConnection>)")
+        raise StructureError(f"{p}: <{_tag(c)}> is not supported (connect variables with "
+                             "<VariableConnection> or <VariableGroupConnection>)")
     vs = _children(c, "Variable")
     if len(vs) != 2 or any(not v.get("simulator") or not v.get("name") for v in vs):
         raise StructureError(f"{p}: a <VariableConnection> needs two <Variable simulator=... "
@@ -147,7 +194,13 @@ def _osp_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
 def _osp(root: ET.Element, p: Path) -> Structure:
     insts = [_osp_simulator(sim, p) for sims in _children(root, "Simulators")
              for sim in _children(sims, "Simulator")]
-    conns = [_osp_connection(c, p) for cs in _children(root, "Connections") for c in cs]
+    sources = {i.name: i.source for i in insts}
+    conns: list[tuple[str, str, str, str]] = []
+    for c in (c for cs in _children(root, "Connections") for c in cs):
+        if _tag(c) == "VariableGroupConnection":
+            conns += _osp_group_connection(c, p, sources)
+        else:
+            conns.append(_osp_connection(c, p))
     return Structure(tuple(insts), tuple(conns), str(p))
 
 
@@ -481,3 +534,8 @@ class FMUSystem(Slave):
     def messages(self) -> list[str]:
         """The instances' log messages, each prefixed with its instance."""
         return [f"{m.name}: {x}" for m in self.members for x in m.messages]
+
+    @property
+    def dropped(self) -> int:
+        """How many log messages the instances did not keep."""
+        return sum(m.dropped for m in self.members)

@@ -82,6 +82,9 @@ class PortMap:
     #: ``[environment] convention``: the current's direction is where it flows ``towards``
     #: (the scenario's own convention) or where it comes ``from``
     convention: str = "towards"
+    #: ``[design]``: the ship's design model for the controller's defaults (``M``, ``D``:
+    #: three numbers each, kg/kg.m2 and kg/s/kg.m2/s) and its ``length`` and ``beam`` [m]
+    design: Mapping[str, Any] | None = None
     #: ``[allocation]`` instead of ``[forces]``: FMU inputs ``f = A [X, Y, N] + f0``
     #: (:class:`~guidance.adapters.LinearAllocation`), as ``(inputs, A, f0)``
     allocation: tuple[tuple[str, ...], tuple[tuple[float, float, float], ...],
@@ -133,7 +136,7 @@ class PortMap:
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
         known = {"forces", "pose", "velocity", "start", "options", "initial", "plant",
-                 "environment", "allocation"}
+                 "environment", "allocation", "design"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
@@ -154,7 +157,8 @@ class PortMap:
                                "connections, start)")
         env, conv = _environment(data, source)
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source, _initial(data, source), plant, env, conv, alloc)
+                   source, _initial(data, source), plant, env, conv, _design(data, source),
+                   alloc)
 
 
 def _allocation(data: Mapping[str, Any], source: str
@@ -186,6 +190,34 @@ def _allocation(data: Mapping[str, Any], source: str
         raise PortMapError(f"{source}: [allocation] offsets must have {len(ins)} numbers")
     return (tuple(ins), tuple((float(a), float(b), float(c)) for a, b, c in mat),
             tuple(float(x) for x in off))
+
+
+def _design(data: Mapping[str, Any], source: str) -> dict[str, Any] | None:
+    """``[design]``: ``M = [M11, M22, M33]`` and ``D = [D11, D22, D33]`` of the design model
+    ``M nu_dot = tau - D nu`` (docs/equations.md §5), ``length`` and ``beam``; all optional."""
+    sec = data.get("design")
+    if sec is None:
+        return None
+    if not isinstance(sec, Mapping):
+        raise PortMapError(f"{source}: [design] must be a table (keys: M, D, length, beam)")
+    out: dict[str, Any] = {}
+    for k, v in sec.items():
+        if k in ("M", "D"):
+            if (not isinstance(v, list) or len(v) != 3 or any(
+                    isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x)
+                    or x < 0 or (k == "M" and x == 0) for x in v)):
+                raise PortMapError(f"{source}: [design] {k} = {v!r}: three finite numbers "
+                                   f"({'positive' if k == 'M' else 'not negative'}) for surge, "
+                                   "sway and yaw")
+            out[k] = tuple(float(x) for x in v)
+        elif k in ("length", "beam"):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise PortMapError(f"{source}: [design] {k} = {v!r}: a length in metres > 0")
+            out[k] = float(v)
+        else:
+            raise PortMapError(f"{source}: [design] unknown key {k!r} (keys: M, D, length, "
+                               "beam)")
+    return out
 
 
 ENVIRONMENT = ("current_speed", "current_direction")
@@ -379,6 +411,19 @@ def with_units(pm: PortMap, md: Any, fmu_path: str | Path,
                                 if pm.environment else None))
 
 
+#: a plant beyond these is stopped as broken (no ship is this fast or this far; the thesis'
+#: infeasible case 7.4 reaches 1.2e3 m/s, 37 rad/s and 3.5 km)
+MAX_SPEED = 1e5
+MAX_RATE = 1e4
+MAX_DISTANCE = 1e9
+#: seconds of a bit-identical pose under non-zero forces before a plant is stopped as stuck
+STUCK_AFTER = 60.0
+
+
+class PlantError(UserError):
+    """The plant behaves like no ship: its states exploded, or it does not move."""
+
+
 class ShipPlant(Slave):
     """A ship FMU behind a port map: logical ports in, logical ports out (SI, {b} and {n}).
 
@@ -461,6 +506,7 @@ class ShipPlant(Slave):
         self._v0 = tuple(float(x) for x in initial_velocity)
         self._prev = (0.0, 0.0, 0.0)
         self._h = 0.0
+        self._still = 0.0
         ft_in = f.feedthrough_inputs
         ft_out = f.feedthrough_outputs
         if pm.allocation is not None:
@@ -541,7 +587,34 @@ class ShipPlant(Slave):
         self._forces_to_fmu()
         self._fmu_step(t, h)
         self._h = h
+        before = self._prev
         self._read("step")
+        self._guard(t + h, h, before)
+
+    def _guard(self, t: float, h: float, before: tuple[float, float, float]) -> None:
+        """Stop a plant that cannot be right (docs/ports.md, "Guards"): states beyond any
+        ship (or not finite), or a pose that has not changed by a bit for
+        :data:`STUCK_AFTER` seconds while forces were applied (parameters left at 0, an
+        input that does not reach the dynamics)."""
+        y, o = self.y, _OUT
+        u, v, r, x, yy = y[o.u], y[o.v], y[o.r], y[o.x], y[o.y]
+        if not (abs(u) < MAX_SPEED and abs(v) < MAX_SPEED and abs(r) < MAX_RATE
+                and abs(x) < MAX_DISTANCE and abs(yy) < MAX_DISTANCE):
+            raise PlantError(
+                f"the plant's states left any ship's range at t = {t:g} s (x = {x:.3g} m, "
+                f"y = {yy:.3g} m, u = {u:.3g} m/s, v = {v:.3g} m/s, r = {r:.3g} rad/s; "
+                f"limits {MAX_DISTANCE:g} m, {MAX_SPEED:g} m/s, {MAX_RATE:g} rad/s): check "
+                "its parameters, its port map's units and the controller's gains")
+        if before == self._prev and (self.u[_IN.X] or self.u[_IN.Y] or self.u[_IN.N]):
+            self._still += h
+            if self._still >= STUCK_AFTER:
+                raise PlantError(
+                    f"the plant has not moved for {self._still:g} s at t = {t:g} s while "
+                    f"forces were applied (X = {self.u[_IN.X]:.3g} N, Y = "
+                    f"{self.u[_IN.Y]:.3g} N, N = {self.u[_IN.N]:.3g} N.m): are its "
+                    "parameters set, and do the mapped inputs drive it? (docs/ports.md)")
+        else:
+            self._still = 0.0
 
     def _terminate(self) -> None:
         self.fmu.terminate()

@@ -55,8 +55,21 @@ def _run(args: argparse.Namespace) -> int:
     print_summary(results)
     if any(r.scenario.targets for r in results):
         print("\n" + format_encounters(results))
-    print(f"\nresults in {args.out}/ (per case: timeseries.parquet, timeseries.csv, "
-          "figures/; summary.csv, encounters.csv, comparison.png, report.html)")
+    outs = _outputs(args.outputs)
+    if args.no_figures:
+        outs = tuple(o for o in outs if o != "figures")
+    if args.out:
+        per_case = [f for o, f in (("parquet", "timeseries.parquet"), ("csv", "timeseries.csv"),
+                                   ("figures", "figures/"), ("report", "replay.json"))
+                    if o in outs]
+        run_wide = ["summary.csv", "encounters.csv"] + (
+            ["comparison.png"] if "figures" in outs else []) + (
+            ["report.html"] if "report" in outs else [])
+        print(f"\nresults in {args.out}/ (per case: {', '.join(per_case) or 'the marker'}; "
+              f"{', '.join(run_wide)})")
+    for r in results:
+        if r.error:
+            print(f"shipcosim: error: case {r.scenario.id}: {r.error}", file=sys.stderr)
     for r in results:
         clear = cast(float, r.metrics.get("min_clearance_vs", 0.0))
         if not r.metrics.get("vs_safe", True) and clear < 0:

@@ -76,6 +76,8 @@ def _fill(res: Result, tmp: Path, want: set[str], fmt: str, drawn: Path | None) 
     """The files of ``want`` into the fresh case folder ``tmp``; the figures and the replay
     from ``drawn`` (a worker's folder) where it holds them, else made here."""
     df = res.df
+    if res.log:  # what the plant FMUs logged, capped (docs/outputs.md)
+        (tmp / "fmu.log").write_text("\n".join(res.log) + "\n", encoding="utf-8")
     if "parquet" in want:
         # units etc. in df.attrs; no dictionary encoding: floats gain nothing, it triples
         # the time

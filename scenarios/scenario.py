@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -31,7 +32,7 @@ from guidance import barriers
 from guidance.colreg import GIVE_WAY, ColregTuning, classify
 from guidance.loop import ship_loop
 from guidance.margin import Envelope, disturbance_bound, envelope_for, premise, tracking_bound
-from guidance.params import VSParams
+from guidance.params import TrackingParams, VSParams
 from guidance.path import Path
 from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
 from guidance.shipfilter import ShipFilter
@@ -416,6 +417,8 @@ class Result:
     ship_dimensions: tuple[float, float] | None = None
     #: one row per (case, target) for ``encounters.csv`` (docs/equations.md §9d)
     encounters: list[dict[str, object]] = field(default_factory=list)
+    #: what the plant FMUs logged (capped), for the case's ``fmu.log``
+    log: list[str] = field(default_factory=list)
 
 
 SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
@@ -427,7 +430,7 @@ SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_s
                  "targets", "infeasible_steps", "t_first_infeasible",
                  "min_clearance_vs_certified", "colreg_violations", "escort_s", "max_offset",
                  "final_offset", "ship_filter_active_steps", "ship_filter_infeasible_steps",
-                 "saturated_steps", "os_margin", "os_margin_premise")
+                 "saturated_steps", "os_margin", "os_margin_premise", "fmu_messages")
 #: every column of summary.csv, in order
 SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 
@@ -495,7 +498,7 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     vs = virtual_vessel(sc, cfg.vs)
     plant = _plant(sc, cfg, vs.path, fmu, ports, own_fmu)
     try:
-        params = ControllerParams.from_tracking(cfg.tracking)
+        params = ControllerParams.from_tracking(controller_tracking(sc, plant.ports))
     except GainError as e:
         raise ScenarioError(f"{sc.where}: {_gain_columns(str(e))}: {e}") from None
     try:
@@ -639,7 +642,9 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
     if ship is not None:
         pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
         # a port map with [initial] starts the ship at the VS start, along the path
-        return ShipPlant(ship, pmap, "plant", sc.fmu_start, init_vel,
+        d = pmap.design or {}
+        dims = (d["length"], d.get("beam", d["length"] / 10.0)) if "length" in d else None
+        return ShipPlant(ship, pmap, "plant", sc.fmu_start, init_vel, dimensions=dims,
                          initial=(sc.start[0], sc.start[1], math.atan2(path.T[1], path.T[0]),
                                   init_vel[0]),
                          current=(pl.current_speed, pl.current_direction))
@@ -659,6 +664,54 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
         raise ScenarioError(f"{sc.where}: column {col}: the plant refuses parameter {bad[1]}")
     return ShipPlant(own_fmu or cached_fmu(), pm, "plant", start, init_vel,
                      dimensions=(model.L_PP, model.BEAM), extra=APPLIED)
+
+
+_DESIGN = (("M", ("ctrl_M11", "ctrl_M22", "ctrl_M33")),
+           ("D", ("ctrl_D11", "ctrl_D22", "ctrl_D33")))
+
+
+def controller_tracking(sc: Scenario, pm: PortMap) -> TrackingParams:
+    """The controller's parameters for the case's ship: the scenario's columns where it gives
+    them, else from the ship's design model (the port map's ``[design]``): ``M`` and ``D_l``
+    as they are and the integral gains scaled by ``M`` from the thesis ship's (``K_I = K_I,thesis
+    M / M_thesis``: the same integral time for a 1000 kg boat as for the 5e6 kg ship); the
+    time constants ``T1``, ``T2`` are relative already (docs/equations.md §5)."""
+    tr = sc.config.tracking
+    d = pm.design or {}
+    if not d:
+        return tr
+    change: dict[str, Any] = {}
+    for key, cols in _DESIGN:
+        for col, v in zip(cols, d.get(key, ())):
+            if col not in sc.opts:
+                change[col] = v
+    M = d.get("M")
+    if M is not None:
+        base = TrackingParams()
+        for col, m, m0 in zip(("KI_x", "KI_y", "KI_psi"), M,
+                              (base.ctrl_M11, base.ctrl_M22, base.ctrl_M33)):
+            if col not in sc.opts:
+                change[col] = getattr(base, col) * (m / m0)
+    return replace(tr, **change)
+
+
+def default_design_warning(sc: Scenario, ship: str | FsPath | None,
+                           ports: str | FsPath | PortMap | None) -> str | None:
+    """The warning that another ship is controlled with the thesis ship's design model (no
+    ``[design]`` in its port map and no ``ctrl_M*`` columns)."""
+    ship = ship if ship is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
+                                          else None)
+    if ship is None or any(c in sc.opts for _, cols in _DESIGN for c in cols):
+        return None
+    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
+                                          else None)
+    pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+    if pmap.design and "M" in pmap.design:
+        return None
+    return (f"{sc.where}: the ship {FsPath(ship).name} is controlled with the thesis ship's "
+            f"design model (M11 = {sc.config.tracking.ctrl_M11:.3g} kg): give its own in "
+            f"[design] of the port map {pmap.source} or in the ctrl_M*/ctrl_D* columns "
+            "(docs/ports.md)")
 
 
 def dropped_current(sc: Scenario, ship: str | FsPath | None,
@@ -758,8 +811,24 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     m.update(ship_metrics(sc, df))
     plant = system.slaves.get("plant")
     dims = getattr(plant, "dimensions", None)
+    log, m["fmu_messages"] = _fmu_log(system)
     return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims,
-                  enc)
+                  enc, log)
+
+
+def _fmu_log(system: System) -> tuple[list[str], int]:
+    """Every plant FMU's log messages, prefixed with its slave, with a line for those not
+    kept; and how many there were."""
+    out: list[str] = []
+    n = 0
+    for s in system.slaves.values():
+        fmu: Any = getattr(s, "fmu", None)
+        kept, dropped = list(getattr(fmu, "messages", ())), int(getattr(fmu, "dropped", 0))
+        out += [f"{s.name}: {msg}" for msg in kept]
+        if dropped:
+            out.append(f"{s.name}: ... and {dropped} more messages, not kept")
+        n += len(kept) + dropped
+    return out, n
 
 
 def metrics(sc: Scenario, df: pd.DataFrame, reason: str, jumps: int,

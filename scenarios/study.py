@@ -42,6 +42,7 @@ from scenarios.scenario import (
     _resolve,
     _where,
     build,
+    default_design_warning,
     dropped_current,
     load,
     prerun_warnings,
@@ -198,8 +199,9 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
                     _inputs(path, scenarios, ship, ports, targets)) if out is not None else None)
     _check_budgets(scenarios, systems, root, max_memory)
     for sc in scenarios:
-        dropped = dropped_current(sc, ship, pm)
-        for w in [*prerun_warnings(sc), *([dropped] if dropped else [])]:
+        extra = [w for w in (dropped_current(sc, ship, pm),
+                             default_design_warning(sc, ship, pm)) if w]
+        for w in [*prerun_warnings(sc), *extra]:
             (warn or (lambda m: None))(w)
     results: list[Result] = []
     # --no-figures is the figures left out of the outputs: one flag below, not two

@@ -146,10 +146,13 @@ def test_imports_point_down_only(package: str) -> None:
             top = mod.split(".")[0]
             if top in project and top not in LAYERS[package]:
                 bad.append(f"{f.relative_to(ROOT)} imports {mod}")
+            # the plant's build needs the engine's leaves only: errors, files, and units
+            # (its unit definitions' BaseUnit exponents); cosim.units imports cosim.errors only
             if package == "fmus" and top == "cosim" and mod not in ("cosim.errors",
-                                                                    "cosim.files"):
-                bad.append(f"{f.relative_to(ROOT)} imports {mod} (fmus may use cosim.errors "
-                           "and cosim.files only)")
+                                                                    "cosim.files",
+                                                                    "cosim.units"):
+                bad.append(f"{f.relative_to(ROOT)} imports {mod} (fmus may use cosim.errors, "
+                           "cosim.files and cosim.units only)")
             if package == "cosim" and top not in project and top not in ENGINE_THIRD_PARTY \
                     and top not in sys.stdlib_module_names:
                 bad.append(f"{f.relative_to(ROOT)} imports {mod} (the engine needs only "

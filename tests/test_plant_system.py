@@ -14,39 +14,10 @@ import pytest
 
 from scenarios.cli import main
 
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "two_fmu"
 HEADER = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
           "obstacle_r,dt,t_end\n")
 ROW = "a,unicycle,modified_obstacle,los,0,0,2500,0,1000,0,100,0.1,300\n"
-
-#: the ship's geometry, set on both FMUs by the structure (their defaults are 2.5 m and
-#: 40 m: an allocation that missed it would not invert the ship's)
-OSP = """<?xml version="1.0" encoding="utf-8"?>
-<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure"
-                    version="0.1">
-  <BaseStepSize>0.1</BaseStepSize>
-  <Simulators>
-    <Simulator name="alloc" source="Allocator.fmu">
-      <InitialValues>
-        <InitialValue variable="l_main"><Real value="3.0"/></InitialValue>
-        <InitialValue variable="l_bow"><Real value="45.0"/></InitialValue>
-      </InitialValues>
-    </Simulator>
-    <Simulator name="ship" source="ThrusterShip.fmu">
-      <InitialValues>
-        <InitialValue variable="l_main"><Real value="3.0"/></InitialValue>
-        <InitialValue variable="l_bow"><Real value="45.0"/></InitialValue>
-      </InitialValues>
-    </Simulator>
-  </Simulators>
-  <Connections>
-{connections}
-  </Connections>
-</OspSystemStructure>
-"""
-CONNECTION = """    <VariableConnection>
-      <Variable simulator="alloc" name="T[{k}]"/>
-      <Variable simulator="ship" name="T[{k}]"/>
-    </VariableConnection>"""
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -104,8 +75,8 @@ def plant(tmp_path_factory: pytest.TempPathFactory, two_fmus: tuple[Path, Path])
     d = tmp_path_factory.mktemp("plant")
     for f in two_fmus:
         shutil.copy(f, d / f.name)
-    conns = "\n".join(CONNECTION.format(k=k) for k in (1, 2, 3))
-    (d / "OspSystemStructure.xml").write_text(OSP.format(connections=conns), encoding="utf-8")
+    for f in ("OspSystemStructure.xml", "system.toml"):  # the documented example's own
+        shutil.copy(EXAMPLE / f, d / f)
     comps = "\n".join(COMPONENT.format(name=n, fmu=f) for n, f in
                       (("alloc", "Allocator.fmu"), ("ship", "ThrusterShip.fmu")))
     ssd_conns = "\n".join(
@@ -113,7 +84,6 @@ def plant(tmp_path_factory: pytest.TempPathFactory, two_fmus: tuple[Path, Path])
         f'endElement="ship" endConnector="T[{k}]"/>' for k in (1, 2, 3))
     (d / "plant.ssd").write_text(SSD.format(components=comps, connections=ssd_conns),
                                  encoding="utf-8")
-    (d / "system.toml").write_text(MAP, encoding="utf-8")
     (d / "plant.toml").write_text(MAP + """[plant]
 instances = { alloc = "Allocator.fmu", ship = "ThrusterShip.fmu" }
 connections = [["alloc.T[1]", "ship.T[1]"], ["alloc.T[2]", "ship.T[2]"],
@@ -229,3 +199,28 @@ def test_a_ship_without_environment_warns_that_the_current_is_dropped(
     assert (f"shipcosim: warning: {tmp_path / 's.csv'}: row 2 (id a): the scenario's current "
             f"(1 m/s towards 45 deg) is dropped: the port map {ports} of the ship "
             f"{other_fmu.name} has no [environment] section (docs/ports.md)") in err
+
+
+def test_the_documented_two_fmu_example_runs_as_written(tmp_path: Path) -> None:
+    """``docs/ports.md``'s worked example, command for command from a copy of the checkout's
+    ``examples/``: build the two FMUs from their sources with PythonFMU's command line, then
+    ``shipcosim run`` the example's case through its structure file and port map (exit 0,
+    the case at the end of its path, clear of the obstacle)."""
+    import subprocess
+    import sys
+
+    shutil.copytree(EXAMPLE, tmp_path / "examples" / "two_fmu")
+    bin_ = Path(sys.executable).parent
+    doc = (EXAMPLE.parent.parent / "docs" / "ports.md").read_text(encoding="utf-8")
+    block = doc.split("**A worked example you can run as is**", 1)[1]
+    block = block.split("```sh\n", 1)[1].split("```", 1)[0]
+    lines = block.strip().splitlines()
+    assert len(lines) == 3
+    for line in lines:
+        words = line.split()
+        assert words[0].startswith(".venv/bin/"), line
+        words[0] = str(bin_ / words[0].rsplit("/", 1)[1])
+        r = subprocess.run(words, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, (line, r.stderr[-2000:])
+    s = pd.read_csv(tmp_path / "results" / "two_fmu" / "summary.csv")
+    assert s.loc[0, "stop_reason"] == "end_of_path" and s.loc[0, "min_clearance_os"] > 0

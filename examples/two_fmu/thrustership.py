@@ -1,4 +1,5 @@
-"""A thruster-driven variant of the project's plant (PythonFMU), for the two-FMU plant tests.
+"""A thruster-driven variant of the project's plant (PythonFMU): the ship of the two-FMU example
+(docs/ports.md, "A plant of several FMUs") and its tests.
 
 The same 3-DOF model (it integrates with :func:`fmus.oracle.step`), driven through three
 thrusters instead of a generalized force: ``T[1]`` port main and ``T[2]`` starboard main
