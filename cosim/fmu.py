@@ -52,6 +52,13 @@ _FMI1_KINDS: dict[str, tuple[str, Any]] = {
     "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_char)}
 
 
+def settable(var: Any) -> bool:
+    """Whether a variable takes a start value: a parameter or an input (FMI 1.0: also an
+    internal variable of variability ``parameter``, FMI 1.0's parameters)."""
+    return var.causality in ("parameter", "input", None) or (
+        var.causality == "internal" and getattr(var, "variability", None) == "parameter")
+
+
 class _Group:
     """The variables of one FMI type among a slave's inputs or outputs: their value
     references, a value buffer of the type's C type, and their indices in ``u`` or ``y``."""
@@ -179,7 +186,7 @@ class FMUSlave(Slave):
             if k not in self.by_name:
                 raise KeyError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
             caus = self.by_name[k].causality
-            if caus not in ("parameter", "input", None):
+            if not settable(self.by_name[k]):
                 raise FMULoadError(f"FMU {self.path}: variable {k!r} is an {caus} and cannot be "
                                    "given a start value (only parameters and inputs)")
         kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[self.fmi_version]

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim.errors import UserError
-from cosim.fmu import FMUSlave, read_description
+from cosim.fmu import FMUSlave, read_description, settable
 from cosim.slave import Ports, Slave, Variable
 from guidance.adapters import body_to_ned, ned_to_body, velocity_from_pose
 
@@ -102,6 +102,11 @@ class PortMap:
             p = env["current_direction"]
             d = direction if self.convention == "towards" else direction + math.pi
             out[p.name] = (math.remainder(d, 2 * math.pi) - p.offset) / p.scale
+        # the velocity of the water, north and east (whatever the convention of a direction)
+        for k, v in (("current_north", speed * math.cos(direction)),
+                     ("current_east", speed * math.sin(direction))):
+            if k in env:
+                out[env[k].name] = (v - env[k].offset) / env[k].scale
         return out
 
     def initial_start(self, x: float, y: float, psi: float, u: float) -> dict[str, float]:
@@ -220,7 +225,7 @@ def _design(data: Mapping[str, Any], source: str) -> dict[str, Any] | None:
     return out
 
 
-ENVIRONMENT = ("current_speed", "current_direction")
+ENVIRONMENT = ("current_speed", "current_direction", "current_north", "current_east")
 
 
 def _environment(data: Mapping[str, Any], source: str) -> tuple[dict[str, Port] | None, str]:
@@ -346,7 +351,7 @@ def _check_initial(pm: PortMap, by_name: Mapping[str, Any], fname: str) -> None:
     for sec, ports_ in (("initial", pm.initial or {}), ("environment", pm.environment or {})):
         for k, p in ports_.items():
             var = by_name.get(p.name)
-            if var is None or var.causality not in ("parameter", "input", None) or \
+            if var is None or not settable(var) or \
                     var.type not in ("Real", "Float64", "Float32"):
                 raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} has "
                                    f"no Real parameter {p.name!r}")
@@ -376,7 +381,7 @@ def _check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) ->
         where = f"{pm.source}: [start] {k!r}" if k in pm.start else f"column fmu:{k}"
         if k not in by_name:
             raise PortMapError(f"{where}: FMU {fname} has no such variable")
-        if by_name[k].causality not in ("parameter", "input", None):
+        if not settable(by_name[k]):
             raise PortMapError(f"{where}: {k} is an {by_name[k].causality} of FMU {fname} "
                                "and cannot be given a start value (only parameters and inputs)")
 
@@ -403,7 +408,8 @@ def with_units(pm: PortMap, md: Any, fmu_path: str | Path,
         return out
 
     same = {k: k for k in (*FORCES, *POSE, *VELOCITY)}
-    env_kinds = {"current_speed": "u", "current_direction": "psi"}
+    env_kinds = {"current_speed": "u", "current_direction": "psi", "current_north": "u",
+                 "current_east": "u"}
     return replace(pm, forces=fix("forces", pm.forces, same), pose=fix("pose", pm.pose, same),
                    velocity=fix("velocity", pm.velocity, same) if pm.velocity else None,
                    initial=fix("initial", pm.initial, same) if pm.initial else None,

@@ -84,6 +84,32 @@ def plant(tmp_path_factory: pytest.TempPathFactory, two_fmus: tuple[Path, Path])
         f'endElement="ship" endConnector="T[{k}]"/>' for k in (1, 2, 3))
     (d / "plant.ssd").write_text(SSD.format(components=comps, connections=ssd_conns),
                                  encoding="utf-8")
+    # OSP variable groups (sidecars beside the FMUs) and a structure connecting the groups
+    for stem, group, kind in (("Allocator", "thrustCommand", "output"),
+                              ("ThrusterShip", "thrust", "input")):
+        (d / f"{stem}_OspModelDescription.xml").write_text(
+            '<OspModelDescription xmlns="https://open-simulation-platform.com/'
+            'OspModelDescription/1.0.1" version="1.0"><VariableGroups>'
+            f'<Generic name="{group}"><Force name="{group}Force">'
+            '<Variable ref="T[1]" unit="N"/><Variable ref="T[2]" unit="N"/>'
+            '<Variable ref="T[3]" unit="N"/></Force></Generic>'
+            f'</VariableGroups></OspModelDescription><!-- {kind}s -->', encoding="utf-8")
+    osp = (d / "OspSystemStructure.xml").read_text(encoding="utf-8")
+    head, rest = osp.split("<Connections>", 1)
+    tail = rest.split("</Connections>", 1)[1]
+    (d / "groups.xml").write_text(
+        head + '<Connections><VariableGroupConnection><VariableGroup simulator="alloc" '
+        'name="thrustCommand"/><VariableGroup simulator="ship" name="thrust"/>'
+        "</VariableGroupConnection></Connections>" + tail, encoding="utf-8")
+    # the SSP archive: the description at its root, the FMUs under resources/
+    import zipfile
+
+    with zipfile.ZipFile(d / "plant.ssp", "w") as z:
+        z.writestr("SystemStructure.ssd", (d / "plant.ssd").read_text(encoding="utf-8")
+                   .replace('source="Allocator.fmu"', 'source="resources/Allocator.fmu"')
+                   .replace('source="ThrusterShip.fmu"', 'source="resources/ThrusterShip.fmu"'))
+        for f in two_fmus:
+            z.write(f, f"resources/{f.name}")
     (d / "plant.toml").write_text(MAP + """[plant]
 instances = { alloc = "Allocator.fmu", ship = "ThrusterShip.fmu" }
 connections = [["alloc.T[1]", "ship.T[1]"], ["alloc.T[2]", "ship.T[2]"],
@@ -119,6 +145,10 @@ def runs(plant: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, pd.
         "ssd": _run(tmp, "ssd", "--ship", str(plant / "plant.ssd"), "--ports",
                     str(plant / "system.toml")),
         "section": _run(tmp, "section", "--ports", str(plant / "plant.toml")),
+        "groups": _run(tmp, "groups", "--ship", str(plant / "groups.xml"), "--ports",
+                       str(plant / "system.toml")),
+        "ssp": _run(tmp, "ssp", "--ship", str(plant / "plant.ssp"), "--ports",
+                    str(plant / "system.toml")),
     }
 
 
@@ -139,9 +169,10 @@ def test_the_two_fmu_plant_is_the_one_fmu_plant(runs: dict[str, pd.DataFrame]) -
 
 def test_the_structure_formats_and_the_plant_section_build_the_same_plant(
         runs: dict[str, pd.DataFrame]) -> None:
-    """The OSP file, its folder, the SSP description and the port map's ``[plant]`` are four
-    spellings of one plant: bit-identical runs."""
-    for k in ("folder", "ssd", "section"):
+    """The OSP file (its variables or its variable groups connected), its folder, the SSP
+    description, the SSP archive and the port map's ``[plant]`` are six spellings of one
+    plant: bit-identical runs."""
+    for k in ("folder", "ssd", "section", "groups", "ssp"):
         assert runs[k].equals(runs["osp"]), k
 
 
@@ -172,6 +203,22 @@ def test_a_broken_structure_is_one_line_naming_it(
     assert len(err) == 1
     assert err[0].endswith(message.format(d=d)), err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_variable_group_no_sidecar_declares_is_one_line(
+        plant: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    d = tmp_path / "p"
+    shutil.copytree(plant, d)
+    st = d / "groups.xml"
+    st.write_text(st.read_text(encoding="utf-8").replace('name="thrust"/>', 'name="rudder"/>'),
+                  encoding="utf-8")
+    (tmp_path / "s.csv").write_text(HEADER + ROW)
+    assert main(["run", str(tmp_path / "s.csv"), "--ship", str(st), "--ports",
+                 str(d / "system.toml"), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"{st}: <VariableGroup simulator='ship' name='rudder'>: "
+                        "ThrusterShip_OspModelDescription.xml has no group 'rudder' (groups: "
+                        "thrust, thrustForce)"), err
 
 
 def test_a_port_map_naming_no_variable_of_the_plant_is_one_line(

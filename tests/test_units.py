@@ -156,3 +156,22 @@ def test_a_unit_that_does_not_fit_is_one_line_naming_both(
     err = capsys.readouterr().err.strip()
     assert err == f"shipcosim: error: {tmp_path / 's.csv'}: row 2 (id a): {pm}: {message}"
     assert not (tmp_path / "o").exists()
+
+
+def test_the_current_reaches_the_ship_in_its_own_convention() -> None:
+    """``[environment]``: a current of 2 m/s flowing towards the east (the scenario's
+    convention), given as speed and the direction it comes *from* in degrees, or as north
+    and east components."""
+    from guidance.ports import Port, PortMap, with_units
+
+    pm = PortMap.from_dict({
+        "forces": {"X": "a", "Y": "b", "N": "c"}, "pose": {"x": "x", "y": "y", "psi": "p"},
+        "environment": {"current_speed": "Vc",
+                        "current_direction": {"name": "Vc_dir", "unit": "deg"},
+                        "current_north": "vN", "current_east": "vE", "convention": "from"}})
+    assert pm.environment is not None and isinstance(pm.environment["current_speed"], Port)
+    md = type("MD", (), {"modelVariables": [], "unitDefinitions": []})()
+    start = with_units(pm, md, "ship.fmu").current_start(2.0, math.pi / 2)
+    assert start["Vc"] == 2.0
+    assert start["Vc_dir"] == pytest.approx(-90.0)  # it comes from the west
+    assert start["vN"] == pytest.approx(0.0, abs=1e-15) and start["vE"] == pytest.approx(2.0)
