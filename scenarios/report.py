@@ -399,9 +399,11 @@ class _Figures:
         return hit
 
     def finish(self, fig, axs, name: str, title: str, xlabel: str = "t [s]",
-               legend: bool = True) -> None:
-        for a in axs:
-            if legend:
+               legend: bool = True, legend_on: tuple[int, ...] | None = None) -> None:
+        """Legends (on the panels ``legend_on``, default all: once where the panels repeat
+        their entries), grids, labels and the title; then save."""
+        for j, a in enumerate(axs):
+            if legend and (legend_on is None or j in legend_on or j - len(axs) in legend_on):
                 a.legend(fontsize=8, loc="upper right")  # "best" searches: a tenth of the time
             a.grid(alpha=0.3)
         axs[-1].set_xlabel(xlabel)
@@ -532,7 +534,7 @@ class _Figures:
                 a.fill_between(t, 0, 1, where=bad, transform=a.get_xaxis_transform(),
                                color="tab:red", alpha=0.15, step="post", lw=0)
         self.finish(fig, axs, "clearance", "clearance to each obstacle and target",
-                    "t [s]  (red band: QP infeasible)")
+                    "t [s]  (red band: QP infeasible)", legend_on=(0,))
 
     def panels(self, name: str, title: str, cols: tuple[str, ...],
                labels: tuple[str, ...]) -> None:
@@ -605,7 +607,8 @@ class _Figures:
         for tj in self.res.jump_times:
             for a in axs:
                 a.axvline(tj, color="tab:red", lw=0.8, alpha=0.6)
-        self.finish(fig, axs, "vs_inputs", "VS inputs", "t [s]  (red: logic jumps)")
+        self.finish(fig, axs, "vs_inputs", "VS inputs", "t [s]  (red: logic jumps)",
+                    legend_on=(0, -1))
 
 
 def replace_df(res: Result, df: pd.DataFrame) -> Result:
