@@ -42,6 +42,7 @@ UNITS = {"X": "N", "Y": "N", "N": "N.m", "x": "m", "y": "m", "psi": "rad",
 
 _IN = Ports("input", *((k, UNITS[k]) for k in FORCES))
 _OUT = Ports("output", *((k, UNITS[k]) for k in (*POSE, *VELOCITY)))
+_X, _Y, _U, _V, _R = _OUT.x, _OUT.y, _OUT.u, _OUT.v, _OUT.r
 
 
 class PortMapError(UserError):
@@ -595,7 +596,13 @@ class ShipPlant(Slave):
         self._h = h
         before = self._prev
         self._read("step")
-        self._guard(t + h, h, before)
+        y = self.y
+        if (before == self._prev or not (abs(y[_U]) + abs(y[_V]) < MAX_SPEED
+                                         and abs(y[_R]) < MAX_RATE
+                                         and abs(y[_X]) + abs(y[_Y]) < MAX_DISTANCE)):
+            self._guard(t + h, h, before)
+        else:
+            self._still = 0.0
 
     def _guard(self, t: float, h: float, before: tuple[float, float, float]) -> None:
         """Stop a plant that cannot be right (docs/ports.md, "Guards"): states beyond any
