@@ -48,6 +48,13 @@ def _targets(df: pd.DataFrame) -> list[str]:
     return [c[len("clearance_vs_"):] for c in df.columns if c.startswith("clearance_vs_")]
 
 
+def replay_frames(df: pd.DataFrame) -> pd.DataFrame:
+    """The rows a replay shows: at most :data:`FRAMES`, evenly spaced, first and last kept
+    (a frame of these rows is its own replay frames)."""
+    k = np.unique(np.linspace(0, len(df) - 1, min(FRAMES, len(df))).round().astype(int))
+    return df.iloc[k]
+
+
 def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | None,
             radii: dict[str, float], dims: tuple[float, float]):
     """The replay of one case: a plot with the tracks and the moving glyphs, a slider, a play
@@ -62,8 +69,7 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     )
     from bokeh.plotting import figure
 
-    k = np.unique(np.linspace(0, len(df) - 1, min(FRAMES, len(df))).round().astype(int))
-    d = df.iloc[k]
+    d = replay_frames(df)
     t = d.index.to_numpy()
     names = _targets(df)
     fig = figure(title=f"{case}: replay", match_aspect=True, width=620, height=620,

@@ -313,7 +313,7 @@ DPI = 90
 FIGURE_POINTS = 1500
 
 
-def _thin(df: pd.DataFrame) -> pd.DataFrame:
+def thin(df: pd.DataFrame) -> pd.DataFrame:
     """Every k-th row so that about :data:`FIGURE_POINTS` remain, plus the first and last
     rows and the rows of every column's least and largest value (no extreme is lost)."""
     n = len(df)
@@ -363,7 +363,7 @@ class _Figures:
     def __init__(self, res: Result, folder: Path, fmt: str = "png") -> None:
         self.res, self.folder = res, folder
         self.full, self.sc = res.df, res.scenario
-        self.df = _thin(res.df)  # what a line of a figure shows (the extremes kept)
+        self.df = thin(res.df)  # what a line of a figure shows (the extremes kept)
         self.t = self.df.index.to_numpy()
         self.paths: list[Path] = []
         self.length, self.beam = res.ship_dimensions or (100.0, 10.0)

@@ -25,11 +25,14 @@ from cosim.interrupt import check, deferred, remove_tree, requested
 from cosim.system import System
 from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
+from scenarios.htmlreport import replay_frames
 from scenarios.outputs import prepare
 from scenarios.report import (
     OUTPUTS,
     format_summary,
     plot_case,
+    replace_df,
+    thin,
     write_case,
     write_case_replay,
     write_report_file,
@@ -346,11 +349,16 @@ class _Writer:
         if self.pool is not None and len(res.df):  # a pool only for figures and replays
             stage = Path(tempfile.mkdtemp(prefix=f".{res.scenario.id}.", suffix=".figs",
                                           dir=self.root))
+            # the workers get the rows they draw, not the whole series: a sixth of it to
+            # pickle and send for the figures (thinned, every column's extremes kept), 600
+            # rows for the replay
             if "figures" in self.outputs:
-                fut += [self.pool.submit(_draw, res, str(stage), self.fmt, half, False)
+                light = replace_df(res, thin(res.df))
+                fut += [self.pool.submit(_draw, light, str(stage), self.fmt, half, False)
                         for half in _HALVES]
             if self.replays is not None:
-                fut.append(self.replays.submit(_draw, res, str(stage), self.fmt, (), True))
+                frames = replace_df(res, replay_frames(res.df))
+                fut.append(self.replays.submit(_draw, frames, str(stage), self.fmt, (), True))
         self.pending.append((res, fut, stage))
         while len(self.pending) > self.depth:
             self._finish(*self.pending.pop(0))

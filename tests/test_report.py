@@ -202,3 +202,22 @@ def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path) -> None:
     again = {p.name: p.read_bytes() for p in rp.plot_case(a, tmp_path / "again")}
     assert sorted(fresh) == sorted(f"{n}.png" for n in rp.FIGURES)
     assert [n for n in fresh if fresh[n] != again[n]] == []
+
+
+def test_the_workers_draw_from_the_thinned_rows_the_figures_of_the_whole_series(
+        tmp_path: Path) -> None:
+    """A run of two cases sends its workers the thinned rows only (every column's extremes
+    kept): each figure is byte for byte the one drawn in-process from the whole series."""
+    from scenarios import report as rp
+    from scenarios.scenario import load, run_scenario
+    from scenarios.study import run_file
+
+    thesis = ROOT / "scenarios" / "thesis.csv"
+    run_file(thesis, ["7.3.1", "7.6.1"], tmp_path / "out")
+    sc = {s.id: s for s in load(thesis)}
+    rp._DRAWN.clear()
+    paths = rp.plot_case(run_scenario(sc["7.6.1"]), tmp_path / "fresh")
+    assert len(paths) == len(rp.FIGURES)
+    assert [p.name for p in paths
+            if p.read_bytes() != (tmp_path / "out" / "7.6.1" / "figures" / p.name).read_bytes()
+            ] == []
