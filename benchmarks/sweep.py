@@ -11,6 +11,7 @@ a 2-core machine, overhead below 5 % of a run.
 from __future__ import annotations
 
 import argparse
+import io
 import logging
 import tempfile
 import time
@@ -44,7 +45,16 @@ def main() -> None:
     for r in runs:
         run_scenario(r.scenario)
     serial = time.perf_counter() - t0
-    rows = [("serial", serial, serial, serial, serial)]
+    # the same work serially with the time series: each run's Parquet made and written, as
+    # a sweep does it (made where the run ran, written by the client)
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        for k, r in enumerate(runs):
+            buf = io.BytesIO()
+            run_scenario(r.scenario).df.to_parquet(buf, index=True, use_dictionary=False)
+            (Path(d) / f"{k}.parquet").write_bytes(buf.getvalue())
+        serial_ts = time.perf_counter() - t0
+    rows = [("serial", serial, serial, serial_ts, serial_ts)]
     for w in (1, 2):
         with dask.config.set(WORKER_CONFIG), \
                 LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
@@ -56,9 +66,11 @@ def main() -> None:
     print(f"{n} runs of case 7.6.1 (thesis length); runs per second and x serial")
     print(f"  {'':10s} {'rows only':>10s} {'x':>6s} {'+ series':>10s} {'x':>6s}")
     for name, a, _, b, _ in rows:
-        print(f"  {name:10s} {n / a:10.2f} {serial / a:6.2f} {n / b:10.2f} {serial / b:6.2f}")
-    per = serial / n
-    for label, i in (("rows only", 1), ("with the time series", 3)):
+        print(f"  {name:10s} {n / a:10.2f} {serial / a:6.2f} {n / b:10.2f} {serial_ts / b:6.2f}")
+    print("  (x: against the serial loop doing the same work; with the series it also makes and"
+          " writes each run's Parquet)")
+    for label, i, base in (("rows only", 1, serial), ("with the time series", 3, serial_ts)):
+        per = base / n
         total = rows[1][i] / n - per
         sched = (rows[1][i] - rows[1][i + 1]) / n  # outside the runs: scheduling + transfer
         inside = rows[1][i + 1] / n - per
