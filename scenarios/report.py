@@ -306,8 +306,9 @@ def _obstacles(ax, res: Result) -> None:
                             label=f"modified obstacle l = {l:+d}"))
 
 
-#: the figures' resolution (a 8 x 5 in panel is then 720 x 450 pixels)
-DPI = 90
+#: the figures' resolution (an 8 x 5 in panel is then 640 x 400 pixels: more than the report
+#: shows, at most 600 pixels wide)
+DPI = 80
 #: a figure's line holds at most about this many points (with every column's extremes): two
 #: per pixel of the widest panel, more than a page resolves
 FIGURE_POINTS = 1500
