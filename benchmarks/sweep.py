@@ -4,8 +4,9 @@ cluster is started and warmed up once (workers import the package and cache the 
 each sweep is timed with and without the time series sent back.  The per-run overhead is the
 1-worker time per run minus the serial time per run.
 
-Run: ``python benchmarks/sweep.py [--runs N]`` (default 20).  Bar: 2 workers >= 1.8 x serial on
-a 2-core machine, overhead below 5 % of a run.
+Run: ``python benchmarks/sweep.py [--runs N]`` (default 40; the bar asks for >= 20: a sweep's
+fixed costs, the cluster's round trips and the table, weigh less in more).  Bar: 2 workers
+>= 1.8 x serial on a 2-core machine, overhead below 5 % of a run.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def _timed(address: str, values: str, timeseries: bool) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--runs", type=int, default=40)
     n = ap.parse_args().runs
     values = ",".join(f"{30 + 5 * i:g}" for i in range(n))
     runs = plan(select(load(CSV), ["7.6.1"], str(CSV)), {"T_B": values.split(",")}, {})

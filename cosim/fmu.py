@@ -52,6 +52,30 @@ _FMI1_KINDS: dict[str, tuple[str, Any]] = {
     "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_char)}
 
 
+def _gil_held(fmu: Any) -> dict[str, Any]:
+    """FMPy's bound FMI functions of ``fmu``, the same C functions called through
+    :class:`ctypes.PyDLL` (which keeps the GIL during the call) where the library can be
+    opened so; FMPy's own functions otherwise.  The FMU's callbacks into Python (the logger,
+    a PythonFMU) run in the calling thread, which holds the GIL already."""
+    funcs = fmu._functions
+    name = getattr(getattr(fmu, "dll", None), "_name", None)
+    if not name:
+        return funcs
+    try:
+        lib = ctypes.PyDLL(name)
+    except OSError:
+        return funcs
+    out = dict(funcs)
+    for k, fn in funcs.items():
+        try:
+            g = getattr(lib, fn.__name__)
+        except (AttributeError, TypeError):
+            continue
+        g.argtypes, g.restype = fn.argtypes, fn.restype
+        out[k] = g
+    return out
+
+
 def settable(var: Any) -> bool:
     """Whether a variable takes a start value: a parameter or an input (FMI 1.0: also an
     internal variable of variability ``parameter``, FMI 1.0's parameters)."""
@@ -360,8 +384,10 @@ class FMUSlave(Slave):
         self._prefix = "fmi3"
 
     def _bind_hot_functions(self) -> None:
-        """The C functions of the inner loop and their preallocated arguments."""
-        f, prefix = self._fmu._functions, self._prefix
+        """The C functions of the inner loop and their preallocated arguments.  They are
+        called holding the GIL (:func:`_gil_held`): a call that releases it lets any other
+        Python thread in (a Dask worker's event loop), which made each run 5-17 % slower."""
+        f, prefix = _gil_held(self._fmu), self._prefix
         self._comp = self._fmu.component
         if self.fmi_version == 3:
             self._get_f, self._set_f = f["fmi3GetFloat64"], f["fmi3SetFloat64"]
