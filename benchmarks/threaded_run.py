@@ -1,8 +1,9 @@
 """A run in a worker thread, as Dask runs a sweep's task: case 7.6.1 in the main thread, in a
 thread, and in a thread beside an event loop that ticks every 5 ms (a Dask worker's
 heartbeats and comms), side by side in one process, best of three.  The FMU's hot calls keep
-the GIL (``cosim.fmu._gil_held``); with FMPy's own functions (which release it on every call)
-the last row was 17 % slower than the first, now it is within a few percent.
+the GIL (``cosim.fmu._gil_held``): with FMPy's own functions, which release it on every call,
+the last row was 17 % slower than the first; now it is 6-11 % (what is left is the Python
+slaves sharing the GIL with the loop).
 
 Run: ``python benchmarks/threaded_run.py``.
 """
