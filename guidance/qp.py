@@ -293,23 +293,33 @@ class CvxpyFilter:
                 out.append(u[k] >= self.lo_p[k])
         return out
 
-    def _solve(self, prob: object) -> str:
+    def _solve(self, prob: object, feasible: bool = False) -> str:
+        """Solve ``prob`` with Clarabel, trying the objective weights of
+        :data:`OBJ_WEIGHTS` until one is optimal (or, for a problem that can be infeasible,
+        proven infeasible).  ``feasible``: the problem always has a solution (the soft
+        fallback, its slack unbounded), so an "infeasible" answer is the solver's numerical
+        failure on the tight infeasibility tolerances; it is retried with the next weight
+        and then with Clarabel's default infeasibility tolerances."""
         cp, t = self.cp, self.tol
         status = "not solved"
-        for k in OBJ_WEIGHTS:
+        tries: list[tuple[float, float | None]] = [(k, t) for k in OBJ_WEIGHTS]
+        if feasible:
+            tries += [(k, None) for k in OBJ_WEIGHTS]
+        for k, infeas in tries:
             self.k.value = k
             self.Lk.value = math.sqrt(0.5 * k) * self.L.T
             self.c.value = self.Lk.value @ self.V.value
+            opts = {"tol_gap_abs": t, "tol_gap_rel": t, "tol_feas": t, "max_iter": 500}
+            if infeas is not None:
+                opts |= {"tol_infeas_abs": infeas, "tol_infeas_rel": infeas}
             try:
                 with warnings.catch_warnings():  # an inaccurate try is retried, not reported
                     warnings.simplefilter("ignore", UserWarning)
-                    prob.solve(solver=cp.CLARABEL,  # type: ignore[attr-defined]
-                               tol_gap_abs=t, tol_gap_rel=t, tol_feas=t, tol_infeas_abs=t,
-                               tol_infeas_rel=t, max_iter=500)
+                    prob.solve(solver=cp.CLARABEL, **opts)  # type: ignore[attr-defined]
             except cp.error.SolverError:
                 continue
             status = prob.status  # type: ignore[attr-defined]
-            if status in (cp.OPTIMAL, cp.INFEASIBLE):
+            if status == cp.OPTIMAL or (status == cp.INFEASIBLE and not feasible):
                 break
         return status
 
@@ -343,7 +353,7 @@ class CvxpyFilter:
                                "cannot be relaxed")
         self.An.value = An / norms[:, None]
         self.bnp.value = bn / norms / s
-        st = self._solve(self.soft)
+        st = self._solve(self.soft, feasible=True)
         if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"Clarabel returned status {st!r} for the soft fallback QP")
         u = np.asarray(self.u.value, dtype=float) * s

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from guidance import barriers
@@ -70,6 +70,12 @@ _state = st.tuples(st.floats(-800, 800), st.floats(-800, 800), st.floats(-math.p
 @settings(max_examples=60, deadline=None)
 @given(st.lists(_state, min_size=1, max_size=3), st.floats(-OMEGA_SAT, OMEGA_SAT),
        st.floats(-A_MAX, A_MAX), st.floats(5.0, 100.0))
+# found by a fresh clone's run: Clarabel called the soft fallback (always feasible)
+# infeasible on its tight tolerances; it now retries, and must agree
+@example(obstacles=[(0.0, 242.75, -1.4375, 2.27734375, 1.75, 1.90625, 357.27473081401047),
+                    (0.0, 240.0, -1.5, 2.28, 2.5, 2.0, 356.0),
+                    (0.0, -800.0, 1.5, 1.125, 0.0, 2.9375, 319.0)],
+         V1=0.009469163465779626, V2=0.0, T_B=5.0)
 def test_the_vs_2d_qp_equals_clarabel_feasible_or_not(obstacles, V1, V2, T_B) -> None:
     """The variable-speed VS's QP, rows from random relative states (docs/equations.md §10):
     the exact active-set answer is feasible exactly when Clarabel's is, and at least as good
