@@ -560,18 +560,29 @@ def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPat
     return b.build()
 
 
+def other_ship(sc: Scenario, fmu: str | FsPath | None,
+               ports: str | FsPath | PortMap | None) -> tuple[str | FsPath, PortMap] | None:
+    """Another ship than the project's, if the case has one (``--ship``, else the row's
+    ``ship_fmu``), with its port map (``--ports``, else the row's ``ports``, else the
+    default map); ``None`` for the project's own plant."""
+    ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
+                                        else None)
+    if ship is None:
+        return None
+    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
+                                          else None)
+    return ship, pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+
+
 def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
                   ports: str | FsPath | PortMap | None,
                   own_fmu: str | FsPath | None) -> ShipPlant:
     """An FMU target's plant: another instance of the ship FMU (the project's, or ``--ship``
     / ``ship_fmu``), started at the target's position, course and speed (the project's plant
     in the case's current; another ship through its port map's ``[initial]``)."""
-    ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
-                                        else None)
-    if ship is not None:
-        pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
-                                              else None)
-        pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+    other = other_ship(sc, fmu, ports)
+    if other is not None:
+        ship, pmap = other
         if not pmap.initial:
             raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): column model: an "
                                 f"'fmu' target of the ship {FsPath(ship).name} needs the "
@@ -635,12 +646,9 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
     """The ship plant: the project's FMU set up from the plant columns, or another ship."""
     pl = cfg.plant
     init_vel = (cfg.vs.u_d if pl.os_u0 is None else pl.os_u0, pl.os_v0, pl.os_r0)
-    ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
-                                        else None)
-    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
-                                          else None)
-    if ship is not None:
-        pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+    other = other_ship(sc, fmu, ports)
+    if other is not None:
+        ship, pmap = other
         # a port map with [initial] starts the ship at the VS start, along the path
         d = pmap.design or {}
         dims = (d["length"], d.get("beam", d["length"] / 10.0)) if "length" in d else None
@@ -662,7 +670,7 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
         col = f"fmu:{bad[0]}" if bad[0] in sc.fmu_start else _PLANT_COLUMNS.get(
             bad[0], f"fmu:{bad[0]}")
         raise ScenarioError(f"{sc.where}: column {col}: the plant refuses parameter {bad[1]}")
-    return ShipPlant(own_fmu or cached_fmu(), pm, "plant", start, init_vel,
+    return ShipPlant(own_fmu or cached_fmu(), ports, "plant", start, init_vel,
                      dimensions=(model.L_PP, model.BEAM), extra=APPLIED)
 
 
@@ -699,13 +707,12 @@ def default_design_warning(sc: Scenario, ship: str | FsPath | None,
                            ports: str | FsPath | PortMap | None) -> str | None:
     """The warning that another ship is controlled with the thesis ship's design model (no
     ``[design]`` in its port map and no ``ctrl_M*`` columns)."""
-    ship = ship if ship is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
-                                          else None)
-    if ship is None or any(c in sc.opts for _, cols in _DESIGN for c in cols):
+    if any(c in sc.opts for _, cols in _DESIGN for c in cols):
         return None
-    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
-                                          else None)
-    pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+    other = other_ship(sc, ship, ports)
+    if other is None:
+        return None
+    ship, pmap = other
     if pmap.design and "M" in pmap.design:
         return None
     return (f"{sc.where}: the ship {FsPath(ship).name} is controlled with the thesis ship's "
@@ -719,13 +726,10 @@ def dropped_current(sc: Scenario, ship: str | FsPath | None,
     """The warning that another ship (``--ship`` or the row's ``ship_fmu``) does not get the
     scenario's current: its port map has no ``[environment]`` (docs/ports.md)."""
     pl = sc.config.plant
-    ship = ship if ship is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
-                                          else None)
-    if ship is None or pl.current_speed == 0.0:
+    other = other_ship(sc, ship, ports) if pl.current_speed != 0.0 else None
+    if other is None:
         return None
-    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
-                                          else None)
-    pmap = pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
+    ship, pmap = other
     if pmap.environment:
         return None
     return (f"{sc.where}: the scenario's current ({pl.current_speed:g} m/s towards "
