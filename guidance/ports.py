@@ -167,6 +167,11 @@ class PortMap:
                    alloc)
 
 
+def _finite(x: Any) -> bool:
+    """Whether a TOML value is a finite number (not a Boolean, a string or nan/inf)."""
+    return not isinstance(x, bool) and isinstance(x, int | float) and math.isfinite(x)
+
+
 def _allocation(data: Mapping[str, Any], source: str
                 ) -> tuple[tuple[str, ...], tuple[tuple[float, float, float], ...],
                            tuple[float, ...]] | None:
@@ -187,9 +192,7 @@ def _allocation(data: Mapping[str, Any], source: str
                            "input) of three numbers (X, Y, N)")
     off = sec.get("offsets", [0.0] * len(ins))
     for what, vals in (("matrix", [x for r in mat for x in r]), ("offsets", off)):
-        if not isinstance(vals, list) or any(
-                isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x)
-                for x in vals):
+        if not isinstance(vals, list) or not all(_finite(x) for x in vals):
             raise PortMapError(f"{source}: [allocation] {what} holds something that is not a "
                                "finite number")
     if len(off) != len(ins):
@@ -209,15 +212,14 @@ def _design(data: Mapping[str, Any], source: str) -> dict[str, Any] | None:
     out: dict[str, Any] = {}
     for k, v in sec.items():
         if k in ("M", "D"):
-            if (not isinstance(v, list) or len(v) != 3 or any(
-                    isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x)
-                    or x < 0 or (k == "M" and x == 0) for x in v)):
+            if (not isinstance(v, list) or len(v) != 3
+                    or any(not _finite(x) or x < 0 or (k == "M" and x == 0) for x in v)):
                 raise PortMapError(f"{source}: [design] {k} = {v!r}: three finite numbers "
                                    f"({'positive' if k == 'M' else 'not negative'}) for surge, "
                                    "sway and yaw")
             out[k] = tuple(float(x) for x in v)
         elif k in ("length", "beam"):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+            if not _finite(v) or not v > 0:
                 raise PortMapError(f"{source}: [design] {k} = {v!r}: a length in metres > 0")
             out[k] = float(v)
         else:
@@ -303,7 +305,7 @@ def _start(data: Mapping[str, Any], source: str) -> dict[str, float]:
     if not isinstance(start, Mapping):
         raise PortMapError(f"{source}: [start] must be a table of name = value")
     for k, v in start.items():
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        if not _finite(v):
             raise PortMapError(f"{source}: [start] {k!r} = {v!r} is not a finite number")
     return dict(start)
 
@@ -336,7 +338,7 @@ def _port(source: str, section: str, key: str, v: Any) -> Port:
                                "string such as \"kN\"")
         scale, offset = v.get("scale", 1.0), v.get("offset", 0.0)
         for what, x in (("scale", scale), ("offset", offset)):
-            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            if not _finite(x):
                 raise PortMapError(f"{source}: [{section}] {key}: {what} = {x!r} is not a "
                                    "finite number")
         if scale == 0:
