@@ -205,14 +205,8 @@ class FMUSlave(Slave):
         self.md = model_description or read_description(self.path)
         self.fmi_version = int(self.md.fmiVersion.split(".")[0])
         self.by_name = {v.name: v for v in self.md.modelVariables}
-        self.start = dict(start or {})
-        for k in self.start:
-            if k not in self.by_name:
-                raise KeyError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
-            caus = self.by_name[k].causality
-            if not settable(self.by_name[k]):
-                raise FMULoadError(f"FMU {self.path}: variable {k!r} is an {caus} and cannot be "
-                                   "given a start value (only parameters and inputs)")
+        self.start: dict[str, float] = {}
+        self._add_start(start or {})
         kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[self.fmi_version]
         in_vars = [v for v in self.md.modelVariables
                    if v.causality == "input" and v.type in kinds]
@@ -233,6 +227,21 @@ class FMUSlave(Slave):
         self.dropped = 0
         self._fmu: Any = None
         self._dir: str | None = None
+
+    def _add_start(self, values: Mapping[str, float]) -> None:
+        for k in values:
+            if k not in self.by_name:
+                raise KeyError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
+            if not settable(self.by_name[k]):
+                raise FMULoadError(f"FMU {self.path}: variable {k!r} is an "
+                                   f"{self.by_name[k].causality} and cannot be given a start "
+                                   "value (only parameters and inputs)")
+        self.start.update(values)
+
+    def add_start(self, values: Mapping[str, float]) -> None:
+        """More start values (by FMU variable name), before :meth:`setup`."""
+        self._require("created", "add_start")
+        self._add_start(values)
 
     def _buffers(self, in_vars: list[Any], out_vars: list[Any]) -> None:
         """The preallocated ctypes arrays of the inner loop's value references and values:

@@ -330,15 +330,8 @@ class FMUSystem(Slave):
             if not n or "." in n or names.count(n) > 1:
                 raise StructureError(f"{src}: instance name {n!r} must be unique, non-empty "
                                      "and without '.'")
-        extra: dict[str, dict[str, float]] = {n: {} for n in names}
-        for k, v in (start or {}).items():
-            i, _, var = k.partition(".")
-            if i not in extra or not var:
-                raise StructureError(f"{src}: start value {k!r}: write instance.variable with "
-                                     f"an instance of the plant ({', '.join(names)})")
-            extra[i][var] = float(v)
         self.descriptions: dict[str, Any] = {}
-        self.members = [self._member(inst, extra[inst.name]) for inst in structure.instances]
+        self.members = [self._member(inst) for inst in structure.instances]
         self._links: list[tuple[int, int, int, int]] = []  # (from member, out, to member, in)
         fed: set[tuple[str, str]] = set()
         for conn in structure.connections:
@@ -356,22 +349,42 @@ class FMUSystem(Slave):
         self._ft_override = feedthrough
         self._ft_in, self._ft_out = self._feedthrough()
         self._scratch = structure.scratch
+        self.add_start(start or {})
 
     # -------------------------------------------------------------------- structure
-    def _member(self, inst: Instance, extra: Mapping[str, float]) -> FMUSlave:
+    def _member(self, inst: Instance) -> FMUSlave:
         src = self.structure.source
         try:
             md = read_description(inst.source)
         except UserError as e:
             raise StructureError(f"{src}: instance {inst.name!r}: {e}") from None
         self.descriptions[inst.name] = md
-        values = dict(inst.start) | dict(extra)
+        self._known(inst.name, inst.source, md, inst.start)
+        return FMUSlave(inst.source, inst.name, start=inst.start, model_description=md)
+
+    def _known(self, name: str, source: Path, md: Any, values: Mapping[str, float]) -> None:
         by = {v.name for v in md.modelVariables}
         for k in values:
             if k not in by:
-                raise StructureError(f"{src}: instance {inst.name!r}: FMU {inst.source.name} "
-                                     f"has no variable {k!r} to start")
-        return FMUSlave(inst.source, inst.name, start=values, model_description=md)
+                raise StructureError(f"{self.structure.source}: instance {name!r}: FMU "
+                                     f"{source.name} has no variable {k!r} to start")
+
+    def add_start(self, values: Mapping[str, float]) -> None:
+        """Start values by ``instance.variable`` (the port map's and the scenario's), before
+        :meth:`setup`."""
+        self._require("created", "add_start")
+        by = {m.name: m for m in self.members}
+        per: dict[str, dict[str, float]] = {n: {} for n in by}
+        for k, v in values.items():
+            i, _, var = k.partition(".")
+            if i not in by or not var:
+                raise StructureError(f"{self.structure.source}: start value {k!r}: write "
+                                     "instance.variable with an instance of the plant "
+                                     f"({', '.join(by)})")
+            per[i][var] = float(v)
+        for i, vals in per.items():
+            self._known(i, by[i].path, self.descriptions[i], vals)
+            by[i].add_start(vals)
 
     def _link(self, conn: tuple[str, str, str, str], fed: set[tuple[str, str]]
               ) -> tuple[int, int, int, int]:

@@ -483,7 +483,8 @@ class ShipPlant(Slave):
             if k not in outs or k in _OUT.names:
                 raise PortMapError(f"FMU {label} has no output {k!r} to pass through")
         if system is not None:
-            self.fmu: Any = FMUSystem(system, name, start=starts, feedthrough=pm.feedthrough)
+            plant.add_start(starts)
+            self.fmu: Any = plant
         else:
             self.fmu = FMUSlave(fmu_path, name, start=starts, feedthrough=pm.feedthrough,
                                 outputs=sorted(wanted | set(extra)),
