@@ -337,6 +337,10 @@ class FMUSystem(Slave):
         for conn in structure.connections:
             self._links.append(self._link(conn, fed))
         self._order = self._visit_order()
+        #: per member in visiting order: its index and its connected inputs (input index,
+        #: source member's outputs, output index), resolved once for the inner loop
+        self._into = [(k, [(bi, self.members[a].y, oi) for a, oi, b, bi in self._links
+                           if b == k]) for k in self._order]
         self._free = [(k, m.input_index[v.name]) for k, m in enumerate(self.members)
                       for v in m.inputs if (m.name, v.name) not in fed]
         ins = [Variable(f"{self.members[k].name}.{self.members[k].inputs[i].name}", "input",
@@ -511,10 +515,10 @@ class FMUSystem(Slave):
         mem, u = self.members, self.u
         for j, (k, i) in enumerate(self._free):
             mem[k].u[i] = u[j]
-        for k in self._order:
-            for a, oi, b, bi in self._links:
-                if b == k:
-                    mem[b].u[bi] = mem[a].y[oi]
+        for k, into in self._into:
+            uk = mem[k].u
+            for bi, ya, oi in into:
+                uk[bi] = ya[oi]
             pub = self._calls[k][0]
             if publish and pub is not None:
                 pub(t)
