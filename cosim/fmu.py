@@ -82,6 +82,9 @@ def settable(var: Any) -> bool:
     return var.causality in ("parameter", "input", None) or (
         var.causality == "internal" and getattr(var, "variability", None) == "parameter")
 
+#: the kinds of each FMI version
+_KINDS = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}
+
 
 class _Group:
     """The variables of one FMI type among a slave's inputs or outputs: their value
@@ -99,7 +102,7 @@ class _Group:
 
 
 def _groups(fmi_version: int, variables: list[Any]) -> list[_Group]:
-    kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[fmi_version]
+    kinds = _KINDS[fmi_version]
     by: dict[str, tuple[Any, list[int], list[int]]] = {}
     for i, v in enumerate(variables):
         kind, ctype = kinds[v.type]
@@ -207,7 +210,7 @@ class FMUSlave(Slave):
         self.by_name = {v.name: v for v in self.md.modelVariables}
         self.start: dict[str, float] = {}
         self._add_start(start or {})
-        kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[self.fmi_version]
+        kinds = _KINDS[self.fmi_version]
         in_vars = [v for v in self.md.modelVariables
                    if v.causality == "input" and v.type in kinds]
         out_vars = [v for v in self.md.modelVariables
@@ -412,7 +415,7 @@ class FMUSlave(Slave):
             g.get, g.set = f[f"{prefix}Get{g.kind}"], f[f"{prefix}Set{g.kind}"]
 
     def _kind(self, var: Any) -> tuple[str, Any]:
-        kinds = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}[self.fmi_version]
+        kinds = _KINDS[self.fmi_version]
         if var.type not in kinds:
             raise FMUError(f"FMU {self.path.name}: variable {var.name} has type {var.type}, "
                            "which is not a number")

@@ -46,16 +46,16 @@ def _run(args: argparse.Namespace) -> int:
     from scenarios.report import format_encounters
     from scenarios.study import parse_size, print_summary, run_file
 
+    outs = _outputs(args.outputs)
     results = run_file(args.scenarios, args.case, args.out, args.ship, args.ports,
                        figures=not args.no_figures, progress=not args.no_progress,
                        max_memory=parse_size(args.max_memory),
                        warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr),
                        targets=args.targets, fmt=args.figure_format,
-                       outputs=_outputs(args.outputs))
+                       outputs=outs)
     print_summary(results)
     if any(r.scenario.targets for r in results):
         print("\n" + format_encounters(results))
-    outs = _outputs(args.outputs)
     if args.no_figures:
         outs = tuple(o for o in outs if o != "figures")
     if args.out:
