@@ -74,18 +74,12 @@ def unmodelled_force(s: Sequence[float], tau: Sequence[float], p: Mapping[str, f
                      ) -> tuple[float, float]:
     """The surge and sway unmodelled force [N] of the plant at state ``s`` with input ``tau``
     (the oracle plant's ``nu_dot``; for tests of :func:`disturbance_bound`)."""
-    from fmus import oracle
+    from fmus import model, oracle
 
     d = oracle.derivatives(s, tau, p)
-    full = {**_defaults(), **p}
+    full = model.defaults() | dict(p)
     return ((full["m"] + full["a11"]) * d[3] - tau[0] + full["d11"] * s[3],
             (full["m"] + full["a22"]) * d[4] - tau[1] + full["d22"] * s[4])
-
-
-def _defaults() -> dict[str, float]:
-    from fmus import model
-
-    return model.defaults()
 
 
 def error_matrices(M: Sequence[float], T1: Sequence[float], T2: Sequence[float],
