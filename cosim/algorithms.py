@@ -60,12 +60,19 @@ class Algorithm(ABC):
 
     @staticmethod
     def transfers(system: System, slave: Slave) -> list[Transfer]:
-        """The value moves ``dst.u[i] = src.y[j]`` that feed ``slave``'s inputs."""
+        """The value moves ``dst.u[i] = src.y[j]`` that feed ``slave``'s inputs (the
+        connections grouped by their destination once per system, so that planning stays
+        linear in the connections however many slaves there are)."""
+        by_dst = system.__dict__.get("_by_dst")
+        if by_dst is None or by_dst[0] != len(system.connections):
+            groups: dict[str, list] = {}
+            for c in system.connections:
+                groups.setdefault(c.dst_slave, []).append(c)
+            by_dst = system.__dict__["_by_dst"] = (len(system.connections), groups)
         out = []
-        for c in system.connections:
-            if c.dst_slave == slave.name:
-                src = system.slaves[c.src_slave]
-                out.append((slave.u, slave.input_index[c.dst], src.y, src.output_index[c.src]))
+        for c in by_dst[1].get(slave.name, ()):
+            src = system.slaves[c.src_slave]
+            out.append((slave.u, slave.input_index[c.dst], src.y, src.output_index[c.src]))
         return out
 
     @staticmethod

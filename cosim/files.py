@@ -4,6 +4,7 @@ study's outputs and sweeps)."""
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -24,6 +25,44 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
     if not os.access(o, os.W_OK | os.X_OK):
         raise error(f"{label} {path}: the directory is not writable")
     return o.resolve()
+
+
+class NotRegularFileError(OSError):
+    """A path names a FIFO, a socket or a device: reading it could block for ever or never
+    end, so it is refused before it is opened for good (``docs/outputs.md``)."""
+
+
+def read_regular(path: str | os.PathLike[str], limit: int | None = None) -> bytes:
+    """The bytes of the regular file ``path``.  It is opened without blocking (a FIFO's open
+    cannot hang) and refused with :class:`NotRegularFileError` unless it is a regular file;
+    a directory raises :class:`IsADirectoryError`, a missing file :class:`FileNotFoundError`,
+    a file larger than ``limit`` bytes :class:`NotRegularFileError` naming its size."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(21, "Is a directory", str(path))
+        if not stat.S_ISREG(st.st_mode):
+            raise NotRegularFileError(0, "not a regular file (a FIFO, socket or device)",
+                                      str(path))
+        if limit is not None and st.st_size > limit:
+            raise NotRegularFileError(0, f"{st.st_size} bytes, more than the {limit} a file "
+                                      "of this kind may have", str(path))
+        chunks = []
+        while True:
+            b = os.read(fd, 1 << 20)
+            if not b:
+                break
+            chunks.append(b)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def read_regular_text(path: str | os.PathLike[str], encoding: str = "utf-8",
+                      limit: int | None = None) -> str:
+    """:func:`read_regular` decoded (a :class:`UnicodeDecodeError` names the byte)."""
+    return read_regular(path, limit).decode(encoding)
 
 
 def umask() -> int:

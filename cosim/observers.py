@@ -55,6 +55,16 @@ class FiniteCheck(Observer):
         return hook
 
 
+class Units(dict[str, str]):
+    """The units of a recorded frame's columns (``df.attrs["units"]``), shared by the frames
+    pandas derives from it: pandas deep-copies ``attrs`` on every column access, which with
+    thousands of columns (a thousand targets) made each access copy thousands of entries.
+    It is never changed in place; a copy is ``Units(u)``."""
+
+    def __deepcopy__(self, memo: dict[int, object]) -> Units:
+        return self
+
+
 class Recorder(Observer):
     """Records ``{column: "slave.variable"}`` at every step into arrays that grow in chunks
     with the steps taken; :meth:`frame` builds the DataFrame once at the end, indexed by ``t``
@@ -114,7 +124,7 @@ class Recorder(Observer):
             units[col] = var.unit
         t = self._t0 + np.arange(self.rows) * self._h
         df = pd.DataFrame(data, index=pd.Index(t, name="t"))
-        df.attrs["units"] = units | {"t": "s"}
+        df.attrs["units"] = Units(units | {"t": "s"})
         return df
 
 

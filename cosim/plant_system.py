@@ -12,7 +12,8 @@ inside the plant.
 
 from __future__ import annotations
 
-import shutil
+import atexit
+import math
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -54,6 +55,58 @@ class Structure:
 
 
 STRUCTURE_SUFFIXES = (".xml", ".ssd", ".ssp")
+#: what an ``.ssp`` archive may unpack (docs/outputs.md, "Archives"): the members the
+#: structure needs, at most this many bytes in all, each compressed at most this many times
+SSP_MAX_BYTES = 2 * 1024**3 // 2
+SSP_MAX_MEMBERS = 10_000
+SSP_MAX_RATIO = 200
+#: the largest structure or sidecar file read [bytes]
+XML_MAX_BYTES = 64 * 1024**2
+
+#: the folders unpacked .ssp archives live in until their plant is done; every one left
+#: when the process ends (an error, a signal) is removed then (:func:`remove_scratch`)
+_SCRATCH: set[str] = set()
+
+
+def remove_scratch() -> None:
+    """Remove every folder an ``.ssp`` was unpacked into and is still there (the command
+    line calls it on every way out; so does the interpreter's exit)."""
+    for d in sorted(_SCRATCH):
+        remove_tree(d)
+        _SCRATCH.discard(d)
+
+
+atexit.register(remove_scratch)
+
+
+def discard(structure: Structure) -> None:
+    """Remove what ``structure`` unpacked (an ``.ssp``'s folder), if anything."""
+    if structure.scratch:
+        remove_tree(structure.scratch)
+        _SCRATCH.discard(structure.scratch)
+
+
+def parse_xml(p: Path, data: bytes | None = None) -> ET.Element:
+    """The root element of the XML file ``p`` (or of ``data`` read from it); every way it
+    can be unreadable (not well-formed, an unknown ``encoding=``, nested too deeply, not a
+    regular file) is one :class:`StructureError` naming it."""
+    from cosim.files import read_regular
+
+    try:
+        if data is None:
+            data = read_regular(p, XML_MAX_BYTES)
+        return ET.fromstring(data)
+    except ET.ParseError as e:
+        raise StructureError(f"{p}: not well-formed XML ({e})") from None
+    except LookupError as e:
+        raise StructureError(f"{p}: the XML declares an encoding Python does not know "
+                             f"({e})") from None
+    except (RecursionError, MemoryError):
+        raise StructureError(f"{p}: the XML is nested too deeply") from None
+    except (UnicodeError, ValueError) as e:
+        raise StructureError(f"{p}: not readable XML ({e})") from None
+    except OSError as e:
+        raise StructureError(f"{p}: cannot be read ({e.strerror})") from None
 
 
 def is_structure(path: str | Path) -> bool:
@@ -85,9 +138,12 @@ def _value(el: ET.Element, where: str) -> float:
         raise StructureError(f"{where}: a <{kind}> initial value is not supported (numbers "
                              "and Booleans only)")
     try:
-        return float(v)
+        x = float(v)
     except ValueError:
         raise StructureError(f"{where}: {kind} value {v!r} is not a number") from None
+    if not math.isfinite(x):
+        raise StructureError(f"{where}: {kind} value {v!r} is not a finite number")
+    return x
 
 
 def load_structure(path: str | Path) -> Structure:
@@ -104,12 +160,7 @@ def load_structure(path: str | Path) -> Structure:
         raise StructureError(f"--ship {p}: no such file")
     if p.suffix.lower() == ".ssp":
         return _load_ssp(p)
-    try:
-        root = ET.parse(p).getroot()
-    except ET.ParseError as e:
-        raise StructureError(f"{p}: not well-formed XML ({e})") from None
-    except OSError as e:
-        raise StructureError(f"{p}: cannot be read ({e.strerror})") from None
+    root = parse_xml(p)
     if _tag(root) == "OspSystemStructure":
         return _osp(root, p)
     if _tag(root) == "SystemStructureDescription":
@@ -139,10 +190,7 @@ def variable_groups(fmu: Path) -> dict[str, list[str]]:
     side = fmu.with_name(f"{fmu.stem}_OspModelDescription.xml")
     if not side.is_file():
         return {}
-    try:
-        root = ET.parse(side).getroot()
-    except (ET.ParseError, OSError) as e:
-        raise StructureError(f"{side}: not a readable OspModelDescription ({e})") from None
+    root = parse_xml(side)
     out: dict[str, list[str]] = {}
     for vg in (c for c in root if _tag(c) == "VariableGroups"):
         for el in vg.iter():
@@ -194,6 +242,11 @@ def _osp_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
 def _osp(root: ET.Element, p: Path) -> Structure:
     insts = [_osp_simulator(sim, p) for sims in _children(root, "Simulators")
              for sim in _children(sims, "Simulator")]
+    names = [i.name for i in insts]
+    for n in names:
+        if names.count(n) > 1:
+            raise StructureError(f"{p}: <Simulator name={n!r}> is given twice (simulator "
+                                 "names must be unique)")
     sources = {i.name: i.source for i in insts}
     conns: list[tuple[str, str, str, str]] = []
     for c in (c for cs in _children(root, "Connections") for c in cs):
@@ -204,7 +257,7 @@ def _osp(root: ET.Element, p: Path) -> Structure:
     return Structure(tuple(insts), tuple(conns), str(p))
 
 
-def _ssd_component(comp: ET.Element, p: Path) -> Instance:
+def _ssd_component(comp: ET.Element, p: Path, base: Path) -> Instance:
     if _tag(comp) != "Component":
         raise StructureError(f"{p}: <{_tag(comp)}> is not supported (components only)")
     name, src = comp.get("name"), comp.get("source")
@@ -220,7 +273,7 @@ def _ssd_component(comp: ET.Element, p: Path) -> Instance:
             if _tag(par) == "Parameter" and par.get("name") and len(list(par)) == 1:
                 start[par.get("name", "")] = _value(list(par)[0],
                                                     f"{where} parameter {par.get('name')}")
-    return Instance(name, (p.parent / src).resolve(), start)
+    return Instance(name, (base / src).resolve(), start)
 
 
 def _ssd_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
@@ -232,35 +285,86 @@ def _ssd_connection(c: ET.Element, p: Path) -> tuple[str, str, str, str]:
     return (a, c.get("startConnector", ""), b, c.get("endConnector", ""))
 
 
-def _ssd(root: ET.Element, p: Path, scratch: str | None) -> Structure:
+def _ssd(root: ET.Element, p: Path, scratch: str | None, base: Path | None = None
+         ) -> Structure:
+    """An SSP system structure ``p``; component sources relative to ``base`` (its folder)."""
     systems = _children(root, "System")
     if len(systems) != 1:
         raise StructureError(f"{p}: needs one <System>")
-    insts = [_ssd_component(c, p) for els in _children(systems[0], "Elements") for c in els]
+    insts = [_ssd_component(c, p, base or p.parent) for els in _children(systems[0], "Elements")
+             for c in els]
     conns = [_ssd_connection(c, p) for cs in _children(systems[0], "Connections")
              for c in _children(cs, "Connection")]
     return Structure(tuple(insts), tuple(conns), str(p), scratch)
 
 
+def _ssp_members(p: Path, z: zipfile.ZipFile) -> dict[str, zipfile.ZipInfo]:
+    """The archive's members by name, within the limits (count, total size, ratio)."""
+    infos = z.infolist()
+    if len(infos) > SSP_MAX_MEMBERS:
+        raise StructureError(f"{p}: the archive has {len(infos)} members (at most "
+                             f"{SSP_MAX_MEMBERS})")
+    for i in infos:
+        if i.file_size > 1024**2 and i.file_size > SSP_MAX_RATIO * max(i.compress_size, 1):
+            raise StructureError(f"{p}: member {i.filename!r} unpacks {i.compress_size} bytes "
+                                 f"into {i.file_size} (more than {SSP_MAX_RATIO} times): "
+                                 "refused as a zip bomb")
+    return {i.filename: i for i in infos}
+
+
 def _load_ssp(p: Path) -> Structure:
-    scratch = tempfile.mkdtemp(prefix="shipcosim-ssp-")
+    """An ``.ssp``: its ``SystemStructure.ssd`` read from the archive, then only the FMUs its
+    components name unpacked (each inside the archive, the total within
+    :data:`SSP_MAX_BYTES`) into a scratch folder removed with the plant, or at the latest when
+    the process ends."""
     try:
         with zipfile.ZipFile(p) as z:
-            z.extractall(scratch)
-    except (zipfile.BadZipFile, OSError) as e:
-        shutil.rmtree(scratch, ignore_errors=True)
+            members = _ssp_members(p, z)
+            if "SystemStructure.ssd" not in members:
+                raise StructureError(f"{p}: the archive holds no SystemStructure.ssd")
+            info = members["SystemStructure.ssd"]
+            if info.file_size > XML_MAX_BYTES:
+                raise StructureError(f"{p}: SystemStructure.ssd is {info.file_size} bytes (at "
+                                     f"most {XML_MAX_BYTES})")
+            ssd = p / "SystemStructure.ssd"
+            root = parse_xml(ssd, z.read(info))
+            scratch = tempfile.mkdtemp(prefix="shipcosim-ssp-")
+            _SCRATCH.add(scratch)
+            try:
+                s = _ssd(root, ssd, scratch, Path(scratch).resolve())
+                _unpack(p, z, members, s, Path(scratch).resolve())
+            except BaseException:
+                remove_tree(scratch)
+                _SCRATCH.discard(scratch)
+                raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError,
+            NotImplementedError, EOFError) as e:
         raise StructureError(f"{p}: not a readable SSP archive ({e})") from None
-    ssd = Path(scratch) / "SystemStructure.ssd"
-    if not ssd.is_file():
-        shutil.rmtree(scratch, ignore_errors=True)
-        raise StructureError(f"{p}: the archive holds no SystemStructure.ssd")
-    try:
-        root = ET.parse(ssd).getroot()
-        s = _ssd(root, ssd, scratch)
-    except (ET.ParseError, StructureError) as e:
-        shutil.rmtree(scratch, ignore_errors=True)
-        raise StructureError(f"{p}: {e}") from None
     return Structure(s.instances, s.connections, str(p), scratch)
+
+
+def _unpack(p: Path, z: zipfile.ZipFile, members: dict[str, zipfile.ZipInfo], s: Structure,
+            scratch: Path) -> None:
+    """Unpack the FMUs the components of ``s`` name (and their OSP sidecars), nothing else."""
+    total = 0
+    for inst in s.instances:
+        try:
+            rel = inst.source.relative_to(scratch).as_posix()
+        except ValueError:
+            rel = None
+        if rel is None or rel not in members:
+            raise StructureError(f"{p}: <Component name={inst.name!r}>: its source is not a "
+                                 "file in the archive")
+        side = rel[: -len(Path(rel).suffix)] + "_OspModelDescription.xml" if Path(
+            rel).suffix else None
+        for name in (rel, side):
+            if name is None or name not in members or (scratch / name).exists():
+                continue
+            total += members[name].file_size
+            if total > SSP_MAX_BYTES:
+                raise StructureError(f"{p}: the components' files unpack to more than "
+                                     f"{SSP_MAX_BYTES} bytes")
+            z.extract(members[name], scratch)
 
 
 def from_section(sec: Mapping[str, Any], base: Path, source: str) -> Structure:
@@ -294,8 +398,9 @@ def _section_start(values: Mapping[str, Any], names: list[str], source: str
         if i not in start or not var:
             raise StructureError(f"{source}: [plant.start] {k!r}: write instance.variable "
                                  f"with an instance of [plant] ({', '.join(names)})")
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise StructureError(f"{source}: [plant.start] {k!r} = {v!r} is not a number")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise StructureError(f"{source}: [plant.start] {k!r} = {v!r} is not a finite "
+                                 "number")
         start[i][var] = float(v)
     return start
 
@@ -545,6 +650,7 @@ class FMUSystem(Slave):
         finally:
             if self._scratch:
                 remove_tree(self._scratch)
+                _SCRATCH.discard(self._scratch)
                 self._scratch = None
 
     @property

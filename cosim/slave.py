@@ -159,9 +159,11 @@ class Slave(ABC):
 
     def variable(self, name: str) -> Variable:
         """The declared variable ``name``; ``KeyError`` naming the slave otherwise."""
-        for v in self.variables:
-            if v.name == name:
-                return v
+        by_name = self.__dict__.get("_by_name")
+        if by_name is None or len(by_name) != len(self.variables):
+            by_name = self.__dict__["_by_name"] = {v.name: v for v in self.variables}
+        if name in by_name:
+            return by_name[name]
         raise KeyError(f"slave {self.name!r} has no variable {name!r}; it has "
                        f"{', '.join(v.name for v in self.variables)}")
 

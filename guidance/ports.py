@@ -125,8 +125,10 @@ class PortMap:
         p = Path(path)
         if p.is_dir():
             raise PortMapError(f"port map {p}: is a directory, not a TOML file")
+        from cosim.files import read_regular_text
+
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
+            data = tomllib.loads(read_regular_text(p, limit=16 * 1024**2))
         except FileNotFoundError:
             raise PortMapError(f"port map {p} does not exist") from None
         except UnicodeDecodeError as e:
@@ -136,6 +138,8 @@ class PortMap:
             raise PortMapError(f"port map {p}: cannot be read ({e.strerror})") from None
         except tomllib.TOMLDecodeError as e:
             raise PortMapError(f"{p}: not valid TOML: {e}") from None
+        except RecursionError:
+            raise PortMapError(f"{p}: not a port map (its TOML is nested too deeply)") from None
         return cls.from_dict(data, str(p))
 
     @classmethod
@@ -162,9 +166,26 @@ class PortMap:
             raise PortMapError(f"{source}: [plant] must be a table (keys: instances, "
                                "connections, start)")
         env, conv = _environment(data, source)
+        init = _initial(data, source)
+        _distinct(source, [("forces", forces)], alloc)
+        _distinct(source, [("pose", pose), ("velocity", vel or {})])
+        _distinct(source, [("initial", init or {}), ("environment", env or {})])
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source, _initial(data, source), plant, env, conv, _design(data, source),
-                   alloc)
+                   source, init, plant, env, conv, _design(data, source), alloc)
+
+
+def _distinct(source: str, sections: list[tuple[str, Mapping[str, Port]]],
+              alloc: Any = None) -> None:
+    """No FMU variable behind two logical ports of one direction: two inputs on one variable
+    would overwrite each other, two outputs on one would read one value as two quantities."""
+    seen: dict[str, str] = {}
+    named = [(f"[{sec}] {k}", p.name) for sec, ports_ in sections for k, p in ports_.items()]
+    named += [(f"[allocation] inputs[{i}]", n) for i, n in enumerate((alloc or ((),))[0])]
+    for where, name in named:
+        if name in seen:
+            raise PortMapError(f"{source}: {where} = {name!r}: {seen[name]} already maps that "
+                               "FMU variable (each variable can be one port only)")
+        seen[name] = where
 
 
 def _finite(x: Any) -> bool:

@@ -29,6 +29,9 @@ from cosim.errors import (
 from cosim.interrupt import install, requested
 from scenarios import version
 
+#: the default of ``sweep --max-runs`` (scenarios.sweep.MAX_RUNS, without importing Dask)
+MAX_RUNS = 10_000
+
 
 def _err(msg: str) -> None:
     print(f"shipcosim: error: {' '.join(msg.split())}", file=sys.stderr)
@@ -97,20 +100,33 @@ def _outputs(text: str) -> tuple[str, ...]:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from scenarios.study import parse_size
     from scenarios.sweep import from_definition, sweep
 
     if args.study:
-        kw = from_definition(args.study)
         if args.scenarios:
             raise UserError("give either SCENARIOS.csv or --from, not both")
+        for flag, v in (("--case", args.case), ("--grid", args.grid),
+                        ("--random", args.random), ("--samples", args.samples),
+                        ("--seed", args.seed)):
+            if v is not None:
+                raise UserError(f"{flag} and --from: the definition {args.study} sets the "
+                                "cases and axes; edit it, or give SCENARIOS.csv and the flags")
+        kw = from_definition(args.study)
+        if args.ship is not None or args.ports is not None:
+            kw["ship"], kw["ports"] = args.ship, args.ports  # the command line's ship wins
     elif not args.scenarios:
         raise UserError("sweep needs SCENARIOS.csv (or --from DEFINITION.json)")
     else:
         kw = {"path": args.scenarios, "cases": args.case, "grid": args.grid or [],
-              "random": args.random or [], "samples": args.samples, "seed": args.seed}
+              "random": args.random or [], "samples": args.samples or 0,
+              "seed": args.seed or 0, "ship": args.ship, "ports": args.ports}
     table = sweep(**kw, out=args.out, workers=args.workers, scheduler=args.scheduler,
-                  timeseries=not args.no_timeseries, force=args.force, ship=args.ship,
-                  ports=args.ports, progress=not args.no_progress, timeout=args.timeout)
+                  timeseries=not args.no_timeseries, force=args.force,
+                  progress=not args.no_progress, timeout=args.timeout,
+                  max_runs=args.max_runs, max_memory=parse_size(args.max_memory),
+                  definition=args.study,
+                  warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
     errors = int((table["stop_reason"] == "error").sum()) if len(table) else 0
     n = table.attrs.get("computed", 0)
     print(f"{len(table)} runs in {args.out}/sweep.parquet: {n} computed, {len(table) - n} "
@@ -164,10 +180,15 @@ def parser() -> argparse.ArgumentParser:
                    help="a grid axis over an optional scenario column (several: the product)")
     s.add_argument("--random", action="append", metavar="NAME=lo:hi",
                    help="a uniformly sampled axis (with --samples, --seed)")
-    s.add_argument("--samples", type=int, default=0, help="points drawn for --random")
-    s.add_argument("--seed", type=int, default=0, help="seed of the random points")
+    s.add_argument("--samples", type=int, default=None, help="points drawn for --random")
+    s.add_argument("--seed", type=int, default=None, help="seed of the random points "
+                   "(default 0)")
     s.add_argument("--workers", type=int, help="embedded LocalCluster processes "
                    "(default: the machine's cores)")
+    s.add_argument("--max-runs", type=int, default=MAX_RUNS, metavar="N",
+                   help=f"refuse a sweep of more runs (default {MAX_RUNS:,})")
+    s.add_argument("--max-memory", default="4G", metavar="SIZE",
+                   help="refuse a run whose estimated memory exceeds SIZE (default 4G)")
     s.add_argument("--scheduler", metavar="ADDRESS", help="use a running Dask scheduler")
     s.add_argument("--no-timeseries", action="store_true", help="keep only the summary rows")
     s.add_argument("--resume", action="store_true", help="skip runs on disk (the default)")
@@ -193,6 +214,8 @@ def parser() -> argparse.ArgumentParser:
                    "columns case,courses (degrees, '*' after a target we overtake)")
     g.add_argument("--out", required=True, help="directory for imazu.csv and "
                    "imazu.targets.csv")
+    g.add_argument("--force", action="store_true", help="replace the files if they exist "
+                   "(never the --table file itself)")
     g.set_defaults(func=_generate)
     return p
 
@@ -203,7 +226,8 @@ def _generate(args: argparse.Namespace) -> int:
 
     table = imazu.read_table(args.table) if args.table else imazu.TABLE
     a, b = imazu.write(args.out, U_D if args.speed is None else args.speed, args.r,
-                       table=table, design=args.design)
+                       table=table, design=args.design, force=args.force,
+                       inputs=[args.table] if args.table else [])
     print(f"{a}\n{b}")
     return EXIT_OK
 
@@ -254,6 +278,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return boundary(lambda: args.func(args))
     finally:
+        from cosim.plant_system import remove_scratch
+
+        remove_scratch()  # an .ssp unpacked for a run that failed or was interrupted
         restore()
 
 if __name__ == "__main__":

@@ -4,20 +4,22 @@ rules and the same one-line errors: the file, then the row and the column."""
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Iterator
 from pathlib import Path
 
 from cosim.errors import UserError
+from cosim.files import NotRegularFileError, read_regular_text
 
 
 def read_rows(p: Path, kind: str, error: type[UserError]) -> list[list[str]]:
     """The rows of the CSV file ``p`` (a ``kind`` such as ``scenario file``); every problem
     is one ``error`` naming the file.  A byte-order mark (Excel) is not data."""
     try:
-        if p.exists() and not p.is_file() and not p.is_dir():
-            raise error(f"{p}: not a regular file")
-        text = p.read_text(encoding="utf-8-sig")
+        text = read_regular_text(p, "utf-8-sig")
+    except NotRegularFileError:
+        raise error(f"{p}: not a regular file") from None
     except FileNotFoundError:
         raise error(f"{p}: no such {kind}") from None
     except UnicodeDecodeError as e:
@@ -27,12 +29,25 @@ def read_rows(p: Path, kind: str, error: type[UserError]) -> list[list[str]]:
     except OSError as e:
         raise error(f"{p}: cannot be read ({e.strerror})") from None
     try:
-        rows = list(csv.reader(text.splitlines()))
+        rows = list(csv.reader(io.StringIO(text, newline="")))
     except csv.Error as e:
         raise error(f"{p}: not a readable CSV file ({e})") from None
     if not rows:
         raise error(f"{p}: the file is empty (expected a header row)")
+    _one_line_cells(p, rows, error)
     return rows
+
+
+def _one_line_cells(p: Path, rows: list[list[str]], error: type[UserError]) -> None:
+    """A quoted line break inside a cell (``"10\n0"``) is no number and no name: refused, so
+    that no reader joins it into another value (the rows above it are one line each, so the
+    row number is the file's line)."""
+    for line, raw in enumerate(rows, start=1):
+        for i, cell in enumerate(raw):
+            if "\n" in cell or "\r" in cell:
+                col = rows[0][i].strip() if line > 1 and i < len(rows[0]) else f"{i + 1}"
+                raise error(f"{p}: row {line}: column {col}: a quoted cell spans lines "
+                            f"({cell!r}); write it on one line")
 
 
 def number(where: str, col: str, text: str, error: type[UserError]) -> float:

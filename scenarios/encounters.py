@@ -30,28 +30,40 @@ STAND_ON_HEADING = math.radians(5.0)  #: a stand-on VS keeps its heading within 
 STAND_ON_SPEED = 0.05  #: ... and its speed within this fraction of nominal
 
 
-def add_columns(sc: Scenario, df: pd.DataFrame) -> None:
-    """Add ``clearance_vs_<t>``, ``clearance_os_<t>`` per target, ``qp_infeasible`` and
-    ``os_clearance`` (the least over every obstacle and target) to a case's time series."""
-    os_all = []
+def add_columns(sc: Scenario, df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with ``clearance_vs_<t>``, ``clearance_os_<t>`` per target, ``qp_infeasible`` and
+    ``os_clearance`` (the least over every obstacle and target) added: a new frame built in
+    one go (no column inserted one at a time: with a thousand targets that fragments the
+    frame and costs time quadratic in the targets), ``os_clearance`` at position 6."""
+    vx, vy = df["vs_x"].to_numpy(), df["vs_y"].to_numpy()
+    ox_, oy_ = df["os_x"].to_numpy(), df["os_y"].to_numpy()
+    os_all, vs_all = [], []
     if sc.obstacle is not None:
         ox, oy, r = sc.obstacle
-        os_all.append(np.hypot(df["os_x"] - ox, df["os_y"] - oy) - r)
+        os_all.append(np.hypot(ox_ - ox, oy_ - oy) - r)
+    new: dict[str, np.ndarray] = {}
     for t in sc.targets:
-        tx, ty = df[f"tgt_{t.name}_x"], df[f"tgt_{t.name}_y"]
-        df[f"clearance_vs_{t.name}"] = np.hypot(df["vs_x"] - tx, df["vs_y"] - ty) - t.r
-        c_os = np.hypot(df["os_x"] - tx, df["os_y"] - ty) - t.r
-        df[f"clearance_os_{t.name}"] = c_os
+        tx, ty = df[f"tgt_{t.name}_x"].to_numpy(), df[f"tgt_{t.name}_y"].to_numpy()
+        new[f"clearance_vs_{t.name}"] = c_vs = np.hypot(vx - tx, vy - ty) - t.r
+        new[f"clearance_os_{t.name}"] = c_os = np.hypot(ox_ - tx, oy_ - ty) - t.r
         os_all.append(c_os)
-    df.insert(6, "os_clearance", np.minimum.reduce([np.asarray(c) for c in os_all]))
+        vs_all.append(c_vs)
+    cols = {str(c): df[c].to_numpy() for c in df.columns}
+    names = list(cols)
+    data = {k: cols[k] for k in names[:6]}
+    data["os_clearance"] = np.minimum.reduce(os_all)
+    data |= {k: cols[k] for k in names[6:]}
+    data |= new
     if sc.config.tracking.os_margin != 0.0:
         # the VS sees radii grown by the margin; its clearance here is to the real circles
-        vs_all = [np.asarray(df[f"clearance_vs_{t.name}"]) for t in sc.targets]
         if sc.obstacle is not None:
             ox, oy, r = sc.obstacle
-            vs_all.append(np.hypot(df["vs_x"] - ox, df["vs_y"] - oy).to_numpy() - r)
-        df["vs_clearance"] = np.minimum.reduce(vs_all)
-    df["qp_infeasible"] = (df["vs_qp_feasible"] == 0.0).astype(np.int8)
+            vs_all.append(np.hypot(vx - ox, vy - oy) - r)
+        data["vs_clearance"] = np.minimum.reduce(vs_all)
+    data["qp_infeasible"] = (cols["vs_qp_feasible"] == 0.0).astype(np.int8)
+    out = pd.DataFrame(data, index=df.index)
+    out.attrs = df.attrs
+    return out
 
 
 def _path_frame(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

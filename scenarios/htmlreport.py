@@ -28,6 +28,9 @@ import pandas as pd
 
 from scenarios.outputs import REPLAY
 
+#: the Bokeh bundles the page inlines: not MathJax, whose provider would be the only code on
+#: the page able to ask the network for a script (the page typesets no TeX)
+BOKEH_BUNDLES = ["bokeh", "bokeh-gl", "bokeh-widgets", "bokeh-tables"]
 #: at most this many instants per case in the replay
 FRAMES = 600
 _COLOURS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
@@ -82,7 +85,8 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     fig.line(d["vs_y"].to_numpy(), d["vs_x"].to_numpy(), color="#1f77b4", legend_label="VS")
     fig.line(d["os_y"].to_numpy(), d["os_x"].to_numpy(), color="#ff7f0e", line_dash="dashed",
              legend_label="own ship")
-    # numpy columns: Bokeh sends them as binary arrays, not JSON lists (the report's time)
+    # numpy columns: Bokeh sends them as binary arrays, not JSON lists (the report's time);
+    # a target's columns are tgt_<name>_*, so no target name (vs, os, t) can collide
     series: dict[str, np.ndarray] = {
         "t": t, **{c: d[c].to_numpy(dtype=float) for c in (
             "vs_x", "vs_y", "os_x", "os_y", "os_psi", "os_clearance", "vs_clearance")}}
@@ -101,13 +105,13 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     for i, n in enumerate(names):
         fig.line(d[f"tgt_{n}_y"].to_numpy(), d[f"tgt_{n}_x"].to_numpy(),
                  color=_COLOURS[i % len(_COLOURS)], legend_label=n)
-        series[f"{n}_x"] = d[f"tgt_{n}_x"].to_numpy(dtype=float)
-        series[f"{n}_y"] = d[f"tgt_{n}_y"].to_numpy(dtype=float)
-        series[f"{n}_os"] = d[f"clearance_os_{n}"].to_numpy(dtype=float)
-        series[f"{n}_vs"] = d[f"clearance_vs_{n}"].to_numpy(dtype=float)
+        series[f"tgt_{n}_x"] = d[f"tgt_{n}_x"].to_numpy(dtype=float)
+        series[f"tgt_{n}_y"] = d[f"tgt_{n}_y"].to_numpy(dtype=float)
+        series[f"tgt_{n}_os"] = d[f"clearance_os_{n}"].to_numpy(dtype=float)
+        series[f"tgt_{n}_vs"] = d[f"clearance_vs_{n}"].to_numpy(dtype=float)
     if names:
-        tg.data = {"x": [float(series[f"{n}_y"][0]) for n in names],
-                   "y": [float(series[f"{n}_x"][0]) for n in names],
+        tg.data = {"x": [float(series[f"tgt_{n}_y"][0]) for n in names],
+                   "y": [float(series[f"tgt_{n}_x"][0]) for n in names],
                    "r": [radii.get(n, 0.0) for n in names],
                    "c": [_COLOURS[i % len(_COLOURS)] for i in range(len(names))]}
         fig.circle("x", "y", radius="r", source=tg, fill_alpha=0.15, fill_color="c",
@@ -115,27 +119,30 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     fig.legend.location = "top_left"
     fig.legend.click_policy = "hide"
     data = ColumnDataSource(data=series)
-    slider = Slider(start=0, end=len(t) - 1, value=0, step=1, title="frame", width=620,
-                    name=f"slider-{case}")
-    text = Div(text="", width=620, name=f"clearance-{case}")
+    # a case of one instant still gets a slider (Bokeh refuses start = end); the code below
+    # stays on the last frame
+    slider = Slider(start=0, end=max(len(t) - 1, 1), value=0, step=1, title="frame",
+                    width=620, name=f"slider-{case}")
+    text = Div(text="", width=620, name=f"clearance-{case}", disable_math=True)
     button = Button(label="► Play", width=90, name=f"play-{case}")
     update = CustomJS(args={"d": data, "vs": vs_now, "ship": ship, "tg": tg, "text": text,
                             "slider": slider, "names": names, "f": f.tolist(), "s": s.tolist()},
                       code="""
-const k = slider.value, D = d.data;
+const D = d.data, k = Math.min(slider.value, D.t.length - 1);
 vs.data = {x: [D.vs_y[k]], y: [D.vs_x[k]]};
 const c = Math.cos(D.os_psi[k]), sn = Math.sin(D.os_psi[k]);
 ship.data = {x: f.map((fi, i) => D.os_y[k] + sn * fi + c * s[i]),
              y: f.map((fi, i) => D.os_x[k] + c * fi - sn * s[i])};
 if (names.length) {
-  tg.data = {x: names.map(n => D[n + '_y'][k]), y: names.map(n => D[n + '_x'][k]),
+  tg.data = {x: names.map(n => D['tgt_' + n + '_y'][k]),
+             y: names.map(n => D['tgt_' + n + '_x'][k]),
              r: tg.data.r, c: tg.data.c};
 }
 let html = '<b>t = ' + D.t[k].toFixed(1) + ' s</b> &nbsp; clearance VS '
   + D.vs_clearance[k].toFixed(1) + ' m, own ship ' + D.os_clearance[k].toFixed(1) + ' m';
 for (const n of names)
-  html += '<br>' + n + ': own ship ' + D[n + '_os'][k].toFixed(1) + ' m, VS '
-    + D[n + '_vs'][k].toFixed(1) + ' m';
+  html += '<br>' + n + ': own ship ' + D['tgt_' + n + '_os'][k].toFixed(1) + ' m, VS '
+    + D['tgt_' + n + '_vs'][k].toFixed(1) + ' m';
 text.text = html;
 """)
     slider.js_on_change("value", update)
@@ -156,18 +163,33 @@ button.tags = [id];
 
 
 def _figures(folder: Path) -> str:
-    """The case's figures as embedded images (PNG inline; PDF/SVG named)."""
+    """The case's figures as images: only the files this project wrote there (the names its
+    case marker lists; a folder of an older version: the figure names it drew), each as an
+    ``<img>`` with a data URI (an SVG too: as an image it runs no script), every name
+    escaped.  A PDF figure is named, not shown."""
+    from scenarios.outputs import written_figures
+
     parts = []
-    for p in sorted((folder / "figures").glob("*")) if (folder / "figures").is_dir() else []:
-        if p.suffix == ".png":
-            b64 = base64.b64encode(p.read_bytes()).decode()
-            parts.append(f'<figure><img alt="{p.stem}" style="max-width:600px" '
-                         f'src="data:image/png;base64,{b64}"><figcaption>{p.stem}'
+    for p in written_figures(folder):
+        name = html.escape(p.stem, quote=True)
+        mime = {".png": "image/png", ".svg": "image/svg+xml"}.get(p.suffix)
+        if mime is None:
+            parts.append(f"<figure><figcaption>{html.escape(p.name)} (not shown)"
                          "</figcaption></figure>")
-        elif p.suffix == ".svg":
-            parts.append(f"<figure>{p.read_text(encoding='utf-8')}<figcaption>{p.stem}"
-                         "</figcaption></figure>")
+            continue
+        b64 = base64.b64encode(p.read_bytes()).decode()
+        parts.append(f'<figure><img alt="{name}" style="max-width:600px" '
+                     f'src="data:{mime};base64,{b64}"><figcaption>{name}'
+                     "</figcaption></figure>")
     return "".join(parts) or "<p>(no figures written for this case)</p>"
+
+
+def json_in_html(value: object) -> str:
+    """``value`` as JSON that can stand inside an HTML element: ``<``, ``>`` and ``&`` as
+    JSON escapes, so that no string (a file name, an error message) can end the element,
+    open a comment or a script, or name an entity."""
+    return (json.dumps(value).replace("<", "\\u003c").replace(">", "\\u003e")
+            .replace("&", "\\u0026"))
 
 
 def _unique_ids() -> None:
@@ -233,7 +255,7 @@ def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, P
     call per item to Bokeh's ``embed_item``.  Returns ``out``."""
     from bokeh.embed import json_item
     from bokeh.models import ColumnDataSource, DataTable, ScientificFormatter, TableColumn
-    from bokeh.resources import INLINE
+    from bokeh.resources import Resources
 
     _unique_ids()
     cols = [c for c in _FIRST if c in summary] + [c for c in summary if c not in _FIRST]
@@ -265,11 +287,11 @@ def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, P
         nav.append(f'<a href="#case-{k}">{name}</a>')
         sections.append(f'<section id="case-{k}"><h2>{name}</h2><div id="replay-{k}"></div>'
                         f"{_figures(folder)}</section>")
-    data = json.dumps(items).replace("</", "<\\/")  # no early end of the script element
+    data = json_in_html(items)
     title = html.escape(f"shipcosim report: {root.name}")
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{title}</title>
-{INLINE.render()}
+{Resources(mode="inline", components=BOKEH_BUNDLES).render()}
 <style>{_STYLE}</style></head>
 <body><h1>shipcosim run: {html.escape(root.name)}</h1>
 <p>{len(summary)} cases. Click a column of the table to sort; below it each case replays its

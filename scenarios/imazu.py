@@ -19,6 +19,7 @@ from cosim.errors import UserError
 from cosim.files import atomic_write
 from guidance.params import U_D
 from guidance.targets import Target
+from scenarios.scenario import check_id
 
 #: the encounter time: every target reaches the collision point with the own ship after it [s]
 TCPA = 1500.0
@@ -91,6 +92,9 @@ def generate(u: float = U_D, r: float = DEFAULT_R,
         raise UserError(f"--design {design!r}: choose one of {', '.join(DESIGNS)}")
     vessel, prefix, _ = DESIGNS[design]
     D = TCPA * u
+    if not math.isfinite(2.0 * D + 2.0 * r):
+        raise UserError(f"--speed {u:g}, --r {r:g}: the encounter's extent (2 x {TCPA:g} s x "
+                        "the speed) is not a finite distance")
     out = []
     for cid, row in table.items():
         targets = []
@@ -135,15 +139,11 @@ def read_table(path: str | Path) -> dict[str, tuple[tuple[float, bool], ...]]:
     """A table like :data:`TABLE` from a CSV file with the columns ``case,courses``: the
     courses in degrees separated by spaces or ``;``, ``*`` after a target we overtake, e.g.
     ``7,000* 315``.  Errors name the file, row and column."""
-    import csv
+    from scenarios.csvfile import read_rows
 
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except OSError as e:
-        raise UserError(f"--table {p}: cannot be read ({e.strerror})") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or [h.strip() for h in rows[0]] != ["case", "courses"]:
+    rows = read_rows(p, "table", UserError)
+    if [h.strip() for h in rows[0]] != ["case", "courses"]:
         raise UserError(f"{p}: header: expected the columns case,courses")
     out: dict[str, tuple[tuple[float, bool], ...]] = {}
     for line, row in enumerate(rows[1:], start=2):
@@ -152,6 +152,11 @@ def read_table(path: str | Path) -> dict[str, tuple[tuple[float, bool], ...]]:
         if len(row) != 2 or not row[0].strip():
             raise UserError(f"{p}: row {line}: expected a case id and its courses")
         cid, cells = row[0].strip(), row[1].replace(";", " ").split()
+        for prefix, _ in ((v[1], k) for k, v in DESIGNS.items()):
+            why = check_id(f"{prefix}{cid}")
+            if why is not None:
+                raise UserError(f"{p}: row {line}: column case: {cid!r} gives the case id "
+                                f"{prefix}{cid!r}, which {why}")
         if cid in out:
             raise UserError(f"{p}: row {line}: column case: duplicate case {cid!r}")
         where = f"{p}: row {line} (case {cid}): column courses"
@@ -175,25 +180,58 @@ def _course(where: str, c: str) -> float:
 
 def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R,
           table: Mapping[str, Sequence[tuple[float, bool]]] = TABLE,
-          design: str = "thesis") -> tuple[Path, Path]:
+          design: str = "thesis", force: bool = False,
+          inputs: Sequence[str | Path] = ()) -> tuple[Path, Path]:
     """Write ``<out>/<stem>.csv`` and ``<out>/<stem>.targets.csv`` (each atomically): the
-    stem is ``imazu`` for the thesis design, ``imazu_colreg`` for the COLREG one."""
+    stem is ``imazu`` for the thesis design, ``imazu_colreg`` for the COLREG one.  The suite
+    is first read back by the scenario format's own rules (what ``run`` would refuse is
+    refused here); an existing file is replaced only with ``force``, and an input (``inputs``,
+    the ``--table`` file) never."""
     cases = generate(u, r, table, design)
     stem = DESIGNS[design][2]
+    texts = {f"{stem}.csv": scenario_text(cases), f"{stem}.targets.csv": targets_text(cases)}
+    _validate(texts, stem, u, r)
     d = Path(out)
     if d.exists() and not d.is_dir():
         raise UserError(f"--out {d}: exists and is not a directory")
+    ins = {Path(p).resolve() for p in inputs}
+    for name in texts:
+        f = d / name
+        if f.resolve() in ins:
+            raise UserError(f"--out {d}: writing {name} there would replace the input "
+                            f"{f.resolve()}; choose another --out")
+        if f.is_symlink() or (f.exists() and not f.is_file()):
+            raise UserError(f"--out {d}: {f} exists and is not a regular file")
+        if f.exists() and not force:
+            raise UserError(f"--out {d}: {f} exists; pass --force to replace it, or choose "
+                            "another --out")
     try:
         d.mkdir(parents=True, exist_ok=True)
-        a = atomic_write(d / f"{stem}.csv",
-                         lambda p: p.write_text(scenario_text(cases), encoding="utf-8"))
-        b = atomic_write(d / f"{stem}.targets.csv",
-                         lambda p: p.write_text(targets_text(cases), encoding="utf-8"))
+        a, b = (atomic_write(d / name, lambda p, t=t: p.write_text(t, encoding="utf-8"))
+                for name, t in texts.items())
     except OSError as e:
         raise UserError(f"--out {d}: cannot write ({e.strerror})") from None
     return a, b
 
 
+def _validate(texts: Mapping[str, str], stem: str, u: float, r: float) -> None:
+    """Read the generated files back with :func:`scenarios.scenario.load` (in a scratch
+    folder): a suite ``run`` would refuse is one line here, before anything is written."""
+    import tempfile
+
+    from scenarios.scenario import load
+
+    with tempfile.TemporaryDirectory(prefix="shipcosim-generate-") as tmp:
+        for name, t in texts.items():
+            (Path(tmp) / name).write_text(t, encoding="utf-8")
+        try:
+            load(Path(tmp) / f"{stem}.csv")
+        except UserError as e:
+            msg = str(e).replace(f"{tmp}/", "")
+            raise UserError(f"generate imazu --speed {u:g} --r {r:g}: the suite would not run "
+                            f"({msg})") from None
+
+
 if __name__ == "__main__":  # regenerate the committed files: python -m scenarios.imazu
     for name in DESIGNS:
-        write(Path(__file__).parent, design=name)
+        write(Path(__file__).parent, design=name, force=True)

@@ -116,7 +116,7 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
                               f"({e.strerror}); the folder as it was is unchanged, the cases "
                               "before it stay written") from None
         (tmp / MARKER).write_text(json.dumps(
-            {"id": case_id, "summary": jsonable(summary_row),
+            {"id": case_id, "files": _listing(tmp), "summary": jsonable(summary_row),
              "encounters": [jsonable(e) for e in encounters],
              "geometry": dict(geometry or {})}, indent=1), encoding="utf-8")
         with deferred():
@@ -133,6 +133,47 @@ def write_case_folder(root: Path, case_id: str, summary_row: Mapping[str, object
         if old is not None:
             remove_tree(old)
     return final
+
+
+def _listing(folder: Path) -> list[str]:
+    """The regular files under ``folder`` (relative, ``/``-separated): what a case folder's
+    marker records as written by this project."""
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
+                  if p.is_file() and not p.is_symlink())
+
+
+def written_files(folder: Path) -> list[str] | None:
+    """The files this project wrote into the case folder ``folder``, as its marker lists
+    them; ``None`` for a folder whose marker has no list (an older version's)."""
+    try:
+        data = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = data.get("files") if isinstance(data, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return files
+
+
+def written_figures(folder: Path) -> list[Path]:
+    """The figures this project drew in ``folder/figures`` and that are still there as
+    regular files: those its marker lists, or for an older folder the figure names the
+    project draws (PNG); never a file someone else left there."""
+    fig = folder / "figures"
+    if fig.is_symlink() or not fig.is_dir():
+        return []
+    listed = written_files(folder)
+    if listed is None:
+        names = [f"figures/{n}{ext}" for n in sorted(_LEGACY_FIGURES)
+                 for ext in (".png", ".svg", ".pdf")]
+    else:
+        names = [f for f in listed if f.startswith("figures/") and f.count("/") == 1]
+    out = []
+    for n in names:
+        p = folder / n
+        if p.is_file() and not p.is_symlink():
+            out.append(p)
+    return out
 
 
 def jsonable(row: Mapping[str, object]) -> dict[str, object]:

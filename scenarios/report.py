@@ -27,6 +27,8 @@ from scenarios.outputs import (
     write_case_folder,
     write_encounters_file,
     write_summary_file,
+    written_figures,
+    written_files,
 )
 from scenarios.scenario import SUMMARY_ALL, Result
 
@@ -112,12 +114,18 @@ def write_case(res: Result, out: Path, figures: bool = True,
 
     def fill(tmp: Path) -> None:
         _fill(res, tmp, want, fmt, figures_from)
-        for kind, name in _FILES.items():  # what this run does not write stays
-            if kind not in want and (old / name).exists() and not (old / name).is_symlink():
-                if (old / name).is_dir():
-                    shutil.copytree(old / name, tmp / name)
-                else:
-                    shutil.copy2(old / name, tmp / name)
+        # what this run does not write stays: the files an older run of ours wrote (its
+        # marker's list), nothing else that lies in the folder
+        listed = written_files(old)
+        kept = [f for f in (_legacy(old) if listed is None else listed)
+                if (old / f).is_file() and not (old / f).is_symlink()]
+        for kind, name in _FILES.items():
+            if kind in want:
+                continue
+            for f in kept:
+                if f == name or f.startswith(name + "/"):
+                    (tmp / f).parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy2(old / f, tmp / f)
 
     sc = res.scenario
     geometry = {"obstacle": list(sc.obstacle) if sc.obstacle is not None else None,
@@ -126,6 +134,14 @@ def write_case(res: Result, out: Path, figures: bool = True,
                 "limits": {k: getattr(sc.config.plant, f"{k}_max") for k in ("X", "Y", "N")}}
     return write_case_folder(root, sc.id, {c: res.metrics.get(c) for c in cols}, fill,
                              done, res.encounters, geometry)
+
+
+def _legacy(old: Path) -> list[str]:
+    """What an older version's case folder (no list in its marker) holds of ours."""
+    if not old.is_dir() or old.is_symlink():
+        return []
+    out = [n for n in ("timeseries.parquet", "timeseries.csv", REPLAY) if (old / n).is_file()]
+    return out + [f"figures/{p.name}" for p in written_figures(old)]
 
 
 def write_case_replay(res: Result, folder: Path) -> Path:

@@ -799,7 +799,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
         res = e.result
         error = res.error
     df, reason = res.df, res.stop_reason
-    add_columns(sc, df)
+    df = add_columns(sc, df)
     if "saturated" in df:
         # the plant reports the force of the step it has just taken: moved up a row, row k
         # holds the force applied over [t_k, t_k+1) like the requested tau_* (none after

@@ -17,6 +17,9 @@ REQUIRED = ("id", "target", "x", "y", "course", "speed", "r")
 OPTIONAL = ("model", "t_start")
 #: the name the static obstacle of a case goes by in ``encounters.csv``
 STATIC_NAME = "obstacle"
+#: the most targets a case may have (docs/scenarios.md): the run's cost grows linearly with
+#: them (a thousand targets over 50 steps take seconds), and no encounter needs more
+MAX_TARGETS = 1000
 _NAME = re.compile(NAME_PATTERN)
 
 
@@ -60,6 +63,9 @@ def load_targets(path: str | Path, ids: list[str], scenario_file: str
             raise TargetsError(f"{_where(p, line, rid, name or None)}: column id: no case "
                                f"{rid!r} in {scenario_file}")
         _check_name(p, line, rid, name, out.get(rid, []))
+        if len(out.get(rid, ())) >= MAX_TARGETS:
+            raise TargetsError(f"{_where(p, line, rid, name)}: case {rid} has more than "
+                               f"{MAX_TARGETS} targets (the most a case may have)")
         out.setdefault(rid, []).append((line, _target(p, line, rid, name, cells)))
     return out
 

@@ -516,7 +516,7 @@ def test_escort_and_offsets_on_a_vs_running_beside_a_target() -> None:
         d = df.copy()
         if barrier == "modified_obstacle":
             d["vs_l_a"] = logic
-        add_columns(sc, d)
+        d = add_columns(sc, d)
         m = case_metrics(sc, d, [])
         assert m["escort_s"] == pytest.approx(expect, abs=0.11), (barrier, logic)
         assert m["max_offset"] == pytest.approx(5.0 + t[-1] / 100.0)
