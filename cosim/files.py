@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
 
@@ -63,6 +64,27 @@ def read_regular_text(path: str | os.PathLike[str], encoding: str = "utf-8",
                       limit: int | None = None) -> str:
     """:func:`read_regular` decoded (a :class:`UnicodeDecodeError` names the byte)."""
     return read_regular(path, limit).decode(encoding)
+
+
+def parse_xml(p: str | os.PathLike[str], error: type[Exception], data: bytes | None = None,
+              limit: int = 64 * 1024**2) -> ET.Element:
+    """The root element of the XML file ``p`` (or of ``data`` read from it); every way it
+    can be unreadable (not well-formed, an ``encoding=`` Python does not know, nested too
+    deeply, not a regular file, larger than ``limit`` bytes) is one ``error`` naming it."""
+    try:
+        if data is None:
+            data = read_regular(p, limit)
+        return ET.fromstring(data)
+    except ET.ParseError as e:
+        raise error(f"{p}: not well-formed XML ({e})") from None
+    except LookupError as e:
+        raise error(f"{p}: the XML declares an encoding Python does not know ({e})") from None
+    except (RecursionError, MemoryError):
+        raise error(f"{p}: the XML is nested too deeply") from None
+    except (UnicodeError, ValueError) as e:
+        raise error(f"{p}: not readable XML ({e})") from None
+    except OSError as e:
+        raise error(f"{p}: cannot be read ({e.strerror})") from None
 
 
 def umask() -> int:

@@ -87,26 +87,11 @@ def discard(structure: Structure) -> None:
 
 
 def parse_xml(p: Path, data: bytes | None = None) -> ET.Element:
-    """The root element of the XML file ``p`` (or of ``data`` read from it); every way it
-    can be unreadable (not well-formed, an unknown ``encoding=``, nested too deeply, not a
-    regular file) is one :class:`StructureError` naming it."""
-    from cosim.files import read_regular
+    """The root element of the XML file ``p`` (or of ``data`` read from it); one
+    :class:`StructureError` naming it otherwise (:func:`cosim.files.parse_xml`)."""
+    from cosim.files import parse_xml as parse
 
-    try:
-        if data is None:
-            data = read_regular(p, XML_MAX_BYTES)
-        return ET.fromstring(data)
-    except ET.ParseError as e:
-        raise StructureError(f"{p}: not well-formed XML ({e})") from None
-    except LookupError as e:
-        raise StructureError(f"{p}: the XML declares an encoding Python does not know "
-                             f"({e})") from None
-    except (RecursionError, MemoryError):
-        raise StructureError(f"{p}: the XML is nested too deeply") from None
-    except (UnicodeError, ValueError) as e:
-        raise StructureError(f"{p}: not readable XML ({e})") from None
-    except OSError as e:
-        raise StructureError(f"{p}: cannot be read ({e.strerror})") from None
+    return parse(p, StructureError, data, XML_MAX_BYTES)
 
 
 def is_structure(path: str | Path) -> bool:
@@ -337,6 +322,8 @@ def _load_ssp(p: Path) -> Structure:
                 remove_tree(scratch)
                 _SCRATCH.discard(scratch)
                 raise
+    except StructureError:
+        raise
     except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError,
             NotImplementedError, EOFError) as e:
         raise StructureError(f"{p}: not a readable SSP archive ({e})") from None

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import re
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -137,10 +136,9 @@ def osp_units(fmu_path: str | Path) -> tuple[dict[str, Unit], dict[str, str]]:
     side = p.with_name(f"{p.stem}_OspModelDescription.xml")
     if not side.is_file():
         return {}, {}
-    try:
-        root = ET.parse(side).getroot()
-    except (ET.ParseError, OSError) as e:
-        raise UserError(f"{side}: not a readable OspModelDescription ({e})") from None
+    from cosim.files import parse_xml
+
+    root = parse_xml(side, UserError)
     defs: dict[str, Unit] = {}
     names: dict[str, str] = {}
     for el in root.iter():

@@ -58,6 +58,23 @@ def replay_frames(df: pd.DataFrame) -> pd.DataFrame:
     return df.iloc[k]
 
 
+def replay_series(d: pd.DataFrame, names: Sequence[str]) -> dict[str, np.ndarray]:
+    """The replay's data by key: ``t``, the VS's and the own ship's columns, and per target
+    ``tgt_<name>_x``, ``_y``, ``_os``, ``_vs`` (its position and the two clearances to it):
+    a target's keys all start with ``tgt_``, so no target name (``vs``, ``os``, ``t``) can
+    overwrite the own ship's or another target's.  Numpy columns: Bokeh sends them as
+    binary arrays, not JSON lists (the report's time)."""
+    series: dict[str, np.ndarray] = {
+        "t": d.index.to_numpy(), **{c: d[c].to_numpy(dtype=float) for c in (
+            "vs_x", "vs_y", "os_x", "os_y", "os_psi", "os_clearance", "vs_clearance")}}
+    for n in names:
+        series[f"tgt_{n}_x"] = d[f"tgt_{n}_x"].to_numpy(dtype=float)
+        series[f"tgt_{n}_y"] = d[f"tgt_{n}_y"].to_numpy(dtype=float)
+        series[f"tgt_{n}_os"] = d[f"clearance_os_{n}"].to_numpy(dtype=float)
+        series[f"tgt_{n}_vs"] = d[f"clearance_vs_{n}"].to_numpy(dtype=float)
+    return series
+
+
 def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | None,
             radii: dict[str, float], dims: tuple[float, float]):
     """The replay of one case: a plot with the tracks and the moving glyphs, a slider, a play
@@ -85,11 +102,7 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     fig.line(d["vs_y"].to_numpy(), d["vs_x"].to_numpy(), color="#1f77b4", legend_label="VS")
     fig.line(d["os_y"].to_numpy(), d["os_x"].to_numpy(), color="#ff7f0e", line_dash="dashed",
              legend_label="own ship")
-    # numpy columns: Bokeh sends them as binary arrays, not JSON lists (the report's time);
-    # a target's columns are tgt_<name>_*, so no target name (vs, os, t) can collide
-    series: dict[str, np.ndarray] = {
-        "t": t, **{c: d[c].to_numpy(dtype=float) for c in (
-            "vs_x", "vs_y", "os_x", "os_y", "os_psi", "os_clearance", "vs_clearance")}}
+    series = replay_series(d, names)
     now = {"x": [float(d["vs_x"].iloc[0])], "y": [float(d["vs_y"].iloc[0])]}
     vs_now = ColumnDataSource(data={"x": [now["y"][0]], "y": [now["x"][0]]})
     fig.scatter("x", "y", source=vs_now, size=9, color="#1f77b4")
@@ -105,10 +118,6 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     for i, n in enumerate(names):
         fig.line(d[f"tgt_{n}_y"].to_numpy(), d[f"tgt_{n}_x"].to_numpy(),
                  color=_COLOURS[i % len(_COLOURS)], legend_label=n)
-        series[f"tgt_{n}_x"] = d[f"tgt_{n}_x"].to_numpy(dtype=float)
-        series[f"tgt_{n}_y"] = d[f"tgt_{n}_y"].to_numpy(dtype=float)
-        series[f"tgt_{n}_os"] = d[f"clearance_os_{n}"].to_numpy(dtype=float)
-        series[f"tgt_{n}_vs"] = d[f"clearance_vs_{n}"].to_numpy(dtype=float)
     if names:
         tg.data = {"x": [float(series[f"tgt_{n}_y"][0]) for n in names],
                    "y": [float(series[f"tgt_{n}_x"][0]) for n in names],

@@ -156,7 +156,7 @@ def read_table(path: str | Path) -> dict[str, tuple[tuple[float, bool], ...]]:
             why = check_id(f"{prefix}{cid}")
             if why is not None:
                 raise UserError(f"{p}: row {line}: column case: {cid!r} gives the case id "
-                                f"{prefix}{cid!r}, which {why}")
+                                f"{prefix + cid!r}, which {why}")
         if cid in out:
             raise UserError(f"{p}: row {line}: column case: duplicate case {cid!r}")
         where = f"{p}: row {line} (case {cid}): column courses"

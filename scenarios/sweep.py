@@ -433,9 +433,11 @@ def _summary_problem(row: dict[str, Any]) -> str | None:
 
 def _done(root: Path, runs: Sequence[Run], warn: Callable[[str], None]
           ) -> dict[str, dict[str, Any]]:
-    """The rows of the runs complete on disk, by run id: a ``row.json`` that does not prove it
-    is its run's complete row (damaged, another run's, empty) is named in a warning and its
-    run is done again; a row that is a link or a folder is refused (exit 2)."""
+    """The rows of the runs complete on disk, by run id.  A ``row.json`` is trusted only
+    when it proves to be its run's complete row (its run id, case and parameters, a summary
+    of the right types); anything else there (damaged, another run's, empty, a link or a
+    folder) is one line naming the file, exit 2: ``--force`` reruns every run.  A row of an
+    older version (a bare summary, no run id) is named in a warning and its run done again."""
     out: dict[str, dict[str, Any]] = {}
     base = root / RUNS
     if not base.is_dir():
@@ -448,22 +450,36 @@ def _done(root: Path, runs: Sequence[Run], warn: Callable[[str], None]
         f = d / "row.json"
         if not (f.exists() or f.is_symlink()):
             continue
-        try:
-            rec = json.loads(read_regular(f, _MAX_JSON))
-        except (NotRegularFileError, IsADirectoryError):
-            raise OutputError(f"--out {root}: {f} is not a regular file (remove it, or "
-                              "choose another --out)") from None
-        except OSError as e:
-            raise OutputError(f"--out {root}: {f} cannot be read ({e.strerror})") from None
-        except (ValueError, RecursionError) as e:
-            why: str | None = f"is not JSON ({' '.join(str(e).split())[:80]})"
-        else:
-            why = _row_problem(rec, r)
-        if why is not None:
-            warn(f"{f} {why}: run {r.run_id} of case {r.scenario.id} is done again")
+        why, rec = _read_row(f, r)
+        if why == "legacy":
+            warn(f"{f} is a row of an older version (no run id): run {r.run_id} of case "
+                 f"{r.scenario.id} is done again")
             continue
+        if why is not None:
+            raise OutputError(f"--out {root}: {f} {why}; it is not the row of run {r.run_id}"
+                              f" (case {r.scenario.id}): remove the run's folder, or rerun "
+                              "every run with --force")
         out[r.run_id] = {k: from_json(v) for k, v in rec["summary"].items()}
     return out
+
+
+def _read_row(f: Path, r: Run) -> tuple[str | None, Any]:
+    """Why ``f`` is not the complete row of ``r`` (``"legacy"``: an older version's), or
+    ``None``, with the parsed row."""
+    if f.is_symlink():
+        return "is a symbolic link", None
+    try:
+        rec = json.loads(read_regular(f, _MAX_JSON).decode("utf-8"))
+    except (NotRegularFileError, IsADirectoryError):
+        return "is not a regular file", None
+    except OSError as e:
+        return f"cannot be read ({e.strerror})", None
+    except (ValueError, RecursionError) as e:
+        return f"is not JSON ({' '.join(str(e).split())[:80]})", None
+    if (isinstance(rec, dict) and "run_id" not in rec and rec.get("id") == r.scenario.id
+            and isinstance(rec.get("stop_reason"), str)):
+        return "legacy", rec
+    return _row_problem(rec, r), rec
 
 
 def _table(runs: Sequence[Run], rows: dict[str, dict[str, Any]], meta: dict[str, str]
@@ -618,14 +634,7 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
     if o.exists() and not o.is_dir():
         raise SweepError(f"--out {out}: exists and is not a directory")
     root = o.resolve()
-    for name in OUR_NAMES:
-        f = root / name
-        if f.is_symlink():
-            raise OutputError(f"--out {out}: {f} is a symbolic link; shipcosim never writes "
-                              "through one (remove it, or choose another --out)")
-        if f.exists() and (name == RUNS) != f.is_dir():
-            kind = "a directory" if name == RUNS else "a regular file"
-            raise OutputError(f"--out {out}: {f} exists and is not {kind}")
+    _no_links(root, out)
     present = [n for n in OUR_NAMES if (root / n).exists()]
     if present and not _ours(root):
         raise OutputError(f"--out {out}: {root / present[0]} exists and was not written by a "
@@ -642,6 +651,24 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
                 raise OutputError(f"--out {out}: writing {n} there would displace the input "
                                   f"{q}; choose another --out")
     return root
+
+
+def _no_links(root: Path, out: str | Path) -> None:
+    """No name a sweep writes in ``root`` (``runs/`` and each run's folder and files
+    included) is a symbolic link, and each is of its kind."""
+    links = [root / n for n in OUR_NAMES]
+    if (root / RUNS).is_dir() and not (root / RUNS).is_symlink():
+        links += [f for d in (root / RUNS).iterdir()
+                  for f in (d, d / "row.json", d / "timeseries.parquet")]
+    for f in links:
+        if f.is_symlink():
+            raise OutputError(f"--out {out}: {f} is a symbolic link; shipcosim never writes "
+                              "through one (remove it, or choose another --out)")
+    for name in OUR_NAMES:
+        f = root / name
+        if f.exists() and (name == RUNS) != f.is_dir():
+            kind = "a directory" if name == RUNS else "a regular file"
+            raise OutputError(f"--out {out}: {f} exists and is not {kind}")
 
 
 def _ours(root: Path) -> bool:

@@ -5,6 +5,7 @@ against the same physics in the project's one FMU."""
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -271,3 +272,136 @@ def test_the_documented_two_fmu_example_runs_as_written(tmp_path: Path) -> None:
         assert r.returncode == 0, (line, r.stderr[-2000:])
     s = pd.read_csv(tmp_path / "results" / "two_fmu" / "summary.csv")
     assert s.loc[0, "stop_reason"] == "end_of_path" and s.loc[0, "min_clearance_os"] > 0
+
+
+# ================================================================ archives (issue 21)
+def _ssp(path: Path, ssd: str, members: dict[str, bytes]) -> Path:
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        for name, data in members.items():
+            z.writestr(name, data)
+    return path
+
+
+def _archived_ssd(plant: Path) -> str:
+    return ((plant / "plant.ssd").read_text(encoding="utf-8")
+            .replace('source="Allocator.fmu"', 'source="resources/Allocator.fmu"')
+            .replace('source="ThrusterShip.fmu"', 'source="resources/ThrusterShip.fmu"'))
+
+
+@pytest.fixture
+def scratch_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A ``$TMPDIR`` of the test's own, to see what an ``.ssp`` leaves there."""
+    import tempfile
+
+    d = tmp_path / "tmpdir"
+    d.mkdir()
+    monkeypatch.setenv("TMPDIR", str(d))
+    monkeypatch.setattr(tempfile, "tempdir", str(d))
+    return d
+
+
+def test_a_zip_bomb_is_refused_before_it_is_unpacked(plant: Path, tmp_path: Path,
+                                                     scratch_tmp: Path,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    """A member that unpacks to more than 200 times its size (here 64 MiB of zeros in 64 KiB)
+    is refused with one line naming the archive and the member; nothing is unpacked."""
+    bomb = _ssp(tmp_path / "bomb.ssp", _archived_ssd(plant),
+                {"resources/Allocator.fmu": b"\0" * (64 * 1024**2),
+                 "resources/ThrusterShip.fmu": (plant / "ThrusterShip.fmu").read_bytes()})
+    (tmp_path / "s.csv").write_text(HEADER + ROW)
+    assert main(["run", str(tmp_path / "s.csv"), "--ship", str(bomb), "--ports",
+                 str(plant / "system.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"{bomb}: member 'resources/Allocator.fmu' unpacks " in err, err
+    assert err.endswith("(more than 200 times): refused as a zip bomb"), err
+    assert list(scratch_tmp.iterdir()) == []
+
+
+def test_only_the_members_the_structure_names_are_unpacked(plant: Path, tmp_path: Path,
+                                                           scratch_tmp: Path) -> None:
+    from cosim.plant_system import _SCRATCH, SSP_MAX_BYTES, discard, load_structure
+
+    extra = {"resources/unused.bin": os.urandom(1024**2), "docs/readme.txt": b"x"}
+    arch = _ssp(tmp_path / "p.ssp", _archived_ssd(plant),
+                {f"resources/{n}": (plant / n).read_bytes()
+                 for n in ("Allocator.fmu", "ThrusterShip.fmu")} | extra)
+    s = load_structure(arch)
+    try:
+        assert s.scratch in _SCRATCH and Path(s.scratch).parent == scratch_tmp
+        got = sorted(p.relative_to(s.scratch).as_posix() for p in Path(s.scratch).rglob("*")
+                     if p.is_file())
+        assert got == ["resources/Allocator.fmu", "resources/ThrusterShip.fmu"]
+        assert SSP_MAX_BYTES == 1024**3
+    finally:
+        discard(s)
+    assert list(scratch_tmp.iterdir()) == []
+
+
+@pytest.mark.parametrize("what", ["port map", "source", "connection", "encoding"])
+def test_an_error_after_unpacking_leaves_nothing_in_tmpdir(
+        plant: Path, tmp_path: Path, scratch_tmp: Path, capsys: pytest.CaptureFixture,
+        what: str) -> None:
+    ssd = _archived_ssd(plant)
+    members = {f"resources/{n}": (plant / n).read_bytes()
+               for n in ("Allocator.fmu", "ThrusterShip.fmu")}
+    ports = plant / "system.toml"
+    if what == "port map":
+        ports = tmp_path / "m.toml"
+        ports.write_text(MAP.replace('X = "alloc.X"', 'X = "alloc.Fx"'), encoding="utf-8")
+    elif what == "source":
+        ssd = ssd.replace('source="resources/Allocator.fmu"', 'source="/etc/passwd"')
+    elif what == "connection":
+        ssd = ssd.replace('endConnector="T[2]"', 'endConnector="T[9]"')
+    else:
+        members["resources/ThrusterShip_OspModelDescription.xml"] = (
+            b'<?xml version="1.0" encoding="bogus"?><a/>')
+        ssd = ssd.replace("<ssd:Connections>", "<ssd:Connections>", 1)
+    arch = _ssp(tmp_path / "p.ssp", ssd, members)
+    (tmp_path / "s.csv").write_text(HEADER + ROW)
+    code = main(["run", str(tmp_path / "s.csv"), "--ship", str(arch), "--ports", str(ports),
+                 "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    if what == "encoding":  # a sidecar is read for its units: it names itself
+        assert code == 2 and "ThrusterShip_OspModelDescription.xml: the XML declares an " \
+            "encoding Python does not know (unknown encoding: bogus)" in err, err
+    else:
+        assert code == 2 and len(err.splitlines()) == 1, err
+    if what == "source":
+        assert err.endswith(f"{arch}: <Component name='alloc'>: its source is not a file in "
+                            "the archive"), err
+    assert list(scratch_tmp.iterdir()) == []
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_signal_during_a_run_removes_the_unpacked_archive(plant: Path, tmp_path: Path) -> None:
+    """SIGTERM while a case runs on an ``.ssp`` plant: exit 143, and its unpacked folder is
+    gone from ``$TMPDIR``."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    (tmp_path / "s.csv").write_text(HEADER + ROW.replace(",300", ",3000"))
+    p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(tmp_path / "s.csv"),
+                          "--ship", str(plant / "plant.ssp"), "--ports",
+                          str(plant / "system.toml"), "--out", str(tmp_path / "o"),
+                          "--no-progress"], env=dict(os.environ, TMPDIR=str(tmpdir)),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not list(tmpdir.glob("shipcosim-ssp-*")):
+            time.sleep(0.05)
+        assert list(tmpdir.glob("shipcosim-ssp-*")), "the archive was never unpacked"
+        time.sleep(1.0)  # into the run
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 143, err
+    assert list(tmpdir.iterdir()) == []
