@@ -11,7 +11,7 @@ own-ship speed ``u`` and safety radius ``r``; ``write(out, ...)`` writes
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -205,10 +205,12 @@ def write(out: str | Path, u: float = U_D, r: float = DEFAULT_R,
         if f.exists() and not force:
             raise UserError(f"--out {d}: {f} exists; pass --force to replace it, or choose "
                             "another --out")
+    def writer(t: str) -> Callable[[Path], object]:
+        return lambda p: p.write_text(t, encoding="utf-8")
+
     try:
         d.mkdir(parents=True, exist_ok=True)
-        a, b = (atomic_write(d / name, lambda p, t=t: p.write_text(t, encoding="utf-8"))
-                for name, t in texts.items())
+        a, b = (atomic_write(d / name, writer(t)) for name, t in texts.items())
     except OSError as e:
         raise UserError(f"--out {d}: cannot write ({e.strerror})") from None
     return a, b

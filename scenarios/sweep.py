@@ -174,12 +174,12 @@ def plan(scenarios: Sequence[Scenario], grid: dict[str, list[str]],
     if set(grid) & set(rand):
         raise SweepError(f"--grid and --random both set {sorted(set(grid) & set(rand))[0]}")
     check_counts(samples, seed, rand)
-    n = size(len(scenarios), grid, rand, samples)
-    if n > max_runs:
+    total = size(len(scenarios), grid, rand, samples)
+    if total > max_runs:
         axes = " x ".join([f"{len(scenarios)} cases"] + [f"{len(v)} {k}" for k, v in
                                                           grid.items()]
                           + ([f"{samples} samples"] if rand else []))
-        raise SweepError(f"the sweep has {n:,} runs ({axes}), more than --max-runs "
+        raise SweepError(f"the sweep has {total:,} runs ({axes}), more than --max-runs "
                          f"{max_runs:,}; raise --max-runs or make the sweep smaller")
     runs = []
     for sc in scenarios:
@@ -258,19 +258,27 @@ def _plant_map(spec: ShipSpec, blobs: Mapping[str, bytes]) -> Any:
     from guidance.ports import PortMap
 
     data = dict(tomllib.loads(spec.ports)) if spec.ports else {}
-    inst, start = {}, {}
+    inst: dict[str, str] = {}
+    start: dict[str, float] = {}
     for name, fname, sha, sidecar, values in spec.members:
         path = _fmu_on_worker(blobs[sha], sha, fname)
         if sidecar is not None:
             side = path.with_name(f"{path.stem}_OspModelDescription.xml")
             if not side.is_file() or side.read_text(encoding="utf-8") != sidecar:
-                atomic_write(side, lambda p, t=sidecar: p.write_text(t, encoding="utf-8"))
+                _write_text(side, sidecar)
         inst[name] = str(path)
         start |= {f"{name}.{k}": v for k, v in values}
     data["plant"] = {"instances": inst, "start": start,
                      "connections": [[f"{a}.{x}", f"{b}.{y}"] for a, x, b, y in
                                      spec.connections]}
     return PortMap.from_dict(data, spec.label)
+
+
+def _write_text(path: Path, text: str) -> None:
+    def write(p: Path) -> None:
+        p.write_text(text, encoding="utf-8")
+
+    atomic_write(path, write)
 
 
 def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
@@ -601,6 +609,7 @@ def _specs(runs: Sequence[Run], ship: str | Path | None, ports: str | Path | Non
     out = {}
     for x in runs:
         sc = x.scenario
+        args: tuple[str | Path, str | Path | None, str, str] | None = None
         if ship is not None:
             key, args = (str(ship), str(ports)), (ship, ports, "--ship", "--ports")
         elif "ship_fmu" in sc.opts:
@@ -609,10 +618,10 @@ def _specs(runs: Sequence[Run], ship: str | Path | None, ports: str | Path | Non
             args = (_resolve(sc, "ship_fmu"), pp, f"{sc.where}: column ship_fmu:",
                     f"{sc.where}: column ports:")
         else:
-            key, args = ("", ""), ()
+            key = ("", "")
         if key not in specs:
-            if args:
-                spec, b = ship_spec(*args)  # type: ignore[arg-type]
+            if args is not None:
+                spec, b = ship_spec(*args)
             else:
                 data = read_regular(cached_fmu())
                 sha = hashlib.sha256(data).hexdigest()
@@ -635,7 +644,8 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
         raise SweepError(f"--out {out}: exists and is not a directory")
     root = o.resolve()
     _no_links(root, out)
-    present = [n for n in OUR_NAMES if (root / n).exists()]
+    own = definition is not None and Path(definition).resolve() == root / SWEEP_DEF
+    present = [n for n in OUR_NAMES if (root / n).exists() and not (own and n == SWEEP_DEF)]
     if present and not _ours(root):
         raise OutputError(f"--out {out}: {root / present[0]} exists and was not written by a "
                           "shipcosim sweep (no .shipcosim-sweep.json); move it away or choose "

@@ -163,7 +163,9 @@ def test_each_colreg_class_on_a_single_target_gets_colreg_ok(tmp_path: Path) -> 
     table = tmp_path / "t.csv"
     lines = ["case,courses"]
     for name, (course, _) in SINGLE.items():
-        lines.append(f"{name},{course:g}")
+        # a target on the own course starts at the own ship unless the generator slows it
+        # ('*', overtaken); its speed is set below either way
+        lines.append(f"{name},{course:g}" + ("*" if course % 360 == 0 else ""))
     table.write_text("\n".join(lines) + "\n")
     imazu.write(tmp_path, U_D, 200.0, imazu.read_table(table), design="colreg")
     # the speeds of the table: overtaking 0.4 u_d (the generator's), overtaken faster

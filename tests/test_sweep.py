@@ -20,6 +20,9 @@ import pytest
 from scenarios.cli import main
 from scenarios.scenario import load, run_scenario, select
 from scenarios.sweep import parse_grid, parse_random, plan, run_id
+from tests.test_plant_system import HEADER as PLANT_HEADER
+from tests.test_plant_system import ROW as PLANT_ROW
+from tests.test_plant_system import plant  # noqa: F401  (the two-FMU plant fixture)
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = ROOT / "scenarios" / "thesis.csv"
@@ -236,12 +239,12 @@ def test_random_points_depend_only_on_the_seed() -> None:
         assert x.scenario.config.vs.T_B == float(p["T_B"])
 
 
-def test_the_shipped_study_writes_its_heat_map(tmp_path: Path,
+def test_the_shipped_study_writes_its_heat_map(tmp_path: Path, cluster: dict,
                                                capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "study"
     study = ROOT / "scenarios" / "studies" / "feasibility.json"
-    assert main(["sweep", "--from", str(study), "--out", str(out), "--workers", "2",
-                 "--no-progress"]) == 0
+    assert main(["sweep", "--from", str(study), "--out", str(out), "--scheduler",
+                 cluster["address"], "--no-progress"]) == 0
     table = pd.read_parquet(out / "sweep.parquet")
     assert len(table) == 16 and (table["stop_reason"] == "end_of_path").all()
     assert (out / "heatmap.png").stat().st_size > 10_000
@@ -249,3 +252,66 @@ def test_the_shipped_study_writes_its_heat_map(tmp_path: Path,
     by_tb = table.groupby("T_B")[["min_clearance_os", "max_abs_tau_N"]].mean()
     assert by_tb["min_clearance_os"].is_monotonic_increasing
     assert by_tb["max_abs_tau_N"].is_monotonic_decreasing
+
+
+def test_a_definition_in_its_own_output_folder_is_kept_and_reruns(
+        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``sweep --from study/sweep.json --out study``: the hand-written definition (with a
+    key of its own) stays byte for byte, and the same command then reruns nothing.  A
+    sweep given a relative CSV path writes a ``sweep.json`` that ``--from`` reads back from
+    anywhere."""
+    import shutil
+
+    shutil.copy(THESIS, tmp_path / "thesis.csv")
+    study = tmp_path / "study"
+    study.mkdir()
+    text = json.dumps({"about": "mine", "scenarios": "../thesis.csv", "cases": ["7.6.1"],
+                       "grid": {"T_B": ["30"], "t_end": ["20"]}}, indent=3)
+    (study / "sweep.json").write_text(text)
+    argv = ["sweep", "--from", str(study / "sweep.json"), "--out", str(study), "--scheduler",
+            cluster["address"], "--no-progress"]
+    assert main(argv) == 0
+    assert (study / "sweep.json").read_text() == text
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert (study / "sweep.json").read_text() == text
+    assert capsys.readouterr().out.strip().endswith("0 computed, 1 already on disk; 0 stopped "
+                                                    "on an error")
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", "thesis.csv", "--case", "7.6.1", "--grid", "t_end=20", "--out",
+                 "rel", "--scheduler", cluster["address"], "--no-progress"]) == 0
+    monkeypatch.chdir(study)
+    assert main(["sweep", "--from", str(tmp_path / "rel" / "sweep.json"), "--out",
+                 str(tmp_path / "again"), "--scheduler", cluster["address"],
+                 "--no-progress"]) == 0
+    a = pd.read_parquet(tmp_path / "rel" / "sweep.parquet")
+    b = pd.read_parquet(tmp_path / "again" / "sweep.parquet")
+    assert list(a["run_id"]) == list(b["run_id"]) and len(a) == 1
+
+
+@pytest.mark.parametrize("ship", ["OspSystemStructure.xml", "plant.ssp", "."])
+def test_a_sweep_takes_every_ship_run_takes(tmp_path: Path, cluster: dict,
+                                            plant: Path, ship: str) -> None:  # noqa: F811
+    """An OSP structure, an SSP archive or a structure's folder as ``--ship``: each member
+    FMU travels to the workers by its checksum (its sidecar beside it) and the run equals
+    ``shipcosim run`` of the same ship."""
+    csv = tmp_path / "s.csv"
+    csv.write_text(PLANT_HEADER + PLANT_ROW.replace(",300", ",40"))
+    ports = plant / "system.toml"
+    out = tmp_path / "sw"
+    assert main(["sweep", str(csv), "--grid", "T_B=50", "--out", str(out), "--ship",
+                 str(plant / ship), "--ports", str(ports), "--scheduler",
+                 cluster["address"], "--no-progress"]) == 0
+    t = pd.read_parquet(out / "sweep.parquet")
+    (rid,) = t["run_id"]
+    assert t.loc[0, "stop_reason"] == "end_time" and t.loc[0, "error"] == ""
+    ran = tmp_path / "ran"
+    csv2 = tmp_path / "r.csv"
+    csv2.write_text(PLANT_HEADER.replace(",t_end", ",t_end,T_B")
+                    + PLANT_ROW.replace(",300\n", ",40,50\n"))
+    assert main(["run", str(csv2), "--out", str(ran), "--ship", str(plant / ship), "--ports",
+                 str(ports), "--no-progress", "--outputs", "parquet"]) == 0
+    a = pd.read_parquet(out / "runs" / rid / "timeseries.parquet")
+    b = pd.read_parquet(ran / "a" / "timeseries.parquet")
+    assert a.equals(b)
