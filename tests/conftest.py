@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -59,3 +60,36 @@ def dead_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "deadship.py",
                                 dest=tmp_path_factory.mktemp("dead"), needsExecutionTool="false")
+
+
+def shared(tmp_path_factory: pytest.TempPathFactory, name: str, make):  # type: ignore[no-untyped-def]
+    """``make()``'s value computed once for the whole test run, however many pytest-xdist
+    workers ask (the first computes it under a file lock and pickles it into the run's
+    common temporary folder; the others read it): the expensive end-to-end runs several
+    test modules check are made once, not once per worker."""
+    import fcntl
+    import pickle
+
+    base = tmp_path_factory.getbasetemp()
+    common = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    path = common / f"shared-{name}.pickle"
+    with open(common / f"shared-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.is_file():
+            return pickle.loads(path.read_bytes())
+        value = make()
+        tmp = path.with_suffix(".part")
+        tmp.write_bytes(pickle.dumps(value))
+        tmp.replace(path)
+        return value
+
+
+@pytest.fixture(scope="session")
+def thesis_results(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Every case of ``scenarios/thesis.csv`` run once for the whole test run, by id (the
+    fourteen ``Result`` objects, run as ``run_scenario`` runs them)."""
+    from scenarios.scenario import load, run_scenario
+
+    thesis = Path(__file__).resolve().parent.parent / "scenarios" / "thesis.csv"
+    return shared(tmp_path_factory, "thesis",
+                  lambda: {sc.id: run_scenario(sc) for sc in load(thesis)})

@@ -120,8 +120,11 @@ def test_the_auto_margin_holds_on_every_thesis_case(tmp_path: Path) -> None:
     ``|p - q|`` is below the margin; the summary says which."""
     rows = (ROOT / "scenarios" / "thesis.csv").read_text(encoding="utf-8").splitlines()
     seven = [r for r in rows[1:] if not r.split(",")[0].endswith("-ship")]
-    (tmp_path / "a.csv").write_text("\n".join([rows[0] + ",os_margin"]
-                                              + [r + ",auto" for r in seven]) + "\n")
+    # 7.4's VS starts at 2500 m/s: the premise is left at t = 0, so 100 s prove it (its
+    # whole run is 34,000 s of a VS that never settles)
+    (tmp_path / "a.csv").write_text("\n".join(
+        [rows[0] + ",os_margin,t_end"]
+        + [r + (",auto,100" if r.startswith("7.4,") else ",auto,") for r in seven]) + "\n")
     held = {}
     for sc in load(tmp_path / "a.csv"):
         assert sc.config.plant.current_speed == 1.0

@@ -4,10 +4,12 @@ screenshot kept as a test artifact (``$SHIPCOSIM_ARTIFACTS``, default ``build/ar
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from scenarios.cli import main
@@ -16,7 +18,12 @@ ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 #: the flags a closed network needs (no background connections) and root needs (no sandbox)
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        # whatever the page tries, the browser can resolve no name
+        "--host-resolver-rules=MAP * ~NOTFOUND"]
+#: a user string (an FMU's file name in the error column) that would end a JSON data
+#: element badly embedded in the page
+HOSTILE = "ship<!--<script>.fmu </script><b>x</b> &amp;"
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +47,30 @@ def test_the_report_is_one_self_contained_page_of_every_case(report: Path) -> No
         assert f'"{cid}"' in html
 
 
-def test_the_report_works_in_a_real_browser(report: Path) -> None:
+@pytest.fixture(scope="module")
+def thesis_report(report: Path, thesis_results: dict, tmp_path_factory: pytest.TempPathFactory
+                  ) -> Path:
+    """A report of the whole thesis study (its fourteen cases) beside the three cases of
+    ``report`` with their figures, one of them with a hostile string in its error column."""
+    from scenarios.outputs import MARKER
+    from scenarios.report import write_case, write_summary
+
+    out = tmp_path_factory.mktemp("thesis-report") / "out"
+    shutil.copytree(report.parent, out)
+    for cid, res in thesis_results.items():
+        if not (out / cid).exists():
+            write_case(res, out, figures=False, outputs=("parquet", "report"))
+    marker = out / "imazu_1" / MARKER
+    m = json.loads(marker.read_text(encoding="utf-8"))
+    m["summary"]["error"] = HOSTILE
+    marker.write_text(json.dumps(m), encoding="utf-8")
+    write_summary(list(thesis_results.values()), out, report=True, comparison=False)
+    return out / "report.html"
+
+
+def test_the_report_works_in_a_real_browser(thesis_report: Path) -> None:
     assert Path(CHROMIUM).is_file(), (f"{CHROMIUM} not found: the browser test needs Debian's "
-                                      "chromium (.ci/run installs it: apt-get install chromium)")
+                                      "chromium (tools/test, the README's test command, installs it)")
     from playwright.sync_api import sync_playwright
 
     art = Path(os.environ.get("SHIPCOSIM_ARTIFACTS", ROOT / "build" / "artifacts"))
@@ -57,15 +85,27 @@ def test_the_report_works_in_a_real_browser(report: Path) -> None:
             remote: list[str] = []
             page.on("request", lambda r: remote.append(r.url)
                     if not r.url.startswith(("file:", "data:", "blob:")) else None)
-            page.goto(report.as_uri())
+            summary = pd.read_csv(thesis_report.parent / "summary.csv", dtype={"id": str})
+            page.goto(thesis_report.as_uri())
             page.wait_for_selector(".slick-header-column", timeout=30_000)
+            # every root rendered: the table and the fifteen replays, though one cell holds
+            # a string that would end a badly embedded data element
+            page.wait_for_function("() => window.Bokeh && Bokeh.documents.length == 16",
+                                   timeout=60_000)
+            assert page.title() == f"shipcosim report: {thesis_report.parent.name}"
             headers = page.locator(".slick-header-column").all_inner_texts()
             assert headers[:3] == ["id", "stop_reason", "t_end"]
-            assert page.locator(".slick-row").count() == 3
-            # sorting by a column reorders the rows: 7.3.1 (-4.9 m) first by min_clearance_os
+            assert page.locator(".slick-viewport").first.evaluate("e => e.scrollHeight") > 0
+            # sorting by a column reorders the rows: the least ship clearance first
             page.locator(".slick-header-column", has_text="min_clearance_os").first.click()
             first = page.locator(".slick-row").first.locator(".slick-cell").first.inner_text()
-            assert first == "7.3.1"
+            assert first == summary.loc[summary["min_clearance_os"].idxmin(), "id"]
+            # the hostile string arrived whole, as data, and made no element of its own
+            errors_col = page.evaluate("""() => Bokeh.documents.map(d =>
+                d.get_model_by_name('summary')).filter(m => m)[0].source.data.error""")
+            assert HOSTILE in list(errors_col)
+            assert page.evaluate("() => [...document.querySelectorAll('b')]"
+                                 ".filter(e => e.textContent == 'x').length") == 0
             # the replay of the first tab: the slider moves the encounter on
             text = page.get_by_text("clearance VS").first
             assert text.inner_text().startswith("t = 0.0 s")
@@ -81,8 +121,13 @@ def test_the_report_works_in_a_real_browser(report: Path) -> None:
             moved = text.inner_text()
             assert not moved.startswith("t = 0.0 s") and "own ship" in moved
             page.screenshot(path=str(art / "report_replay.png"))
+            # nothing in the page after all that points at the network
+            links = page.evaluate("""() => [...document.querySelectorAll('[src],[href]')]
+                .map(e => e.getAttribute('src') || e.getAttribute('href'))
+                .filter(u => /^\\s*(https?:)?\\/\\//i.test(u))""")
         finally:
             browser.close()
+    assert links == []
     assert errors == [] and remote == []
     assert (art / "report_replay.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -82,14 +82,14 @@ def _back(s, tau, t, p):
 
 
 @pytest.fixture(scope="module")
-def ship_runs() -> dict:
+def ship_runs(thesis_results: dict) -> dict:
     """Every thesis case with the ship-level filter on, with the thesis current and with
     none (the design model is then the plant exactly, both ways: our FMU's equations)."""
     out = {}
     for sc in load(THESIS):
         if not sc.id.endswith("-ship"):
             continue
-        out[sc.id] = run_scenario(sc)
+        out[sc.id] = thesis_results[sc.id]
         still = replace(sc, id=sc.id + "-still", opts=sc.opts | {"current_speed": 0.0})
         out[still.id] = run_scenario(still)
     return out

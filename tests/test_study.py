@@ -23,8 +23,8 @@ GOOD = "a,unicycle,synergistic,los,0,0,2500,0,1000,0,100,0.1"
 
 
 @pytest.fixture(scope="module")
-def thesis() -> dict[str, Result]:
-    return {sc.id: run_scenario(sc) for sc in load(THESIS)}
+def thesis(thesis_results: dict[str, Result]) -> dict[str, Result]:
+    return thesis_results
 
 
 SEVEN = ["7.3.1", "7.3.2", "7.4", "7.5.1", "7.5.2", "7.6.1", "7.6.2"]

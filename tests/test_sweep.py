@@ -68,13 +68,15 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         _wait_for_workers(address, 2)
         yield {"address": address, "workers": workers, "logs": logs}
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        # the workers first: a worker whose scheduler is gone waits to reconnect
+        for group in (workers, procs[:1]):
+            for p in group:
+                p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
 
 
 def _serial(grid: list[str]) -> dict[str, tuple[pd.DataFrame, dict]]:
