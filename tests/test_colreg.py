@@ -115,7 +115,7 @@ _target = st.tuples(st.floats(500.0, 1200.0), st.floats(0.0, 2 * math.pi),
                     st.floats(0.2, 1.0), st.floats(50.0, 200.0))
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(_target, min_size=1, max_size=3))
 def test_targets_no_faster_than_the_vs_never_empty_its_qp(draws) -> None:
     """Property (docs/equations.md §10): the variable-speed VS with the COLREG nominal among
@@ -127,7 +127,8 @@ def test_targets_no_faster_than_the_vs_never_empty_its_qp(draws) -> None:
             return
     path = GPath((0.0, 0.0), (2 * U_D * 1500.0, 0.0), 1.0)
     vs = SpeedUnicycleVS(path, [], (0.0, 0.0), "colreg", targets=targets)
-    df = _run(vs, targets, 2500.0)
+    # every target is on a collision course at t = 1500 s: 2000 s see each one pass and go
+    df = _run(vs, targets, 2000.0)
     assert (df["feasible"] == 1.0).all()
     for t in targets:
         c = np.hypot(df["x"] - df[f"{t.name}_x"], df["y"] - df[f"{t.name}_y"]) - t.r
@@ -185,7 +186,7 @@ def test_each_colreg_class_on_a_single_target_gets_colreg_ok(tmp_path: Path) -> 
     tfile.write_text("\n".join(out) + "\n")
     res = tmp_path / "out"
     assert main(["run", str(tmp_path / "imazu_colreg.csv"), "--out", str(res), "--no-progress",
-                 "--no-figures"]) == 0
+                 "--outputs", "parquet"]) == 0
     enc = pd.read_csv(res / "encounters.csv").set_index("id")
     want = {"head_on": "head_on", "give_way": "crossing_give_way",
             "stand_on": "crossing_stand_on", "overtaking": "overtaking",

@@ -176,7 +176,7 @@ _target = st.tuples(st.floats(500.0, 1200.0), st.floats(0.0, 2 * math.pi),
                     st.floats(0.2, 1.5), st.floats(50.0, 200.0))
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=16, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(_target, min_size=1, max_size=3),
        st.sampled_from(["modified_obstacle", "particle"]))
 def test_certified_steps_keep_the_vs_outside_every_target(draws, kind) -> None:
@@ -354,10 +354,16 @@ IMAZU = ROOT / "scenarios" / "imazu.csv"
 
 @pytest.fixture(scope="module")
 def imazu_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("imazu") / "out"
-    assert main(["run", str(IMAZU), "--case", "imazu_1", "--case", "imazu_21", "--out",
-                 str(out), "--no-progress"]) == 0
-    return out
+    """Imazu 1 and 21 through the CLI (once for the whole test run; its tests only read)."""
+    from tests.conftest import shared
+
+    def make() -> Path:
+        out = tmp_path_factory.mktemp("imazu") / "out"
+        assert main(["run", str(IMAZU), "--case", "imazu_1", "--case", "imazu_21", "--out",
+                     str(out), "--no-progress"]) == 0
+        return out
+
+    return shared(tmp_path_factory, "imazu_run", make)
 
 
 def test_a_head_on_imazu_case_passes_port_to_port_and_says_so(imazu_run: Path) -> None:

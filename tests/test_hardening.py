@@ -638,8 +638,10 @@ def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: in
     rows = [ROW.format(id=f"c{i}") + ",0.785,200" for i in range(4)]
     csv.write_text(HEADER + ",current_direction,t_end\n" + "\n".join(rows) + "\n")
     env = dict(os.environ, TMPDIR=str(tmp))
+    # the time series and the report: the outputs the folder's consistency is about (the
+    # figures' drawing pool would only add its start-up)
     cmd = [sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out", str(out),
-           "--no-progress", "--no-figures"]
+           "--no-progress", "--outputs", "parquet,report"]
     subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=300)
     _rows_match_folders(out)
     # the rerun changes every case (longer, against the current) and is stopped mid-way

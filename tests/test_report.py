@@ -28,12 +28,18 @@ HOSTILE = "ship<!--<script>.fmu </script><b>x</b> &amp;"
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("report") / "out"
-    assert main(["run", str(ROOT / "scenarios" / "imazu.csv"), "--case", "imazu_1", "--out",
-                 str(out), "--no-progress"]) == 0
-    assert main(["run", str(ROOT / "scenarios" / "thesis.csv"), "--case", "7.3.1", "--case",
-                 "7.3.1-ship", "--out", str(out), "--no-progress"]) == 0
-    return out / "report.html"
+    """Two runs into one folder (made once for the whole test run, its tests only read it)."""
+    from tests.conftest import shared
+
+    def make() -> Path:
+        out = tmp_path_factory.mktemp("report") / "out"
+        assert main(["run", str(ROOT / "scenarios" / "imazu.csv"), "--case", "imazu_1",
+                     "--out", str(out), "--no-progress"]) == 0
+        assert main(["run", str(ROOT / "scenarios" / "thesis.csv"), "--case", "7.3.1",
+                     "--case", "7.3.1-ship", "--out", str(out), "--no-progress"]) == 0
+        return out / "report.html"
+
+    return shared(tmp_path_factory, "report", make)
 
 
 def test_the_report_is_one_self_contained_page_of_every_case(report: Path) -> None:
@@ -70,7 +76,8 @@ def thesis_report(report: Path, thesis_results: dict, tmp_path_factory: pytest.T
 
 def test_the_report_works_in_a_real_browser(thesis_report: Path) -> None:
     assert Path(CHROMIUM).is_file(), (f"{CHROMIUM} not found: the browser test needs Debian's "
-                                      "chromium (tools/test, the README's test command, installs it)")
+                                      "chromium (tools/test, the README's test command, "
+                                      "installs it)")
     from playwright.sync_api import sync_playwright
 
     art = Path(os.environ.get("SHIPCOSIM_ARTIFACTS", ROOT / "build" / "artifacts"))

@@ -82,17 +82,18 @@ def _back(s, tau, t, p):
 
 
 @pytest.fixture(scope="module")
-def ship_runs(thesis_results: dict) -> dict:
+def ship_runs(thesis_results: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
     """Every thesis case with the ship-level filter on, with the thesis current and with
     none (the design model is then the plant exactly, both ways: our FMU's equations)."""
-    out = {}
-    for sc in load(THESIS):
-        if not sc.id.endswith("-ship"):
-            continue
-        out[sc.id] = thesis_results[sc.id]
-        still = replace(sc, id=sc.id + "-still", opts=sc.opts | {"current_speed": 0.0})
-        out[still.id] = run_scenario(still)
-    return out
+    from tests.conftest import shared
+
+    def still() -> dict:
+        return {f"{sc.id}-still": run_scenario(replace(sc, id=sc.id + "-still",
+                                                       opts=sc.opts | {"current_speed": 0.0}))
+                for sc in load(THESIS) if sc.id.endswith("-ship")}
+
+    out = {k: v for k, v in thesis_results.items() if k.endswith("-ship")}
+    return out | shared(tmp_path_factory, "ship_still", still)
 
 
 def test_the_ship_filter_keeps_the_ship_outside_in_every_thesis_case(ship_runs: dict) -> None:

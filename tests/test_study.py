@@ -13,7 +13,7 @@ import pytest
 from guidance.vessels import U_D
 from scenarios.cli import main
 from scenarios.report import FIGURES
-from scenarios.scenario import SUMMARY_COLUMNS, Result, load, run_scenario
+from scenarios.scenario import SUMMARY_COLUMNS, Result, load
 from scenarios.study import run_file
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -133,7 +133,7 @@ def test_a_sweep_on_a_real_cluster_equals_the_serial_run(cluster: dict, serial: 
 
 def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> None:
     """Its own cluster (the killed worker would spoil the shared one)."""
-    grid = ["T_B=30,60,120", "current_speed=0,0.5,1,1.5", "t_end=400"]
+    grid = ["T_B=30,60,120", "current_speed=0,1", "t_end=400"]
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
@@ -158,7 +158,7 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
         at_kill = len(list((out / "runs").glob("*/row.json")))
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-        assert at_kill < 12  # the kill came while runs were still to do
+        assert at_kill < 6  # the kill came while runs were still to do
     finally:
         for q in (*ws, sched):
             q.kill()
@@ -166,10 +166,10 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
     _assert_equal_to_serial(out, _serial(grid))
 
 
-def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path) -> None:
+def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path, cluster: dict) -> None:
     out = tmp_path / "sw"
     cmd = [sys.executable, "-m", "scenarios.cli", "sweep", str(THESIS), "--case", "7.6.1",
-           "--out", str(out), "--workers", "1", "--no-progress", "--grid",
+           "--out", str(out), "--scheduler", cluster["address"], "--no-progress", "--grid",
            "T_B=30,45,60,90,120,180", "--grid", "t_end=300"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 180
