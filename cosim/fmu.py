@@ -135,6 +135,8 @@ def read_description(path: str | Path) -> Any:
     if p.is_dir():
         raise FMULoadError(f"FMU {p}: is a directory, not an .fmu file")
     if not p.is_file():
+        if p.exists():  # a FIFO, socket or device: never opened (it could block)
+            raise FMULoadError(f"FMU {p}: not a regular file")
         raise FMULoadError(f"FMU {p}: no such file")
     try:
         with zipfile.ZipFile(p) as z:

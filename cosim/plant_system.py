@@ -142,7 +142,8 @@ def load_structure(path: str | Path) -> Structure:
         raise StructureError(f"--ship {p}: a folder without OspSystemStructure.xml or "
                              "SystemStructure.ssd")
     if not p.is_file():
-        raise StructureError(f"--ship {p}: no such file")
+        raise StructureError(f"--ship {p}: " + ("not a regular file" if p.exists()
+                                                else "no such file"))
     if p.suffix.lower() == ".ssp":
         return _load_ssp(p)
     root = parse_xml(p)

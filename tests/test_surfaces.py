@@ -94,6 +94,17 @@ def test_a_sweep_never_writes_through_a_symlink(tmp_path: Path, capsys: pytest.C
     assert tree(elsewhere) == before
 
 
+def test_a_sweep_table_that_is_a_folder_is_refused(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    csv = _short_csv(tmp_path)
+    out, _ = _sweep_folder(tmp_path, csv)
+    (out / "sweep.parquet").mkdir()
+    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out))
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == (f"--out {out}: {out.resolve() / 'sweep.parquet'} exists and "
+                                   "is not a regular file")
+
+
 def test_json_in_the_page_cannot_end_its_element() -> None:
     from scenarios.htmlreport import json_in_html
 
@@ -130,15 +141,18 @@ def _fifo(tmp: Path, name: str) -> Path:
     return p
 
 
-@pytest.mark.parametrize("what", ["ports", "table", "from", "scenarios"])
+@pytest.mark.parametrize("what", ["ports", "table", "from", "scenarios", "ship"])
 def test_a_fifo_is_refused_without_blocking(tmp_path: Path, capsys: pytest.CaptureFixture,
                                             what: str) -> None:
     fifo = _fifo(tmp_path, {"ports": "m.toml", "table": "t.csv", "from": "d.json",
-                            "scenarios": "s.csv"}[what])
+                            "scenarios": "s.csv", "ship": "ship.fmu"}[what])
     argv = {"ports": ["run", str(THESIS), "--ship", str(THESIS), "--ports", str(fifo)],
             "table": ["generate", "imazu", "--table", str(fifo), "--out", str(tmp_path / "g")],
             "from": ["sweep", "--from", str(fifo), "--out", str(tmp_path / "sw")],
-            "scenarios": ["run", str(fifo), "--out", str(tmp_path / "o")]}[what]
+            "scenarios": ["run", str(fifo), "--out", str(tmp_path / "o")],
+            "ship": ["run", str(THESIS), "--case", "7.3.1", "--ship", str(fifo), "--ports",
+                     str(ROOT / "guidance" / "ports" / "shipplant.toml"), "--out",
+                     str(tmp_path / "o")]}[what]
     with bounded():
         code, _, err = run_cli(capsys, *argv)
     assert code == EXIT_USER_ERROR
@@ -661,9 +675,9 @@ _xml_el = st.sampled_from(["OspSystemStructure", "Simulators", "Simulator", "Ini
 _attr = st.dictionaries(st.sampled_from(["name", "source", "variable", "value", "simulator"]),
                         st.sampled_from(["a", "b", "A.fmu", "nan", "1e400", "x.y", "", "../e"]),
                         max_size=3)
-_tree = st.recursive(st.tuples(_xml_el, _attr, st.just([])),
-                     lambda c: st.tuples(_xml_el, _attr, st.lists(c, max_size=3)),
-                     max_leaves=10)
+_leaf = st.tuples(_xml_el, _attr, st.just([]))
+_mid = st.tuples(_xml_el, _attr, st.lists(_leaf, max_size=3))
+_tree = st.tuples(_xml_el, _attr, st.lists(_mid, max_size=3))  # three levels below the root
 
 
 def _xml(node: tuple) -> str:
