@@ -360,7 +360,10 @@ def ship_spec(ship: str | Path | None, ports: str | Path | None, flag: str = "--
     elif is_structure(ship):
         structure = load_structure(ship)
     else:
+        from cosim.fmu import read_description
+
         data = _read_input(ship, flag)
+        read_description(ship)  # an FMU this master runs, or one line naming it, before a run
         sha = hashlib.sha256(data).hexdigest()
         return ShipSpec("fmu", Path(ship).name, text, sha), {sha: data}
     try:
@@ -432,10 +435,12 @@ def _summary_problem(row: dict[str, Any]) -> str | None:
             return f"has the unknown column {k!r}"
         if v is not None and not isinstance(v, str | int | float):
             return f"column {k}: {v!r} is not a number or a text"
-    for k in ("steps", "t_end"):
-        v = row.get(k)
-        if v is None or isinstance(v, bool) or not isinstance(v, int | float):
-            return f"column {k}: {v!r} is not a number"
+    v = row.get("steps")
+    if v is None or isinstance(v, bool) or not isinstance(v, int | float):
+        return f"column steps: {v!r} is not a number"
+    v = row.get("t_end")  # NaN (None in JSON) in the row of a run that failed to build
+    if isinstance(v, bool) or not (v is None or isinstance(v, int | float)):
+        return f"column t_end: {v!r} is not a number"
     return None
 
 
@@ -643,6 +648,12 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
     if o.exists() and not o.is_dir():
         raise SweepError(f"--out {out}: exists and is not a directory")
     root = o.resolve()
+    where = root
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
+        raise SweepError(f"--out {out}: cannot create the directory ({where} is not a "
+                         "writable directory)")
     _no_links(root, out)
     own = definition is not None and Path(definition).resolve() == root / SWEEP_DEF
     present = [n for n in OUR_NAMES if (root / n).exists() and not (own and n == SWEEP_DEF)]
@@ -732,8 +743,10 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
                           "--no-timeseries, or fewer runs)")
 
 
-def check_options(workers: int | None, timeout: float) -> None:
-    """``--workers`` and ``--timeout`` as values a cluster can use."""
+def check_options(workers: int | None, timeout: float, max_runs: int = MAX_RUNS) -> None:
+    """``--workers``, ``--timeout`` and ``--max-runs`` as values a sweep can use."""
+    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
+        raise SweepError(f"--max-runs {max_runs}: must be at least 1")
     if workers is not None and (isinstance(workers, bool) or workers < 1):
         raise SweepError(f"--workers {workers}: must be at least 1 (leave it out for one "
                          "per core)")
@@ -758,7 +771,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     ``definition`` is the ``--from`` file, if any."""
     from scenarios.study import DEFAULT_MAX_MEMORY
 
-    check_options(workers, timeout)
+    check_options(workers, timeout, max_runs)
     g = grid if isinstance(grid, dict) else parse_grid(grid)
     r = random if isinstance(random, dict) else parse_random(random)
     scen = select(load(path), cases, str(path))
@@ -770,9 +783,9 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     inputs += [_resolve(sc, k) for sc in scen for k in ("ship_fmu", "ports") if k in sc.opts]
     root = prepare_out(out, inputs, definition)
     _check_budgets(runs, root, timeseries, max_memory or DEFAULT_MAX_MEMORY)
+    specs, blobs = _specs(runs, ship, ports)
     done = {} if force else _done(root, runs, say)
     todo = [x for x in runs if x.run_id not in done]
-    specs, blobs = _specs(runs, ship, ports)
     meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
                                      for rid, sp in specs.items()}
     cl = _Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write

@@ -356,6 +356,9 @@ def test_two_ports_on_one_fmu_variable_are_refused() -> None:
     ({"run_id": "{rid}", "case": "c", "params": {"T_B": "30"},
       "summary": {"id": "c", "stop_reason": "end_of_path", "steps": 1, "t_end": [1]}},
      "column t_end: [1] is not a number or a text"),
+    ({"run_id": "{rid}", "case": "c", "params": {"T_B": "30"},
+      "summary": {"id": "c", "stop_reason": "end_of_path", "steps": 1, "t_end": "1"}},
+     "column t_end: '1' is not a number"),
 ])
 def test_a_resume_trusts_only_the_row_of_its_own_run(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture,
@@ -491,6 +494,9 @@ def test_a_quoted_multi_line_cell_is_refused(tmp_path: Path,
      "--timeout nan: must be a positive, finite number of seconds"),
     (["--grid", "T_B=30", "--timeout", "inf"],
      "--timeout inf: must be a positive, finite number of seconds"),
+    (["--grid", "T_B=30", "--max-runs", "0"], "--max-runs 0: must be at least 1"),
+    (["--grid", "T_B=30", "--ship", str(THESIS)],
+     f"FMU {THESIS}: not an FMU (zip) archive (File is not a zip file)"),
 ])
 def test_bad_sweep_flags_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture,
                                       flags: list[str], message: str) -> None:

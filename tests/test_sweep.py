@@ -199,6 +199,12 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path: Path,
     t = pd.read_parquet(out / "sweep.parquet").set_index("os_u0")
     assert t.loc[1e150, "stop_reason"] == "error" and "non-finite" in t.loc[1e150, "error"]
     assert t.loc[2.0, "stop_reason"] == "end_time" and t.loc[2.0, "error"] == ""
+    # the failed run's row is a complete row of its run: a rerun trusts both
+    assert main(["sweep", str(THESIS), "--case", "7.6.1", "--out", str(out), "--workers", "1",
+                 "--no-progress", "--grid", "os_u0=2,1e150", "--grid", "t_end=20"]) == 1
+    assert "0 computed, 2 already on disk; 1 stopped on an error" in capsys.readouterr().out
+    again = pd.read_parquet(out / "sweep.parquet").set_index("os_u0")
+    assert again.equals(t)
 
 
 @pytest.mark.parametrize("args, message", [
