@@ -16,50 +16,54 @@ def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def fmu2(fmu_dir: Path) -> Path:
-    return build_fmu(fmu_dir, 2)
+def fmu2(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return shared(tmp_path_factory, "fmu2", lambda: build_fmu(fmu_dir, 2))
 
 
 @pytest.fixture(scope="session")
-def fmu3(fmu_dir: Path) -> Path:
-    return build_fmu(fmu_dir, 3)
+def fmu3(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return shared(tmp_path_factory, "fmu3", lambda: build_fmu(fmu_dir, 3))
+
+
+def _python_fmu(tmp_path_factory: pytest.TempPathFactory, name: str, *sources: Path
+                ) -> tuple[Path, ...]:
+    """FMUs built with PythonFMU from ``sources``, once for the whole test run."""
+    def make() -> tuple[Path, ...]:
+        from pythonfmu.builder import FmuBuilder
+
+        dest = tmp_path_factory.mktemp(name)
+        return tuple(FmuBuilder.build_FMU(src, dest=dest, needsExecutionTool="false")
+                     for src in sources)
+
+    return shared(tmp_path_factory, name, make)
 
 
 @pytest.fixture(scope="session")
 def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A ship FMU made by another exporter (PythonFMU), with its own names and units."""
-    from pythonfmu.builder import FmuBuilder
-
-    dest = tmp_path_factory.mktemp("other")
-    return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "othership.py", dest=dest,
-                                needsExecutionTool="false")
+    return _python_fmu(tmp_path_factory, "other",
+                       Path(__file__).parent / "data" / "othership.py")[0]
 
 
 @pytest.fixture(scope="session")
-def fmu1(fmu_dir: Path) -> Path:
-    return build_fmu(fmu_dir, 1)
+def fmu1(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return shared(tmp_path_factory, "fmu1", lambda: build_fmu(fmu_dir, 1))
 
 
 @pytest.fixture(scope="session")
 def two_fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """A plant of two FMUs built here (PythonFMU): a thrust allocator in front of a
     thruster-driven variant of the project's plant (``examples/two_fmu``)."""
-    from pythonfmu.builder import FmuBuilder
-
-    dest = tmp_path_factory.mktemp("two")
     data = Path(__file__).parent.parent / "examples" / "two_fmu"
-    return (FmuBuilder.build_FMU(data / "allocator.py", dest=dest, needsExecutionTool="false"),
-            FmuBuilder.build_FMU(data / "thrustership.py", dest=dest,
-                                 needsExecutionTool="false"))
+    a, b = _python_fmu(tmp_path_factory, "two", data / "allocator.py", data / "thrustership.py")
+    return a, b
 
 
 @pytest.fixture(scope="session")
 def dead_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A ship FMU whose parameters default to 0: it never moves (``tests/data/deadship.py``)."""
-    from pythonfmu.builder import FmuBuilder
-
-    return FmuBuilder.build_FMU(Path(__file__).parent / "data" / "deadship.py",
-                                dest=tmp_path_factory.mktemp("dead"), needsExecutionTool="false")
+    return _python_fmu(tmp_path_factory, "dead",
+                       Path(__file__).parent / "data" / "deadship.py")[0]
 
 
 def shared(tmp_path_factory: pytest.TempPathFactory, name: str, make):  # type: ignore[no-untyped-def]

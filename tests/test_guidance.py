@@ -218,11 +218,17 @@ def test_infeasible_qp_falls_back_and_says_so() -> None:
 
 
 def test_vs_with_cvxpy_path_equals_fast_path() -> None:
-    fast = run_alone(SynergisticVS(THESIS, OBS, (0, 0), "los"), 0.1, 200.0)
-    slow = run_alone(SynergisticVS(THESIS, OBS, (0, 0), "los", solver="cvxpy"), 0.1, 200.0)
+    """Both solvers over the stretch where the barrier acts (the VS starts 400 m before the
+    obstacle's centre: the synergistic VS swerves, the particle slows) give the same track."""
+    start, t_end = (600.0, 0.0), 120.0
+    fast = run_alone(SynergisticVS(THESIS, OBS, start, "los"), 0.1, t_end)
+    slow = run_alone(SynergisticVS(THESIS, OBS, start, "los", solver="cvxpy"), 0.1, t_end)
+    assert np.abs(fast.df["y"]).max() > 10.0  # it swerved: the QP's row was active
     assert np.max(np.abs(fast.df["y"] - slow.df["y"])) < 1e-6
-    fast = run_alone(ParticleVS(THESIS, OBS, (0, 0)), 0.1, 200.0)
-    slow = run_alone(ParticleVS(THESIS, OBS, (0, 0), solver="cvxpy"), 0.1, 200.0)
+    assert np.max(np.abs(fast.df["x"] - slow.df["x"])) < 1e-6
+    fast = run_alone(ParticleVS(THESIS, OBS, start), 0.1, t_end)
+    slow = run_alone(ParticleVS(THESIS, OBS, start, solver="cvxpy"), 0.1, t_end)
+    assert fast.df["U1"].min() < 0.5 * fast.df["U1"].max()  # it slowed: the row was active
     assert np.max(np.abs(fast.df["x"] - slow.df["x"])) < 1e-6
 
 
