@@ -57,10 +57,12 @@ def rate(sc, repeats: int = 3) -> float:
     return best
 
 
-def _old_rate(tree: Path, case: str, repeats: int, cache: Path) -> float:
-    env = dict(os.environ, PYTHONPATH=str(tree), SHIPCOSIM_CACHE=str(cache))
+def _old_rate(tree: Path, csv: Path, case: str, repeats: int, cache: Path) -> float:
+    # the earlier tree's benchmark imports its helpers (_fmpy_raw) from its own folder
+    path = os.pathsep.join([str(tree), str(tree / "benchmarks")])
+    env = dict(os.environ, PYTHONPATH=path, SHIPCOSIM_CACHE=str(cache))
     out = subprocess.run([sys.executable, "-c", _OLD, str(tree / "benchmarks" / "closed_loop.py"),
-                          str(CSV), case, str(repeats)], env=env, cwd=tree, check=True,
+                          str(csv), case, str(repeats)], env=env, cwd=tree, check=True,
                          capture_output=True, text=True)
     return float(out.stdout.split()[-1])
 
@@ -103,11 +105,12 @@ def main() -> None:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
-        print(f"{'case':8s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} {'x bar':>7s}")
-        for sc in load(CSV):
-            old = _old_rate(tree, sc.id, args.repeats, Path(tmp) / "cache")
+        print(f"{'case':16s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} "
+              f"{'x bar':>7s}")
+        for sc in _cases():
+            old = _old_rate(tree, Path(sc.source), sc.id, args.repeats, Path(tmp) / "cache")
             new = rate(sc, args.repeats)
-            print(f"{sc.id:8s} {new:10.0f} {old:10.0f} {new / old:7.3f} {new / BAR:7.2f}")
+            print(f"{sc.id:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {new / BAR:7.2f}")
 
 
 if __name__ == "__main__":
