@@ -318,14 +318,16 @@ def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
 
 
 # ================================================================== on the client
-def _read_input(path: str | Path, flag: str) -> bytes:
-    """An input file's bytes (a regular file only), or one line naming the flag and path."""
+def _read_input(path: str | Path, flag: str, what: str = "a file",
+                limit: int | None = None) -> bytes:
+    """An input file's bytes (a regular file only, at most ``limit`` bytes), or one line
+    naming the flag and path."""
     try:
-        return read_regular(path)
+        return read_regular(path, limit)
     except FileNotFoundError:
         raise SweepError(f"{flag} {path}: no such file") from None
     except IsADirectoryError:
-        raise SweepError(f"{flag} {path}: is a directory, not a file") from None
+        raise SweepError(f"{flag} {path}: is a directory, not {what}") from None
     except OSError as e:
         raise SweepError(f"{flag} {path}: cannot be read ({e.strerror})") from None
 
@@ -908,14 +910,9 @@ def _heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:
 
 def _read_json(p: Path, flag: str, what: str) -> object:
     """The JSON value of the regular file ``p``; one line naming it otherwise."""
+    data = _read_input(p, flag, what, _MAX_JSON)
     try:
-        return json.loads(read_regular(p, _MAX_JSON).decode("utf-8"))
-    except FileNotFoundError:
-        raise SweepError(f"{flag} {p}: no such file") from None
-    except IsADirectoryError:
-        raise SweepError(f"{flag} {p}: is a directory, not {what}") from None
-    except OSError as e:
-        raise SweepError(f"{flag} {p}: cannot be read ({e.strerror})") from None
+        return json.loads(data.decode("utf-8"))
     except UnicodeDecodeError as e:
         raise SweepError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
     except RecursionError:
