@@ -32,6 +32,10 @@ REPLAY = "replay.json"
 _LEGACY_FILES = frozenset({"timeseries.parquet", "timeseries.csv", "figures"})
 _LEGACY_FIGURES = frozenset({"trajectory", "closeup", "tracking_errors", "forces",
                              "velocities", "yaw_course", "vs_inputs"})
+#: the figures a case folder holds (``scenarios.report.FIGURES``): what the report embeds of a
+#: folder whose marker has no list of files (written before the marker listed them)
+FIGURE_NAMES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities",
+                "yaw_course", "vs_inputs", "clearance")
 
 
 def _mkdtemp(root: Path, prefix: str, suffix: str) -> Path:
@@ -164,8 +168,7 @@ def written_figures(folder: Path) -> list[Path]:
         return []
     listed = written_files(folder)
     if listed is None:
-        names = [f"figures/{n}{ext}" for n in sorted(_LEGACY_FIGURES)
-                 for ext in (".png", ".svg", ".pdf")]
+        names = [f"figures/{n}{ext}" for n in FIGURE_NAMES for ext in (".png", ".svg", ".pdf")]
     else:
         names = [f for f in listed if f.startswith("figures/") and f.count("/") == 1]
     out = []

@@ -20,6 +20,7 @@ from cosim.files import atomic_write
 from cosim.interrupt import deferred
 from scenarios.encounters import ENCOUNTER_COLUMNS
 from scenarios.outputs import (
+    FIGURE_NAMES,
     REPLAY,
     SUMMARY,
     case_geometry,
@@ -33,8 +34,7 @@ from scenarios.outputs import (
 from scenarios.scenario import SUMMARY_ALL, Result
 
 REPORT = "report.html"
-FIGURES = ("trajectory", "closeup", "tracking_errors", "forces", "velocities", "yaw_course",
-           "vs_inputs", "clearance")
+FIGURES = FIGURE_NAMES
 #: timeseries.csv holds 10 significant digits, what the data resolve (the Parquet file keeps
 #: every bit)
 CSV_DIGITS = 10

@@ -132,6 +132,17 @@ def test_the_report_embeds_only_the_figures_the_run_drew(tmp_path: Path) -> None
     assert drawn and all(f'alt="{n}" style="max-width:600px" src="data:image/svg+xml;base64,'
                          in page for n in drawn)
     assert "<svg" not in page.split("<body><h1>", 1)[1].split('<script type="application/json"')[0]
+    # a folder whose marker lists no files (an older version's) shows the figures the
+    # project draws, and still not what someone left beside them
+    from scenarios.outputs import MARKER
+    from scenarios.report import FIGURES
+
+    m = json.loads((out / "7.3.1" / MARKER).read_text())
+    del m["files"]
+    (out / "7.3.1" / MARKER).write_text(json.dumps(m))
+    page = write_report_file(out).read_text(encoding="utf-8")
+    assert all(f'alt="{n}" style' in page for n in FIGURES) and 'alt="evil"' not in page
+    assert "document.title='XSS'" not in page
 
 
 # ====================================================================== hangs
