@@ -518,6 +518,21 @@ def test_bad_sweep_flags_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("flag", [["--case", "c"], ["--grid", "T_B=30"],
+                                  ["--random", "T_B=1:2"], ["--samples", "3"],
+                                  ["--seed", "1"]])
+def test_a_definition_takes_no_axes_from_the_command_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture, flag: list[str]) -> None:
+    f = tmp_path / "d.json"
+    f.write_text(json.dumps({"scenarios": "s.csv", "grid": {"T_B": ["30"]}}))
+    code, _, err = run_cli(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"),
+                           *flag)
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == (f"{flag[0]} and --from: the definition {f} sets the cases "
+                                   "and axes; edit it, or give SCENARIOS.csv and the flags")
+    assert not (tmp_path / "o").exists()
+
+
 # ====================================================================== tracebacks
 _BOGUS = '<?xml version="1.0" encoding="bogus"?>\n<a/>'
 

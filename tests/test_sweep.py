@@ -323,3 +323,22 @@ def test_a_sweep_takes_every_ship_run_takes(tmp_path: Path, cluster: dict,
     a = pd.read_parquet(out / "runs" / rid / "timeseries.parquet")
     b = pd.read_parquet(ran / "a" / "timeseries.parquet")
     assert a.equals(b)
+
+
+def test_a_row_of_an_older_version_is_done_again_with_a_warning(
+        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
+    """A ``row.json`` as the previous version wrote it (the bare summary row, no run id) is
+    no proof of its parameters: a resume names it in a warning and computes its run again."""
+    out = tmp_path / "sw"
+    argv = ["sweep", str(THESIS), "--case", "7.6.1", "--grid", "t_end=20", "--out", str(out),
+            "--scheduler", cluster["address"], "--no-progress"]
+    assert main(argv) == 0
+    (row,) = (out / "runs").glob("*/row.json")
+    row.write_text(json.dumps(json.loads(row.read_text())["summary"]))
+    capsys.readouterr()
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    assert (f"shipcosim: warning: {row.resolve()} is a row of an older version (no run id): "
+            f"run {row.parent.name} of case 7.6.1 is done again") in cap.err
+    assert "1 computed, 0 already on disk" in cap.out
+    assert json.loads(row.read_text())["run_id"] == row.parent.name
