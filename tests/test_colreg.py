@@ -115,12 +115,20 @@ _target = st.tuples(st.floats(500.0, 1200.0), st.floats(0.0, 2 * math.pi),
                     st.floats(0.2, 1.0), st.floats(50.0, 200.0))
 
 
+#: found by hypothesis (docs/equations.md §10c): a slow target dead ahead that the VS
+#: overtakes and a give-way crossing from the starboard bow empty the QP for 88 s
+SQUEEZED = [(1200.0, 3.9705131876529243, 0.8719495965291599, 50.0),
+            (1031.3042224420028, 0.0, 0.35372362321567996, 120.0)]
+
+
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(_target, min_size=1, max_size=3))
-def test_targets_no_faster_than_the_vs_never_empty_its_qp(draws) -> None:
-    """Property (docs/equations.md §10): the variable-speed VS with the COLREG nominal among
-    1-3 targets on collision courses, none faster than it: no infeasible step, and (so every
-    step certified) the clearance to every target >= -1e-6 m."""
+@example(draws=SQUEEZED)
+def test_targets_no_faster_than_the_vs_keep_it_outside_on_every_certified_step(draws) -> None:
+    """Property (docs/equations.md §9, §10): the variable-speed VS with the COLREG nominal
+    among 1-3 targets on collision courses, none faster than it: on every step up to the first
+    infeasible one the clearance to every target is >= -1e-6 m.  (That the QP is never empty
+    does not hold: ``SQUEEZED`` empties it, §10c.)"""
     targets = _encounter(draws)
     for t in targets:  # the starts the scenario format refuses (inside a circle, B0 > 0)
         if math.hypot(t.x, t.y) <= 1.9 * t.r + 5 * U_D / OMEGA_SAT:
@@ -129,10 +137,11 @@ def test_targets_no_faster_than_the_vs_never_empty_its_qp(draws) -> None:
     vs = SpeedUnicycleVS(path, [], (0.0, 0.0), "colreg", targets=targets)
     # every target is on a collision course at t = 1500 s: 2000 s see each one pass and go
     df = _run(vs, targets, 2000.0)
-    assert (df["feasible"] == 1.0).all()
+    bad = np.nonzero(df["feasible"].to_numpy() != 1.0)[0]
+    upto = bad[0] + 1 if len(bad) else len(df)
     for t in targets:
         c = np.hypot(df["x"] - df[f"{t.name}_x"], df["y"] - df[f"{t.name}_y"]) - t.r
-        assert c.min() >= -1e-6
+        assert c.to_numpy()[:upto].min() >= -1e-6
 
 
 # ------------------------------------------------------------------ the nominal alone
