@@ -125,10 +125,11 @@ SQUEEZED = [(1200.0, 3.9705131876529243, 0.8719495965291599, 50.0),
 @given(st.lists(_target, min_size=1, max_size=3))
 @example(draws=SQUEEZED)
 def test_targets_no_faster_than_the_vs_keep_it_outside_on_every_certified_step(draws) -> None:
-    """Property (docs/equations.md §9, §10): the variable-speed VS with the COLREG nominal
-    among 1-3 targets on collision courses, none faster than it: on every step up to the first
-    infeasible one the clearance to every target is >= -1e-6 m.  (That the QP is never empty
-    does not hold: ``SQUEEZED`` empties it, §10c.)"""
+    """Property (docs/equations.md §9 for the promise, docs/equations.md §10 for the design):
+    the variable-speed VS with the COLREG nominal among 1-3 targets on collision courses, none
+    faster than it: on every step up to the first infeasible one the clearance to every
+    target is >= -1e-6 m.  (That the QP is never empty does not hold: ``SQUEEZED`` empties
+    it, docs/equations.md §10c.)"""
     targets = _encounter(draws)
     for t in targets:  # the starts the scenario format refuses (inside a circle, B0 > 0)
         if math.hypot(t.x, t.y) <= 1.9 * t.r + 5 * U_D / OMEGA_SAT:
