@@ -22,7 +22,6 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
-from cosim.slave import Slave
 from cosim.system import System
 
 Transfer = tuple[list[float], int, list[float], int]
@@ -59,20 +58,15 @@ class Algorithm(ABC):
         """``(publish, step)`` for ``system``, whose slaves are all set up (ready)."""
 
     @staticmethod
-    def transfers(system: System, slave: Slave) -> list[Transfer]:
-        """The value moves ``dst.u[i] = src.y[j]`` that feed ``slave``'s inputs (the
-        connections grouped by their destination once per system, so that planning stays
-        linear in the connections however many slaves there are)."""
-        by_dst = system.__dict__.get("_by_dst")
-        if by_dst is None or by_dst[0] != len(system.connections):
-            groups: dict[str, list] = {}
-            for c in system.connections:
-                groups.setdefault(c.dst_slave, []).append(c)
-            by_dst = system.__dict__["_by_dst"] = (len(system.connections), groups)
-        out = []
-        for c in by_dst[1].get(slave.name, ()):
-            src = system.slaves[c.src_slave]
-            out.append((slave.u, slave.input_index[c.dst], src.y, src.output_index[c.src]))
+    def transfers(system: System) -> dict[str, list[Transfer]]:
+        """Per slave, the value moves ``dst.u[i] = src.y[j]`` that feed its inputs, in the
+        order of the connections: one pass over them, so that planning stays linear in the
+        connections however many slaves there are."""
+        out: dict[str, list[Transfer]] = {name: [] for name in system.slaves}
+        for c in system.connections:
+            dst, src = system.slaves[c.dst_slave], system.slaves[c.src_slave]
+            out[c.dst_slave].append((dst.u, dst.input_index[c.dst], src.y,
+                                     src.output_index[c.src]))
         return out
 
     @staticmethod
@@ -91,7 +85,7 @@ class GaussSeidel(Algorithm):
     def plan(self, system: System, where: Where
              ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
         order = [system.slaves[n] for n in system.order]
-        into = {s.name: self.transfers(system, s) for s in order}
+        into = self.transfers(system)
         calls: list[tuple[Callable[..., object], str]] = []
         for s in order:  # straight line: the transfers into s, then s publishes
             if into[s.name]:
@@ -111,7 +105,8 @@ class Jacobi(Algorithm):
     def plan(self, system: System, where: Where
              ) -> tuple[Callable[[float], None], Callable[[float, float], None]]:
         order = [system.slaves[n] for n in system.order]
-        transfer = compile_transfers([tr for s in order for tr in self.transfers(system, s)])
+        into = self.transfers(system)
+        transfer = compile_transfers([tr for s in order for tr in into[s.name]])
         calls: list[tuple[Callable[..., object], str]] = [(transfer, "")]
         calls += [(p, "t") for s in order if (p := s.hot_calls()[0]) is not None]
         return straight_line("t", "publish", where, calls), self.stepper(system, where)

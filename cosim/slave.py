@@ -121,11 +121,11 @@ class Slave(ABC):
             raise ValueError(f"slave name {name!r} must be non-empty and contain no '.'")
         self.name = name
         self.variables: tuple[Variable, ...] = tuple(variables)
-        seen: set[str] = set()
+        self._by_name: dict[str, Variable] = {}
         for v in self.variables:
-            if v.name in seen:
+            if v.name in self._by_name:
                 raise ValueError(f"slave {name!r} declares variable {v.name!r} twice")
-            seen.add(v.name)
+            self._by_name[v.name] = v
         self.inputs = tuple(v for v in self.variables if v.causality == "input")
         self.outputs = tuple(v for v in self.variables if v.causality == "output")
         self.parameters = {v.name: v for v in self.variables if v.causality == "parameter"}
@@ -159,11 +159,8 @@ class Slave(ABC):
 
     def variable(self, name: str) -> Variable:
         """The declared variable ``name``; ``KeyError`` naming the slave otherwise."""
-        by_name = self.__dict__.get("_by_name")
-        if by_name is None or len(by_name) != len(self.variables):
-            by_name = self.__dict__["_by_name"] = {v.name: v for v in self.variables}
-        if name in by_name:
-            return by_name[name]
+        if name in self._by_name:
+            return self._by_name[name]
         raise KeyError(f"slave {self.name!r} has no variable {name!r}; it has "
                        f"{', '.join(v.name for v in self.variables)}")
 
