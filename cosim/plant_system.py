@@ -27,6 +27,7 @@ from cosim.errors import UserError
 from cosim.fmu import FMUSlave, read_description
 from cosim.interrupt import remove_tree
 from cosim.slave import Slave, Variable
+from cosim.units import osp_sidecar
 
 
 class StructureError(UserError):
@@ -57,7 +58,7 @@ class Structure:
 STRUCTURE_SUFFIXES = (".xml", ".ssd", ".ssp")
 #: what an ``.ssp`` archive may unpack (docs/outputs.md, "Archives"): the members the
 #: structure needs, at most this many bytes in all, each compressed at most this many times
-SSP_MAX_BYTES = 2 * 1024**3 // 2
+SSP_MAX_BYTES = 1024**3
 SSP_MAX_MEMBERS = 10_000
 SSP_MAX_RATIO = 200
 #: the largest structure or sidecar file read [bytes]
@@ -173,7 +174,7 @@ def variable_groups(fmu: Path) -> dict[str, list[str]]:
     """The variable groups of an FMU's OSP sidecar ``<stem>_OspModelDescription.xml``: each
     group's name and the ``ref`` of its variables in document order (nested groups
     flattened); empty without a sidecar."""
-    side = fmu.with_name(f"{fmu.stem}_OspModelDescription.xml")
+    side = osp_sidecar(fmu)
     if not side.is_file():
         return {}
     root = parse_xml(side)
@@ -343,10 +344,9 @@ def _unpack(p: Path, z: zipfile.ZipFile, members: dict[str, zipfile.ZipInfo], s:
         if rel is None or rel not in members:
             raise StructureError(f"{p}: <Component name={inst.name!r}>: its source is not a "
                                  "file in the archive")
-        side = rel[: -len(Path(rel).suffix)] + "_OspModelDescription.xml" if Path(
-            rel).suffix else None
+        side = osp_sidecar(rel).as_posix()
         for name in (rel, side):
-            if name is None or name not in members or (scratch / name).exists():
+            if name not in members or (scratch / name).exists():
                 continue
             total += members[name].file_size
             if total > SSP_MAX_BYTES:

@@ -129,11 +129,16 @@ def declared_units(md: Any, fmu_path: str | Path | None = None) -> dict[str, Uni
     return out
 
 
+def osp_sidecar(fmu_path: str | Path) -> Path:
+    """Where OSP keeps an FMU's sidecar: ``<stem>_OspModelDescription.xml`` beside it."""
+    p = Path(fmu_path)
+    return p.with_name(f"{p.stem}_OspModelDescription.xml")
+
+
 def osp_units(fmu_path: str | Path) -> tuple[dict[str, Unit], dict[str, str]]:
     """The unit definitions and the variables' units of the OSP sidecar
     ``<stem>_OspModelDescription.xml`` beside an FMU (any namespace); empty without one."""
-    p = Path(fmu_path)
-    side = p.with_name(f"{p.stem}_OspModelDescription.xml")
+    side = osp_sidecar(fmu_path)
     if not side.is_file():
         return {}, {}
     from cosim.files import parse_xml

@@ -152,7 +152,7 @@ def read_table(path: str | Path) -> dict[str, tuple[tuple[float, bool], ...]]:
         if len(row) != 2 or not row[0].strip():
             raise UserError(f"{p}: row {line}: expected a case id and its courses")
         cid, cells = row[0].strip(), row[1].replace(";", " ").split()
-        for prefix, _ in ((v[1], k) for k, v in DESIGNS.items()):
+        for _, prefix, _ in DESIGNS.values():
             why = check_id(f"{prefix}{cid}")
             if why is not None:
                 raise UserError(f"{p}: row {line}: column case: {cid!r} gives the case id "

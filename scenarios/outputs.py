@@ -162,7 +162,7 @@ def written_files(folder: Path) -> list[str] | None:
 def written_figures(folder: Path) -> list[Path]:
     """The figures this project drew in ``folder/figures`` and that are still there as
     regular files: those its marker lists, or for an older folder the figure names the
-    project draws (PNG); never a file someone else left there."""
+    project draws (as PNG, SVG or PDF); never a file someone else left there."""
     fig = folder / "figures"
     if fig.is_symlink() or not fig.is_dir():
         return []

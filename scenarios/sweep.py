@@ -37,6 +37,7 @@ import pandas as pd
 
 from cosim.errors import BudgetError, OutputError, UserError
 from cosim.files import NotRegularFileError, atomic_write, read_regular, writable_dir
+from cosim.units import osp_sidecar
 from scenarios import version
 from scenarios.config import COLUMNS
 from scenarios.outputs import from_json, jsonable
@@ -263,7 +264,7 @@ def _plant_map(spec: ShipSpec, blobs: Mapping[str, bytes]) -> Any:
     for name, fname, sha, sidecar, values in spec.members:
         path = _fmu_on_worker(blobs[sha], sha, fname)
         if sidecar is not None:
-            side = path.with_name(f"{path.stem}_OspModelDescription.xml")
+            side = osp_sidecar(path)
             if not side.is_file() or side.read_text(encoding="utf-8") != sidecar:
                 _write_text(side, sidecar)
         inst[name] = str(path)
@@ -332,17 +333,7 @@ def _read_input(path: str | Path, flag: str, what: str = "a file",
         raise SweepError(f"{flag} {path}: cannot be read ({e.strerror})") from None
 
 
-def _ports_text(ports: str | Path | None, flag: str) -> str | None:
-    """The port map's text, checked as a port map (one line naming it otherwise)."""
-    if ports is None:
-        return None
-    from guidance.ports import PortMap
-
-    PortMap.load(ports)  # every problem of the map, named, before anything runs
-    return _read_input(ports, flag).decode("utf-8")
-
-
-def ship_spec(ship: str | Path | None, ports: str | Path | None, flag: str = "--ship",
+def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
               pflag: str = "--ports") -> tuple[ShipSpec, dict[str, bytes]]:
     """The ship of ``--ship``/``--ports`` as a :class:`ShipSpec` and the bytes of its files
     by SHA-256: every ship ``run`` takes (an FMU, an OSP structure or its folder, an SSP
@@ -350,10 +341,9 @@ def ship_spec(ship: str | Path | None, ports: str | Path | None, flag: str = "--
     from cosim.plant_system import discard, from_section, is_structure, load_structure
     from guidance.ports import PortMap
 
-    if ship is None:
-        return ShipSpec("own", "plant"), {}
-    text = _ports_text(ports, pflag)
+    # the map checked (every problem named, before anything runs), and its text to send
     pm = PortMap.load(ports) if ports is not None else None
+    text = _read_input(ports, pflag).decode("utf-8") if ports is not None else None
     if Path(ship).suffix.lower() == ".toml" or (pm is not None and pm.plant is not None):
         if pm is None or pm.plant is None:
             raise SweepError(f"{flag} {ship}: a port map ship needs --ports naming the map "
@@ -375,7 +365,7 @@ def ship_spec(ship: str | Path | None, ports: str | Path | None, flag: str = "--
             data = _read_input(inst.source, f"{structure.source}: instance {inst.name}:")
             sha = hashlib.sha256(data).hexdigest()
             blobs[sha] = data
-            side = inst.source.with_name(f"{inst.source.stem}_OspModelDescription.xml")
+            side = osp_sidecar(inst.source)
             sidecar = _read_input(side, "sidecar").decode("utf-8") if side.is_file() else None
             members.append((inst.name, inst.source.name, sha, sidecar,
                             tuple(sorted(inst.start.items()))))
@@ -650,30 +640,40 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
     if o.exists() and not o.is_dir():
         raise SweepError(f"--out {out}: exists and is not a directory")
     root = o.resolve()
-    where = root
-    while not where.exists() and where != where.parent:
-        where = where.parent
+    where = _existing(root)
     if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
         raise SweepError(f"--out {out}: cannot create the directory ({where} is not a "
                          "writable directory)")
     _no_links(root, out)
-    own = definition is not None and Path(definition).resolve() == root / SWEEP_DEF
+    own = _own_definition(root, definition)
     present = [n for n in OUR_NAMES if (root / n).exists() and not (own and n == SWEEP_DEF)]
     if present and not _ours(root):
         raise OutputError(f"--out {out}: {root / present[0]} exists and was not written by a "
                           "shipcosim sweep (no .shipcosim-sweep.json); move it away or choose "
                           "another --out")
-    own_def = root / SWEEP_DEF
     for p in inputs:
         q = Path(p).resolve()
         for n in OUR_NAMES:
             t = root / n
             if q == t or t in q.parents:
-                if definition is not None and q == own_def == Path(definition).resolve():
+                if own and q == root / SWEEP_DEF:
                     continue
                 raise OutputError(f"--out {out}: writing {n} there would displace the input "
                                   f"{q}; choose another --out")
     return root
+
+
+def _existing(path: Path) -> Path:
+    """``path``, or its nearest folder that exists (``--out`` is made only later)."""
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _own_definition(root: Path, definition: str | Path | None) -> bool:
+    """Whether the ``--from`` definition is the output folder's own ``sweep.json`` (kept as
+    written, never rewritten)."""
+    return definition is not None and Path(definition).resolve() == root / SWEEP_DEF
 
 
 def _no_links(root: Path, out: str | Path) -> None:
@@ -735,10 +735,7 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
                               f"limit of {_gib(max_memory)} (raise dt, lower t_end, or raise "
                               "--max-memory)")
         disk += (b.disk // 3 if timeseries else 0) + 4096  # Parquet only, and the row
-    where = root
-    while not where.exists() and where != where.parent:  # --out is made later
-        where = where.parent
-    free = shutil.disk_usage(where).free
+    free = shutil.disk_usage(_existing(root)).free
     if disk > free:
         raise BudgetError(f"--out {root}: the sweep's {len(runs):,} runs would write about "
                           f"{_gib(disk)}, but only {_gib(free)} are free there (try "
@@ -794,7 +791,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     try:
         root = writable_dir(out, "--out", SweepError)
         _write_marker(root)
-        if definition is None or (root / SWEEP_DEF).resolve() != Path(definition).resolve():
+        if not _own_definition(root, definition):
             _write_definition(root, path, cases, g, r, samples, seed, ship, ports)
         try:
             if cl is not None:

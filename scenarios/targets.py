@@ -17,7 +17,7 @@ REQUIRED = ("id", "target", "x", "y", "course", "speed", "r")
 OPTIONAL = ("model", "t_start")
 #: the name the static obstacle of a case goes by in ``encounters.csv``
 STATIC_NAME = "obstacle"
-#: the most targets a case may have (docs/scenarios.md): the run's cost grows linearly with
+#: the most targets a case may have (docs/outputs.md): the run's cost grows linearly with
 #: them (a thousand targets over 50 steps take seconds), and no encounter needs more
 MAX_TARGETS = 1000
 _NAME = re.compile(NAME_PATTERN)
