@@ -42,6 +42,13 @@ def bounded(seconds: int = 20) -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
+def refused(capsys: pytest.CaptureFixture, *argv: str) -> str:
+    """Run the command line: exit 2 with one error line, which is returned."""
+    code, _, err = run_cli(capsys, *argv)
+    assert code == EXIT_USER_ERROR
+    return one_error_line(err)
+
+
 def _short_csv(tmp: Path, rid: str = "c", t_end: str = "1") -> Path:
     csv = tmp / "s.csv"
     csv.write_text(HEADER + ",t_end\n" + ROW.format(id=rid) + f",{t_end}\n")
@@ -85,10 +92,9 @@ def test_a_sweep_never_writes_through_a_symlink(tmp_path: Path, capsys: pytest.C
             os.replace(moved, elsewhere / "runs")
     target.symlink_to(elsewhere if target.name != "row.json" else elsewhere / "row.json")
     before = tree(elsewhere)
-    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out),
-                           "--workers", "1", *(["--force"] if force else []))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (
+    line = refused(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out),
+                   "--workers", "1", *(["--force"] if force else []))
+    assert line == (
         f"--out {out}: {out.resolve() / link.replace('RID', rid)} is a symbolic link; "
         "shipcosim never writes through one (remove it, or choose another --out)")
     assert tree(elsewhere) == before
@@ -99,10 +105,9 @@ def test_a_sweep_table_that_is_a_folder_is_refused(tmp_path: Path,
     csv = _short_csv(tmp_path)
     out, _ = _sweep_folder(tmp_path, csv)
     (out / "sweep.parquet").mkdir()
-    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"--out {out}: {out.resolve() / 'sweep.parquet'} exists and "
-                                   "is not a regular file")
+    line = refused(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out))
+    assert line == (f"--out {out}: {out.resolve() / 'sweep.parquet'} exists and "
+                    "is not a regular file")
 
 
 def test_json_in_the_page_cannot_end_its_element() -> None:
@@ -165,9 +170,7 @@ def test_a_fifo_is_refused_without_blocking(tmp_path: Path, capsys: pytest.Captu
                      str(ROOT / "guidance" / "ports" / "shipplant.toml"), "--out",
                      str(tmp_path / "o")]}[what]
     with bounded():
-        code, _, err = run_cli(capsys, *argv)
-    assert code == EXIT_USER_ERROR
-    line = one_error_line(err)
+        line = refused(capsys, *argv)
     assert str(fifo) in line and "not a regular file" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == [fifo.name]
 
@@ -210,11 +213,10 @@ def test_the_scheduler_timeout_bounds_the_whole_handshake(
         tmp_path: Path, capsys: pytest.CaptureFixture, reply: bytes | None) -> None:
     csv = _short_csv(tmp_path)
     with _server(reply) as port, bounded(40):
-        code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out",
-                               str(tmp_path / "sw"), "--scheduler", f"tcp://127.0.0.1:{port}",
-                               "--timeout", "2")
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err).startswith(
+        line = refused(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out",
+                       str(tmp_path / "sw"), "--scheduler", f"tcp://127.0.0.1:{port}",
+                       "--timeout", "2")
+    assert line.startswith(
         f"--scheduler tcp://127.0.0.1:{port}: cannot reach a Dask scheduler within 2 s")
     assert not (tmp_path / "sw").exists()
 
@@ -222,11 +224,10 @@ def test_the_scheduler_timeout_bounds_the_whole_handshake(
 def test_a_sweep_past_max_runs_is_refused_with_its_size(tmp_path: Path,
                                                         capsys: pytest.CaptureFixture) -> None:
     with bounded():
-        code, _, err = run_cli(capsys, "sweep", str(THESIS), "--case", "7.5.1", "--random",
-                               "current_speed=0:1", "--samples", "100000000", "--out",
-                               str(tmp_path / "mc"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (
+        line = refused(capsys, "sweep", str(THESIS), "--case", "7.5.1", "--random",
+                       "current_speed=0:1", "--samples", "100000000", "--out",
+                       str(tmp_path / "mc"))
+    assert line == (
         "the sweep has 100,000,000 runs (1 cases x 100000000 samples), more than --max-runs "
         "10,000; raise --max-runs or make the sweep smaller")
     assert not (tmp_path / "mc").exists()
@@ -236,10 +237,8 @@ def test_a_sweep_whose_time_series_do_not_fit_the_disk_is_refused(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     csv = tmp_path / "s.csv"
     csv.write_text(HEADER + ",t_end\n" + ROW.format(id="c") + ",1e7\n")
-    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=" + ",".join(
+    line = refused(capsys, "sweep", str(csv), "--grid", "T_B=" + ",".join(
         str(30 + i) for i in range(500)), "--max-memory", "1T", "--out", str(tmp_path / "sw"))
-    assert code == EXIT_USER_ERROR
-    line = one_error_line(err)
     assert line.startswith(f"--out {tmp_path / 'sw'}: the sweep's 500 runs would write about ")
     assert "(try --no-timeseries, or fewer runs)" in line
     assert not (tmp_path / "sw").exists()
@@ -258,9 +257,8 @@ def test_more_targets_than_a_case_may_have_are_refused_up_front(
     from scenarios.targets import MAX_TARGETS
 
     csv = _targets_csv(tmp_path, MAX_TARGETS + 1)
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (
+    line = refused(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
+    assert line == (
         f"{tmp_path / 's.targets.csv'}: row {MAX_TARGETS + 2} (id c, target T{MAX_TARGETS}): "
         f"case c has more than {MAX_TARGETS} targets (the most a case may have)")
 
@@ -294,10 +292,9 @@ def test_a_sweep_never_replaces_files_it_did_not_write(tmp_path: Path,
     for name in ("sweep.parquet", "sweep.json", "heatmap.png"):
         (out / name).write_text(f"my own {name}")
     before = tree(tmp_path)
-    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out),
-                           "--workers", "1")
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (
+    line = refused(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out),
+                   "--workers", "1")
+    assert line == (
         f"--out {out}: {out.resolve() / 'sweep.parquet'} exists and was not written by a "
         "shipcosim sweep (no .shipcosim-sweep.json); move it away or choose another --out")
     assert tree(tmp_path) == before
@@ -308,17 +305,15 @@ def test_generate_never_overwrites_and_never_its_own_table(tmp_path: Path,
     d = tmp_path / "d"
     d.mkdir()
     (d / "imazu.csv").write_text("my cases\n")
-    code, _, err = run_cli(capsys, "generate", "imazu", "--out", str(d))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"--out {d}: {d / 'imazu.csv'} exists; pass --force to "
-                                   "replace it, or choose another --out")
+    line = refused(capsys, "generate", "imazu", "--out", str(d))
+    assert line == (f"--out {d}: {d / 'imazu.csv'} exists; pass --force to "
+                    "replace it, or choose another --out")
     assert (d / "imazu.csv").read_text() == "my cases\n"
     (d / "imazu.csv").write_text("case,courses\n1,180\n")
-    code, _, err = run_cli(capsys, "generate", "imazu", "--table", str(d / "imazu.csv"),
-                           "--out", str(d), "--force")
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"--out {d}: writing imazu.csv there would replace the "
-                                   f"input {(d / 'imazu.csv').resolve()}; choose another --out")
+    line = refused(capsys, "generate", "imazu", "--table", str(d / "imazu.csv"),
+                   "--out", str(d), "--force")
+    assert line == (f"--out {d}: writing imazu.csv there would replace the "
+                    f"input {(d / 'imazu.csv').resolve()}; choose another --out")
     assert (d / "imazu.csv").read_text() == "case,courses\n1,180\n"
     assert run_cli(capsys, "generate", "imazu", "--out", str(d), "--force")[0] == EXIT_OK
     assert (d / "imazu.csv").read_text().startswith("id,vessel")
@@ -379,10 +374,9 @@ def test_a_resume_trusts_only_the_row_of_its_own_run(tmp_path: Path,
     f = out / "runs" / rid / "row.json"
     f.write_text(json.dumps(json.loads(json.dumps(row).replace("{rid}", rid))))
     before = tree(tmp_path)
-    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out),
-                           "--workers", "1")
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (
+    line = refused(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out),
+                   "--workers", "1")
+    assert line == (
         f"--out {out}: {out.resolve() / 'runs' / rid / 'row.json'} {why.format(rid=rid)}; it "
         f"is not the row of run {rid} (case c): remove the run's folder, or rerun every run "
         "with --force")
@@ -396,9 +390,8 @@ def test_a_resume_refuses_a_row_that_is_a_folder(tmp_path: Path,
     f = out / "runs" / rid / "row.json"
     f.unlink()
     f.mkdir()
-    code, _, err = run_cli(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out))
-    assert code == EXIT_USER_ERROR
-    assert "row.json is not a regular file; it is not the row of run" in one_error_line(err)
+    line = refused(capsys, "sweep", str(csv), "--grid", "T_B=30", "--out", str(out))
+    assert "row.json is not a regular file; it is not the row of run" in line
 
 
 @pytest.mark.parametrize("definition, why", [
@@ -428,9 +421,8 @@ def test_a_bad_sweep_definition_is_one_line(tmp_path: Path, capsys: pytest.Captu
                                             definition: object, why: str) -> None:
     f = tmp_path / "d.json"
     f.write_text(json.dumps(definition))
-    code, _, err = run_cli(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == f"{f}: {why}"
+    line = refused(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"))
+    assert line == f"{f}: {why}"
     assert not (tmp_path / "o").exists()
 
 
@@ -440,9 +432,8 @@ def test_the_definitions_ship_is_the_sweeps_ship(tmp_path: Path,
     f = tmp_path / "d.json"
     f.write_text(json.dumps({"scenarios": "s.csv", "grid": {"T_B": ["30"]},
                              "ship": "no_such_ship.fmu"}))
-    code, _, err = run_cli(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == f"--ship {tmp_path / 'no_such_ship.fmu'}: no such file"
+    line = refused(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"))
+    assert line == f"--ship {tmp_path / 'no_such_ship.fmu'}: no such file"
     assert csv.is_file()
 
 
@@ -457,20 +448,18 @@ def test_generate_refuses_a_table_whose_suite_run_would_refuse(
         tmp_path: Path, capsys: pytest.CaptureFixture, case: str, why: str) -> None:
     t = tmp_path / "t.csv"
     t.write_text(f"case,courses\n{case},180\n")
-    code, _, err = run_cli(capsys, "generate", "imazu", "--table", str(t), "--out",
-                           str(tmp_path / "g"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err).startswith(f"{t}: row 2: column case: {why}")
+    line = refused(capsys, "generate", "imazu", "--table", str(t), "--out",
+                   str(tmp_path / "g"))
+    assert line.startswith(f"{t}: row 2: column case: {why}")
     assert not (tmp_path / "g").exists()
 
 
 def test_generate_refuses_a_speed_whose_geometry_overflows(tmp_path: Path,
                                                            capsys: pytest.CaptureFixture) -> None:
-    code, _, err = run_cli(capsys, "generate", "imazu", "--speed", "1e308", "--out",
-                           str(tmp_path / "g"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == ("--speed 1e+308, --r 200: the encounter's extent (2 x 1500 s "
-                                   "x the speed) is not a finite distance")
+    line = refused(capsys, "generate", "imazu", "--speed", "1e308", "--out",
+                   str(tmp_path / "g"))
+    assert line == ("--speed 1e+308, --r 200: the encounter's extent (2 x 1500 s "
+                    "x the speed) is not a finite distance")
     assert not (tmp_path / "g").exists()
 
 
@@ -478,17 +467,15 @@ def test_a_quoted_multi_line_cell_is_refused(tmp_path: Path,
                                              capsys: pytest.CaptureFixture) -> None:
     csv = tmp_path / "s.csv"
     csv.write_text(HEADER + ",t_end\n" + ROW.format(id="c") + ',"10\n0"\n')
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"{csv}: row 2: column t_end: a quoted cell spans lines "
-                                   "('10\\n0'); write it on one line")
+    line = refused(capsys, "run", str(csv), "--out", str(tmp_path / "o"))
+    assert line == (f"{csv}: row 2: column t_end: a quoted cell spans lines "
+                    "('10\\n0'); write it on one line")
     t = tmp_path / "t.csv"
     t.write_text('case,courses\n1,"18\n0"\n')
-    code, _, err = run_cli(capsys, "generate", "imazu", "--table", str(t), "--out",
-                           str(tmp_path / "g"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"{t}: row 2: column courses: a quoted cell spans lines "
-                                   "('18\\n0'); write it on one line")
+    line = refused(capsys, "generate", "imazu", "--table", str(t), "--out",
+                   str(tmp_path / "g"))
+    assert line == (f"{t}: row 2: column courses: a quoted cell spans lines "
+                    "('18\\n0'); write it on one line")
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -511,10 +498,9 @@ def test_a_quoted_multi_line_cell_is_refused(tmp_path: Path,
 ])
 def test_bad_sweep_flags_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture,
                                       flags: list[str], message: str) -> None:
-    code, _, err = run_cli(capsys, "sweep", str(_short_csv(tmp_path)), "--out",
-                           str(tmp_path / "o"), *flags)
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == message
+    line = refused(capsys, "sweep", str(_short_csv(tmp_path)), "--out",
+                   str(tmp_path / "o"), *flags)
+    assert line == message
     assert not (tmp_path / "o").exists()
 
 
@@ -525,11 +511,10 @@ def test_a_definition_takes_no_axes_from_the_command_line(
         tmp_path: Path, capsys: pytest.CaptureFixture, flag: list[str]) -> None:
     f = tmp_path / "d.json"
     f.write_text(json.dumps({"scenarios": "s.csv", "grid": {"T_B": ["30"]}}))
-    code, _, err = run_cli(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"),
-                           *flag)
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"{flag[0]} and --from: the definition {f} sets the cases "
-                                   "and axes; edit it, or give SCENARIOS.csv and the flags")
+    line = refused(capsys, "sweep", "--from", str(f), "--out", str(tmp_path / "o"),
+                   *flag)
+    assert line == (f"{flag[0]} and --from: the definition {f} sets the cases "
+                    "and axes; edit it, or give SCENARIOS.csv and the flags")
     assert not (tmp_path / "o").exists()
 
 
@@ -563,43 +548,39 @@ def test_an_xml_declaring_an_unknown_encoding_is_one_line(
             "</OspSystemStructure>")
         named = tmp_path / "A_OspModelDescription.xml"
         named.write_text(_BOGUS)
-    code, _, err = run_cli(capsys, "run", str(THESIS), "--case", "7.3.1", "--ship", str(ship),
-                           "--ports", str(ROOT / "guidance" / "ports" / "shipplant.toml"),
-                           "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"{THESIS}: row 2 (id 7.3.1): {named}: the XML declares an "
-                                   "encoding Python does not know (unknown encoding: bogus)")
+    line = refused(capsys, "run", str(THESIS), "--case", "7.3.1", "--ship", str(ship),
+                   "--ports", str(ROOT / "guidance" / "ports" / "shipplant.toml"),
+                   "--out", str(tmp_path / "o"))
+    assert line == (f"{THESIS}: row 2 (id 7.3.1): {named}: the XML declares an "
+                    "encoding Python does not know (unknown encoding: bogus)")
 
 
 def test_a_port_map_nested_too_deeply_is_one_line(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture) -> None:
     m = tmp_path / "m.toml"
     m.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
-    code, _, err = run_cli(capsys, "run", str(THESIS), "--ship", str(THESIS), "--ports",
-                           str(m), "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == f"{m}: not a port map (its TOML is nested too deeply)"
+    line = refused(capsys, "run", str(THESIS), "--ship", str(THESIS), "--ports",
+                   str(m), "--out", str(tmp_path / "o"))
+    assert line == f"{m}: not a port map (its TOML is nested too deeply)"
 
 
 def test_a_table_that_is_not_utf8_is_one_line(tmp_path: Path,
                                               capsys: pytest.CaptureFixture) -> None:
     t = tmp_path / "t.csv"
     t.write_bytes(b"case,courses\n1,\xff\xfe180\n")
-    code, _, err = run_cli(capsys, "generate", "imazu", "--table", str(t), "--out",
-                           str(tmp_path / "g"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"{t}: not a UTF-8 text file (invalid start byte at byte "
-                                   "15)")
+    line = refused(capsys, "generate", "imazu", "--table", str(t), "--out",
+                   str(tmp_path / "g"))
+    assert line == (f"{t}: not a UTF-8 text file (invalid start byte at byte "
+                    "15)")
 
 
 def test_a_sweep_ship_that_is_a_folder_without_a_structure_is_one_line(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     (tmp_path / "ship").mkdir()
-    code, _, err = run_cli(capsys, "sweep", str(_short_csv(tmp_path)), "--grid", "T_B=30",
-                           "--ship", str(tmp_path / "ship"), "--out", str(tmp_path / "o"))
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"--ship {tmp_path / 'ship'}: a folder without "
-                                   "OspSystemStructure.xml or SystemStructure.ssd")
+    line = refused(capsys, "sweep", str(_short_csv(tmp_path)), "--grid", "T_B=30",
+                   "--ship", str(tmp_path / "ship"), "--out", str(tmp_path / "o"))
+    assert line == (f"--ship {tmp_path / 'ship'}: a folder without "
+                    "OspSystemStructure.xml or SystemStructure.ssd")
 
 
 # ====================================================================== minor
