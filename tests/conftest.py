@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -97,3 +98,25 @@ def thesis_results(tmp_path_factory: pytest.TempPathFactory) -> dict:
     thesis = Path(__file__).resolve().parent.parent / "scenarios" / "thesis.csv"
     return shared(tmp_path_factory, "thesis",
                   lambda: {sc.id: run_scenario(sc) for sc in load(thesis)})
+
+
+def clarabel(n: int, m: int, Q, lo=None, hi=None):  # type: ignore[no-untyped-def]
+    """The cvxpy + Clarabel reference filter for ``n`` inputs and ``m`` rows, formulated once
+    per shape and bounds in this process (formulating and compiling the problem is what
+    costs; each solve sets all its parameters anew, so a filter has no memory of earlier
+    solves)."""
+    import numpy as np
+
+    def key(a):  # type: ignore[no-untyped-def]
+        return None if a is None else tuple(np.asarray(a, dtype=float).ravel().tolist())
+
+    return _clarabel(n, m, key(Q), key(lo), key(hi))
+
+
+@functools.cache
+def _clarabel(n: int, m: int, Q: tuple, lo: tuple | None, hi: tuple | None):  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    from guidance.qp import CvxpyFilter
+
+    return CvxpyFilter(n, m, np.reshape(Q, (n, n)), lo, hi)

@@ -16,10 +16,11 @@ from guidance import barriers
 from guidance.colreg import ColregNominal
 from guidance.params import OMEGA_SAT, U_D
 from guidance.path import Path as GPath
-from guidance.qp import SOFT_WEIGHT, CvxpyFilter, solve_2d
+from guidance.qp import SOFT_WEIGHT, solve_2d
 from guidance.vessels import SpeedUnicycleVS
 from scenarios import imazu
 from scenarios.cli import main
+from tests.conftest import clarabel
 from tests.test_encounters import _encounter, _run
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -91,7 +92,7 @@ def test_the_vs_2d_qp_equals_clarabel_feasible_or_not(obstacles, V1, V2, T_B) ->
     Q = [[1.0 / OMEGA_SAT**2, 0.0], [0.0, 1.0 / A_MAX**2]]
     lo, hi = (-OMEGA_SAT, -A_MAX), (OMEGA_SAT, A_MAX)
     fast = solve_2d((V1, V2), Q, rows, lo, hi)
-    ref = CvxpyFilter(2, len(rows), Q, lo, hi).solve((V1, V2), [r_[:2] for r_ in rows],
+    ref = clarabel(2, len(rows), Q, lo, hi).solve((V1, V2), [r_[:2] for r_ in rows],
                                                       [r_[2] for r_ in rows])
     assert fast.feasible == ref.feasible
     rho = SOFT_WEIGHT * max(Q[0][0], Q[1][1])
@@ -194,6 +195,12 @@ def test_each_colreg_class_on_a_single_target_gets_colreg_ok(tmp_path: Path) -> 
         f[5] = repr(sp)
         out.append(",".join(f))
     tfile.write_text("\n".join(out) + "\n")
+    # each verdict holds at a coarser step too (the suite's 0.1 s is not what makes it)
+    cases = tmp_path / "imazu_colreg.csv"
+    rows = cases.read_text().splitlines()
+    dtcol = rows[0].split(",").index("dt")
+    cases.write_text("\n".join([rows[0]] + [",".join(f[:dtcol] + ["0.5"] + f[dtcol + 1:])
+                                            for f in (r.split(",") for r in rows[1:])]) + "\n")
     res = tmp_path / "out"
     assert main(["run", str(tmp_path / "imazu_colreg.csv"), "--out", str(res), "--no-progress",
                  "--outputs", "parquet"]) == 0

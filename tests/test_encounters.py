@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from cosim.execution import Execution
@@ -18,7 +18,7 @@ from guidance import barriers
 from guidance.colreg import classify
 from guidance.params import OMEGA_SAT, U_D
 from guidance.path import Path as GPath
-from guidance.qp import CvxpyFilter, solve_1d, solve_2d
+from guidance.qp import solve_1d, solve_2d
 from guidance.targets import KinematicTarget, Target
 from guidance.vessels import (
     TARGET_IN,
@@ -34,6 +34,7 @@ from scenarios import imazu
 from scenarios.cli import main
 from scenarios.encounters import encounter_rows
 from scenarios.scenario import Scenario, load
+from tests.conftest import clarabel
 
 ROOT = Path(__file__).resolve().parent.parent
 HEADER = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,obstacle_r,dt"
@@ -208,13 +209,14 @@ _row2 = st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-2, 2))
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-0.1, 0.1), st.lists(_row1, min_size=1, max_size=3))
+@example(0.0, [(1.0, 0.0), (0.03125, 2.0)])
 def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     ws = OMEGA_SAT
     rows = [(a, b) for a, b in rows if abs(a) > 1e-3]
     if not rows:
         return
     fast = solve_1d(V, rows, -ws, ws)
-    ref = CvxpyFilter(1, len(rows), [[1.0]], [-ws], [ws]).solve(
+    ref = clarabel(1, len(rows), [[1.0]], [-ws], [ws]).solve(
         (V,), [[a] for a, _ in rows], [b for _, b in rows])
     assert fast.feasible == ref.feasible
     w = fast.u[0]
@@ -222,9 +224,13 @@ def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     if fast.feasible:  # the exact answer is feasible and at least as near V as Clarabel's
         assert max(a * w - b for a, b in rows) <= 1e-12
         assert abs(w - V) <= abs(ref.u[0] - V) + 1e-12
-    # Clarabel stops within about 1e-5 of the optimum when V lies on a row (degenerate:
-    # V = 0 on the row w <= 0 came back as -6.4e-6); the exact answer is the nearer one
-    assert w == pytest.approx(ref.u[0], abs=2e-5)
+        # by hand: the rows cut [-ws, ws] to [lo, hi] and the answer is V clipped to it
+        lo = max([-ws] + [b / a for a, b in rows if a < 0])
+        hi = min([ws] + [b / a for a, b in rows if a > 0])
+        assert w == pytest.approx(min(max(V, lo), hi), abs=1e-12)
+    # Clarabel stops short of the optimum when V lies on a row (degenerate: V = 0 on the
+    # row w <= 0 came back as -6.4e-6, and as -3.9e-5 beside a second, flat row)
+    assert w == pytest.approx(ref.u[0], abs=1e-4)
 
 
 @settings(max_examples=40, deadline=None)
@@ -236,7 +242,7 @@ def test_the_exact_2d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     Q = [[7.0, 0.0], [0.0, 1.0]]
     lo, hi = (-3.0, -3.0), (3.0, 3.0)
     fast = solve_2d(V, Q, rows, lo, hi)
-    ref = CvxpyFilter(2, len(rows), Q, lo, hi).solve(V, [r[:2] for r in rows],
+    ref = clarabel(2, len(rows), Q, lo, hi).solve(V, [r[:2] for r in rows],
                                                       [r[2] for r in rows])
     assert fast.feasible == ref.feasible
     rho = 1e4 * 7.0  # the soft fallback's weight (guidance/qp.py): SOFT_WEIGHT x max eig Q

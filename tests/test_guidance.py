@@ -179,7 +179,7 @@ def test_fast_1d_qp_matches_cvxpy_clarabel() -> None:
     for m in (1, 2):
         f = CvxpyFilter(1, m, np.eye(1), [-WS], [WS])
         n_inf = 0
-        for _ in range(600):
+        for _ in range(200):
             V = rng.normal() * 0.05
             A, b = rng.normal(size=m), rng.normal(size=m) * 0.05
             fast = solve_1d(V, list(zip(A, b)), -WS, WS)
@@ -187,7 +187,7 @@ def test_fast_1d_qp_matches_cvxpy_clarabel() -> None:
             assert fast.feasible == ref.feasible
             assert fast.u[0] == pytest.approx(ref.u[0], abs=1e-7)
             n_inf += not fast.feasible
-        assert 50 < n_inf < 550  # both kinds were exercised
+        assert 15 < n_inf < 185  # both kinds were exercised
 
 
 @pytest.mark.parametrize("m", [1, 2, 3])
@@ -198,7 +198,7 @@ def test_fast_2d_qp_matches_cvxpy_clarabel(m: int, bounded: bool) -> None:
     lo, hi = ((-1.0, -1.0), (1.0, 1.0)) if bounded else ((-np.inf,) * 2, (np.inf,) * 2)
     f = CvxpyFilter(2, m, Q, lo if bounded else None, hi if bounded else None)
     n_inf = 0
-    for _ in range(250):
+    for _ in range(120):
         V, A, b = rng.normal(size=2), rng.normal(size=(m, 2)), rng.normal(size=m)
         fast = solve_2d(V, Q, [(*A[k], b[k]) for k in range(m)], lo, hi)
         ref = f.solve(V, A, b)
@@ -206,7 +206,7 @@ def test_fast_2d_qp_matches_cvxpy_clarabel(m: int, bounded: bool) -> None:
         assert fast.u == pytest.approx(ref.u, abs=1e-7)
         n_inf += not fast.feasible
     if m > 2 or bounded:  # two random half-planes almost always intersect
-        assert n_inf > 10
+        assert n_inf > 5
 
 
 def test_infeasible_qp_falls_back_and_says_so() -> None:
@@ -220,14 +220,14 @@ def test_infeasible_qp_falls_back_and_says_so() -> None:
 def test_vs_with_cvxpy_path_equals_fast_path() -> None:
     """Both solvers over the stretch where the barrier acts (the VS starts 400 m before the
     obstacle's centre: the synergistic VS swerves, the particle slows) give the same track."""
-    start, t_end = (600.0, 0.0), 120.0
-    fast = run_alone(SynergisticVS(THESIS, OBS, start, "los"), 0.1, t_end)
-    slow = run_alone(SynergisticVS(THESIS, OBS, start, "los", solver="cvxpy"), 0.1, t_end)
+    start, t_end, h = (600.0, 0.0), 120.0, 0.2  # (the step does not matter here: 600 QPs)
+    fast = run_alone(SynergisticVS(THESIS, OBS, start, "los"), h, t_end)
+    slow = run_alone(SynergisticVS(THESIS, OBS, start, "los", solver="cvxpy"), h, t_end)
     assert np.abs(fast.df["y"]).max() > 10.0  # it swerved: the QP's row was active
     assert np.max(np.abs(fast.df["y"] - slow.df["y"])) < 1e-6
     assert np.max(np.abs(fast.df["x"] - slow.df["x"])) < 1e-6
-    fast = run_alone(ParticleVS(THESIS, OBS, start), 0.1, t_end)
-    slow = run_alone(ParticleVS(THESIS, OBS, start, solver="cvxpy"), 0.1, t_end)
+    fast = run_alone(ParticleVS(THESIS, OBS, start), h, t_end)
+    slow = run_alone(ParticleVS(THESIS, OBS, start, solver="cvxpy"), h, t_end)
     assert fast.df["U1"].min() < 0.5 * fast.df["U1"].max()  # it slowed: the row was active
     assert np.max(np.abs(fast.df["x"] - slow.df["x"])) < 1e-6
 

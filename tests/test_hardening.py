@@ -635,7 +635,7 @@ def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: in
     tmp.mkdir()
     csv = tmp_path / "s.csv"
     # the first run: quick cases with the current in one direction
-    rows = [ROW.format(id=f"c{i}") + ",0.785,200" for i in range(4)]
+    rows = [ROW.format(id=f"c{i}") + ",0.785,50" for i in range(4)]
     csv.write_text(HEADER + ",current_direction,t_end\n" + "\n".join(rows) + "\n")
     env = dict(os.environ, TMPDIR=str(tmp))
     # the time series and the report: the outputs the folder's consistency is about (the
@@ -645,7 +645,7 @@ def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: in
     subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=300)
     _rows_match_folders(out)
     # the rerun changes every case (longer, against the current) and is stopped mid-way
-    rows = [ROW.format(id=f"c{i}") + ",-2.356,900" for i in range(4)]
+    rows = [ROW.format(id=f"c{i}") + ",-2.356,500" for i in range(4)]
     csv.write_text(HEADER + ",current_direction,t_end\n" + "\n".join(rows) + "\n")
     first = (out / "c0" / MARKER).read_bytes()
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -668,7 +668,7 @@ def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: in
     assert list(tmp.iterdir()) == []  # no unpacked FMUs left in the temporary directory
     _rows_match_folders(out)
     s = pd.read_csv(out / "summary.csv", dtype={"id": str}).set_index("id")
-    assert s.loc["c0", "steps"] == 9000 and s.loc["c3", "steps"] == 2000  # new, and old
+    assert s.loc["c0", "steps"] == 5000 and s.loc["c3", "steps"] == 500  # new, and old
     assert oct((out / "c0").stat().st_mode & 0o777) == oct(0o777 & ~_umask())
     assert oct((out / "summary.csv").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
 
