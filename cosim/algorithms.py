@@ -22,6 +22,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
+from cosim.errors import UserError
 from cosim.system import System
 
 Transfer = tuple[list[float], int, list[float], int]
@@ -120,7 +121,7 @@ def algorithm(spec: str | Algorithm) -> Algorithm:
     if isinstance(spec, Algorithm):
         return spec
     if spec not in ALGORITHMS:
-        raise ValueError(f"algorithm {spec!r}: choose one of {', '.join(ALGORITHMS)}")
+        raise UserError(f"algorithm {spec!r}: choose one of {', '.join(ALGORITHMS)}")
     return ALGORITHMS[spec]()
 
 

@@ -26,6 +26,7 @@ import pandas as pd
 
 from cosim import interrupt
 from cosim.algorithms import Algorithm, Where, algorithm
+from cosim.errors import RunError, UserError
 from cosim.files import atomic_write
 from cosim.observers import (
     RECORD_CHUNK,
@@ -44,7 +45,7 @@ __all__ = ["Execution", "RunResult", "SimulationError", "StopCondition", "RECORD
            "record_width", "terminate_all"]
 
 
-class SimulationError(RuntimeError):
+class SimulationError(RunError):
     """A run stopped on an error; ``result`` holds everything recorded up to it."""
 
     def __init__(self, message: str, result: RunResult) -> None:
@@ -100,7 +101,7 @@ class Execution:
                  stop: Sequence[StopCondition] = (),
                  observers: Sequence[Observer] = ()) -> None:
         if not (step > 0.0 and math.isfinite(step)):
-            raise ValueError(f"communication step {step!r} must be positive and finite")
+            raise UserError(f"communication step {step!r} must be positive and finite")
         self.system = system
         self.h = float(step)
         self.t0 = float(t0)

@@ -10,6 +10,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
 
+from cosim.errors import ShipCosimError
 from cosim.interrupt import deferred
 
 
@@ -28,7 +29,7 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
     return o.resolve()
 
 
-class NotRegularFileError(OSError):
+class NotRegularFileError(ShipCosimError, OSError):
     """A path names a FIFO, a socket or a device: reading it could block for ever or never
     end, so it is refused before it is opened for good (``docs/outputs.md``)."""
 

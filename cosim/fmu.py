@@ -29,7 +29,7 @@ from typing import Any
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from cosim.errors import FMULoadError
+from cosim.errors import FMULoadError, RunError, UnknownNameError
 from cosim.interrupt import deferred, remove_tree
 from cosim.slave import Slave, Variable
 
@@ -117,7 +117,7 @@ _FMI1_STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep", "fmi1CancelStep",
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
-class FMUError(RuntimeError):
+class FMUError(RunError):
     """An FMI call failed: names the FMU instance, the call, its status and logged text."""
 
 
@@ -220,7 +220,7 @@ class FMUSlave(Slave):
         if outputs is not None:
             missing = [o for o in outputs if o not in {v.name for v in out_vars}]
             if missing:
-                raise KeyError(f"FMU {self.path.name} has no numeric output {missing[0]!r}")
+                raise UnknownNameError(f"FMU {self.path.name} has no numeric output {missing[0]!r}")
             out_vars = [v for v in out_vars if v.name in outputs]
         params = [v for v in self.md.modelVariables if v.causality == "parameter"]
         super().__init__(name, [_declare(v, c) for c, vs in (
@@ -236,7 +236,7 @@ class FMUSlave(Slave):
     def _add_start(self, values: Mapping[str, float]) -> None:
         for k in values:
             if k not in self.by_name:
-                raise KeyError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
+                raise UnknownNameError(f"FMU {self.path.name} has no variable {k!r} (in 'start')")
             if not settable(self.by_name[k]):
                 raise FMULoadError(f"FMU {self.path}: variable {k!r} is an "
                                    f"{self.by_name[k].causality} and cannot be given a start "

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from cosim.errors import UserError
+from cosim.errors import UnknownNameError, UserError
 
 
 class ParamError(UserError):
@@ -97,7 +97,7 @@ def spec_of(cls: type, name: str) -> Spec:
     for n, _, sp in specs(cls):
         if n == name:
             return sp
-    raise KeyError(f"{cls.__name__} has no typed field {name!r}")
+    raise UnknownNameError(f"{cls.__name__} has no typed field {name!r}")
 
 
 def why(spec: Spec, x: Any) -> str | None:

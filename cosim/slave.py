@@ -24,14 +24,16 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
+from cosim.errors import RunError, UnknownNameError, UsageError, UserError
+
 Causality = Literal["input", "output", "parameter"]
 
 
-class SlaveStateError(RuntimeError):
+class SlaveStateError(UsageError):
     """A slave method was called out of the lifecycle order."""
 
 
-class SlaveError(RuntimeError):
+class SlaveError(RunError):
     """A slave failed inside a step; the message names the slave, the call and the time."""
 
 
@@ -63,10 +65,10 @@ class Ports:
         self.starts = tuple((sp[2] if len(sp) > 2 else 0.0) for sp in specs)
         for i, n in enumerate(self.names):
             if not n.isidentifier() or n in self._RESERVED or n.startswith("_"):
-                raise ValueError(f"port name {n!r} must be an identifier and not one of "
+                raise UserError(f"port name {n!r} must be an identifier and not one of "
                                  f"{', '.join(sorted(self._RESERVED))}")
             if n in self.__dict__:
-                raise ValueError(f"port {n!r} is declared twice")
+                raise UserError(f"port {n!r} is declared twice")
             setattr(self, n, i)
 
     def __len__(self) -> int:
@@ -118,13 +120,13 @@ class Slave(ABC):
 
     def __init__(self, name: str, variables: Iterable[Variable]) -> None:
         if not name or "." in name:
-            raise ValueError(f"slave name {name!r} must be non-empty and contain no '.'")
+            raise UserError(f"slave name {name!r} must be non-empty and contain no '.'")
         self.name = name
         self.variables: tuple[Variable, ...] = tuple(variables)
         self._by_name: dict[str, Variable] = {}
         for v in self.variables:
             if v.name in self._by_name:
-                raise ValueError(f"slave {name!r} declares variable {v.name!r} twice")
+                raise UserError(f"slave {name!r} declares variable {v.name!r} twice")
             self._by_name[v.name] = v
         self.inputs = tuple(v for v in self.variables if v.causality == "input")
         self.outputs = tuple(v for v in self.variables if v.causality == "output")
@@ -161,7 +163,7 @@ class Slave(ABC):
         """The declared variable ``name``; ``KeyError`` naming the slave otherwise."""
         if name in self._by_name:
             return self._by_name[name]
-        raise KeyError(f"slave {self.name!r} has no variable {name!r}; it has "
+        raise UnknownNameError(f"slave {self.name!r} has no variable {name!r}; it has "
                        f"{', '.join(v.name for v in self.variables)}")
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -185,7 +187,7 @@ class Slave(ABC):
         """Advance from ``t`` to ``t + h`` with the current inputs held."""
         self._require(_READY, "do_step")
         if not h > 0.0:
-            raise ValueError(f"{self.name}.do_step: step size {h} must be positive")
+            raise UserError(f"{self.name}.do_step: step size {h} must be positive")
         self._do_step(t, h)
 
     def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
@@ -231,7 +233,7 @@ class Slave(ABC):
                                       f"before setup (the slave is {self._state})")
             self.param_values[name] = float(value)
         elif name in self.output_index:
-            raise ValueError(f"{self.name}.{name} is an output and cannot be set")
+            raise UserError(f"{self.name}.{name} is an output and cannot be set")
         else:
             self.variable(name)
 

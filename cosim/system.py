@@ -11,15 +11,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from cosim.errors import UserError
+from cosim.errors import UnknownNameError, UserError
 from cosim.slave import Slave
 
 
-class ConnectionError(UserError):
+class WiringError(UserError):
     """A connection or the wiring as a whole is invalid (a user error: a ``ValueError``)."""
 
 
-class AlgebraicLoopError(ConnectionError):
+class AlgebraicLoopError(WiringError):
     """Connections between direct-feedthrough ports form a cycle."""
 
 
@@ -39,7 +39,7 @@ class Connection:
 def split_signal(signal: str) -> tuple[str, str]:
     """``"slave.variable"`` -> ``("slave", "variable")``; the variable may contain dots."""
     if not isinstance(signal, str) or "." not in signal:
-        raise ConnectionError(f"signal {signal!r} must be written 'slave.variable'")
+        raise WiringError(f"signal {signal!r} must be written 'slave.variable'")
     slave, var = signal.split(".", 1)
     return slave, var
 
@@ -73,18 +73,18 @@ class SystemBuilder:
         if isinstance(item, System):
             return self._add_block(item, name)
         if item.name in self._slaves or item.name in self._blocks:
-            raise ConnectionError(f"a slave named {item.name!r} was already added")
+            raise WiringError(f"a slave named {item.name!r} was already added")
         self._slaves[item.name] = item
         return item
 
     def _add_block(self, block: System, name: str | None) -> System:
         if not name or "." in name:
-            raise ConnectionError(f"a subsystem needs a name without '.', not {name!r}")
+            raise WiringError(f"a subsystem needs a name without '.', not {name!r}")
         if name in self._slaves or name in self._blocks:
-            raise ConnectionError(f"a slave or subsystem named {name!r} was already added")
+            raise WiringError(f"a slave or subsystem named {name!r} was already added")
         for s in block.slaves.values():
             if s.name in self._slaves or s.name in self._blocks:
-                raise ConnectionError(f"subsystem {name!r}: its slave {s.name!r} has the name "
+                raise WiringError(f"subsystem {name!r}: its slave {s.name!r} has the name "
                                       "of one already in this system (slave names are unique "
                                       "across subsystems)")
         self._blocks[name] = block
@@ -97,7 +97,7 @@ class SystemBuilder:
         if s in self._blocks:
             ports = self._blocks[s].exports[kind]
             if v not in ports:
-                raise ConnectionError(f"subsystem {s!r} exports no {kind} {v!r} (exported "
+                raise WiringError(f"subsystem {s!r} exports no {kind} {v!r} (exported "
                                       f"{kind}s: {', '.join(ports) or 'none'})")
             return ports[v]
         return s, v
@@ -119,12 +119,12 @@ class SystemBuilder:
 
     def _export(self, kind: str, name: str, signal: str) -> None:
         if name in self._exports[kind]:
-            raise ConnectionError(f"{kind} {name!r} is exported twice")
+            raise WiringError(f"{kind} {name!r} is exported twice")
         self._exports[kind][name] = self._resolve(signal, kind)
 
     def _slave(self, name: str, conn: Connection) -> Slave:
         if name not in self._slaves:
-            raise ConnectionError(f"connection {conn}: unknown slave {name!r} (slaves: "
+            raise WiringError(f"connection {conn}: unknown slave {name!r} (slaves: "
                                   f"{', '.join(self._slaves) or 'none'})")
         return self._slaves[name]
 
@@ -138,7 +138,7 @@ class SystemBuilder:
             for i, v in enumerate(s.inputs):
                 if (s.name, v.name) not in driven and v.start is None \
                         and math.isnan(s.u[i]):
-                    raise ConnectionError(f"input {s.name}.{v.name} is not connected and has "
+                    raise WiringError(f"input {s.name}.{v.name} is not connected and has "
                                           "no start value")
         self._check_exports()
         order = self._order()
@@ -153,32 +153,32 @@ class SystemBuilder:
                           ) -> None:
         src, dst = self._slave(c.src_slave, c), self._slave(c.dst_slave, c)
         if c.src not in src.output_index:
-            raise ConnectionError(f"connection {c}: {c.src_slave}.{c.src} is "
+            raise WiringError(f"connection {c}: {c.src_slave}.{c.src} is "
                                   f"{_kind(src, c.src)} of {c.src_slave}; outputs: "
                                   f"{', '.join(src.output_index) or 'none'}")
         if c.dst not in dst.input_index:
-            raise ConnectionError(f"connection {c}: {c.dst_slave}.{c.dst} is "
+            raise WiringError(f"connection {c}: {c.dst_slave}.{c.dst} is "
                                   f"{_kind(dst, c.dst)} of {c.dst_slave}; inputs: "
                                   f"{', '.join(dst.input_index) or 'none'}")
         key = (c.dst_slave, c.dst)
         if key in driven:
-            raise ConnectionError(f"input {c.dst_slave}.{c.dst} is driven twice: by "
+            raise WiringError(f"input {c.dst_slave}.{c.dst} is driven twice: by "
                                   f"{driven[key].src_slave}.{driven[key].src} and by "
                                   f"{c.src_slave}.{c.src}")
         us, ud = src.variable(c.src).unit, dst.variable(c.dst).unit
         if us and ud and us != ud:
-            raise ConnectionError(f"connection {c}: unit mismatch, {c.src_slave}.{c.src} "
+            raise WiringError(f"connection {c}: unit mismatch, {c.src_slave}.{c.src} "
                                   f"is in {us!r} but {c.dst_slave}.{c.dst} expects {ud!r}")
 
     def _check_exports(self) -> None:
         for kind, ports in self._exports.items():
             for name, (sl, var) in ports.items():
                 if sl not in self._slaves:
-                    raise ConnectionError(f"exported {kind} {name!r}: unknown slave {sl!r}")
+                    raise WiringError(f"exported {kind} {name!r}: unknown slave {sl!r}")
                 index = (self._slaves[sl].input_index if kind == "input"
                          else self._slaves[sl].output_index)
                 if var not in index:
-                    raise ConnectionError(f"exported {kind} {name!r}: {sl}.{var} is "
+                    raise WiringError(f"exported {kind} {name!r}: {sl}.{var} is "
                                           f"{_kind(self._slaves[sl], var)} of {sl}")
 
     def _order(self) -> list[str]:
@@ -246,10 +246,10 @@ class System:
                 break
         s, v = split_signal(signal)
         if s not in self.slaves:
-            raise KeyError(f"signal {signal!r}: unknown slave {s!r}")
+            raise UnknownNameError(f"signal {signal!r}: unknown slave {s!r}")
         sl = self.slaves[s]
         if v in sl.output_index:
             return sl, "y", sl.output_index[v]
         if v in sl.input_index:
             return sl, "u", sl.input_index[v]
-        raise KeyError(f"signal {signal!r}: slave {s!r} has no input or output {v!r}")
+        raise UnknownNameError(f"signal {signal!r}: slave {s!r} has no input or output {v!r}")

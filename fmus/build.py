@@ -50,7 +50,7 @@ def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
     name and renamed into place, so a failed build leaves no half-written FMU.
     """
     if fmi_version not in (1, 2, 3):
-        raise ValueError(f"fmi_version must be 1, 2 or 3, not {fmi_version!r}")
+        raise BuildError(f"fmi_version must be 1, 2 or 3, not {fmi_version!r}")
     cc = cc or os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found on PATH (set CC or install gcc)")

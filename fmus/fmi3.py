@@ -12,6 +12,8 @@ import os
 import re
 from pathlib import Path
 
+from cosim.errors import UsageError
+
 FMI3_API = r"""
 /* ------------------------------------------------------------------------------------------
    FMI 3.0 Co-Simulation API
@@ -322,7 +324,7 @@ def fmi3_stubs() -> str:
                        f'"logStatusError", "{name}: this FMU supports Co-Simulation only");')
             out.append("    return NULL;")
         elif ret != "void":
-            raise ValueError(f"unexpected return type {ret!r} of {name}")
+            raise UsageError(f"unexpected return type {ret!r} of {name}")
         out.append("}")
     out.append("#pragma GCC diagnostic pop")
     return "\n".join(out) + "\n"

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmus import model
+from fmus.model import ModelError
 
 MODEL_NAME = "ShipPlant"
 MODEL_IDENTIFIER = "ShipPlant"
@@ -67,7 +68,7 @@ def _base_unit(name: str) -> str:
 
     u = parse(name)
     if u is None or u.factor != 1.0:
-        raise ValueError(f"unit {name!r} is not an SI unit cosim.units knows")
+        raise ModelError(f"unit {name!r} is not an SI unit cosim.units knows")
     attrs = " ".join(f'{b}="{e}"' for b, e in zip(BASE, u.dims) if e)
     return f"<BaseUnit {attrs}/>" if attrs else "<BaseUnit/>"
 

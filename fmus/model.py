@@ -16,8 +16,15 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from cosim.errors import UserError
+
 Causality = Literal["parameter", "input", "output"]
 VarType = Literal["Real", "Integer", "Boolean"]
+
+
+class ModelError(UserError):
+    """The model definition breaks a rule of the generator (an expression that is not C and
+    Python alike, a name used before it is defined, an output no equation computes)."""
 
 
 @dataclass(frozen=True)
@@ -221,19 +228,19 @@ def check_expressions() -> None:
         tree = ast.parse(expr, mode="eval")
         for node in ast.walk(tree):
             if not isinstance(node, allowed):
-                raise ValueError(f"equation {name!r}: {type(node).__name__} is not C and Python")
+                raise ModelError(f"equation {name!r}: {type(node).__name__} is not C and Python")
             if isinstance(node, ast.Call):
                 if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
-                    raise ValueError(f"equation {name!r}: only {sorted(FUNCTIONS)} may be called")
+                    raise ModelError(f"equation {name!r}: only {sorted(FUNCTIONS)} may be called")
             elif isinstance(node, ast.Name) and node.id not in known | FUNCTIONS:
-                raise ValueError(f"equation {name!r}: {node.id!r} is used before it is defined")
+                raise ModelError(f"equation {name!r}: {node.id!r} is used before it is defined")
             elif isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
-                raise ValueError(f"equation {name!r}: constant {node.value!r} is not a number")
+                raise ModelError(f"equation {name!r}: constant {node.value!r} is not a number")
         known.add(name)
     outputs_known = known
     for v in OUTPUTS:
         if v.name not in outputs_known:
-            raise ValueError(f"output {v.name!r} is not computed by any equation")
+            raise ModelError(f"output {v.name!r} is not computed by any equation")
 
 
 def defaults() -> dict[str, float]:

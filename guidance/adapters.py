@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from cosim.errors import UserError
 from cosim.slave import PythonSlave, Variable
 
 
@@ -92,7 +93,7 @@ class LinearAllocation(PythonSlave):
                  fixed: Sequence[float] | None = None, name: str = "allocation") -> None:
         A = np.asarray(matrix, dtype=float)
         if A.ndim != 2 or A.shape != (len(names), 3):
-            raise ValueError(f"allocation matrix must be {len(names)} x 3 (one row per "
+            raise UserError(f"allocation matrix must be {len(names)} x 3 (one row per "
                              f"output: X, Y, N), not {A.shape}")
         self.A = A
         self.f0 = np.zeros(len(names)) if fixed is None else np.asarray(fixed, dtype=float)

@@ -19,14 +19,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from cosim.errors import RunError
+
 Vec = tuple[float, float]
+
+
+class BarrierError(RunError):
+    """A barrier is undefined where the VS went (it reached an obstacle the barrier keeps
+    it from)."""
 
 
 def _n(q: Vec, p: Vec) -> tuple[float, float, float]:
     dx, dy = q[0] - p[0], q[1] - p[1]
     rho = math.hypot(dx, dy)
     if rho == 0.0:
-        raise ZeroDivisionError(f"position {q} is at the obstacle centre {p}")
+        raise BarrierError(f"position {q} is at the obstacle centre {p}")
     return dx / rho, dy / rho, rho
 
 
@@ -204,7 +211,7 @@ def log_barrier(d: float, d_lim: float) -> tuple[float, float]:
     """(4.44, 4.46) ``B(d) = (d - d_lim)^2 ln(d_lim/d)`` for ``0 < d <= d_lim``, else 0, and
     ``dB/dd = (d - d_lim)/d (d_lim - d + 2 d ln(d_lim/d))``.  ``d <= 0`` is undefined."""
     if not d > 0.0:
-        raise ValueError(f"log barrier undefined at d = {d} (the VS reached the obstacle)")
+        raise BarrierError(f"log barrier undefined at d = {d} (the VS reached the obstacle)")
     if d > d_lim:
         return 0.0, 0.0
     lg = math.log(d_lim / d)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from cosim.errors import UserError
 from cosim.params import check
 from guidance.params import VSParams
 
@@ -30,7 +31,7 @@ class Path:
         dx, dy = self.d2[0] - self.d1[0], self.d2[1] - self.d1[1]
         n = math.hypot(dx, dy)
         if not n > 0.0:
-            raise ValueError(f"path start {self.d1} and end {self.d2} coincide")
+            raise UserError(f"path start {self.d1} and end {self.d2} coincide")
         check(VSParams, "L_p", self.L_p)
         object.__setattr__(self, "d1", (float(self.d1[0]), float(self.d1[1])))
         object.__setattr__(self, "d2", (float(self.d2[0]), float(self.d2[1])))

@@ -33,12 +33,18 @@ from typing import Any, cast
 
 import numpy as np
 
+from cosim.errors import RunError
+
 SOFT_WEIGHT = 1e4
 _TOL = 1e-10
 #: the cvxpy objectives are weighted by each of these in turn until Clarabel converges: a
 #: heavier objective makes its absolute gap tolerance bite deeper (less barrier bias)
 OBJ_WEIGHTS = (1e2, 1.0, 1e-2)
 Row = tuple[float, float]
+
+
+class SolverError(RunError):
+    """The reference solver (cvxpy + Clarabel) gave no answer the safety filter can use."""
 
 
 @dataclass(frozen=True)
@@ -346,16 +352,16 @@ class CvxpyFilter:
             act = bool(np.max(np.abs(np.asarray(sol) - Vn)) > 1e-9 * s)
             return QPResult(sol, True, act)
         if st not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-            raise RuntimeError(f"Clarabel returned status {st!r} for the safety-filter QP")
+            raise SolverError(f"Clarabel returned status {st!r} for the safety-filter QP")
         ok = norms > 0
         if not ok.all():
-            raise RuntimeError("safety-filter QP: a constraint row with a = 0 and b < 0 "
+            raise SolverError("safety-filter QP: a constraint row with a = 0 and b < 0 "
                                "cannot be relaxed")
         self.An.value = An / norms[:, None]
         self.bnp.value = bn / norms / s
         st = self._solve(self.soft, feasible=True)
         if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            raise RuntimeError(f"Clarabel returned status {st!r} for the soft fallback QP")
+            raise SolverError(f"Clarabel returned status {st!r} for the soft fallback QP")
         u = np.asarray(self.u.value, dtype=float) * s
         t = max(0.0, float(np.max(self.An.value @ u - bn / norms)))
         return QPResult(tuple(float(x) for x in u), False, True, t)

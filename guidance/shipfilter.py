@@ -33,8 +33,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
+from cosim.params import check
 from cosim.slave import PythonSlave, Variable
 from fmus import model, oracle
+from guidance.params import TrackingParams
 from guidance.qp import solve_2d
 
 FILTER_IN = ("X_c", "Y_c", "N_c", "x", "y", "psi", "u", "v", "r")
@@ -88,11 +90,10 @@ class ShipFilter(PythonSlave):
     design model over the plant's defaults (e.g. the current ``U_c``, ``beta_c``)."""
 
     def __init__(self, obstacles: Sequence[tuple[float, float, float]] = (),
-                 targets: Sequence[tuple[str, float]] = (), T_h: float = 30.0,
+                 targets: Sequence[tuple[str, float]] = (), T_h: float = TrackingParams.ship_T_h,
                  params: Mapping[str, float] | None = None,
                  limits: Mapping[str, float] | None = None, name: str = "ship_filter") -> None:
-        if not T_h > 0.0:
-            raise ValueError(f"T_h = {T_h} must be positive")
+        T_h = check(TrackingParams, "ship_T_h", T_h)
         ins = [Variable(k, "input", _UNITS[k], 0.0) for k in FILTER_IN]
         ins += [Variable(f"tgt_{n}_{p}", "input", u, 0.0) for n, _ in targets
                 for p, u in zip(("x", "y", "x_dot", "y_dot"), ("m", "m", "m/s", "m/s"))]

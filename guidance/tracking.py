@@ -99,9 +99,10 @@ _OS_U, _OS_V = LOS_IN.os_u, LOS_IN.os_v
 
 class LOSGuidance(PythonSlave):
     """LOS course guidance of the OS relative to the VS (docs/equations.md §4), look-ahead ``Delta``
-    (100 m for the OS).  Direct feedthrough; its one state is the last OS velocity."""
+    (``TrackingParams.os_lookahead``).  Direct feedthrough; its one state is the last OS
+    velocity."""
 
-    def __init__(self, Delta: float = 100.0, name: str = "los") -> None:
+    def __init__(self, Delta: float = TrackingParams.os_lookahead, name: str = "los") -> None:
         self.Delta = check(TrackingParams, "os_lookahead", Delta)
         super().__init__(name, LOS_IN.variables() + LOS_OUT.variables())
         self._prev: tuple[float, float] | None = None

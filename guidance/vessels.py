@@ -46,18 +46,21 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from cosim.errors import UserError
 from cosim.execution import Execution, RunResult, StopCondition
 from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
 from guidance import barriers
 from guidance.colreg import ColregNominal, ColregTuning, classify
-from guidance.params import OMEGA_SAT, U_D, VSParams
+from guidance.params import VSParams
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
 from guidance.targets import Target
 from guidance.tracking import los_vectors
 
+#: the declared defaults (guidance/params.py), read here, never written again
+_VS = VSParams()
 TWO_PI = 2.0 * math.pi
 
 
@@ -71,7 +74,7 @@ class Obstacle:
 
     def __post_init__(self) -> None:
         if not self.r > 0.0:
-            raise ValueError(f"obstacle radius {self.r} must be positive")
+            raise UserError(f"obstacle radius {self.r} must be positive")
 
 
 _COMMON = [
@@ -118,14 +121,14 @@ class VirtualVessel(PythonSlave):
         check(VSParams, "u_d", u_d)
         check(VSParams, "T_B", T_B)
         if solver not in ("fast", "cvxpy"):
-            raise ValueError(f"solver {solver!r}: choose 'fast' or 'cvxpy'")
+            raise UserError(f"solver {solver!r}: choose 'fast' or 'cvxpy'")
         self.path = path
         self.obstacles = tuple(obstacles)
         self.targets = tuple(targets)
         if not self.obstacles and not self.targets:
-            raise ValueError("a virtual vessel needs at least one obstacle or target")
+            raise UserError("a virtual vessel needs at least one obstacle or target")
         if len({t.name for t in self.targets}) != len(self.targets):
-            raise ValueError("target names must be unique")
+            raise UserError("target names must be unique")
         #: every circle's centre, velocity and radius: the static obstacles, then the targets
         #: (the targets' entries are read from the inputs at each communication point)
         self._c = [[o.x, o.y] for o in self.obstacles] + [[t.x, t.y] for t in self.targets]
@@ -255,8 +258,8 @@ class ParticleVS(VirtualVessel):
     input_units = ("m/s", "m/s")  # xi rates (xi in metres with L_p = 1 m)
 
     def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
-                 u_d: float = U_D, T_B: float = 50.0, k: float | None = None,
-                 Q11: float = 7.0, Q22: float = 1.0, name: str = "vs",
+                 u_d: float = _VS.u_d, T_B: float = _VS.T_B, k: float | None = None,
+                 Q11: float = _VS.Q11, Q22: float = _VS.Q22, name: str = "vs",
                  solver: str = "fast", targets: Sequence[Target] = ()) -> None:
         super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
         check(VSParams, "Q11", Q11)
@@ -326,7 +329,7 @@ class _Unicycle(VirtualVessel):
                  solver: str, targets: Sequence[Target] = ()) -> None:
         super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
         if nominal not in ("los", "heading", "colreg"):
-            raise ValueError(f"nominal {nominal!r}: the unicycle takes 'los', 'heading' or "
+            raise UserError(f"nominal {nominal!r}: the unicycle takes 'los', 'heading' or "
                              "'colreg'")
         check(VSParams, "omega_sat", omega_sat)
         check(VSParams, "Delta", Delta)
@@ -456,10 +459,11 @@ class SynergisticVS(_Unicycle):
     """
 
     def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
-                 nominal: str = "los", u_d: float = U_D, T_B: float = 50.0,
-                 omega_sat: float = OMEGA_SAT, k1: float = math.pi / 2.5,
-                 Delta: float = 500.0, lam: float = 0.9,
-                 initial_logic: tuple[int, int] = (0, 1), psi0: float | None = None,
+                 nominal: str = "los", u_d: float = _VS.u_d, T_B: float = _VS.T_B,
+                 omega_sat: float = _VS.omega_sat, k1: float = _VS.k1,
+                 Delta: float = _VS.Delta, lam: float = _VS.lam,
+                 initial_logic: tuple[int, int] = (_VS.initial_l0, _VS.initial_logic),
+                 psi0: float | None = None,
                  name: str = "vs", solver: str = "fast",
                  targets: Sequence[Target] = ()) -> None:
         super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
@@ -508,9 +512,10 @@ class ModifiedObstacleVS(_Unicycle):
     """
 
     def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
-                 nominal: str = "los", u_d: float = U_D, T_B: float = 50.0,
-                 omega_sat: float = OMEGA_SAT, Delta: float = 500.0, lam: float = 0.9,
-                 sigma: float | None = None, d_beta: float = 10.0, initial_logic: int = 1,
+                 nominal: str = "los", u_d: float = _VS.u_d, T_B: float = _VS.T_B,
+                 omega_sat: float = _VS.omega_sat, Delta: float = _VS.Delta, lam: float = _VS.lam,
+                 sigma: float | None = None, d_beta: float = _VS.d_beta,
+                 initial_logic: int = _VS.initial_logic,
                  t0: float | None = None, psi0: float | None = None, name: str = "vs",
                  solver: str = "fast", targets: Sequence[Target] = (),
                  logic: Sequence[int | None] | None = None,
@@ -526,7 +531,7 @@ class ModifiedObstacleVS(_Unicycle):
         per = list(logic) if logic is not None else [None] * n
         self.fixed = tuple(bool(f) for f in fixed) if fixed is not None else (False,) * n
         if len(per) != n or len(self.fixed) != n:
-            raise ValueError(f"logic and fixed need one entry per obstacle and target ({n})")
+            raise UserError(f"logic and fixed need one entry per obstacle and target ({n})")
         for lg in per:
             if lg is not None:
                 check(VSParams, "initial_logic", lg)
@@ -545,7 +550,7 @@ class ModifiedObstacleVS(_Unicycle):
             + tuple(classify(self.start, heading, self.u_d, (t.x, t.y), t.course, t.speed)
                     for t in self.targets))
         if len(self.classes) != n:
-            raise ValueError(f"classes needs one entry per obstacle and target ({n})")
+            raise UserError(f"classes needs one entry per obstacle and target ({n})")
         if nominal == "colreg":
             self.colreg = ColregNominal(self.u_d, self.u_d if u_min is None else u_min,
                                         colreg or ColregTuning())
@@ -594,7 +599,7 @@ class ModifiedObstacleVS(_Unicycle):
 #: largest speed rate [m/s2] (the thesis ship's surge follows it with about 5 % of its
 #: thrust, 0.01 m/s2 x M11 = 52 kN)
 U_MIN_FRACTION = 0.2
-A_MAX = 0.01
+A_MAX = _VS.a_max
 
 
 class SpeedUnicycleVS(ModifiedObstacleVS):
@@ -618,9 +623,10 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
     T_u = 20.0  #: s: the nominal speed rate's time constant
 
     def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
-                 nominal: str = "colreg", u_d: float = U_D, T_B: float = 50.0,
-                 omega_sat: float = OMEGA_SAT, Delta: float = 500.0, lam: float = 0.9,
-                 sigma: float | None = None, d_beta: float = 10.0, initial_logic: int = 1,
+                 nominal: str = "colreg", u_d: float = _VS.u_d, T_B: float = _VS.T_B,
+                 omega_sat: float = _VS.omega_sat, Delta: float = _VS.Delta, lam: float = _VS.lam,
+                 sigma: float | None = None, d_beta: float = _VS.d_beta,
+                 initial_logic: int = _VS.initial_logic,
                  psi0: float | None = None, name: str = "vs",
                  targets: Sequence[Target] = (),
                  logic: Sequence[int | None] | None = None,
@@ -630,7 +636,7 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
                  a_max: float = A_MAX, solver: str = "fast") -> None:
         self.u_min = U_MIN_FRACTION * u_d if u_min is None else check(VSParams, "u_min", u_min)
         if not self.u_min <= u_d:
-            raise ValueError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
+            raise UserError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
         self.a_max = check(VSParams, "a_max", a_max)
         super().__init__(path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta, lam,
                          sigma, d_beta, initial_logic, None, psi0, name, "fast", targets,
@@ -716,12 +722,13 @@ class PotentialVS(VirtualVessel):
     input_units = ("m/s", "m/s")
 
     def __init__(self, path: Path, obstacles: Sequence[Obstacle],
-                 start: Sequence[float] | None = None, u_d: float = U_D, T_B: float = 50.0,
+                 start: Sequence[float] | None = None, u_d: float = _VS.u_d, T_B: float = _VS.T_B,
                  sigma: float | None = None, d_lim: float | None = None,
-                 beta_P: float = 0.001, initial_logic: int = 1, name: str = "vs") -> None:
+                 beta_P: float = _VS.beta_P, initial_logic: int = _VS.initial_logic,
+                 name: str = "vs") -> None:
         super().__init__(name, path, obstacles, u_d, T_B, "fast")
         if not self.obstacles:
-            raise ValueError("the potential VS needs a static obstacle")
+            raise UserError("the potential VS needs a static obstacle")
         check(VSParams, "initial_logic", initial_logic)
         self.start = path.d1 if start is None else (float(start[0]), float(start[1]))
         self.goal = path.d2
@@ -763,7 +770,7 @@ class PotentialVS(VirtualVessel):
             pm = self._pm(i)
             d = math.hypot(qx - pm[0], qy - pm[1]) - (o.r + self.sigmas[i])
             if not d > 0.0:
-                raise RuntimeError(
+                raise barriers.BarrierError(
                     f"potential VS reached the modified obstacle {i + 1} (d_m = {d:.6g} m at "
                     f"q = ({qx:.6g}, {qy:.6g})): the log barrier is undefined there")
             (gbx, gby), _, B = barriers.barrier_gradient(q, pm, o.r + self.sigmas[i],

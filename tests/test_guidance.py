@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from guidance import barriers
+from guidance.params import U_D
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, solve_1d, solve_2d
 from guidance.vessels import (
-    U_D,
     ModifiedObstacleVS,
     Obstacle,
     ParticleVS,
@@ -121,7 +121,7 @@ def test_log_barrier_and_potential_gradient_match_finite_differences() -> None:
         fy = (P(q[0], q[1] + eps) - P(q[0], q[1] - eps)) / (2 * eps)
         assert (gx, gy) == (pytest.approx(fx, rel=1e-6, abs=1e-5),
                             pytest.approx(fy, rel=1e-6, abs=1e-5))
-    with pytest.raises(ValueError, match="undefined at d = 0"):
+    with pytest.raises(barriers.BarrierError, match="undefined at d = 0"):
         barriers.log_barrier(0.0, d_lim)
 
 

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from cosim.errors import EXIT_BUG, EXIT_CASE_ERROR, EXIT_USER_ERROR
 from fmus import generate, model
-from guidance.vessels import U_D
+from guidance.params import U_D
 from scenarios.cli import main
 from scenarios.outputs import MARKER
 

@@ -13,7 +13,7 @@ import pytest
 from cosim.execution import Execution, SimulationError, StopCondition
 from cosim.fmu import FMUError, FMUSlave
 from cosim.slave import PythonSlave, SlaveStateError, Variable
-from cosim.system import AlgebraicLoopError, ConnectionError, System, SystemBuilder
+from cosim.system import AlgebraicLoopError, System, SystemBuilder, WiringError
 from guidance.ports import PortMap, PortMapError, ShipPlant
 from tests.fmu_raw import RawFMU
 
@@ -294,7 +294,7 @@ def _build(*conns: tuple[str, str], slaves=None):
     (["src.y"], "signal 'src.y' must be written 'slave.variable'"),
 ])
 def test_wiring_errors_name_the_variables(conns: list, message: str) -> None:
-    with pytest.raises(ConnectionError) as e:
+    with pytest.raises(WiringError) as e:
         if conns == ["src.y"]:
             SystemBuilder().connect("src", "a.u")
         else:
@@ -303,13 +303,13 @@ def test_wiring_errors_name_the_variables(conns: list, message: str) -> None:
 
 
 def test_unconnected_input_without_start_is_an_error() -> None:
-    with pytest.raises(ConnectionError, match=r"^input c.u is not connected and has no start "
+    with pytest.raises(WiringError, match=r"^input c.u is not connected and has no start "
                                               r"value$"):
         _build(slaves=[Src(), Gain("c", start=None)])
 
 
 def test_unit_mismatch_is_an_error() -> None:
-    with pytest.raises(ConnectionError) as e:
+    with pytest.raises(WiringError) as e:
         _build(("src.y", "a.u"), slaves=[Src(unit="rad"), Gain("a")])
     assert str(e.value) == ("connection src.y -> a.u: unit mismatch, src.y is in 'rad' but a.u "
                             "expects 'm'")
@@ -436,15 +436,15 @@ def test_a_system_is_a_block_with_exported_ports(fmu2: Path) -> None:
 def test_block_errors_name_the_port(fmu2: Path) -> None:
     outer = SystemBuilder()
     outer.add(_loop_block(fmu2), "ship")
-    with pytest.raises(ConnectionError, match=r"subsystem 'ship' exports no output 'psi' "
+    with pytest.raises(WiringError, match=r"subsystem 'ship' exports no output 'psi' "
                                               r"\(exported outputs: north, east, surge_force\)"):
         outer.connect("ship.psi", "dist.n")
-    with pytest.raises(ConnectionError, match="its slave 'plant' has the name of one already"):
+    with pytest.raises(WiringError, match="its slave 'plant' has the name of one already"):
         outer.add(_loop_block(fmu2), "twin")
     b = SystemBuilder()
     b.add(Ctrl())
     b.export_output("force", "ctrl.psi")
-    with pytest.raises(ConnectionError, match="exported output 'force': ctrl.psi is an input"):
+    with pytest.raises(WiringError, match="exported output 'force': ctrl.psi is an input"):
         b.build()
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from guidance.vessels import U_D
+from guidance.params import U_D
 from scenarios.cli import main
 from scenarios.report import FIGURES
 from scenarios.scenario import SUMMARY_COLUMNS, Result, load

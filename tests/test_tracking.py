@@ -11,6 +11,7 @@ import pytest
 
 from cosim.execution import Execution
 from guidance.loop import ship_loop
+from guidance.params import U_D
 from guidance.path import Path
 from guidance.ports import ShipPlant
 from guidance.tracking import (
@@ -21,7 +22,7 @@ from guidance.tracking import (
     los,
     los_vectors,
 )
-from guidance.vessels import U_D, Obstacle, SynergisticVS, stop_conditions
+from guidance.vessels import Obstacle, SynergisticVS, stop_conditions
 
 THESIS = Path((0.0, 0.0), (2500.0, 0.0))
 OBS = [Obstacle(1000.0, 0.0, 100.0)]
