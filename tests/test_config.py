@@ -124,6 +124,7 @@ LAYERS = {
 }
 #: what the engine may import from outside the standard library
 ENGINE_THIRD_PARTY = {"numpy", "pandas", "fmpy"}
+FMUS_LEAVES = ("cosim.errors", "cosim.files", "cosim.units", "cosim.lazy")
 
 
 def _imports(path: Path) -> set[str]:
@@ -147,12 +148,11 @@ def test_imports_point_down_only(package: str) -> None:
             if top in project and top not in LAYERS[package]:
                 bad.append(f"{f.relative_to(ROOT)} imports {mod}")
             # the plant's build needs the engine's leaves only: errors, files, and units
-            # (its unit definitions' BaseUnit exponents); cosim.units imports cosim.errors only
-            if package == "fmus" and top == "cosim" and mod not in ("cosim.errors",
-                                                                    "cosim.files",
-                                                                    "cosim.units"):
-                bad.append(f"{f.relative_to(ROOT)} imports {mod} (fmus may use cosim.errors, "
-                           "cosim.files and cosim.units only)")
+            # (its unit definitions' BaseUnit exponents; cosim.units imports cosim.errors
+            # only), and the public face's loader (standard library only)
+            if package == "fmus" and top == "cosim" and mod not in FMUS_LEAVES:
+                bad.append(f"{f.relative_to(ROOT)} imports {mod} (fmus may use "
+                           f"{', '.join(FMUS_LEAVES)} only)")
             if package == "cosim" and top not in project and top not in ENGINE_THIRD_PARTY \
                     and top not in sys.stdlib_module_names:
                 bad.append(f"{f.relative_to(ROOT)} imports {mod} (the engine needs only "

@@ -20,7 +20,8 @@ PACKAGES = ("cosim", "fmus", "guidance", "scenarios")
 #: builtins the code may raise: control flow (a signal, an abstract method, an OS error it
 #: re-raises for its caller to word), never "what is wrong" for a user
 CONTROL = {"KeyboardInterrupt", "NotImplementedError", "AssertionError", "OSError",
-           "IsADirectoryError", "FileNotFoundError", "TimeoutError"}
+           "IsADirectoryError", "FileNotFoundError", "TimeoutError",
+           "AttributeError"}  # (a module's __getattr__ must raise it for an unknown name)
 BUILTIN_ERRORS = {n for n, v in vars(builtins).items()
                   if isinstance(v, type) and issubclass(v, BaseException)}
 
