@@ -180,12 +180,14 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
         jobs.append((write_comparison, pool))
     if report:
         jobs.append((write_report_file, report_pool or pool))
-    if pool is not None:
-        for j in [where.submit(job, root) for job, where in jobs]:
-            j.result()
-    else:
-        for job, _ in jobs:
+    # each job in its worker when it has one (side by side), else here
+    futures = [(job, where.submit(job, root) if where is not None else None)
+               for job, where in jobs]
+    for job, fut in futures:
+        if fut is None:
             job(root)
+        else:
+            fut.result()
     return path
 
 

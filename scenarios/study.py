@@ -286,11 +286,11 @@ def _worker_start(report: bool) -> None:
         os.nice(10)
     except (AttributeError, OSError):
         pass
-    import matplotlib.figure  # noqa: F401
-
-    if report:
+    if report:  # the replays' and the report's worker: Bokeh only
         import bokeh.embed
         import bokeh.plotting  # noqa: F401
+    else:
+        import matplotlib.figure  # noqa: F401
 
 
 #: a case's figures in two halves of about equal drawing time, one per worker process,
@@ -327,13 +327,15 @@ class _Writer:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            import matplotlib  # imported once here, inherited by the forked workers
+            if "figures" in outputs:
+                import matplotlib  # imported once here, inherited by the forked workers
 
-            matplotlib.use("Agg")
+                matplotlib.use("Agg")
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            workers = max(1, min(2, os.cpu_count() or 1))
-            self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                            initializer=_worker_start, initargs=(False,))
+            workers = max(1, min(2, os.cpu_count() or 1)) if "figures" in outputs else 1
+            if "figures" in outputs:  # (a report alone needs only the replays' worker)
+                self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                                initializer=_worker_start, initargs=(False,))
             if "report" in outputs:
                 self.replays = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
                                                    initializer=_worker_start,
@@ -346,13 +348,13 @@ class _Writer:
     def submit(self, res: Result) -> None:
         fut: list[Any] = []
         stage = None
-        if self.pool is not None and len(res.df):  # a pool only for figures and replays
+        if (self.pool is not None or self.replays is not None) and len(res.df):
             stage = Path(tempfile.mkdtemp(prefix=f".{res.scenario.id}.", suffix=".figs",
                                           dir=self.root))
             # the workers get the rows they draw, not the whole series: a sixth of it to
             # pickle and send for the figures (thinned, every column's extremes kept), 600
             # rows for the replay
-            if "figures" in self.outputs:
+            if self.pool is not None:
                 light = replace_df(res, thin(res.df))
                 fut += [self.pool.submit(_draw, light, str(stage), self.fmt, half, False)
                         for half in _HALVES]
