@@ -139,6 +139,12 @@ class Scenario:
         """``file: row N (id X)`` for messages."""
         return _where(self.source, self.line, self.id)
 
+    def file_column(self, name: str) -> FsPath:
+        """The path a file column (``ship_fmu``, ``ports``) names, relative to the scenario
+        file's folder unless absolute."""
+        p = FsPath(str(self.opts[name]))
+        return p if p.is_absolute() else FsPath(self.source).parent / p
+
 
 # ================================================================================ parsing
 def _where(path: str, line: int, rid: str | None) -> str:
@@ -240,8 +246,8 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
     for c in given:
         num[c] = _num(where, c, cells[c])
     start, end, obstacle = _geometry(where, cells, num)
-    opts, fmu_start = _optional(where, cells)
-    _consistent(where, cells, num["dt"], opts)
+    opts, fmu_start = optional_columns(where, cells)
+    check_consistent(where, cells, num["dt"], opts)
     return Scenario(rid, cells["vessel"], cells["barrier"], cells["nominal"], start, end,
                     obstacle, num["dt"], opts, fmu_start, str(p), line)
 
@@ -284,7 +290,7 @@ def _geometry(where: str, cells: dict[str, str], num: dict[str, float]
     return start, end, (ox, oy, r)
 
 
-def _optional(where: str, cells: dict[str, str]
+def optional_columns(where: str, cells: dict[str, str]
               ) -> tuple[dict[str, float | str], dict[str, float]]:
     """The given optional columns, each checked against its typed field (scenarios.config)."""
     opts: dict[str, float | str] = {}
@@ -313,8 +319,10 @@ def _optional(where: str, cells: dict[str, str]
     return opts, fmu_start
 
 
-def _consistent(where: str, cells: dict[str, str], dt: float,
-                opts: dict[str, float | str]) -> None:
+def check_consistent(where: str, cells: dict[str, str], dt: float,
+                     opts: dict[str, float | str]) -> None:
+    """The rules between a row's columns (sub-steps per step, a port map needs a ship, the own
+    plant's columns only for the own plant, …); a :class:`ScenarioError` at ``where``."""
     if "h_int" in opts and dt / float(opts["h_int"]) > MAX_SUBSTEPS:
         raise ScenarioError(f"{where}: column h_int: {cells['h_int']} gives "
                             f"{dt / float(opts['h_int']):.3g} plant sub-steps per "
@@ -479,11 +487,6 @@ def record_of(sc: Scenario, system: System | None = None) -> dict[str, str]:
     return rec
 
 
-def _resolve(sc: Scenario, name: str) -> FsPath:
-    p = FsPath(str(sc.opts[name]))
-    return p if p.is_absolute() else FsPath(sc.source).parent / p
-
-
 def build(sc: Scenario, fmu: str | FsPath | None = None,
           ports: str | FsPath | PortMap | None = None,
           own_fmu: str | FsPath | None = None) -> tuple[System, VirtualVessel]:
@@ -565,11 +568,11 @@ def other_ship(sc: Scenario, fmu: str | FsPath | None,
     """Another ship than the project's, if the case has one (``--ship``, else the row's
     ``ship_fmu``), with its port map (``--ports``, else the row's ``ports``, else the
     default map); ``None`` for the project's own plant."""
-    ship = fmu if fmu is not None else (_resolve(sc, "ship_fmu") if "ship_fmu" in sc.opts
+    ship = fmu if fmu is not None else (sc.file_column("ship_fmu") if "ship_fmu" in sc.opts
                                         else None)
     if ship is None:
         return None
-    pm = ports if ports is not None else (_resolve(sc, "ports") if "ports" in sc.opts
+    pm = ports if ports is not None else (sc.file_column("ports") if "ports" in sc.opts
                                           else None)
     return ship, pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
 

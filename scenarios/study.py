@@ -42,8 +42,6 @@ from scenarios.scenario import (
     Result,
     Scenario,
     ScenarioError,
-    _resolve,
-    _where,
     build,
     default_design_warning,
     dropped_current,
@@ -108,19 +106,20 @@ def budget(sc: Scenario, width: int) -> Budget:
                   int(rows * cols * (_CSV_BYTES + _PARQUET_BYTES)))
 
 
-def _gib(n: float) -> str:
+def gib(n: float) -> str:
+    """A size in bytes as the budget messages say it: GiB from 1 GiB, else MiB."""
     return f"{n / 1024**3:.3g} GiB" if n >= 1024**3 else f"{n / 1024**2:.3g} MiB"
 
 
 def _check_budget(sc: Scenario, b: Budget, max_memory: int, free: int | None) -> None:
-    where = _where(sc.source, sc.line, sc.id)
+    where = sc.where
     if b.memory > max_memory:
         raise BudgetError(f"{where}: columns dt, t_end: {b.steps:,} steps would need about "
-                          f"{_gib(b.memory)} of memory, above the limit of {_gib(max_memory)} "
+                          f"{gib(b.memory)} of memory, above the limit of {gib(max_memory)} "
                           "(raise dt, lower t_end, or raise --max-memory)")
     if free is not None and b.disk > free:
         raise BudgetError(f"{where}: columns dt, t_end: {b.steps:,} steps would write about "
-                          f"{_gib(b.disk)}, but only {_gib(free)} are free in the output "
+                          f"{gib(b.disk)}, but only {gib(free)} are free in the output "
                           "directory")
 
 
@@ -129,7 +128,7 @@ def _inputs(path: str | Path, scenarios: list[Scenario], ship: str | Path | None
     ins = [Path(path), companion(path)] + [Path(p) for p in (ship, ports, targets)
                                            if p is not None]
     for sc in scenarios:
-        ins += [_resolve(sc, k) for k in ("ship_fmu", "ports") if k in sc.opts]
+        ins += [sc.file_column(k) for k in ("ship_fmu", "ports") if k in sc.opts]
     return ins
 
 

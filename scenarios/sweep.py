@@ -45,10 +45,9 @@ from scenarios.scenario import (
     SUMMARY_ALL,
     Scenario,
     ScenarioError,
-    _consistent,
-    _optional,
-    _resolve,
+    check_consistent,
     load,
+    optional_columns,
     select,
 )
 
@@ -194,12 +193,12 @@ def _apply(sc: Scenario, params: dict[str, str]) -> Scenario:
     for name, text in params.items():
         flag = f"--grid {name}={text}" if "," not in text else f"--grid {name}"
         try:
-            opts, _ = _optional(f"{flag} (case {sc.id})", {name: text})
+            opts, _ = optional_columns(f"{flag} (case {sc.id})", {name: text})
         except ScenarioError as e:
             raise SweepError(str(e).replace(f"column {name}: ", "")) from None
         sc = dataclasses.replace(sc, opts={**sc.opts, **opts})
     try:
-        _consistent(f"sweep of case {sc.id}", {k: str(v) for k, v in sc.opts.items()}, sc.dt,
+        check_consistent(f"sweep of case {sc.id}", {k: str(v) for k, v in sc.opts.items()}, sc.dt,
                     sc.opts)
     except ScenarioError as e:
         raise SweepError(str(e)) from None
@@ -610,9 +609,9 @@ def _specs(runs: Sequence[Run], ship: str | Path | None, ports: str | Path | Non
         if ship is not None:
             key, args = (str(ship), str(ports)), (ship, ports, "--ship", "--ports")
         elif "ship_fmu" in sc.opts:
-            pp = _resolve(sc, "ports") if "ports" in sc.opts else None
-            key = (str(_resolve(sc, "ship_fmu")), str(pp))
-            args = (_resolve(sc, "ship_fmu"), pp, f"{sc.where}: column ship_fmu:",
+            pp = sc.file_column("ports") if "ports" in sc.opts else None
+            key = (str(sc.file_column("ship_fmu")), str(pp))
+            args = (sc.file_column("ship_fmu"), pp, f"{sc.where}: column ship_fmu:",
                     f"{sc.where}: column ports:")
         else:
             key = ("", "")
@@ -718,7 +717,7 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
     import shutil
 
     from scenarios.scenario import record_of
-    from scenarios.study import _gib, budget
+    from scenarios.study import budget, gib
 
     disk = 0
     per: dict[tuple[str, float, object], Any] = {}  # the same case and steps: one estimate
@@ -731,14 +730,14 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
         if b.memory > max_memory:
             at = ", ".join(f"{k}={v}" for k, v in x.params) or "no parameters"
             raise BudgetError(f"sweep of case {sc.id} ({at}): {b.steps:,} steps would need "
-                              f"about {_gib(b.memory)} of memory on a worker, above the "
-                              f"limit of {_gib(max_memory)} (raise dt, lower t_end, or raise "
+                              f"about {gib(b.memory)} of memory on a worker, above the "
+                              f"limit of {gib(max_memory)} (raise dt, lower t_end, or raise "
                               "--max-memory)")
         disk += (b.disk // 3 if timeseries else 0) + 4096  # Parquet only, and the row
     free = shutil.disk_usage(_existing(root)).free
     if disk > free:
         raise BudgetError(f"--out {root}: the sweep's {len(runs):,} runs would write about "
-                          f"{_gib(disk)}, but only {_gib(free)} are free there (try "
+                          f"{gib(disk)}, but only {gib(free)} are free there (try "
                           "--no-timeseries, or fewer runs)")
 
 
@@ -779,7 +778,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
         raise SweepError("--ports needs --ship (the project's plant has its own map)")
     say = warn or (lambda m: None)
     inputs = [Path(path), *(Path(p) for p in (ship, ports, definition) if p is not None)]
-    inputs += [_resolve(sc, k) for sc in scen for k in ("ship_fmu", "ports") if k in sc.opts]
+    inputs += [sc.file_column(k) for sc in scen for k in ("ship_fmu", "ports") if k in sc.opts]
     root = prepare_out(out, inputs, definition)
     _check_budgets(runs, root, timeseries, max_memory or DEFAULT_MAX_MEMORY)
     specs, blobs = _specs(runs, ship, ports)

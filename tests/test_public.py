@@ -67,3 +67,15 @@ def test_the_readme_python_example_uses_only_the_faces() -> None:
         for n in names.split(","):
             assert n.strip() in mod.__all__, (m, n)
     ast.parse(block)  # and it is Python
+
+
+def test_no_module_imports_another_ones_private_names() -> None:
+    private = []
+    for pkg in PACKAGES:
+        for p in sorted((ROOT / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+                if (isinstance(node, ast.ImportFrom) and node.module
+                        and node.module.split(".")[0] in PACKAGES):
+                    private += [f"{p.relative_to(ROOT)} imports {node.module}.{a.name}"
+                                for a in node.names if a.name.startswith("_")]
+    assert private == []
