@@ -96,7 +96,7 @@ def parse_xml(p: Path, data: bytes | None = None) -> ET.Element:
 
 
 def is_structure(path: str | Path) -> bool:
-    """Whether ``--ship`` names a system structure (or a folder holding one), not an FMU."""
+    """Whether ``path`` names a system structure (or a folder holding one), not an FMU."""
     p = Path(path)
     if p.suffix.lower() == ".fmu":
         return False
@@ -132,19 +132,20 @@ def _value(el: ET.Element, where: str) -> float:
     return x
 
 
-def load_structure(path: str | Path) -> Structure:
+def load_structure(path: str | Path, label: str = "system structure") -> Structure:
     """The plant of an ``OspSystemStructure.xml`` (or a folder holding one), an SSP
-    ``SystemStructure.ssd`` or an ``.ssp`` archive."""
+    ``SystemStructure.ssd`` or an ``.ssp`` archive.  ``label`` starts the messages about the
+    path itself (the command line passes its flag, ``--ship``)."""
     p = Path(path)
     if p.is_dir():
         for name in ("OspSystemStructure.xml", "SystemStructure.ssd"):
             if (p / name).is_file():
-                return load_structure(p / name)
-        raise StructureError(f"--ship {p}: a folder without OspSystemStructure.xml or "
+                return load_structure(p / name, label)
+        raise StructureError(f"{label} {p}: a folder without OspSystemStructure.xml or "
                              "SystemStructure.ssd")
     if not p.is_file():
-        raise StructureError(f"--ship {p}: " + ("not a regular file" if p.exists()
-                                                else "no such file"))
+        raise StructureError(f"{label} {p}: " + ("not a regular file" if p.exists()
+                                                 else "no such file"))
     if p.suffix.lower() == ".ssp":
         return _load_ssp(p)
     root = parse_xml(p)

@@ -88,12 +88,6 @@ def parse(name: str) -> Unit | None:
     return Unit(name, tuple(dims), factor)
 
 
-#: the unit of each logical port (``guidance.ports.UNITS``)
-PORT_UNITS = {k: parse(v) for k, v in {"X": "N", "Y": "N", "N": "N.m", "x": "m", "y": "m",
-                                        "psi": "rad", "u": "m/s", "v": "m/s",
-                                        "r": "rad/s"}.items()}
-
-
 def _base_unit(name: str, el: Any) -> Unit:
     """A ``<BaseUnit>`` element (or fmpy's object of it) as a :class:`Unit`."""
     def get(k: str, default: float) -> float:
@@ -174,16 +168,19 @@ class Conversion:
 
 
 def conversion(where: str, port: str, var: str, declared: Unit | str | None,
-               scale: float | None, offset: float | None, stated: str | None) -> Conversion:
-    """Check the FMU variable ``var`` mapped to logical ``port`` and give its conversion to SI.
+               scale: float | None, offset: float | None, stated: str | None,
+               port_unit: str) -> Conversion:
+    """Check the FMU variable ``var`` mapped to logical ``port`` (whose SI unit is
+    ``port_unit``: the caller's table, the engine knows no ship port) and give its conversion
+    to SI.
 
     ``declared`` is the FMU's unit of ``var``; ``stated`` a ``unit = ...`` the port map
     gives; ``scale``/``offset`` the port map's numbers, ``None`` where it gives none.  A unit
     of another kind than the port's, a stated unit that is not the FMU's, or a scale that
     contradicts the declared unit raise :class:`UnitError` naming both units; a declared
     unit with no scale given converts by its own factor (``kN`` -> 1000)."""
-    want = PORT_UNITS[port]
-    assert want is not None
+    want = parse(port_unit)
+    assert want is not None, port_unit
     st = None
     if stated is not None:
         st = parse(stated)

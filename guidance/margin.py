@@ -185,10 +185,18 @@ def _certified(vertices: list[tuple[np.ndarray, np.ndarray]], W: np.ndarray, Q: 
     return math.sqrt(k * float(np.linalg.eigvalsh((Z + Z.T) / 2).max()))
 
 
+#: what :func:`premise` reads, by its own names (the caller maps its columns onto them):
+#: the own ship's pose and velocity, the VS's position, heading and velocity, and optionally
+#: ``saturated`` (an actuator limit cut the force) and ``sf_active`` (the ship filter acted)
+PREMISE_SIGNALS = ("os_x", "os_y", "os_psi", "os_u", "os_v", "os_r", "vs_x", "vs_y",
+                   "vs_psi", "vs_x_dot", "vs_y_dot")
+
+
 def premise(df: pd.DataFrame, env: Envelope) -> str:
     """Whether a run stayed where its bound holds: ``held``, or ``left at t = ... s: ...``
     naming the first quantity outside the envelope (``u, v, r, beta``, a saturated force, the
-    ship filter acting, a start off the VS)."""
+    ship filter acting, a start off the VS).  ``df``: time-indexed, with the columns
+    :data:`PREMISE_SIGNALS` (and ``saturated``, ``sf_active`` where recorded)."""
     if not len(df):
         return "held"
     t = df.index.to_numpy()

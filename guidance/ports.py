@@ -427,7 +427,7 @@ def with_units(pm: PortMap, md: Any, fmu_path: str | Path,
         for k, p in ports_.items():
             c = conversion(f"{pm.source}: [{section}] {k} = {p.name!r}", kinds[k], p.name,
                            declared.get(p.name), p.scale if p.given[0] else None,
-                           p.offset if p.given[1] else None, p.unit)
+                           p.offset if p.given[1] else None, p.unit, UNITS[kinds[k]])
             out[k] = replace(p, scale=c.scale, offset=c.offset, unit=c.unit or p.unit)
         return out
 
@@ -484,7 +484,7 @@ class ShipPlant(Slave):
                                    "[plant] section (docs/ports.md)")
             system = from_section(pm.plant, Path(pm.source).parent, pm.source)
         elif is_structure(fmu_path):
-            system = load_structure(fmu_path)
+            system = load_structure(fmu_path, "--ship")
         if system is not None:
             plant: Any = FMUSystem(system, name, feedthrough=pm.feedthrough)
             md, declared, label = plant.description(), plant.declared_units(), system.source

@@ -349,7 +349,7 @@ def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
                              "with its [plant] section")
         structure = from_section(pm.plant, Path(pm.source).parent, pm.source)
     elif is_structure(ship):
-        structure = load_structure(ship)
+        structure = load_structure(ship, flag)
     else:
         from cosim.fmu import read_description
 

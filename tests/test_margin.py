@@ -166,3 +166,13 @@ def test_the_summary_names_the_margin_and_its_premise(tmp_path: Path) -> None:
     s = pd.read_csv(tmp_path / "o" / "summary.csv", keep_default_na=False)
     assert s["os_margin_premise"].tolist() == ["held", ""]
     assert float(s["os_margin"][0]) > 100 and float(s["os_margin"][1]) == 12.0
+
+
+def test_the_time_series_carries_every_signal_the_premise_reads_by_its_name() -> None:
+    """guidance.margin names what it reads (PREMISE_SIGNALS); the study layer's record must
+    provide those names, so the tie points down, from scenarios to guidance."""
+    from guidance.margin import PREMISE_SIGNALS
+    from scenarios.scenario import APPLIED, RECORD
+
+    assert set(PREMISE_SIGNALS) <= set(RECORD)
+    assert "saturated" in APPLIED
