@@ -1,19 +1,17 @@
-"""Scenario CSVs (``docs/scenarios.md``): parsing with errors that name file, row and column,
-and the runner that turns one row into a co-simulation of the thesis loop (docs/equations.md §6–8).
-
-One row per case.  Required columns: :data:`REQUIRED`; optional columns (blank = the
-default): :data:`scenarios.config.COLUMNS`, plus ``fmu:NAME`` columns that set any variable
-of the plant FMU before initialization.  The whole file is checked before anything runs or is
-written.
+"""A case from its row to its result (``docs/design.md``): :func:`load` reads a scenario file
+(the format: :mod:`scenarios.format`; each case resolved and checked: :mod:`scenarios.case`),
+:func:`build` assembles the closed loop of the thesis (docs/equations.md §6–7) and
+:func:`run_scenario` runs it and computes the summary row (docs/equations.md §8).  The names
+users import from here (``Scenario``, ``ScenarioError``, ``load``, ``run_scenario``, …) stay
+here.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import re
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any
@@ -21,17 +19,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cosim.errors import UserError
 from cosim.execution import Execution, SimulationError
-from cosim.params import why
 from cosim.system import AlgebraicLoopError, System, SystemBuilder
 from fmus import model
 from fmus.build import cached_fmu
-from fmus.model import MAX_SUBSTEPS, parameter_problem
-from guidance import barriers
-from guidance.colreg import GIVE_WAY, ColregTuning, classify
+from fmus.model import parameter_problem
+from guidance.colreg import ColregTuning
 from guidance.loop import ship_loop
-from guidance.margin import Envelope, disturbance_bound, envelope_for, premise, tracking_bound
+from guidance.margin import premise
 from guidance.params import TrackingParams, VSParams
 from guidance.path import Path
 from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
@@ -49,361 +44,48 @@ from guidance.vessels import (
     VirtualVessel,
     stop_conditions,
 )
-from scenarios.config import COLUMNS, LIMITS, OWN_PLANT, CaseConfig
-from scenarios.csvfile import number, read_rows, records
+from scenarios.case import auto_margin as auto_margin
+from scenarios.case import (
+    check_case,
+    os_margin,
+    statics,
+)
+from scenarios.case import colreg_logic as colreg_logic
+from scenarios.case import margin_envelope as margin_envelope
+from scenarios.config import LIMITS, CaseConfig
 from scenarios.encounters import add_columns, case_metrics, encounter_rows
+from scenarios.format import COMBINATIONS as COMBINATIONS
+from scenarios.format import ENUMS as ENUMS
+from scenarios.format import OBSTACLE as OBSTACLE
+from scenarios.format import REQUIRED as REQUIRED
+from scenarios.format import Scenario as Scenario
+from scenarios.format import ScenarioError as ScenarioError
+from scenarios.format import check_consistent as check_consistent
+from scenarios.format import check_id as check_id
+from scenarios.format import optional_columns as optional_columns
+from scenarios.format import read_cases
+from scenarios.format import select as select
 from scenarios.targets import companion, load_targets
-
-REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y", "dt")
-#: the static obstacle: all three given, or all three blank (or absent) for none
-OBSTACLE = ("obstacle_x", "obstacle_y", "obstacle_r")
-ENUMS = {
-    "vessel": ("particle", "unicycle", "variable_speed_unicycle", "potential"),
-    "barrier": ("cbf", "synergistic", "modified_obstacle", "log_barrier"),
-    "nominal": ("tanh_return", "los", "heading", "gradient", "colreg"),
-    "integrator": ("rk4", "euler"),
-}
-#: the (vessel, barrier) pairs that exist, with the nominal laws each takes
-COMBINATIONS = {
-    ("particle", "cbf"): ("tanh_return",),
-    ("unicycle", "synergistic"): ("los", "heading"),
-    ("unicycle", "modified_obstacle"): ("los", "heading", "colreg"),
-    ("variable_speed_unicycle", "modified_obstacle"): ("colreg", "los", "heading"),
-    ("potential", "log_barrier"): ("gradient",),
-}
-
-
-class ScenarioError(UserError):
-    """A scenario file is invalid: the message names the file, the row (id) and the column."""
-
-
-#: a case id is a name, never a path: it becomes the name of the case's output folder
-ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
-#: names that the outputs of a run (and of the tools built on it) use beside the case folders
-RESERVED_IDS = frozenset({"summary.csv", "summary", "encounters.csv", "comparison.png",
-                          "comparison.pdf", "comparison.svg", "report.html", "index.html", "runs",
-                          "sweep.parquet", "sweep.json", "figures"})
-#: names that Windows cannot use for a file, whatever the extension
-_WINDOWS = re.compile(r"(con|prn|aux|nul|com[0-9]|lpt[0-9])(\..*)?", re.IGNORECASE)
-
-
-def check_id(rid: str) -> str | None:
-    """Why ``rid`` cannot be a case id, or ``None`` when it can (``docs/scenarios.md``)."""
-    if "\x00" in rid:
-        return "contains a NUL character"
-    if len(rid) > 100:
-        return f"is {len(rid)} characters long (at most 100)"
-    if rid in (".", "..") or "/" in rid or "\\" in rid:
-        return "is a path, not a name (no '/', '\\', '.' or '..')"
-    if not ID_PATTERN.fullmatch(rid):
-        return ("must match [A-Za-z0-9][A-Za-z0-9._-]* (letters, digits, '.', '_', '-'; "
-                "not starting with '.', '_' or '-')")
-    if rid.lower() in RESERVED_IDS:
-        return "is reserved for an output file of the run"
-    if _WINDOWS.fullmatch(rid):
-        return "is a reserved device name on Windows"
-    if rid.endswith("."):
-        return "ends with '.'"
-    return None
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """One parsed, checked row.  ``opts`` holds the optional columns that were given."""
-
-    id: str
-    vessel: str
-    barrier: str
-    nominal: str
-    start: tuple[float, float]
-    end: tuple[float, float]
-    obstacle: tuple[float, float, float] | None
-    dt: float
-    opts: dict[str, float | str] = field(default_factory=dict)
-    fmu_start: dict[str, float] = field(default_factory=dict)
-    source: str = "<scenario>"
-    line: int = 0
-    #: the moving obstacles and target ships (``scenarios.targets``), in file order
-    targets: tuple[Target, ...] = ()
-    #: where each target was read: ``file: row N``
-    target_rows: tuple[str, ...] = ()
-
-    @functools.cached_property
-    def config(self) -> CaseConfig:
-        """The typed configuration: the given optional columns over their defaults (derived
-        from ``opts`` once; ``dataclasses.replace`` makes a new scenario)."""
-        return CaseConfig.from_columns(self.opts)
-
-    @property
-    def where(self) -> str:
-        """``file: row N (id X)`` for messages."""
-        return _where(self.source, self.line, self.id)
-
-    def file_column(self, name: str) -> FsPath:
-        """The path a file column (``ship_fmu``, ``ports``) names, relative to the scenario
-        file's folder unless absolute."""
-        p = FsPath(str(self.opts[name]))
-        return p if p.is_absolute() else FsPath(self.source).parent / p
-
-
-# ================================================================================ parsing
-def _where(path: str, line: int, rid: str | None) -> str:
-    return f"{path}: row {line}" + (f" (id {rid})" if rid else "")
 
 
 def load(path: str | FsPath, targets: str | FsPath | None = None) -> list[Scenario]:
     """Parse and check a scenario CSV and its targets file (``targets``, else
     ``<stem>.targets.csv`` beside it if there is one); raise a
     :class:`~cosim.errors.UserError` naming file, row and column on the first problem."""
-    scenarios = _load_cases(path)
+    scenarios = read_cases(path)
     tfile = FsPath(targets) if targets is not None else companion(path)
     if targets is None and not tfile.is_file():
-        return [_check_case(sc) for sc in scenarios]
+        return [check_case(sc) for sc in scenarios]
     per = load_targets(tfile, [sc.id for sc in scenarios], str(path))
     out = []
     for sc in scenarios:
         rows = per.get(sc.id, [])
         sc = replace(sc, targets=tuple(t for _, t in rows),
                      target_rows=tuple(f"{tfile}: row {line}" for line, _ in rows))
-        out.append(_check_case(sc))
+        out.append(check_case(sc))
     return out
 
 
-def _load_cases(path: str | FsPath) -> list[Scenario]:
-    p = FsPath(path)
-    rows = _read_rows(p)
-    header = [h.strip() for h in rows[0]]
-    _check_header(p, header)
-    out: list[Scenario] = []
-    ids: dict[str, tuple[int, str]] = {}
-    for line, cells in records(p, rows, header, ScenarioError):
-        rid = cells["id"]
-        for col in REQUIRED:
-            if not cells[col]:
-                raise ScenarioError(f"{_where(str(p), line, rid or None)}: column {col}: "
-                                    "missing required value")
-        _check_new_id(p, line, rid, ids)
-        out.append(_row(p, line, rid, cells))
-    if not out:
-        raise ScenarioError(f"{p}: no scenario rows below the header")
-    return out
-
-
-def _read_rows(p: FsPath) -> list[list[str]]:
-    return read_rows(p, "scenario file", ScenarioError)
-
-
-def _check_header(p: FsPath, header: list[str]) -> None:
-    for i, col in enumerate(header, start=1):
-        if not col:
-            raise ScenarioError(f"{p}: header: column {i} has no name (a trailing comma?)")
-        if (col not in REQUIRED and col not in OBSTACLE and col not in COLUMNS
-                and not col.startswith("fmu:")):
-            if len(header) == 1 and ";" in col:
-                raise ScenarioError(f"{p}: header: the columns are separated by ';': write "
-                                    "them comma-separated (a CSV exported with a comma "
-                                    "decimal separator needs a '.' one too)")
-            raise ScenarioError(f"{p}: header: unknown column {col!r} (required: "
-                                f"{', '.join(REQUIRED)}; the static obstacle: "
-                                f"{', '.join(OBSTACLE)}; optional: see docs/scenarios.md)")
-        if col == "fmu:":
-            raise ScenarioError(f"{p}: header: column 'fmu:' needs an FMU variable name")
-        if col in header[: i - 1]:
-            raise ScenarioError(f"{p}: header: column {col!r} appears twice")
-    for col in REQUIRED:
-        if col not in header:
-            raise ScenarioError(f"{p}: header: required column {col!r} is missing")
-
-
-def _check_new_id(p: FsPath, line: int, rid: str, ids: dict[str, tuple[int, str]]) -> None:
-    """``rid`` is a valid case id (:func:`check_id`) not used before in the file."""
-    reason = check_id(rid)
-    if reason is not None:
-        raise ScenarioError(f"{_where(str(p), line, None)}: column id: {rid!r} {reason}")
-    if rid.casefold() in ids:
-        first, other = ids[rid.casefold()]
-        more = "" if other == rid else (f" as {other!r}; ids that differ only in case "
-                                        "would share a folder on some file systems")
-        raise ScenarioError(f"{_where(str(p), line, rid)}: column id: duplicate id {rid!r} "
-                            f"(first on row {first}{more})")
-    ids[rid.casefold()] = (line, rid)
-
-
-def _num(where: str, col: str, text: str) -> float:
-    return number(where, col, text, ScenarioError)
-
-
-def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
-    where = _where(str(p), line, rid)
-    _check_kind(where, cells)
-    num = {c: _num(where, c, cells[c]) for c in REQUIRED[4:]}
-    given = [c for c in OBSTACLE if cells.get(c, "")]
-    if given and len(given) < 3:
-        missing = [c for c in OBSTACLE if c not in given]
-        raise ScenarioError(f"{where}: column {missing[0]}: missing (a static obstacle needs "
-                            "obstacle_x, obstacle_y and obstacle_r; leave all three blank for "
-                            "none)")
-    for c in given:
-        num[c] = _num(where, c, cells[c])
-    start, end, obstacle = _geometry(where, cells, num)
-    opts, fmu_start = optional_columns(where, cells)
-    check_consistent(where, cells, num["dt"], opts)
-    return Scenario(rid, cells["vessel"], cells["barrier"], cells["nominal"], start, end,
-                    obstacle, num["dt"], opts, fmu_start, str(p), line)
-
-
-def _check_kind(where: str, cells: dict[str, str]) -> None:
-    for col in ("vessel", "barrier", "nominal"):
-        if cells[col] not in ENUMS[col]:
-            raise ScenarioError(f"{where}: column {col}: unknown value {cells[col]!r} "
-                                f"(allowed: {', '.join(ENUMS[col])})")
-    key = (cells["vessel"], cells["barrier"])
-    if key not in COMBINATIONS:
-        ok = ", ".join(f"{v}+{b}" for v, b in COMBINATIONS)
-        raise ScenarioError(f"{where}: columns vessel, barrier: {key[0]} with {key[1]} is not "
-                            f"a virtual vessel (choose one of {ok})")
-    if cells["nominal"] not in COMBINATIONS[key]:
-        raise ScenarioError(f"{where}: column nominal: {cells['nominal']!r} does not go with "
-                            f"{key[0]}+{key[1]} (allowed: {', '.join(COMBINATIONS[key])})")
-
-
-def _geometry(where: str, cells: dict[str, str], num: dict[str, float]
-              ) -> tuple[tuple[float, float], tuple[float, float],
-                         tuple[float, float, float] | None]:
-    if num["dt"] <= 0:
-        raise ScenarioError(f"{where}: column dt: {cells['dt']} must be positive")
-    start, end = (num["start_x"], num["start_y"]), (num["end_x"], num["end_y"])
-    if start == end:
-        raise ScenarioError(f"{where}: columns start_x, start_y, end_x, end_y: the path "
-                            "start and end coincide")
-    if "obstacle_r" not in num:
-        return start, end, None
-    if num["obstacle_r"] <= 0:
-        raise ScenarioError(f"{where}: column obstacle_r: {cells['obstacle_r']} must be "
-                            "positive")
-    ox, oy, r = num["obstacle_x"], num["obstacle_y"], num["obstacle_r"]
-    dist = math.hypot(start[0] - ox, start[1] - oy)
-    if dist <= r:
-        raise ScenarioError(f"{where}: columns start_x, start_y: the start ({start[0]:g}, "
-                            f"{start[1]:g}) is inside the obstacle (distance {dist:g} m <= "
-                            f"r = {r:g} m)")
-    return start, end, (ox, oy, r)
-
-
-def optional_columns(where: str, cells: dict[str, str]
-              ) -> tuple[dict[str, float | str], dict[str, float]]:
-    """The given optional columns, each checked against its typed field (scenarios.config)."""
-    opts: dict[str, float | str] = {}
-    fmu_start: dict[str, float] = {}
-    for col, text in cells.items():
-        if col in REQUIRED or col in OBSTACLE or not text:
-            continue
-        if col.startswith("fmu:"):
-            fmu_start[col[4:]] = _num(where, col, text)
-            continue
-        spec = COLUMNS[col].spec
-        if spec.kind == "path" or (spec.kind == "margin" and text == "auto"):
-            opts[col] = text
-            continue
-        if spec.kind == "enum":
-            if text not in spec.choices:  # type: ignore[operator]
-                raise ScenarioError(f"{where}: column {col}: unknown value {text!r} "
-                                    f"(allowed: {', '.join(spec.choices)})")  # type: ignore[arg-type]
-            opts[col] = text
-            continue
-        x = _num(where, col, text)
-        reason = why(spec, int(x) if spec.kind == "int" and x == int(x) else x)
-        if reason is not None:
-            raise ScenarioError(f"{where}: column {col}: {text} {reason}")
-        opts[col] = x
-    return opts, fmu_start
-
-
-def check_consistent(where: str, cells: dict[str, str], dt: float,
-                     opts: dict[str, float | str]) -> None:
-    """The rules between a row's columns (sub-steps per step, a port map needs a ship, the own
-    plant's columns only for the own plant, …); a :class:`ScenarioError` at ``where``."""
-    if "h_int" in opts and dt / float(opts["h_int"]) > MAX_SUBSTEPS:
-        raise ScenarioError(f"{where}: column h_int: {cells['h_int']} gives "
-                            f"{dt / float(opts['h_int']):.3g} plant sub-steps per "
-                            f"communication step dt = {dt:g} s (at most {MAX_SUBSTEPS})")
-    if "ports" in opts and "ship_fmu" not in opts:
-        raise ScenarioError(f"{where}: column ports: given without ship_fmu")
-    if "ship_fmu" in opts:
-        for col in OWN_PLANT:
-            if col in opts and col not in ("current_speed", "current_direction"):
-                raise ScenarioError(
-                    f"{where}: column {col}: applies to the project's own plant FMU only; with "
-                    "ship_fmu set the ship's own variables with fmu:NAME columns or in the "
-                    "port map's [start]")
-
-
-def _check_case(sc: Scenario) -> Scenario:
-    """The checks that need a case's configuration and its targets (docs/scenarios.md)."""
-    if sc.vessel == "potential":
-        if sc.obstacle is None:
-            raise ScenarioError(f"{sc.where}: columns obstacle_x, obstacle_y, obstacle_r: the "
-                                "potential VS needs a static obstacle")
-        if sc.targets:
-            raise ScenarioError(f"{sc.target_rows[0]} (id {sc.id}, target "
-                                f"{sc.targets[0].name}): the potential VS (log barrier) takes "
-                                "no moving targets; use a unicycle or the particle")
-    if sc.obstacle is None and not sc.targets:
-        raise ScenarioError(f"{sc.where}: columns obstacle_x, obstacle_y, obstacle_r: blank "
-                            "and the case has no targets: nothing to avoid (give a static "
-                            "obstacle or rows in the targets file)")
-    p = sc.config.vs
-    logic, _, _ = colreg_logic(sc)
-    path = Path(sc.start, sc.end, p.L_p)
-    t0 = 1.0 / p.omega_sat
-    Z = path.T
-    for (t, where), lg in zip(zip(sc.targets, sc.target_rows), logic[len(_statics(sc)):]):
-        centre, r = (t.x, t.y), t.r
-        if sc.barrier == "modified_obstacle":
-            sigma = 0.4 * t.r if p.sigma is None else p.sigma
-            centre = barriers.modified_obstacle(centre, path.N, sigma,
-                                                p.initial_logic if lg is None else lg)
-            r = t.r + sigma
-        d = math.hypot(sc.start[0] - centre[0], sc.start[1] - centre[1])
-        what = "modified circle" if sc.barrier == "modified_obstacle" else "circle"
-        if d <= r:
-            raise ScenarioError(f"{where} (id {sc.id}, target {t.name}): columns x, y, r: the "
-                                f"VS starts inside the target's {what} (distance {d:.6g} m "
-                                f"<= {r:.6g} m)")
-        if sc.vessel in ("unicycle", "variable_speed_unicycle") and t.t_start == 0.0:
-            B, _, _ = barriers.b0(sc.start, Z, centre, r, t0, p.u_d, t.velocity)
-            if B > 0.0:
-                raise ScenarioError(
-                    f"{where} (id {sc.id}, target {t.name}): columns x, y, course, speed: the "
-                    f"VS starts closing on the target too fast to be certified (B0 = {B:.6g} "
-                    "m > 0, docs/equations.md §9); start it further away")
-    return sc
-
-
-def _statics(sc: Scenario) -> list[Obstacle]:
-    return [] if sc.obstacle is None else [Obstacle(*sc.obstacle)]
-
-
-def colreg_logic(sc: Scenario) -> tuple[list[int | None], list[bool], list[str]]:
-    """Per obstacle and target of ``sc`` (static first): the modified obstacle's initial
-    logic (``None``: ``initial_logic``), whether it is fixed, and the encounter class
-    (docs/equations.md §9b–9c).  With ``colreg`` on (the default when the case has targets),
-    head-on and crossing-give-way targets start at ``l = -1`` (passing them on the own ship's
-    port side) and keep it."""
-    p = sc.config.vs
-    on = bool(sc.targets) if p.colreg is None else bool(p.colreg)
-    heading = math.atan2(sc.end[1] - sc.start[1], sc.end[0] - sc.start[0])
-    n_static = 0 if sc.obstacle is None else 1
-    logic: list[int | None] = [None] * n_static
-    fixed = [False] * n_static
-    classes = ["static"] * n_static
-    for t in sc.targets:
-        c = classify(sc.start, heading, p.u_d, (t.x, t.y), t.course, t.speed)
-        classes.append(c)
-        cr = on and c in GIVE_WAY
-        logic.append(-1 if cr else None)
-        fixed.append(cr)
-    return logic, fixed, classes
 
 
 # ================================================================================ running
@@ -608,7 +290,7 @@ def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
     """The VS of a scenario (docs/equations.md §3 and docs/equations.md §9) with its typed
     parameters; every radius it sees grows by ``os_margin`` (docs/equations.md §12b)."""
     m = os_margin(sc)
-    obs = [Obstacle(o.x, o.y, o.r + m) for o in _statics(sc)]
+    obs = [Obstacle(o.x, o.y, o.r + m) for o in statics(sc)]
     tg = tuple(replace(t, r=t.r + m) for t in sc.targets) if m else sc.targets
     path = Path(sc.start, sc.end, p.L_p)
     if sc.vessel == "particle":
@@ -893,62 +575,3 @@ def ship_metrics(sc: Scenario, df: pd.DataFrame) -> dict[str, object]:
             "os_margin_premise": premise(df, auto_margin(sc)[1]) if auto else ""}
 
 
-def os_margin(sc: Scenario) -> float:
-    """The margin [m] added to every radius the VS sees (``os_margin``, docs/equations.md
-    §12b): the metres given, or for ``auto`` the tracking-error bound of
-    :func:`guidance.margin.tracking_bound` over the scenario's envelope."""
-    m = sc.config.tracking.os_margin
-    if m == "auto":
-        return auto_margin(sc)[0]
-    return float(m)
-
-
-def margin_envelope(sc: Scenario) -> Envelope:
-    """The motion ``os_margin = auto`` assumes (docs/equations.md §12b): the yaw rate of a
-    unicycle VS is its ``omega_sat`` and a quarter, of the other VSs 3 deg/s."""
-    env = envelope_for(sc.config.vs.u_d)
-    if "unicycle" in sc.vessel:
-        env = replace(env, r_max=1.25 * sc.config.vs.omega_sat)
-    return env
-
-
-def auto_margin(sc: Scenario) -> tuple[float, Envelope]:
-    """``os_margin = auto``: the bound and the envelope it holds in, for the project's plant
-    with the scenario's current and the controller's gains; refused (one line naming the
-    column) where the design model is not the plant's."""
-    tr, pl = sc.config.tracking, sc.config.plant
-    if "ship_fmu" in sc.opts:
-        raise ScenarioError(f"{sc.where}: column os_margin: 'auto' needs the project's plant "
-                            "(its equations bound the unmodelled force); give the margin in "
-                            "metres for another ship")
-    p = model.defaults()
-    design = {"ctrl_M11": p["m"] + p["a11"], "ctrl_M22": p["m"] + p["a22"],
-              "ctrl_D11": p["d11"], "ctrl_D22": p["d22"]}
-    for col, v in design.items():
-        if not math.isclose(getattr(tr, col), v, rel_tol=1e-12):
-            raise ScenarioError(f"{sc.where}: column os_margin: 'auto' needs the design model "
-                                f"of the plant ({col} = {v:g}, not {getattr(tr, col):g})")
-    env = margin_envelope(sc)
-    return _bound((p["m"] + p["a11"], p["m"] + p["a22"]), (tr.T1_x, tr.T1_y),
-                  (tr.T2_u, tr.T2_v), (tr.KI_x, tr.KI_y),
-                  disturbance_bound(p, pl.current_speed, env), env), env
-
-
-@functools.lru_cache(maxsize=64)
-def _bound(M: tuple[float, float], T1: tuple[float, float], T2: tuple[float, float],
-           KI: tuple[float, float], w: tuple[float, float], env: Envelope) -> float:
-    return tracking_bound(M, T1, T2, KI, w, env)
-
-
-def select(scenarios: Sequence[Scenario], cases: Iterable[str] | None,
-           source: str) -> list[Scenario]:
-    """The scenarios whose ids are in ``cases`` (all when ``None``), in file order."""
-    if not cases:
-        return list(scenarios)
-    want = list(cases)
-    have = {s.id for s in scenarios}
-    for c in want:
-        if c not in have:
-            raise ScenarioError(f"{source}: --case {c!r}: no such id (ids: "
-                                f"{', '.join(s.id for s in scenarios)})")
-    return [s for s in scenarios if s.id in want]
