@@ -98,3 +98,16 @@ class TrackingParams:
     os_margin: float | str = param(0.0, "m", "added to every radius the VS sees: metres, or "
                                    "auto (a tracking-error bound, docs/equations.md §12b)",
                                    kind="margin", ge=0)
+
+
+def modified_sigma(r: float, sigma: float | None = None) -> float:
+    """The modified obstacle's shift and extra radius for a circle of radius ``r``
+    (docs/equations.md §3c): ``sigma`` where given (``VSParams.sigma``), else ``0.4 r``."""
+    return 0.4 * r if sigma is None else sigma
+
+
+def log_barrier_reach(r: float, d_lim: float | None = None) -> float:
+    """The log barrier's activation distance for a circle of radius ``r``
+    (docs/equations.md §3d): ``d_lim`` where given (``VSParams.d_lim``), else ``2 r``."""
+    return 2.0 * r if d_lim is None else d_lim
+

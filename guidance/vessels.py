@@ -53,7 +53,7 @@ from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
 from guidance import barriers
 from guidance.colreg import ColregNominal, ColregTuning, classify
-from guidance.params import VSParams
+from guidance.params import VSParams, log_barrier_reach, modified_sigma
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
 from guidance.targets import Target
@@ -539,7 +539,8 @@ class ModifiedObstacleVS(_Unicycle):
         #: start at l = -1 and keep it, the others start at initial_logic and switch)
         self.initial_logics = tuple(self.initial_logic if lg is None else int(lg) for lg in per)
         self.t0 = 1.0 / self.omega_sat if t0 is None else float(t0)
-        self.sigmas = [0.4 * r if sigma is None else check(VSParams, "sigma", sigma)
+        self.sigmas = [modified_sigma(r, None if sigma is None else check(VSParams, "sigma",
+                                                                        sigma))
                        for r in self.radii]
         self.d_beta = float(d_beta)
         self.deltas = [barriers.modified_delta(r, s_, self.t0, self.u_d, self.d_beta)
@@ -733,10 +734,10 @@ class PotentialVS(VirtualVessel):
         self.start = path.d1 if start is None else (float(start[0]), float(start[1]))
         self.goal = path.d2
         self.Np = (-path.N[0], -path.N[1])
-        self.sigmas = [0.4 * o.r if sigma is None else check(VSParams, "sigma", sigma)
-                       for o in self.obstacles]
-        self.d_lims = [2.0 * o.r if d_lim is None else check(VSParams, "d_lim", d_lim)
-                       for o in self.obstacles]
+        sigma = None if sigma is None else check(VSParams, "sigma", sigma)
+        d_lim = None if d_lim is None else check(VSParams, "d_lim", d_lim)
+        self.sigmas = [modified_sigma(o.r, sigma) for o in self.obstacles]
+        self.d_lims = [log_barrier_reach(o.r, d_lim) for o in self.obstacles]
         self.beta_P = check(VSParams, "beta_P", beta_P)
         self.initial_logic = int(initial_logic)
 

@@ -9,17 +9,89 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from fmus import model
 from guidance import barriers
 from guidance.colreg import GIVE_WAY, classify
 from guidance.margin import Envelope, disturbance_bound, envelope_for, tracking_bound
+from guidance.params import modified_sigma
 from guidance.path import Path
 from guidance.vessels import (
     Obstacle,
 )
 from scenarios.format import Scenario, ScenarioError
+from scenarios.targets import STATIC_NAME
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A static obstacle or a target as the case sees it (docs/equations.md §9): its name
+    (``static`` for the obstacle), its radius ``r`` and the encounter class, initial
+    COLREG logic and whether that logic is fixed (docs/equations.md §9b–9c)."""
+
+    name: str
+    r: float
+    encounter: str
+    logic: int | None
+    fixed: bool
+
+
+@dataclass(frozen=True)
+class Case:
+    """One scenario resolved once: read by the builder, the metrics, ``encounters.csv`` and
+    the report instead of each deriving it again (``docs/design.md``).  Made by
+    :func:`resolve`, reached as ``Scenario.case``."""
+
+    scenario: Scenario
+    #: the path from start to end, with its unit tangent ``T`` and normal ``N``
+    path: Path
+    #: the path's heading ``atan2(T)`` [rad]: the own ship's start heading
+    heading: float
+    #: the static obstacle first (if any), then the targets in file order
+    circles: tuple[Circle, ...]
+
+    @functools.cached_property
+    def margin(self) -> float:
+        """The margin [m] added to every radius the VS sees (``os_margin``, docs/equations.md
+        §12b), computed on first use (``auto`` solves the tracking-error bound)."""
+        return os_margin(self.scenario)
+
+    def sigma(self, r: float) -> float:
+        """The modified obstacle's shift for a circle the VS sees with radius ``r``
+        (docs/equations.md §3c): the ``sigma`` column, else ``0.4 r``."""
+        return modified_sigma(r, self.scenario.config.vs.sigma)
+
+    @property
+    def logic(self) -> list[int | None]:
+        return [c.logic for c in self.circles]
+
+    @property
+    def fixed(self) -> list[bool]:
+        return [c.fixed for c in self.circles]
+
+    @property
+    def classes(self) -> list[str]:
+        return [c.encounter for c in self.circles]
+
+
+def resolve(sc: Scenario) -> Case:
+    """The case of ``sc`` (:class:`Case`): its path and heading and each obstacle's and
+    target's circle with its encounter class and COLREG logic.  With ``colreg`` on (the
+    default when the case has targets), head-on and crossing-give-way targets start at
+    ``l = -1`` (passing them on the own ship's port side) and keep it (docs/equations.md
+    §9c)."""
+    p = sc.config.vs
+    path = Path(sc.start, sc.end, p.L_p)
+    heading = math.atan2(path.T[1], path.T[0])
+    on = bool(sc.targets) if p.colreg is None else bool(p.colreg)
+    circles = [] if sc.obstacle is None else [
+        Circle(STATIC_NAME, sc.obstacle[2], "static", None, False)]
+    for t in sc.targets:
+        c = classify(sc.start, heading, p.u_d, (t.x, t.y), t.course, t.speed)
+        cr = on and c in GIVE_WAY
+        circles.append(Circle(t.name, t.r, c, -1 if cr else None, cr))
+    return Case(sc, path, heading, tuple(circles))
 
 
 def check_case(sc: Scenario) -> Scenario:
@@ -37,16 +109,16 @@ def check_case(sc: Scenario) -> Scenario:
                             "and the case has no targets: nothing to avoid (give a static "
                             "obstacle or rows in the targets file)")
     p = sc.config.vs
-    logic, _, _ = colreg_logic(sc)
-    path = Path(sc.start, sc.end, p.L_p)
+    case = sc.case
+    path = case.path
     t0 = 1.0 / p.omega_sat
     Z = path.T
-    for (t, where), lg in zip(zip(sc.targets, sc.target_rows), logic[len(statics(sc)):]):
+    for (t, where), c in zip(zip(sc.targets, sc.target_rows), case.circles[len(statics(sc)):]):
         centre, r = (t.x, t.y), t.r
         if sc.barrier == "modified_obstacle":
-            sigma = 0.4 * t.r if p.sigma is None else p.sigma
+            sigma = case.sigma(t.r)
             centre = barriers.modified_obstacle(centre, path.N, sigma,
-                                                p.initial_logic if lg is None else lg)
+                                                p.initial_logic if c.logic is None else c.logic)
             r = t.r + sigma
         d = math.hypot(sc.start[0] - centre[0], sc.start[1] - centre[1])
         what = "modified circle" if sc.barrier == "modified_obstacle" else "circle"
@@ -72,23 +144,9 @@ def statics(sc: Scenario) -> list[Obstacle]:
 def colreg_logic(sc: Scenario) -> tuple[list[int | None], list[bool], list[str]]:
     """Per obstacle and target of ``sc`` (static first): the modified obstacle's initial
     logic (``None``: ``initial_logic``), whether it is fixed, and the encounter class
-    (docs/equations.md §9b–9c).  With ``colreg`` on (the default when the case has targets),
-    head-on and crossing-give-way targets start at ``l = -1`` (passing them on the own ship's
-    port side) and keep it."""
-    p = sc.config.vs
-    on = bool(sc.targets) if p.colreg is None else bool(p.colreg)
-    heading = math.atan2(sc.end[1] - sc.start[1], sc.end[0] - sc.start[0])
-    n_static = 0 if sc.obstacle is None else 1
-    logic: list[int | None] = [None] * n_static
-    fixed = [False] * n_static
-    classes = ["static"] * n_static
-    for t in sc.targets:
-        c = classify(sc.start, heading, p.u_d, (t.x, t.y), t.course, t.speed)
-        classes.append(c)
-        cr = on and c in GIVE_WAY
-        logic.append(-1 if cr else None)
-        fixed.append(cr)
-    return logic, fixed, classes
+    (docs/equations.md §9b–9c), as :func:`resolve` made them."""
+    case = sc.case
+    return case.logic, case.fixed, case.classes
 
 
 def os_margin(sc: Scenario) -> float:

@@ -66,13 +66,6 @@ def add_columns(sc: Scenario, df: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _path_frame(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    d1 = np.asarray(sc.start, dtype=float)
-    T = np.asarray(sc.end, dtype=float) - d1
-    T /= np.linalg.norm(T)
-    return d1, T, np.array([-T[1], T[0]])
-
-
 def case_metrics(sc: Scenario, df: pd.DataFrame,
                  encounters: list[dict[str, object]]) -> dict[str, object]:
     """The safety and liveness columns of ``summary.csv`` (docs/equations.md §9d)."""
@@ -83,7 +76,7 @@ def case_metrics(sc: Scenario, df: pd.DataFrame,
     # certified: the unbroken run of feasible steps from the start; the row where the first
     # infeasible step is taken was still reached by a feasible one
     certified = vs_c if first is None else vs_c[: first + 1]
-    d1, _, N = _path_frame(sc)
+    d1, N = sc.case.path.d1, sc.case.path.N
     offset = (df["os_x"].to_numpy() - d1[0]) * N[0] + (df["os_y"].to_numpy() - d1[1]) * N[1]
     return {
         "targets": len(sc.targets),
@@ -99,18 +92,20 @@ def case_metrics(sc: Scenario, df: pd.DataFrame,
 
 def _steered_clearance(sc: Scenario, df: pd.DataFrame, tg: Target) -> np.ndarray:
     """The VS's clearance to the circle it steers around for target ``tg``: the target's
-    circle, or for the modified obstacle its modified circle ``p + l sigma N``, ``r + sigma``
-    with the recorded logic ``vs_l_<name>`` (docs/equations.md §3c)."""
+    circle grown by the margin (``r + m``, docs/equations.md §12b), or for the modified
+    obstacle its modified circle ``p + l sigma N``, ``r + m + sigma`` with the recorded logic
+    ``vs_l_<name>`` and ``sigma`` that of the grown circle (docs/equations.md §3c)."""
     n = tg.name
+    case = sc.case
+    r = tg.r + case.margin
     if sc.barrier != "modified_obstacle" or f"vs_l_{n}" not in df:
-        return df[f"clearance_vs_{n}"].to_numpy()
-    p = sc.config.vs
-    sigma = 0.4 * tg.r if p.sigma is None else p.sigma
-    _, _, N = _path_frame(sc)
+        return df[f"clearance_vs_{n}"].to_numpy() - case.margin
+    sigma = case.sigma(r)
+    N = case.path.N
     sl = sigma * df[f"vs_l_{n}"].to_numpy()
     cx = df[f"tgt_{n}_x"].to_numpy() + sl * N[0]
     cy = df[f"tgt_{n}_y"].to_numpy() + sl * N[1]
-    return np.hypot(df["vs_x"].to_numpy() - cx, df["vs_y"].to_numpy() - cy) - (tg.r + sigma)
+    return np.hypot(df["vs_x"].to_numpy() - cx, df["vs_y"].to_numpy() - cy) - (r + sigma)
 
 
 def _escort(sc: Scenario, df: pd.DataFrame) -> float:
@@ -206,9 +201,10 @@ def _stood_on(sc: Scenario, df: pd.DataFrame, cx: np.ndarray, cy: np.ndarray) ->
     upto = int(np.argmin(far)) if not far.all() else len(far)
     if upto == 0:
         return True
-    d1, T, N = _path_frame(sc)
+    path = sc.case.path
+    d1, N = path.d1, path.N
     e2 = (vx[:upto] - d1[0]) * N[0] + (vy[:upto] - d1[1]) * N[1]
-    nominal = math.atan2(T[1], T[0]) + np.arctan2(-e2, p.Delta)
+    nominal = sc.case.heading + np.arctan2(-e2, p.Delta)
     dpsi = np.angle(np.exp(1j * (df["vs_psi"].to_numpy()[:upto] - nominal)))
     speed = np.hypot(df["vs_x_dot"].to_numpy()[:upto], df["vs_y_dot"].to_numpy()[:upto])
     return bool(np.all(np.abs(dpsi) <= STAND_ON_HEADING)

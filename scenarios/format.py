@@ -16,6 +16,7 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
+from typing import TYPE_CHECKING
 
 from cosim.errors import UserError
 from cosim.params import why
@@ -23,6 +24,9 @@ from fmus.model import MAX_SUBSTEPS
 from guidance.targets import Target
 from scenarios.config import COLUMNS, OWN_PLANT, CaseConfig
 from scenarios.csvfile import number, read_rows, records
+
+if TYPE_CHECKING:
+    from scenarios.case import Case
 
 REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x", "end_y", "dt")
 #: the static obstacle: all three given, or all three blank (or absent) for none
@@ -103,6 +107,14 @@ class Scenario:
         """The typed configuration: the given optional columns over their defaults (derived
         from ``opts`` once; ``dataclasses.replace`` makes a new scenario)."""
         return CaseConfig.from_columns(self.opts)
+
+    @functools.cached_property
+    def case(self) -> Case:
+        """The case resolved once (:func:`scenarios.case.resolve`): path, heading, circles,
+        COLREG logic, margin."""
+        from scenarios.case import resolve  # the layer above the format: resolved on use
+
+        return resolve(self)
 
     @property
     def where(self) -> str:

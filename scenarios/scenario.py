@@ -28,7 +28,6 @@ from guidance.colreg import ColregTuning
 from guidance.loop import ship_loop
 from guidance.margin import premise
 from guidance.params import TrackingParams, VSParams
-from guidance.path import Path
 from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
 from guidance.shipfilter import ShipFilter
 from guidance.targets import KinematicTarget, Target, fmu_target
@@ -47,7 +46,6 @@ from guidance.vessels import (
 from scenarios.case import auto_margin as auto_margin
 from scenarios.case import (
     check_case,
-    os_margin,
     statics,
 )
 from scenarios.case import colreg_logic as colreg_logic
@@ -181,7 +179,7 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
                             "(its equations bound the unmodelled force), not --ship; give "
                             "the margin in metres")
     vs = virtual_vessel(sc, cfg.vs)
-    plant = _plant(sc, cfg, vs.path, fmu, ports, own_fmu)
+    plant = _plant(sc, cfg, fmu, ports, own_fmu)
     try:
         params = ControllerParams.from_tracking(controller_tracking(sc, plant.ports))
     except GainError as e:
@@ -289,10 +287,11 @@ def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
 def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
     """The VS of a scenario (docs/equations.md §3 and docs/equations.md §9) with its typed
     parameters; every radius it sees grows by ``os_margin`` (docs/equations.md §12b)."""
-    m = os_margin(sc)
+    case = sc.case
+    m = case.margin
     obs = [Obstacle(o.x, o.y, o.r + m) for o in statics(sc)]
     tg = tuple(replace(t, r=t.r + m) for t in sc.targets) if m else sc.targets
-    path = Path(sc.start, sc.end, p.L_p)
+    path = case.path
     if sc.vessel == "particle":
         return ParticleVS(path, obs, sc.start, p.u_d, p.T_B, p.k, p.Q11, p.Q22, targets=tg)
     if sc.barrier == "synergistic":
@@ -300,7 +299,7 @@ def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
                              p.Delta, p.lam, (int(p.initial_l0), int(p.initial_logic)),
                              targets=tg)
     if sc.barrier == "modified_obstacle":
-        logic, fixed, classes = colreg_logic(sc)
+        logic, fixed, classes = case.logic, case.fixed, case.classes
         tuning = ColregTuning(range=p.colreg_range, horizon=p.colreg_horizon,
                               margin=p.colreg_margin, stand_on_range=p.stand_on_range)
         if sc.vessel == "variable_speed_unicycle":
@@ -326,7 +325,7 @@ _PLANT_COLUMNS = {"U_c": "current_speed", "beta_c": "current_direction", "h_int"
                       k: k for k in LIMITS}
 
 
-def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
+def _plant(sc: Scenario, cfg: CaseConfig, fmu: str | FsPath | None,
            ports: str | FsPath | PortMap | None, own_fmu: str | FsPath | None) -> ShipPlant:
     """The ship plant: the project's FMU set up from the plant columns, or another ship."""
     pl = cfg.plant
@@ -338,14 +337,14 @@ def _plant(sc: Scenario, cfg: CaseConfig, path: Path, fmu: str | FsPath | None,
         d = pmap.design or {}
         dims = (d["length"], d.get("beam", d["length"] / 10.0)) if "length" in d else None
         return ShipPlant(ship, pmap, "plant", sc.fmu_start, init_vel, dimensions=dims,
-                         initial=(sc.start[0], sc.start[1], math.atan2(path.T[1], path.T[0]),
+                         initial=(sc.start[0], sc.start[1], sc.case.heading,
                                   init_vel[0]),
                          current=(pl.current_speed, pl.current_direction))
     start = {
         "U_c": pl.current_speed, "beta_c": pl.current_direction,
         "x0": sc.start[0] if pl.os_x0 is None else pl.os_x0,
         "y0": sc.start[1] if pl.os_y0 is None else pl.os_y0,
-        "psi0": math.atan2(path.T[1], path.T[0]) if pl.os_psi0 is None else pl.os_psi0,
+        "psi0": sc.case.heading if pl.os_psi0 is None else pl.os_psi0,
         "u0": init_vel[0], "v0": init_vel[1], "r0": init_vel[2],
         "h_int": sc.dt if pl.h_int is None else pl.h_int,
         "integrator": 1 if pl.integrator == "euler" else 0,
@@ -491,8 +490,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
         # the last row)
         for c in ("tau_X_applied", "tau_Y_applied", "tau_N_applied", "saturated"):
             df[c] = df[c].shift(-1)
-    _, _, classes = colreg_logic(sc)
-    enc = encounter_rows(sc, df, classes)
+    enc = encounter_rows(sc, df, sc.case.classes)
     wall = time.perf_counter() - t0
     m = metrics(sc, df, reason, vs.jumps, wall, res.wall_s)
     m["error"] = error or ""
@@ -571,7 +569,7 @@ def ship_metrics(sc: Scenario, df: pd.DataFrame) -> dict[str, object]:
     auto = sc.config.tracking.os_margin == "auto"
     return {"ship_filter_active_steps": count("sf_active"),
             "ship_filter_infeasible_steps": count("sf_infeasible"),
-            "saturated_steps": count("saturated"), "os_margin": os_margin(sc),
+            "saturated_steps": count("saturated"), "os_margin": sc.case.margin,
             "os_margin_premise": premise(df, auto_margin(sc)[1]) if auto else ""}
 
 
