@@ -15,7 +15,7 @@ import argparse
 import sys
 import traceback
 from collections.abc import Callable, Sequence
-from typing import cast
+from typing import Any, cast
 
 from cosim.errors import (
     EXIT_BUG,
@@ -141,11 +141,20 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
+    for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate):
+        add(sub)
+    return p
+
+
+def _add_build_fmu(sub: Any) -> None:
     b = sub.add_parser("build-fmu", help="build the ship plant FMU from source")
     b.add_argument("--out", required=True, help="directory to write the .fmu into")
     b.add_argument("--fmi-version", type=int, choices=(1, 2, 3), default=2,
                    help="FMI version of the FMU (default 2; 1 is Co-Simulation stand-alone)")
     b.set_defaults(func=_build_fmu)
+
+
+def _add_run(sub: Any) -> None:
     r = sub.add_parser("run", help="run the cases of a scenario CSV and write the results",
                        epilog=__doc__[__doc__.index("exit codes"):],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -168,6 +177,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--max-memory", default="4G", metavar="SIZE",
                    help="refuse a case whose estimated memory exceeds SIZE (default 4G)")
     r.set_defaults(func=_run)
+
+
+def _add_sweep(sub: Any) -> None:
     s = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask",
                        description="docs/sweeps.md", epilog=__doc__[__doc__.index("exit codes"):],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -199,6 +211,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for --scheduler (default 10)")
     s.set_defaults(func=_sweep)
+
+
+def _add_generate(sub: Any) -> None:
     g = sub.add_parser("generate", help="write a standard suite of encounters as a scenario "
                        "file and its targets file")
     g.add_argument("suite", choices=("imazu",), help="imazu: the 22 Imazu encounters "
@@ -217,7 +232,6 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--force", action="store_true", help="replace the files if they exist "
                    "(never the --table file itself)")
     g.set_defaults(func=_generate)
-    return p
 
 
 def _generate(args: argparse.Namespace) -> int:

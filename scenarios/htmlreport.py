@@ -75,23 +75,60 @@ def replay_series(d: pd.DataFrame, names: Sequence[str]) -> dict[str, np.ndarray
     return series
 
 
+#: the replay's frame update: moves the VS, the ship's outline and the targets to frame k
+_UPDATE_JS = """
+const D = d.data, k = Math.min(slider.value, D.t.length - 1);
+vs.data = {x: [D.vs_y[k]], y: [D.vs_x[k]]};
+const c = Math.cos(D.os_psi[k]), sn = Math.sin(D.os_psi[k]);
+ship.data = {x: f.map((fi, i) => D.os_y[k] + sn * fi + c * s[i]),
+             y: f.map((fi, i) => D.os_x[k] + c * fi - sn * s[i])};
+if (names.length) {
+  tg.data = {x: names.map(n => D['tgt_' + n + '_y'][k]),
+             y: names.map(n => D['tgt_' + n + '_x'][k]),
+             r: tg.data.r, c: tg.data.c};
+}
+let html = '<b>t = ' + D.t[k].toFixed(1) + ' s</b> &nbsp; clearance VS '
+  + D.vs_clearance[k].toFixed(1) + ' m, own ship ' + D.os_clearance[k].toFixed(1) + ' m';
+for (const n of names)
+  html += '<br>' + n + ': own ship ' + D['tgt_' + n + '_os'][k].toFixed(1) + ' m, VS '
+    + D['tgt_' + n + '_vs'][k].toFixed(1) + ' m';
+text.text = html;
+"""
+#: the play button: one frame every 40 ms until the end, a second press pauses
+_PLAY_JS = """
+if (button.tags.length) { clearInterval(button.tags[0]); button.tags = [];
+                          button.label = '► Play'; return; }
+button.label = '❚❚ Pause';
+const id = setInterval(() => {
+  if (slider.value >= slider.end) { clearInterval(id); button.tags = [];
+                                    button.label = '► Play'; return; }
+  slider.value = slider.value + 1; }, 40);
+button.tags = [id];
+"""
+
+
 def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | None,
             radii: dict[str, float], dims: tuple[float, float]):
     """The replay of one case: a plot with the tracks and the moving glyphs, a slider, a play
     button and a text of the clearances; its layout."""
     from bokeh.layouts import column, row
-    from bokeh.models import (
-        Button,
-        ColumnDataSource,
-        CustomJS,
-        Div,
-        Slider,
-    )
-    from bokeh.plotting import figure
 
     d = replay_frames(df)
-    t = d.index.to_numpy()
     names = _targets(df)
+    series = replay_series(d, names)
+    fig, moving = _replay_figure(case, d, obstacle, radii, dims, names, series)
+    slider, button, text = _replay_controls(case, d.index.to_numpy(), series, moving, names)
+    return column(fig, row(button, slider), text)
+
+
+def _replay_figure(case: str, d: pd.DataFrame, obstacle: tuple[float, float, float] | None,
+                   radii: dict[str, float], dims: tuple[float, float], names: list[str],
+                   series: dict[str, np.ndarray]) -> tuple[Any, dict[str, Any]]:
+    """The replay's plot (tracks, obstacle, the glyphs at frame 0) and its moving sources:
+    ``vs``, ``ship`` (with the outline ``f``, ``s``) and ``tg``."""
+    from bokeh.models import ColumnDataSource
+    from bokeh.plotting import figure
+
     fig = figure(title=f"{case}: replay", match_aspect=True, width=620, height=620,
                  x_axis_label="East y [m]", y_axis_label="North x [m]",
                  tools="pan,wheel_zoom,box_zoom,reset,save")
@@ -102,9 +139,8 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
     fig.line(d["vs_y"].to_numpy(), d["vs_x"].to_numpy(), color="#1f77b4", legend_label="VS")
     fig.line(d["os_y"].to_numpy(), d["os_x"].to_numpy(), color="#ff7f0e", line_dash="dashed",
              legend_label="own ship")
-    series = replay_series(d, names)
-    now = {"x": [float(d["vs_x"].iloc[0])], "y": [float(d["vs_y"].iloc[0])]}
-    vs_now = ColumnDataSource(data={"x": [now["y"][0]], "y": [now["x"][0]]})
+    vs_now = ColumnDataSource(data={"x": [float(d["vs_y"].iloc[0])],
+                                    "y": [float(d["vs_x"].iloc[0])]})
     fig.scatter("x", "y", source=vs_now, size=9, color="#1f77b4")
     f, s = _outline(*dims)
     psi0 = float(d["os_psi"].iloc[0])
@@ -127,48 +163,29 @@ def _replay(case: str, df: pd.DataFrame, obstacle: tuple[float, float, float] | 
                    line_color="c")
     fig.legend.location = "top_left"
     fig.legend.click_policy = "hide"
+    return fig, {"vs": vs_now, "ship": ship, "tg": tg, "f": f.tolist(), "s": s.tolist()}
+
+
+def _replay_controls(case: str, t: np.ndarray, series: dict[str, np.ndarray],
+                     moving: dict[str, Any], names: list[str]) -> tuple[Any, Any, Any]:
+    """The replay's slider, play button and clearance text, wired to the moving sources."""
+    from bokeh.models import Button, ColumnDataSource, CustomJS, Div, Slider
+
     data = ColumnDataSource(data=series)
-    # a case of one instant still gets a slider (Bokeh refuses start = end); the code below
+    # a case of one instant still gets a slider (Bokeh refuses start = end); the code
     # stays on the last frame
     slider = Slider(start=0, end=max(len(t) - 1, 1), value=0, step=1, title="frame",
                     width=620, name=f"slider-{case}")
     text = Div(text="", width=620, name=f"clearance-{case}", disable_math=True)
     button = Button(label="► Play", width=90, name=f"play-{case}")
-    update = CustomJS(args={"d": data, "vs": vs_now, "ship": ship, "tg": tg, "text": text,
-                            "slider": slider, "names": names, "f": f.tolist(), "s": s.tolist()},
-                      code="""
-const D = d.data, k = Math.min(slider.value, D.t.length - 1);
-vs.data = {x: [D.vs_y[k]], y: [D.vs_x[k]]};
-const c = Math.cos(D.os_psi[k]), sn = Math.sin(D.os_psi[k]);
-ship.data = {x: f.map((fi, i) => D.os_y[k] + sn * fi + c * s[i]),
-             y: f.map((fi, i) => D.os_x[k] + c * fi - sn * s[i])};
-if (names.length) {
-  tg.data = {x: names.map(n => D['tgt_' + n + '_y'][k]),
-             y: names.map(n => D['tgt_' + n + '_x'][k]),
-             r: tg.data.r, c: tg.data.c};
-}
-let html = '<b>t = ' + D.t[k].toFixed(1) + ' s</b> &nbsp; clearance VS '
-  + D.vs_clearance[k].toFixed(1) + ' m, own ship ' + D.os_clearance[k].toFixed(1) + ' m';
-for (const n of names)
-  html += '<br>' + n + ': own ship ' + D['tgt_' + n + '_os'][k].toFixed(1) + ' m, VS '
-    + D['tgt_' + n + '_vs'][k].toFixed(1) + ' m';
-text.text = html;
-""")
-    slider.js_on_change("value", update)
+    slider.js_on_change("value", CustomJS(
+        args={"d": data, "text": text, "slider": slider, "names": names} | moving,
+        code=_UPDATE_JS))
     button.js_on_event("button_click", CustomJS(args={"slider": slider, "button": button},
-                                                code="""
-if (button.tags.length) { clearInterval(button.tags[0]); button.tags = [];
-                          button.label = '► Play'; return; }
-button.label = '❚❚ Pause';
-const id = setInterval(() => {
-  if (slider.value >= slider.end) { clearInterval(id); button.tags = [];
-                                    button.label = '► Play'; return; }
-  slider.value = slider.value + 1; }, 40);
-button.tags = [id];
-"""))
+                                                code=_PLAY_JS))
     text.text = (f"<b>t = {t[0]:.1f} s</b> &nbsp; clearance VS "
                  f"{series['vs_clearance'][0]:.1f} m, own ship {series['os_clearance'][0]:.1f} m")
-    return column(fig, row(button, slider), text)
+    return slider, button, text
 
 
 def _figures(folder: Path) -> str:
@@ -253,20 +270,10 @@ nav a{margin-right:12px} section{border-top:1px solid #bbb;margin-top:24px}
 figure{display:inline-block;margin:6px;vertical-align:top} figcaption{font-size:12px}"""
 
 
-def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, Path]],
-                 geometry: dict[str, tuple[tuple[float, float, float] | None,
-                                           dict[str, float], tuple[float, float]]],
-                 out: Path) -> Path:
-    """Write the report of ``summary`` (one row per case) with a section per case folder in
-    ``cases`` (``(id, folder)``): its replay (its ``replay.json``, or made from its time
-    series) and its figures; ``geometry`` gives per case the static obstacle, the targets'
-    radii and the ship's length and beam.  The page is Bokeh's inline code, the items and one
-    call per item to Bokeh's ``embed_item``.  Returns ``out``."""
-    from bokeh.embed import json_item
+def _summary_table(summary: pd.DataFrame) -> Any:
+    """The sortable table of the summary, the leading columns first, texts as strings."""
     from bokeh.models import ColumnDataSource, DataTable, ScientificFormatter, TableColumn
-    from bokeh.resources import Resources
 
-    _unique_ids()
     cols = [c for c in _FIRST if c in summary] + [c for c in summary if c not in _FIRST]
     shown = summary[cols].copy()
     for c in shown:
@@ -280,12 +287,26 @@ def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, P
                                formatter=ScientificFormatter(precision=4))
         return TableColumn(field=c, title=c, width=width)
 
-    table = DataTable(source=ColumnDataSource(data={c: shown[c].tolist() for c in cols}),
-                      name="summary",
-                      columns=[column_of(c) for c in cols], sortable=True, width=1250,
-                      height=min(60 + 28 * len(shown), 500), index_position=None,
-                      autosize_mode="none")
-    items: dict[str, Any] = {"summary": json_item(table)}
+    return DataTable(source=ColumnDataSource(data={c: shown[c].tolist() for c in cols}),
+                     name="summary", columns=[column_of(c) for c in cols], sortable=True,
+                     width=1250, height=min(60 + 28 * len(shown), 500), index_position=None,
+                     autosize_mode="none")
+
+
+def write_report(root: Path, summary: pd.DataFrame, cases: Sequence[tuple[str, Path]],
+                 geometry: dict[str, tuple[tuple[float, float, float] | None,
+                                           dict[str, float], tuple[float, float]]],
+                 out: Path) -> Path:
+    """Write the report of ``summary`` (one row per case) with a section per case folder in
+    ``cases`` (``(id, folder)``): its replay (its ``replay.json``, or made from its time
+    series) and its figures; ``geometry`` gives per case the static obstacle, the targets'
+    radii and the ship's length and beam.  The page is Bokeh's inline code, the items and one
+    call per item to Bokeh's ``embed_item``.  Returns ``out``."""
+    from bokeh.embed import json_item
+    from bokeh.resources import Resources
+
+    _unique_ids()
+    items: dict[str, Any] = {"summary": json_item(_summary_table(summary))}
     nav, sections = [], []
     for k, (cid, folder) in enumerate(cases):
         item = _item(cid, folder, geometry)
