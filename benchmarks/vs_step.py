@@ -5,14 +5,9 @@ include the evasive manoeuvre's onset).  Run: ``python benchmarks/vs_step.py``.
 
 from __future__ import annotations
 
+from guidance.modified import ModifiedObstacleVS
 from guidance.path import Path
-from guidance.vessels import (
-    ModifiedObstacleVS,
-    Obstacle,
-    ParticleVS,
-    SynergisticVS,
-    run_alone,
-)
+from guidance.vessels import Obstacle, ParticleVS, SynergisticVS, run_alone
 
 OBS = [Obstacle(1000.0, 0.0, 100.0)]
 P = Path((0.0, 0.0), (2500.0, 0.0))

@@ -17,9 +17,9 @@ __all__, __getattr__, __dir__ = public(__name__, {
     "VirtualVessel": "guidance.vessels",
     "ParticleVS": "guidance.vessels",
     "SynergisticVS": "guidance.vessels",
-    "ModifiedObstacleVS": "guidance.vessels",
-    "SpeedUnicycleVS": "guidance.vessels",
-    "PotentialVS": "guidance.vessels",
+    "ModifiedObstacleVS": "guidance.modified",
+    "SpeedUnicycleVS": "guidance.modified",
+    "PotentialVS": "guidance.potential",
     "stop_conditions": "guidance.vessels",
     "run_alone": "guidance.vessels",
     "Target": "guidance.targets",
@@ -47,6 +47,8 @@ if TYPE_CHECKING:
     from guidance.loop import (
         ship_loop as ship_loop,
     )
+    from guidance.modified import ModifiedObstacleVS as ModifiedObstacleVS
+    from guidance.modified import SpeedUnicycleVS as SpeedUnicycleVS
     from guidance.params import OMEGA_SAT as OMEGA_SAT
     from guidance.params import U_D as U_D
     from guidance.params import TrackingParams as TrackingParams
@@ -57,6 +59,7 @@ if TYPE_CHECKING:
     from guidance.ports import PortMap as PortMap
     from guidance.ports import PortMapError as PortMapError
     from guidance.ports import ShipPlant as ShipPlant
+    from guidance.potential import PotentialVS as PotentialVS
     from guidance.qp import QPResult as QPResult
     from guidance.qp import solve_1d as solve_1d
     from guidance.qp import solve_2d as solve_2d
@@ -68,11 +71,8 @@ if TYPE_CHECKING:
     from guidance.tracking import BacksteppingController as BacksteppingController
     from guidance.tracking import ControllerParams as ControllerParams
     from guidance.tracking import LOSGuidance as LOSGuidance
-    from guidance.vessels import ModifiedObstacleVS as ModifiedObstacleVS
     from guidance.vessels import Obstacle as Obstacle
     from guidance.vessels import ParticleVS as ParticleVS
-    from guidance.vessels import PotentialVS as PotentialVS
-    from guidance.vessels import SpeedUnicycleVS as SpeedUnicycleVS
     from guidance.vessels import SynergisticVS as SynergisticVS
     from guidance.vessels import VirtualVessel as VirtualVessel
     from guidance.vessels import run_alone as run_alone

@@ -66,6 +66,9 @@ class VSParams:
                                  "(modified) circle", ge=0)
 
 
+#: the declared defaults as objects, read by the classes that take them (never retyped)
+VS_DEFAULTS = VSParams()
+
 _M = (model.MASS + model.A11, model.MASS + model.A22, model.IZ + model.A33)
 _D = (model.D11, model.D22, model.D33)
 
@@ -98,6 +101,10 @@ class TrackingParams:
     os_margin: float | str = param(0.0, "m", "added to every radius the VS sees: metres, or "
                                    "auto (a tracking-error bound, docs/equations.md §12b)",
                                    kind="margin", ge=0)
+
+
+#: the own ship's guidance and controller defaults
+TRACKING_DEFAULTS = TrackingParams()
 
 
 def modified_sigma(r: float, sigma: float | None = None) -> float:

@@ -52,15 +52,14 @@ from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
 from guidance import barriers
-from guidance.colreg import ColregNominal, ColregTuning, classify
-from guidance.params import VSParams, log_barrier_reach, modified_sigma
+from guidance.colreg import ColregNominal
+from guidance.params import VS_DEFAULTS, VSParams
 from guidance.path import Path
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
 from guidance.targets import Target
 from guidance.tracking import los_vectors
 
-#: the declared defaults (guidance/params.py), read here, never written again
-_VS = VSParams()
+_VS = VS_DEFAULTS  # the declared defaults (guidance/params.py), never written again
 TWO_PI = 2.0 * math.pi
 
 
@@ -158,6 +157,9 @@ class VirtualVessel(PythonSlave):
         self.jumps = 0
         self.jump_times: list[float] = []
         self._t = 0.0
+
+    #: a VS that seeks a goal (the potential VS) stops there, not at the path's end
+    seeks_goal = False
 
     # -- helpers ---------------------------------------------------------------------------
     def _clearance(self, qx: float, qy: float) -> float:
@@ -312,7 +314,7 @@ class ParticleVS(VirtualVessel):
 
 
 # =============================================================================== unicycles
-class _Unicycle(VirtualVessel):
+class UnicycleVS(VirtualVessel):
     """Unicycle ``q_dot = Z u_d``, ``Z_dot = S Z omega`` (5.18–5.20) with a 1-D QP on omega:
     ``min (omega - V1)^2`` s.t. ``L_g B omega <= -gamma B - L_f B``, ``|omega| <= omega_sat``
     (5.22–5.39).  Nominal V1: ``"los"`` — method 1 (5.34–5.37, typo fixed):
@@ -451,7 +453,7 @@ class _Unicycle(VirtualVessel):
         self._advance(h, self.u_d)
 
 
-class SynergisticVS(_Unicycle):
+class SynergisticVS(UnicycleVS):
     """Unicycle + synergistic hybrid CBF (docs/equations.md §3b; thesis 4.18–4.42, 5.18–5.39).
 
     ``t1 = 1/omega_sat``, ``t0 = t1 (sin k1 + 1)``, ``delta = mu/4``,
@@ -501,299 +503,6 @@ class SynergisticVS(_Unicycle):
         return float(self.l[i][0]), float(self.l[i][1])
 
 
-class ModifiedObstacleVS(_Unicycle):
-    """Unicycle + CBF with modified obstacle (docs/equations.md §3c; thesis 4.48,
-    4.51–4.54, 5.30–5.32).
-
-    ``p_m(l) = p_obs + l sigma N``, ``r_m = r_s + sigma`` (sigma default ``0.4 r_s``),
-    ``B0`` of docs/equations.md §3b on ``p_m, r_m`` with ``t0 = 1/omega_sat``; jump
-    ``l+ = -l`` when ``|q - p_m(l)| - |q - p_m(-l)| <= -delta_m``, ``delta_m = Delta_m/2``,
-    ``Delta_m = sqrt(beta^2 + (2 sigma)^2) - beta``, ``beta = d_beta (r_m + t0 u_d)``.
-    """
-
-    def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
-                 nominal: str = "los", u_d: float = _VS.u_d, T_B: float = _VS.T_B,
-                 omega_sat: float = _VS.omega_sat, Delta: float = _VS.Delta, lam: float = _VS.lam,
-                 sigma: float | None = None, d_beta: float = _VS.d_beta,
-                 initial_logic: int = _VS.initial_logic,
-                 t0: float | None = None, psi0: float | None = None, name: str = "vs",
-                 solver: str = "fast", targets: Sequence[Target] = (),
-                 logic: Sequence[int | None] | None = None,
-                 fixed: Sequence[bool] | None = None,
-                 classes: Sequence[str] | None = None,
-                 colreg: ColregTuning | None = None, u_min: float | None = None) -> None:
-        super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
-                         lam, psi0, solver, targets)
-        check(VSParams, "initial_logic", initial_logic)
-        check(VSParams, "d_beta", d_beta)
-        self.initial_logic = int(initial_logic)
-        n = len(self._c)
-        per = list(logic) if logic is not None else [None] * n
-        self.fixed = tuple(bool(f) for f in fixed) if fixed is not None else (False,) * n
-        if len(per) != n or len(self.fixed) != n:
-            raise UserError(f"logic and fixed need one entry per obstacle and target ({n})")
-        for lg in per:
-            if lg is not None:
-                check(VSParams, "initial_logic", lg)
-        #: the initial logic of each obstacle (docs/equations.md §9c: COLREG-directed targets
-        #: start at l = -1 and keep it, the others start at initial_logic and switch)
-        self.initial_logics = tuple(self.initial_logic if lg is None else int(lg) for lg in per)
-        self.t0 = 1.0 / self.omega_sat if t0 is None else float(t0)
-        self.sigmas = [modified_sigma(r, None if sigma is None else check(VSParams, "sigma",
-                                                                        sigma))
-                       for r in self.radii]
-        self.d_beta = float(d_beta)
-        self.deltas = [barriers.modified_delta(r, s_, self.t0, self.u_d, self.d_beta)
-                       for r, s_ in zip(self.radii, self.sigmas)]
-        heading = math.atan2(path.T[1], path.T[0])
-        self.classes = tuple(classes) if classes is not None else (
-            ("static",) * len(self.obstacles)
-            + tuple(classify(self.start, heading, self.u_d, (t.x, t.y), t.course, t.speed)
-                    for t in self.targets))
-        if len(self.classes) != n:
-            raise UserError(f"classes needs one entry per obstacle and target ({n})")
-        if nominal == "colreg":
-            self.colreg = ColregNominal(self.u_d, self.u_d if u_min is None else u_min,
-                                        colreg or ColregTuning())
-
-    def _init_logic(self) -> None:
-        self.l = list(self.initial_logics)
-        if self.colreg is not None:
-            self.colreg.choice = None
-            self.colreg.next_t = self.colreg.escort_until = -math.inf
-
-    def _circle(self, i: int) -> tuple[float, float, float]:
-        c = self._c[i]
-        pm = barriers.modified_obstacle((c[0], c[1]), self.path.N, self.sigmas[i], self.l[i])
-        return pm[0], pm[1], self.radii[i] + self.sigmas[i]
-
-    def modified_circles(self) -> list[tuple[float, float, float, int]]:
-        return [(*barriers.modified_obstacle((o.x, o.y), self.path.N, sg, l), o.r + sg, l)
-                for o, sg in zip(self.obstacles, self.sigmas) for l in (1, -1)]
-
-    def _jump(self, i: int, q: tuple[float, float], Z: tuple[float, float]) -> None:
-        if self.fixed[i]:
-            return
-        # barriers.modified_switch, inlined (the inner loop): |q - p_m(l)| - |q - p_m(-l)|
-        c, N = self._c[i], self.path.N
-        l = self.l[i]
-        sl, sm = l * self.sigmas[i], -l * self.sigmas[i]  # the same arithmetic as there
-        da = math.hypot(q[0] - (c[0] + sl * N[0]), q[1] - (c[1] + sl * N[1]))
-        db = math.hypot(q[0] - (c[0] + sm * N[0]), q[1] - (c[1] + sm * N[1]))
-        if da - db <= -self.deltas[i]:
-            self.l[i] = -self.l[i]
-            self._count_jump()
-
-    def _barrier(self, i: int, q: tuple[float, float],
-                 Z: tuple[float, float]) -> tuple[float, float, float]:
-        c, v = self._c[i], self._v[i]
-        pm = barriers.modified_obstacle((c[0], c[1]), self.path.N, self.sigmas[i], self.l[i])
-        return barriers.b0(q, Z, pm, self.radii[i] + self.sigmas[i], self.t0, self.u_d,
-                           (v[0], v[1]))
-
-    def _logic_out(self, i: int) -> tuple[float, float]:
-        return 0.0, float(self.l[i])
-
-
-# =============================================================================== 10
-#: the variable-speed unicycle's defaults: the least speed as a fraction of u_d, and the
-#: largest speed rate [m/s2] (the thesis ship's surge follows it with about 5 % of its
-#: thrust, 0.01 m/s2 x M11 = 52 kN)
-U_MIN_FRACTION = 0.2
-A_MAX = _VS.a_max
-
-
-class SpeedUnicycleVS(ModifiedObstacleVS):
-    """The variable-speed unicycle with the modified-obstacle CBF (docs/equations.md §10):
-    ``q_dot = u Z``, ``Z_dot = S Z omega``, ``u_dot = a`` with ``u`` in ``[u_min, u_d]`` and
-    ``|a| <= a_max``; the 2-D QP in ``(omega, a)``::
-
-        min  (omega - V1)^2 / omega_sat^2 + (a - V2)^2 / a_max^2
-        s.t. L_g,omega B0_j omega + L_g,a B0_j a <= -gamma B0_j - L_f B0_j   (every j)
-             |omega| <= omega_sat,  a_lo <= a <= a_hi
-
-    ``a_lo``/``a_hi`` also keep ``u`` within ``[u_min, u_d]`` over the next step (the last
-    step's length; at t0 only the sign is bounded at the limits).  Solved exactly by
-    active-set enumeration (:func:`guidance.qp.solve_2d`; the fallback when the rows are
-    empty uses both inputs, so it slows down too).  ``U1 = omega``, ``U2 = a``; ``V2`` is the
-    nominal speed rate: towards the COLREG nominal's speed with time constant ``T_u``
-    (``u_d`` for the ``los``/``heading`` nominals).
-    """
-
-    input_units = ("rad/s", "m/s2")
-    T_u = 20.0  #: s: the nominal speed rate's time constant
-
-    def __init__(self, path: Path, obstacles: Sequence[Obstacle], start: Sequence[float],
-                 nominal: str = "colreg", u_d: float = _VS.u_d, T_B: float = _VS.T_B,
-                 omega_sat: float = _VS.omega_sat, Delta: float = _VS.Delta, lam: float = _VS.lam,
-                 sigma: float | None = None, d_beta: float = _VS.d_beta,
-                 initial_logic: int = _VS.initial_logic,
-                 psi0: float | None = None, name: str = "vs",
-                 targets: Sequence[Target] = (),
-                 logic: Sequence[int | None] | None = None,
-                 fixed: Sequence[bool] | None = None,
-                 classes: Sequence[str] | None = None,
-                 colreg: ColregTuning | None = None, u_min: float | None = None,
-                 a_max: float = A_MAX, solver: str = "fast") -> None:
-        self.u_min = U_MIN_FRACTION * u_d if u_min is None else check(VSParams, "u_min", u_min)
-        if not self.u_min <= u_d:
-            raise UserError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
-        self.a_max = check(VSParams, "a_max", a_max)
-        super().__init__(path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta, lam,
-                         sigma, d_beta, initial_logic, None, psi0, name, "fast", targets,
-                         logic, fixed, classes, colreg, self.u_min)
-        self.Q = ((1.0 / (self.omega_sat * self.omega_sat), 0.0),
-                  (0.0, 1.0 / (self.a_max * self.a_max)))
-        self._cvx2 = (CvxpyFilter(2, len(self._c), self.Q, (-self.omega_sat, -self.a_max),
-                                  (self.omega_sat, self.a_max)) if solver == "cvxpy" else None)
-
-    def _init_state(self) -> None:
-        super()._init_state()
-        self.speed = self.u_d
-        self.a = 0.0
-        self._u_star = self.u_d
-
-    def _speed(self) -> float:
-        return self.speed
-
-    def _evaluate(self, h: float | None) -> None:
-        qx, qy = self.q
-        Zx, Zy = self.Z
-        q, Z = (qx, qy), (Zx, Zy)
-        u = self.speed
-        for i in range(len(self._c)):
-            self._jump(i, q, Z)
-        self._u_star = self.u_d
-        V1 = self._nominal(qx, qy, Zx, Zy)
-        am = self.a_max
-        V2 = min(max((self._u_star - u) / self.T_u, -am), am)
-        rows = []
-        Bs = []
-        g = self.gamma
-        N = self.path.N
-        for i, (c, v) in enumerate(zip(self._c, self._v)):
-            sl = self.sigmas[i] * self.l[i]
-            B, LfB, Lw, La = barriers.b0_speed(q, Z, (c[0] + sl * N[0], c[1] + sl * N[1]),
-                                               self.radii[i] + self.sigmas[i], self.t0, u,
-                                               (v[0], v[1]))
-            Bs.append(B)
-            rows.append((Lw, La, -g * B - LfB))
-        if h is None:
-            lo_a = 0.0 if u <= self.u_min else -am
-            hi_a = 0.0 if u >= self.u_d else am
-        else:
-            lo_a = max(-am, (self.u_min - u) / h)
-            hi_a = min(am, (self.u_d - u) / h)
-        ws = self.omega_sat
-        V2 = min(max(V2, lo_a), hi_a)  # the nominal rate within the speed limits
-        if self._cvx2 is None:
-            if -ws <= V1 <= ws and all(a1 * V1 + a2 * V2 <= b for a1, a2, b in rows):
-                res = QPResult((V1, V2), True, False)  # the nominal is admissible
-            else:
-                res = solve_2d((V1, V2), self.Q, rows, (-ws, lo_a), (ws, hi_a))
-        else:
-            self._cvx2.lo[:] = (-ws, lo_a)
-            self._cvx2.hi[:] = (ws, hi_a)
-            res = self._cvx2.solve((V1, V2), [r[:2] for r in rows], [r[2] for r in rows])
-        w, a = res.u
-        self.omega, self.a = w, a
-        self._publish_common(qx, qy, Zx, Zy, u * Zx, u * Zy, a * Zx - u * Zy * w,
-                             a * Zy + u * Zx * w, w, (w, a), (V1, V2), res)
-        self._publish_obstacles(Bs)
-
-    def _flow(self, h: float) -> None:
-        u = self.speed
-        self._advance(h, u)
-        self.speed = min(max(u + self.a * h, self.u_min), self.u_d)
-
-
-# =============================================================================== 3d
-class PotentialVS(VirtualVessel):
-    """Potential function + log barrier with modified obstacle (docs/equations.md §3d;
-    thesis 4.43–4.50, 5.40–5.48).  The goal is the path end ``d2``; ``q_dot = -grad P_m``,
-    ``q += q_dot dt``.
-
-    ``P_m = 1/2 |q - d2|^2 + sum_i B(d_m,i)``; ``p_m = p_obs + l sigma N_p`` with
-    ``N_p = S (d1 - d2)/|d1 - d2|`` (``= -N``); ``d_lim = 2 r_s``; switch ``l+ = -l`` when
-    ``|q| > |p_m|`` and ``l q2 > mu_P |q|`` (from the goal), ``mu_P = beta_P sigma/|p_m|``.
-    Reaching ``d_m = 0`` stops the run with an error.  ``V = -grad P_0`` (no barrier) and
-    ``U = q_dot`` are in m/s.
-    """
-
-    input_units = ("m/s", "m/s")
-
-    def __init__(self, path: Path, obstacles: Sequence[Obstacle],
-                 start: Sequence[float] | None = None, u_d: float = _VS.u_d, T_B: float = _VS.T_B,
-                 sigma: float | None = None, d_lim: float | None = None,
-                 beta_P: float = _VS.beta_P, initial_logic: int = _VS.initial_logic,
-                 name: str = "vs") -> None:
-        super().__init__(name, path, obstacles, u_d, T_B, "fast")
-        if not self.obstacles:
-            raise UserError("the potential VS needs a static obstacle")
-        check(VSParams, "initial_logic", initial_logic)
-        self.start = path.d1 if start is None else (float(start[0]), float(start[1]))
-        self.goal = path.d2
-        self.Np = (-path.N[0], -path.N[1])
-        sigma = None if sigma is None else check(VSParams, "sigma", sigma)
-        d_lim = None if d_lim is None else check(VSParams, "d_lim", d_lim)
-        self.sigmas = [modified_sigma(o.r, sigma) for o in self.obstacles]
-        self.d_lims = [log_barrier_reach(o.r, d_lim) for o in self.obstacles]
-        self.beta_P = check(VSParams, "beta_P", beta_P)
-        self.initial_logic = int(initial_logic)
-
-    def modified_circles(self) -> list[tuple[float, float, float, int]]:
-        return [(*barriers.modified_obstacle((o.x, o.y), self.Np, sg, l), o.r + sg, l)
-                for o, sg in zip(self.obstacles, self.sigmas) for l in (1, -1)]
-
-    def _pm(self, i: int) -> tuple[float, float]:
-        o = self.obstacles[i]
-        return barriers.modified_obstacle((o.x, o.y), self.Np, self.sigmas[i], self.l[i])
-
-    def _init_state(self) -> None:
-        self.q = list(self.start)
-        self.l = [self.initial_logic for _ in self.obstacles]
-        self._qd = (0.0, 0.0)
-        self._prev_rates = None
-
-    def _evaluate(self, h: float | None) -> None:
-        qx, qy = self.q
-        q = (qx, qy)
-        gx, gy = self.goal
-        for i in range(len(self.obstacles)):
-            pm = self._pm(i)
-            mu_P = self.beta_P * self.sigmas[i] / math.hypot(pm[0] - gx, pm[1] - gy)
-            if barriers.potential_switch(q, self.goal, pm, self.Np, self.l[i], mu_P):
-                self.l[i] = -self.l[i]
-                self._count_jump()
-        grad_x, grad_y = qx - gx, qy - gy
-        Bs = []
-        for i, o in enumerate(self.obstacles):
-            pm = self._pm(i)
-            d = math.hypot(qx - pm[0], qy - pm[1]) - (o.r + self.sigmas[i])
-            if not d > 0.0:
-                raise barriers.BarrierError(
-                    f"potential VS reached the modified obstacle {i + 1} (d_m = {d:.6g} m at "
-                    f"q = ({qx:.6g}, {qy:.6g})): the log barrier is undefined there")
-            (gbx, gby), _, B = barriers.barrier_gradient(q, pm, o.r + self.sigmas[i],
-                                                         self.d_lims[i])
-            grad_x += gbx
-            grad_y += gby
-            Bs.append(B)
-        qdx, qdy = -grad_x, -grad_y
-        self._qd = (qdx, qdy)
-        Zx, Zy, qddx, qddy, omega = self._velocity_rates(qdx, qdy, h)
-        active = any(B > 0.0 for B in Bs)
-        res = QPResult((qdx, qdy), True, active)
-        self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (qdx, qdy),
-                             (gx - qx, gy - qy), res)
-        y = self.y
-        for i, ((iB, _, il1), B) in enumerate(zip(self._obs_out, Bs)):
-            y[iB] = B
-            y[il1] = float(self.l[i])
-
-    def _flow(self, h: float) -> None:
-        self.q[0] += self._qd[0] * h
-        self.q[1] += self._qd[1] * h
 
 
 # =============================================================================== stop rules
@@ -831,7 +540,7 @@ def stop_conditions(vs: VirtualVessel, h: float | None = None) -> list[StopCondi
     (``|T^T q_dot| < 1e-5``; for a VS with targets and a step ``h``, the windowed rule of
     :class:`WindowedStagnation`)."""
     n = vs.name
-    if isinstance(vs, PotentialVS):
+    if vs.seeks_goal:
         return [StopCondition("goal_reached", (f"{n}.goal_dist",),
                               lambda d: d < GOAL_RADIUS)]
     length = vs.path.length
@@ -851,3 +560,18 @@ def run_alone(vs: VirtualVessel, h: float, t_end: float = 5000.0,
     b.add(vs)
     rec = {k: f"{vs.name}.{k}" for k in record}
     return Execution(b.build(), h, record=rec, stop=stop_conditions(vs)).run(t_end)
+
+
+#: the VS classes that moved to their own modules, still importable from here
+_MOVED = {"ModifiedObstacleVS": "guidance.modified", "SpeedUnicycleVS": "guidance.modified",
+          "U_MIN_FRACTION": "guidance.modified", "A_MAX": "guidance.modified",
+          "PotentialVS": "guidance.potential"}
+
+
+def __getattr__(name: str) -> object:  # PEP 562: loaded on first use, no import cycle
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+

@@ -27,18 +27,17 @@ from fmus.model import parameter_problem
 from guidance.colreg import ColregTuning
 from guidance.loop import ship_loop
 from guidance.margin import premise
+from guidance.modified import ModifiedObstacleVS, SpeedUnicycleVS
 from guidance.params import TrackingParams, VSParams
 from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
+from guidance.potential import PotentialVS
 from guidance.shipfilter import ShipFilter
 from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
 from guidance.vessels import (
     TARGET_IN,
-    ModifiedObstacleVS,
     Obstacle,
     ParticleVS,
-    PotentialVS,
-    SpeedUnicycleVS,
     SynergisticVS,
     VirtualVessel,
     stop_conditions,

@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 
 from guidance import barriers
 from guidance.colreg import ColregNominal
+from guidance.modified import SpeedUnicycleVS
 from guidance.params import OMEGA_SAT, U_D
 from guidance.path import Path as GPath
 from guidance.qp import SOFT_WEIGHT, solve_2d
-from guidance.vessels import SpeedUnicycleVS
 from scenarios import imazu
 from scenarios.cli import main
 from tests.conftest import clarabel

@@ -16,13 +16,13 @@ from cosim.execution import Execution
 from cosim.system import SystemBuilder
 from guidance import barriers
 from guidance.colreg import classify
+from guidance.modified import ModifiedObstacleVS
 from guidance.params import OMEGA_SAT, U_D
 from guidance.path import Path as GPath
 from guidance.qp import solve_1d, solve_2d
 from guidance.targets import KinematicTarget, Target
 from guidance.vessels import (
     TARGET_IN,
-    ModifiedObstacleVS,
     Obstacle,
     ParticleVS,
     SynergisticVS,

@@ -12,17 +12,12 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from guidance import barriers
+from guidance.modified import ModifiedObstacleVS
 from guidance.params import U_D
 from guidance.path import Path
+from guidance.potential import PotentialVS
 from guidance.qp import CvxpyFilter, solve_1d, solve_2d
-from guidance.vessels import (
-    ModifiedObstacleVS,
-    Obstacle,
-    ParticleVS,
-    PotentialVS,
-    SynergisticVS,
-    run_alone,
-)
+from guidance.vessels import Obstacle, ParticleVS, SynergisticVS, run_alone
 
 WS = 2 * math.pi / 180
 K1 = math.pi / 2.5
@@ -324,7 +319,8 @@ def test_the_potential_vs_descends_the_tested_potential_with_two_obstacles() -> 
     (docs/equations.md §3d), checked against central differences of barriers.potential."""
     from guidance import barriers
     from guidance.path import Path as GPath
-    from guidance.vessels import Obstacle, PotentialVS
+    from guidance.potential import PotentialVS
+    from guidance.vessels import Obstacle
 
     obs = [Obstacle(1000.0, 0.0, 100.0), Obstacle(1500.0, 150.0, 60.0)]
     q0 = (1260.0, 120.0)

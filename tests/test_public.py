@@ -79,3 +79,14 @@ def test_no_module_imports_another_ones_private_names() -> None:
                     private += [f"{p.relative_to(ROOT)} imports {node.module}.{a.name}"
                                 for a in node.names if a.name.startswith("_")]
     assert private == []
+
+
+def test_a_class_that_moved_module_is_still_importable_from_where_it_was() -> None:
+    import guidance.vessels as old
+    from guidance.modified import ModifiedObstacleVS, SpeedUnicycleVS
+    from guidance.potential import PotentialVS
+
+    assert old.ModifiedObstacleVS is ModifiedObstacleVS
+    assert old.SpeedUnicycleVS is SpeedUnicycleVS and old.PotentialVS is PotentialVS
+    with pytest.raises(AttributeError, match="module 'guidance.vessels' has no attribute 'X'"):
+        _ = old.X
