@@ -25,14 +25,12 @@ from cosim.interrupt import check, deferred, remove_tree, requested
 from cosim.system import System
 from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
+from scenarios.figures import plot_case, replace_df, thin
 from scenarios.htmlreport import replay_frames
 from scenarios.outputs import prepare
 from scenarios.report import (
     OUTPUTS,
     format_summary,
-    plot_case,
-    replace_df,
-    thin,
     write_case,
     write_case_replay,
     write_report_file,

@@ -239,15 +239,15 @@ def test_a_report_of_folders_without_a_replay_makes_it_from_the_time_series(
     assert len(made) == 1 and shape(made[0]) == shape(kept)
 
 
-def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path) -> None:
+def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path,
+                                                        thesis_results: dict) -> None:
     """Figures are made once per process and cleared for the next case: nothing of a case
     with targets (legends, texts, aspect, limits, colours) is left in the next one's."""
-    from scenarios import report as rp
+    from scenarios import figures as rp
     from scenarios.scenario import load, run_scenario
 
-    thesis = {s.id: s for s in load(ROOT / "scenarios" / "thesis.csv")}
     imazu = {s.id: s for s in load(ROOT / "scenarios" / "imazu.csv")}
-    a, b = run_scenario(thesis["7.3.1"]), run_scenario(imazu["imazu_5"])
+    a, b = thesis_results["7.3.1"], run_scenario(imazu["imazu_5"])
     rp._DRAWN.clear()
     fresh = {p.name: p.read_bytes() for p in rp.plot_case(a, tmp_path / "fresh")}
     rp.plot_case(b, tmp_path / "b")
@@ -257,18 +257,17 @@ def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path) -> None:
 
 
 def test_the_workers_draw_from_the_thinned_rows_the_figures_of_the_whole_series(
-        tmp_path: Path) -> None:
+        tmp_path: Path, thesis_results: dict) -> None:
     """A run of two cases sends its workers the thinned rows only (every column's extremes
-    kept): each figure is byte for byte the one drawn in-process from the whole series."""
-    from scenarios import report as rp
-    from scenarios.scenario import load, run_scenario
+    kept): each figure is byte for byte the one drawn in-process from the whole series (the
+    same case run by the shared fixture: the same series, bit for bit)."""
+    from scenarios import figures as rp
     from scenarios.study import run_file
 
     thesis = ROOT / "scenarios" / "thesis.csv"
     run_file(thesis, ["7.3.1", "7.6.1"], tmp_path / "out")
-    sc = {s.id: s for s in load(thesis)}
     rp._DRAWN.clear()
-    paths = rp.plot_case(run_scenario(sc["7.6.1"]), tmp_path / "fresh")
+    paths = rp.plot_case(thesis_results["7.6.1"], tmp_path / "fresh")
     assert len(paths) == len(rp.FIGURES)
     assert [p.name for p in paths
             if p.read_bytes() != (tmp_path / "out" / "7.6.1" / "figures" / p.name).read_bytes()
