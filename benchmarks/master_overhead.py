@@ -2,7 +2,7 @@
 
 Both run in one process, side by side, on the same FMU (h = 0.1 s, RK4): the hand-written loop
 calls FMPy's bound C functions (set 3 inputs, doStep, get 6 outputs) and stores the outputs in
-a preallocated array; the master runs the same FMU through :class:`guidance.ports.ShipPlant` and
+a preallocated array; the master runs the same FMU through :class:`guidance.plant.ShipPlant` and
 records the same six signals.  Prints µs per step for each and their ratio.
 Run: ``python benchmarks/master_overhead.py``.
 """
@@ -19,7 +19,7 @@ from _fmpy_raw import open_fmu2
 from cosim.execution import Execution
 from cosim.system import SystemBuilder
 from fmus.build import build_fmu
-from guidance.ports import ShipPlant
+from guidance.plant import ShipPlant
 
 N = 50_000
 H = 0.1

@@ -33,7 +33,7 @@ __all__, __getattr__, __dir__ = public(__name__, {
     "classify": "guidance.colreg",
     "ship_loop": "guidance.loop",
     "PortMap": "guidance.ports",
-    "ShipPlant": "guidance.ports",
+    "ShipPlant": "guidance.plant",
     "PortMapError": "guidance.ports",
     "solve_1d": "guidance.qp",
     "solve_2d": "guidance.qp",
@@ -56,9 +56,9 @@ if TYPE_CHECKING:
     from guidance.path import (
         Path as Path,
     )
+    from guidance.plant import ShipPlant as ShipPlant
     from guidance.ports import PortMap as PortMap
     from guidance.ports import PortMapError as PortMapError
-    from guidance.ports import ShipPlant as ShipPlant
     from guidance.potential import PotentialVS as PotentialVS
     from guidance.qp import QPResult as QPResult
     from guidance.qp import solve_1d as solve_1d

@@ -1,6 +1,6 @@
 """Adapters between the logical ship ports and what a real vessel FMU takes and gives
 (``docs/ports.md``, "Allocation and adapters"): each a function and a slave of its own, so
-that a plant can be assembled from them, and :class:`~guidance.ports.ShipPlant` uses the same
+that a plant can be assembled from them, and :class:`~guidance.plant.ShipPlant` uses the same
 functions inside its fast path.
 
 * :func:`body_to_ned`: ``[F_north, F_east] = R(psi) [X, Y]``, ``N`` unchanged, and back;

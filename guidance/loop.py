@@ -23,7 +23,7 @@ from guidance.tracking import (
 def ship_loop(vs: Slave, plant: Slave, los: LOSGuidance | None = None,
               ctrl: BacksteppingController | None = None,
               ship_filter: ShipFilter | None = None) -> System:
-    """Wire a VS, a ship plant with logical ports (``guidance.ports.ShipPlant``), the LOS
+    """Wire a VS, a ship plant with logical ports (``guidance.plant.ShipPlant``), the LOS
     guidance and the controller into a checked :class:`~cosim.system.System`.  As a block
     (``SystemBuilder.add(loop, "own")``) it exports ``os_x, os_y, os_psi, os_u, os_v, os_r``,
     ``vs_x, vs_y`` and ``tau_X, tau_Y, tau_N`` (the controller's force).  A ``ship_filter``

@@ -127,7 +127,7 @@ class GroundTrack(PythonSlave):
 def fmu_target(target: Target, plant: PythonSlave | object,
                los: LOSGuidance | None = None,
                ctrl: BacksteppingController | None = None) -> System:
-    """The target ship ``target`` as a block: ``plant`` (a ``guidance.ports.ShipPlant`` named
+    """The target ship ``target`` as a block: ``plant`` (a ``guidance.plant.ShipPlant`` named
     ``tgt_<name>_plant``) with its LOS guidance and controller tracking a
     :class:`KinematicTarget` along the target's straight course, and a :class:`GroundTrack`
     named ``tgt_<name>`` that publishes :data:`TARGET_OUT`."""

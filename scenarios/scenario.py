@@ -29,7 +29,8 @@ from guidance.loop import ship_loop
 from guidance.margin import premise
 from guidance.modified import ModifiedObstacleVS, SpeedUnicycleVS
 from guidance.params import TrackingParams, VSParams
-from guidance.ports import DEFAULT_PORTS, PortMap, ShipPlant
+from guidance.plant import ShipPlant
+from guidance.ports import DEFAULT_PORTS, PortMap
 from guidance.potential import PotentialVS
 from guidance.shipfilter import ShipFilter
 from guidance.targets import KinematicTarget, Target, fmu_target

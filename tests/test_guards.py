@@ -78,9 +78,9 @@ def test_exploding_states_stop_the_case_naming_the_plant(
 def test_the_log_keeps_the_first_thousand_messages_and_counts_the_rest(
         tmp_path: Path, dead_fmu: Path, capsys: pytest.CaptureFixture,
         monkeypatch: pytest.MonkeyPatch) -> None:
-    import guidance.ports as ports
+    import guidance.plant as plant
 
-    monkeypatch.setattr(ports, "STUCK_AFTER", 150.0)  # 1500 steps, 1500 messages
+    monkeypatch.setattr(plant, "STUCK_AFTER", 150.0)  # 1500 steps, 1500 messages
     code, _, out = _run(tmp_path, dead_fmu, capsys)
     assert code == 1
     log = (out / "a" / "fmu.log").read_text(encoding="utf-8").splitlines()

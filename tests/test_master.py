@@ -14,7 +14,8 @@ from cosim.execution import Execution, SimulationError, StopCondition
 from cosim.fmu import FMUError, FMUSlave
 from cosim.slave import PythonSlave, SlaveStateError, Variable
 from cosim.system import AlgebraicLoopError, System, SystemBuilder, WiringError
-from guidance.ports import PortMap, PortMapError, ShipPlant
+from guidance.plant import ShipPlant
+from guidance.ports import PortMap, PortMapError
 from tests.fmu_raw import RawFMU
 
 H = 0.1

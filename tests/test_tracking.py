@@ -13,7 +13,7 @@ from cosim.execution import Execution
 from guidance.loop import ship_loop
 from guidance.params import U_D
 from guidance.path import Path
-from guidance.ports import ShipPlant
+from guidance.plant import ShipPlant
 from guidance.tracking import (
     BacksteppingController,
     ControllerParams,
