@@ -15,16 +15,13 @@ runs and a ``sweep.parquet`` of them.  What a sweep writes follows the output ru
 shipcosim did not write (the folder's marker ``.shipcosim-sweep.json``), never over an input.
 """
 
+
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
-import itertools
-import json
 import math
 import os
-import re
 import time
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -32,177 +29,57 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
-from cosim.errors import BudgetError, OutputError, UserError
-from cosim.files import NotRegularFileError, atomic_write, read_regular, writable_dir
+from cosim.errors import BudgetError
+from cosim.files import atomic_write, read_regular, writable_dir
 from cosim.units import osp_sidecar
 from scenarios import version
-from scenarios.config import COLUMNS
-from scenarios.outputs import from_json, jsonable
 from scenarios.scenario import (
     SUMMARY_ALL,
-    Scenario,
-    ScenarioError,
-    check_consistent,
     load,
-    optional_columns,
     select,
 )
+from scenarios.sweepout import (
+    HEATMAP,
+    OUR_NAMES,
+    RUNS,
+    SWEEP_DEF,
+    SWEEP_MARKER,
+    SWEEP_TABLE,
+    existing_outputs,
+    is_own_definition,
+    prepare_out,
+    read_row,
+    runs_on_disk,
+    sweep_table,
+    write_definition,
+    write_heatmap,
+    write_marker,
+    write_run,
+    write_table,
+)
+from scenarios.sweepplan import (
+    DEFINITION_KEYS,
+    MAX_RUNS,
+    Run,
+    SweepError,
+    check_counts,
+    from_definition,
+    parse_grid,
+    parse_random,
+    plan,
+    read_input,
+    run_id,
+    size,
+)
 
-__all__ = ["sweep", "SweepError", "Run", "plan", "MAX_RUNS", "from_definition"]
-
-SWEEP_TABLE, SWEEP_DEF, RUNS, HEATMAP = "sweep.parquet", "sweep.json", "runs", "heatmap.png"
-#: the marker of a folder a sweep wrote (what it wrote there, by name)
-SWEEP_MARKER = ".shipcosim-sweep.json"
-#: every name a sweep writes in ``--out``
-OUR_NAMES = (SWEEP_TABLE, SWEEP_DEF, RUNS, HEATMAP, SWEEP_MARKER)
-#: the default of ``--max-runs``: a sweep larger than this is refused before anything is
-#: planned (docs/sweeps.md)
-MAX_RUNS = 10_000
-#: the keys of a sweep definition (``sweep.json``); ``about`` and ``version`` are notes
-DEFINITION_KEYS = ("scenarios", "cases", "grid", "random", "samples", "seed", "ship", "ports",
-                   "about", "version")
-#: a definition or a row file larger than this is no sweep definition [bytes]
-_MAX_JSON = 16 * 1024**2
-
-
-class SweepError(UserError):
-    """A sweep definition is invalid: names the flag, the parameter and the value."""
-
-
-@dataclass(frozen=True)
-class Run:
-    """One run of a sweep: a case and its parameter values (as scenario cell texts)."""
-
-    run_id: str
-    scenario: Scenario
-    params: tuple[tuple[str, str], ...]
-
-
-def run_id(case: str, params: Iterable[tuple[str, str]]) -> str:
-    """A stable hash of the case and its parameter values (16 hex digits)."""
-    text = json.dumps([case, sorted(params)], separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-# ================================================================== the definition
-def parse_grid(specs: Sequence[str]) -> dict[str, list[str]]:
-    """``["T_B=25,50", ...]`` -> ``{"T_B": ["25", "50"]}``; names are checked by :func:`plan`."""
-    out: dict[str, list[str]] = {}
-    for spec in specs:
-        name, sep, values = spec.partition("=")
-        name = name.strip()
-        vals = [v.strip() for v in values.split(",")]
-        if not sep or not name or not values.strip() or any(not v for v in vals):
-            raise SweepError(f"--grid {spec!r}: write NAME=v1,v2,... (e.g. T_B=25,50,100)")
-        if name in out:
-            raise SweepError(f"--grid {name}: given twice")
-        out[name] = vals
-    return out
-
-
-def parse_random(specs: Sequence[str]) -> dict[str, tuple[float, float]]:
-    """``["current_speed=0:1.5"]`` -> ``{"current_speed": (0.0, 1.5)}``."""
-    out: dict[str, tuple[float, float]] = {}
-    for spec in specs:
-        m = re.fullmatch(r"\s*([A-Za-z0-9_:]+)\s*=\s*([^:]+):([^:]+)\s*", spec)
-        if not m:
-            raise SweepError(f"--random {spec!r}: write NAME=lo:hi (e.g. current_speed=0:1.5)")
-        name = m.group(1)
-        try:
-            lo, hi = float(m.group(2)), float(m.group(3))
-        except ValueError:
-            raise SweepError(f"--random {spec!r}: lo and hi must be numbers") from None
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise SweepError(f"--random {spec!r}: lo and hi must be finite")
-        if lo > hi:
-            raise SweepError(f"--random {name}: lo = {lo:g} is above hi = {hi:g}")
-        if name in out:
-            raise SweepError(f"--random {name}: given twice")
-        out[name] = (lo, hi)
-    return out
-
-
-def size(n_cases: int, grid: dict[str, list[str]], rand: dict[str, tuple[float, float]],
-         samples: int) -> int:
-    """How many runs a sweep has: the cases times the grid's product times the samples."""
-    n = n_cases * math.prod(len(v) for v in grid.values())
-    return n * samples if rand else n
-
-
-def _points(grid: dict[str, list[str]], rand: dict[str, tuple[float, float]], samples: int,
-            seed: int) -> list[dict[str, str]]:
-    names = list(grid)
-    combos = [dict(zip(names, vals)) for vals in itertools.product(*grid.values())] or [{}]
-    if not rand:
-        return combos
-    rng = np.random.default_rng(seed)
-    draws = [{n: repr(float(rng.uniform(lo, hi))) for n, (lo, hi) in sorted(rand.items())}
-             for _ in range(samples)]
-    return [c | d for c in combos for d in draws]
-
-
-def check_counts(samples: int, seed: int, rand: Mapping[str, object]) -> None:
-    """``--samples`` and ``--seed`` as numbers a sweep can use (one line naming the flag)."""
-    for flag, v in (("--samples", samples), ("--seed", seed)):
-        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
-            raise SweepError(f"{flag} {v!r}: must be a whole number >= 0")
-    if seed >= 2**63:
-        raise SweepError(f"--seed {seed}: must be below 2**63")
-    if rand and samples < 1:
-        raise SweepError(f"--samples {samples}: must be at least 1 with --random")
-    if samples and not rand:
-        raise SweepError(f"--samples {samples}: draws points for --random axes, and there is "
-                         "none (add --random NAME=lo:hi, or leave --samples out)")
-
-
-def plan(scenarios: Sequence[Scenario], grid: dict[str, list[str]],
-         rand: dict[str, tuple[float, float]], samples: int = 0, seed: int = 0,
-         max_runs: int = MAX_RUNS) -> list[Run]:
-    """Every run of the sweep, each value checked like a scenario cell (an error names the
-    flag, the parameter, the value and the case); more than ``max_runs`` runs are refused
-    before any is made."""
-    for flag, names in (("--grid", grid), ("--random", rand)):
-        for n in names:
-            if n not in COLUMNS:
-                raise SweepError(f"{flag} {n}: unknown parameter (the optional scenario "
-                                 f"columns: {', '.join(COLUMNS)})")
-            if COLUMNS[n].spec.kind == "path":
-                raise SweepError(f"{flag} {n}: a path is not a sweep parameter")
-    if set(grid) & set(rand):
-        raise SweepError(f"--grid and --random both set {sorted(set(grid) & set(rand))[0]}")
-    check_counts(samples, seed, rand)
-    total = size(len(scenarios), grid, rand, samples)
-    if total > max_runs:
-        axes = " x ".join([f"{len(scenarios)} cases"] + [f"{len(v)} {k}" for k, v in
-                                                          grid.items()]
-                          + ([f"{samples} samples"] if rand else []))
-        raise SweepError(f"the sweep has {total:,} runs ({axes}), more than --max-runs "
-                         f"{max_runs:,}; raise --max-runs or make the sweep smaller")
-    runs = []
-    for sc in scenarios:
-        for p in _points(grid, rand, samples, seed):
-            runs.append(Run(run_id(sc.id, p.items()), _apply(sc, p), tuple(sorted(p.items()))))
-    return runs
-
-
-def _apply(sc: Scenario, params: dict[str, str]) -> Scenario:
-    """``sc`` with the optional columns ``params`` set, checked by the scenario format."""
-    for name, text in params.items():
-        flag = f"--grid {name}={text}" if "," not in text else f"--grid {name}"
-        try:
-            opts, _ = optional_columns(f"{flag} (case {sc.id})", {name: text})
-        except ScenarioError as e:
-            raise SweepError(str(e).replace(f"column {name}: ", "")) from None
-        sc = dataclasses.replace(sc, opts={**sc.opts, **opts})
-    try:
-        check_consistent(f"sweep of case {sc.id}", {k: str(v) for k, v in sc.opts.items()}, sc.dt,
-                    sc.opts)
-    except ScenarioError as e:
-        raise SweepError(str(e)) from None
-    return sc
+#: what users and the command line import from here (the plan and the output folder are in
+#: scenarios.sweepplan and scenarios.sweepout)
+__all__ = ["sweep", "SweepError", "Run", "plan", "MAX_RUNS", "from_definition", "parse_grid",
+           "parse_random", "run_id", "size", "check_counts", "check_options", "prepare_out",
+           "ship_spec", "ShipSpec", "run_task", "WORKER_CONFIG", "SWEEP_MARKER", "SWEEP_TABLE",
+           "SWEEP_DEF", "RUNS", "HEATMAP", "OUR_NAMES", "DEFINITION_KEYS", "read_row"]
 
 
 # ================================================================== on a worker
@@ -317,21 +194,6 @@ def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
     return {"row": row, "timeseries": data}
 
 
-# ================================================================== on the client
-def _read_input(path: str | Path, flag: str, what: str = "a file",
-                limit: int | None = None) -> bytes:
-    """An input file's bytes (a regular file only, at most ``limit`` bytes), or one line
-    naming the flag and path."""
-    try:
-        return read_regular(path, limit)
-    except FileNotFoundError:
-        raise SweepError(f"{flag} {path}: no such file") from None
-    except IsADirectoryError:
-        raise SweepError(f"{flag} {path}: is a directory, not {what}") from None
-    except OSError as e:
-        raise SweepError(f"{flag} {path}: cannot be read ({e.strerror})") from None
-
-
 def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
               pflag: str = "--ports") -> tuple[ShipSpec, dict[str, bytes]]:
     """The ship of ``--ship``/``--ports`` as a :class:`ShipSpec` and the bytes of its files
@@ -342,7 +204,7 @@ def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
 
     # the map checked (every problem named, before anything runs), and its text to send
     pm = PortMap.load(ports) if ports is not None else None
-    text = _read_input(ports, pflag).decode("utf-8") if ports is not None else None
+    text = read_input(ports, pflag).decode("utf-8") if ports is not None else None
     if Path(ship).suffix.lower() == ".toml" or (pm is not None and pm.plant is not None):
         if pm is None or pm.plant is None:
             raise SweepError(f"{flag} {ship}: a port map ship needs --ports naming the map "
@@ -353,7 +215,7 @@ def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
     else:
         from cosim.fmu import read_description
 
-        data = _read_input(ship, flag)
+        data = read_input(ship, flag)
         read_description(ship)  # an FMU this master runs, or one line naming it, before a run
         sha = hashlib.sha256(data).hexdigest()
         return ShipSpec("fmu", Path(ship).name, text, sha), {sha: data}
@@ -361,154 +223,17 @@ def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
         blobs: dict[str, bytes] = {}
         members = []
         for inst in structure.instances:
-            data = _read_input(inst.source, f"{structure.source}: instance {inst.name}:")
+            data = read_input(inst.source, f"{structure.source}: instance {inst.name}:")
             sha = hashlib.sha256(data).hexdigest()
             blobs[sha] = data
             side = osp_sidecar(inst.source)
-            sidecar = _read_input(side, "sidecar").decode("utf-8") if side.is_file() else None
+            sidecar = read_input(side, "sidecar").decode("utf-8") if side.is_file() else None
             members.append((inst.name, inst.source.name, sha, sidecar,
                             tuple(sorted(inst.start.items()))))
     finally:
         discard(structure)
     return ShipSpec("plant", structure.source, text, members=tuple(members),
                     connections=structure.connections), blobs
-
-
-def _run_dir(root: Path, rid: str) -> Path:
-    """``runs/<run_id>`` as a real folder inside ``root`` (never through a link)."""
-    base = root / RUNS
-    for p in (base, base / rid):
-        if p.is_symlink():
-            raise OutputError(f"--out {root}: {p} is a symbolic link; shipcosim never writes "
-                              "through one (remove it)")
-        if p.exists() and not p.is_dir():
-            raise OutputError(f"--out {root}: {p} exists and is not a directory")
-    (base / rid).mkdir(parents=True, exist_ok=True)
-    return base / rid
-
-
-def _write_run(root: Path, run: Run, out: dict[str, Any]) -> None:
-    """``runs/<run_id>/timeseries.parquet`` then ``row.json``, each written aside first; the
-    row names its run and parameters, so that a resume can tell it belongs there."""
-    d = _run_dir(root, run.run_id)
-    for name in ("timeseries.parquet", "row.json"):
-        f = d / name
-        if f.is_symlink() or (f.exists() and not f.is_file()):
-            raise OutputError(f"--out {root}: {f} is not a regular file; shipcosim never "
-                              "writes through a link or over a folder (remove it)")
-    if out["timeseries"] is not None:
-        atomic_write(d / "timeseries.parquet", lambda p: p.write_bytes(out["timeseries"]))
-    rec = {"run_id": run.run_id, "case": run.scenario.id, "params": dict(run.params),
-           "summary": jsonable(out["row"])}
-    atomic_write(d / "row.json", lambda p: p.write_text(json.dumps(rec)))
-
-
-def _row_problem(rec: object, run: Run) -> str | None:
-    """Why ``rec`` (a parsed ``row.json``) is not a complete row of ``run``, or ``None``."""
-    if not isinstance(rec, dict):
-        return f"is a JSON {type(rec).__name__}, not an object"
-    if rec.get("run_id") != run.run_id or rec.get("case") != run.scenario.id:
-        return (f"names run {rec.get('run_id')!r} of case {rec.get('case')!r}, not run "
-                f"{run.run_id} of case {run.scenario.id}")
-    if rec.get("params") != dict(run.params):
-        return f"has the parameters {rec.get('params')!r}, not {dict(run.params)!r}"
-    row = rec.get("summary")
-    if not isinstance(row, dict) or row.get("id") != run.scenario.id:
-        return "has no summary row of the case"
-    return _summary_problem(row)
-
-
-def _summary_problem(row: dict[str, Any]) -> str | None:
-    if not isinstance(row.get("stop_reason"), str):
-        return "has no stop_reason"
-    for k, v in row.items():
-        if k not in SUMMARY_ALL and k != "wall_s":
-            return f"has the unknown column {k!r}"
-        if v is not None and not isinstance(v, str | int | float):
-            return f"column {k}: {v!r} is not a number or a text"
-    v = row.get("steps")
-    if v is None or isinstance(v, bool) or not isinstance(v, int | float):
-        return f"column steps: {v!r} is not a number"
-    v = row.get("t_end")  # NaN (None in JSON) in the row of a run that failed to build
-    if isinstance(v, bool) or not (v is None or isinstance(v, int | float)):
-        return f"column t_end: {v!r} is not a number"
-    return None
-
-
-def _done(root: Path, runs: Sequence[Run], warn: Callable[[str], None]
-          ) -> dict[str, dict[str, Any]]:
-    """The rows of the runs complete on disk, by run id.  A ``row.json`` is trusted only
-    when it proves to be its run's complete row (its run id, case and parameters, a summary
-    of the right types); anything else there (damaged, another run's, empty, a link or a
-    folder) is one line naming the file, exit 2: ``--force`` reruns every run.  A row of an
-    older version (a bare summary, no run id) is named in a warning and its run done again."""
-    out: dict[str, dict[str, Any]] = {}
-    base = root / RUNS
-    if not base.is_dir():
-        return out
-    for r in runs:
-        d = base / r.run_id
-        if not (d.exists() or d.is_symlink()):
-            continue
-        _run_dir(root, r.run_id)  # no link, no file in its place
-        f = d / "row.json"
-        if not (f.exists() or f.is_symlink()):
-            continue
-        why, rec = _read_row(f, r)
-        if why == "legacy":
-            warn(f"{f} is a row of an older version (no run id): run {r.run_id} of case "
-                 f"{r.scenario.id} is done again")
-            continue
-        if why is not None:
-            raise OutputError(f"--out {root}: {f} {why}; it is not the row of run {r.run_id}"
-                              f" (case {r.scenario.id}): remove the run's folder, or rerun "
-                              "every run with --force")
-        out[r.run_id] = {k: from_json(v) for k, v in rec["summary"].items()}
-    return out
-
-
-def _read_row(f: Path, r: Run) -> tuple[str | None, Any]:
-    """Why ``f`` is not the complete row of ``r`` (``"legacy"``: an older version's), or
-    ``None``, with the parsed row."""
-    if f.is_symlink():
-        return "is a symbolic link", None
-    try:
-        rec = json.loads(read_regular(f, _MAX_JSON).decode("utf-8"))
-    except (NotRegularFileError, IsADirectoryError):
-        return "is not a regular file", None
-    except OSError as e:
-        return f"cannot be read ({e.strerror})", None
-    except (ValueError, RecursionError) as e:
-        return f"is not JSON ({' '.join(str(e).split())[:80]})", None
-    if (isinstance(rec, dict) and "run_id" not in rec and rec.get("id") == r.scenario.id
-            and isinstance(rec.get("stop_reason"), str)):
-        return "legacy", rec
-    return _row_problem(rec, r), rec
-
-
-def _table(runs: Sequence[Run], rows: dict[str, dict[str, Any]], meta: dict[str, str]
-           ) -> pd.DataFrame:
-    names = sorted({n for r in runs for n, _ in r.params})
-    recs = []
-    for r in runs:
-        if r.run_id not in rows:
-            continue
-        p = dict(r.params)
-        rec: dict[str, Any] = {"run_id": r.run_id, "case": r.scenario.id}
-        rec |= {n: float(p[n]) if n in p and _numeric(n) else p.get(n) for n in names}
-        rec |= {c: rows[r.run_id].get(c) for c in SUMMARY_ALL
-                if c != "id"}
-        rec |= {"version": meta["version"], "fmu_sha256": meta.get(r.run_id, "")}
-        recs.append(rec)
-    return pd.DataFrame(recs)
-
-
-def _numeric(name: str) -> bool:
-    return COLUMNS[name].spec.kind in ("float", "int")
-
-
-def _write_table(root: Path, df: pd.DataFrame) -> None:
-    atomic_write(root / SWEEP_TABLE, lambda p: df.to_parquet(p, index=False))
 
 
 #: worker settings for pure-Python runs that hold the GIL (benchmarks/sweep.py): no
@@ -628,88 +353,6 @@ def _specs(runs: Sequence[Run], ship: str | Path | None, ports: str | Path | Non
     return out, blobs
 
 
-def prepare_out(out: str | Path, inputs: Iterable[str | Path],
-                definition: str | Path | None) -> Path:
-    """Check before anything runs that the sweep can write into ``out`` (the rules of
-    ``docs/outputs.md``): no name it writes there is a link, the folder is a sweep's (its
-    marker, or an older version's ``sweep.json``) or holds none of those names, and no input
-    lies where an output goes (the ``--from`` definition may be the folder's own
-    ``sweep.json``: it is kept as written).  Creates nothing; returns ``out`` resolved."""
-    o = Path(out)
-    if o.exists() and not o.is_dir():
-        raise SweepError(f"--out {out}: exists and is not a directory")
-    root = o.resolve()
-    where = _existing(root)
-    if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
-        raise SweepError(f"--out {out}: cannot create the directory ({where} is not a "
-                         "writable directory)")
-    _no_links(root, out)
-    own = _own_definition(root, definition)
-    present = [n for n in OUR_NAMES if (root / n).exists() and not (own and n == SWEEP_DEF)]
-    if present and not _ours(root):
-        raise OutputError(f"--out {out}: {root / present[0]} exists and was not written by a "
-                          "shipcosim sweep (no .shipcosim-sweep.json); move it away or choose "
-                          "another --out")
-    for p in inputs:
-        q = Path(p).resolve()
-        for n in OUR_NAMES:
-            t = root / n
-            if q == t or t in q.parents:
-                if own and q == root / SWEEP_DEF:
-                    continue
-                raise OutputError(f"--out {out}: writing {n} there would displace the input "
-                                  f"{q}; choose another --out")
-    return root
-
-
-def _existing(path: Path) -> Path:
-    """``path``, or its nearest folder that exists (``--out`` is made only later)."""
-    while not path.exists() and path != path.parent:
-        path = path.parent
-    return path
-
-
-def _own_definition(root: Path, definition: str | Path | None) -> bool:
-    """Whether the ``--from`` definition is the output folder's own ``sweep.json`` (kept as
-    written, never rewritten)."""
-    return definition is not None and Path(definition).resolve() == root / SWEEP_DEF
-
-
-def _no_links(root: Path, out: str | Path) -> None:
-    """No name a sweep writes in ``root`` (``runs/`` and each run's folder and files
-    included) is a symbolic link, and each is of its kind."""
-    links = [root / n for n in OUR_NAMES]
-    if (root / RUNS).is_dir() and not (root / RUNS).is_symlink():
-        links += [f for d in (root / RUNS).iterdir()
-                  for f in (d, d / "row.json", d / "timeseries.parquet")]
-    for f in links:
-        if f.is_symlink():
-            raise OutputError(f"--out {out}: {f} is a symbolic link; shipcosim never writes "
-                              "through one (remove it, or choose another --out)")
-    for name in OUR_NAMES:
-        f = root / name
-        if f.exists() and (name == RUNS) != f.is_dir():
-            kind = "a directory" if name == RUNS else "a regular file"
-            raise OutputError(f"--out {out}: {f} exists and is not {kind}")
-
-
-def _ours(root: Path) -> bool:
-    """Whether ``root`` holds a sweep's outputs: its marker, or (an older version's) a
-    ``sweep.json`` that is a sweep definition with the version that wrote it."""
-    if (root / SWEEP_MARKER).is_file():
-        return True
-    try:
-        d = json.loads(read_regular(root / SWEEP_DEF, _MAX_JSON))
-    except (OSError, ValueError, RecursionError):
-        return False
-    return isinstance(d, dict) and "version" in d and "grid" in d and "scenarios" in d
-
-
-def _write_marker(root: Path) -> None:
-    atomic_write(root / SWEEP_MARKER, lambda p: p.write_text(json.dumps(
-        {"written_by": f"shipcosim {version()}", "files": list(OUR_NAMES[:-1])})))
-
-
 def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
                    max_memory: int) -> None:
     """The sweep's memory (per run, on a worker) and disk (every time series, and the rows)
@@ -734,7 +377,7 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
                               f"limit of {gib(max_memory)} (raise dt, lower t_end, or raise "
                               "--max-memory)")
         disk += (b.disk // 3 if timeseries else 0) + 4096  # Parquet only, and the row
-    free = shutil.disk_usage(_existing(root)).free
+    free = shutil.disk_usage(existing_outputs(root)).free
     if disk > free:
         raise BudgetError(f"--out {root}: the sweep's {len(runs):,} runs would write about "
                           f"{gib(disk)}, but only {gib(free)} are free there (try "
@@ -782,16 +425,16 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     root = prepare_out(out, inputs, definition)
     _check_budgets(runs, root, timeseries, max_memory or DEFAULT_MAX_MEMORY)
     specs, blobs = _specs(runs, ship, ports)
-    done = {} if force else _done(root, runs, say)
+    done = {} if force else runs_on_disk(root, runs, say)
     todo = [x for x in runs if x.run_id not in done]
     meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
                                      for rid, sp in specs.items()}
     cl = _Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write
     try:
         root = writable_dir(out, "--out", SweepError)
-        _write_marker(root)
-        if not _own_definition(root, definition):
-            _write_definition(root, path, cases, g, r, samples, seed, ship, ports)
+        write_marker(root)
+        if not is_own_definition(root, definition):
+            write_definition(root, path, cases, g, r, samples, seed, ship, ports)
         try:
             if cl is not None:
                 _compute(cl, todo, specs, blobs, root, done, timeseries, progress)
@@ -803,33 +446,15 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
                                  [x.run_id for x in runs if x.run_id in done], len(runs), root,
                                  "runs") from None
         finally:
-            table = _table(runs, done, meta)
-            _write_table(root, table)
+            table = sweep_table(runs, done, meta)
+            write_table(root, table)
     finally:
         if cl is not None:
             cl.close()
     if len(g) == 2 and not r and len(table):
-        _heatmap(table, list(g), root)
+        write_heatmap(table, list(g), root)
     table.attrs["computed"] = len(todo)
     return table
-
-
-def _rel(p: str | Path | None, root: Path) -> str | None:
-    """``p`` as the definition stores it: relative to the folder of ``sweep.json``, so that
-    the folder can be read back with ``--from`` from anywhere."""
-    if p is None:
-        return None
-    return os.path.relpath(Path(p).resolve(), root)
-
-
-def _write_definition(root: Path, path: str | Path, cases: Iterable[str] | None,
-                      grid: dict[str, list[str]], rand: dict[str, tuple[float, float]],
-                      samples: int, seed: int, ship: str | Path | None,
-                      ports: str | Path | None) -> None:
-    d = {"scenarios": _rel(path, root), "cases": list(cases or []), "grid": grid,
-         "random": {k: list(v) for k, v in rand.items()}, "samples": samples, "seed": seed,
-         "ship": _rel(ship, root), "ports": _rel(ports, root), "version": version()}
-    atomic_write(root / SWEEP_DEF, lambda p: p.write_text(json.dumps(d, indent=1)))
 
 
 def _compute(cl: _Cluster, todo: list[Run], specs: dict[str, ShipSpec],
@@ -861,7 +486,7 @@ def _compute(cl: _Cluster, todo: list[Run], specs: dict[str, ShipSpec],
             # acted on here, at the latest one run later (cosim.interrupt)
             for f in ac.next_batch(block=True):
                 x, result = futs[f], f.result()
-                _write_run(root, x, result)
+                write_run(root, x, result)
                 done[x.run_id] = result["row"]
                 if bar is not None:
                     bar.update(1)
@@ -873,125 +498,3 @@ def _compute(cl: _Cluster, todo: list[Run], specs: dict[str, ShipSpec],
     finally:
         if bar is not None:
             bar.close()
-
-
-def _heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:
-    """``heatmap.png``: min ship clearance and max |tau_N| over the two grid axes (first case
-    of the sweep), the feasibility map of docs/equations.md §8."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    df = table[table["case"] == table["case"].iloc[0]]
-    a, b = axes
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.5))
-    for ax, col, label in ((axs[0], "min_clearance_os", "min ship clearance [m]"),
-                           (axs[1], "max_abs_tau_N", "max |tau_N| [N·m]")):
-        piv = df.pivot_table(index=b, columns=a, values=col, aggfunc="first")
-        im = ax.imshow(piv.to_numpy(dtype=float), origin="lower", aspect="auto",
-                       cmap="RdYlGn" if col.startswith("min") else "viridis")
-        ax.set_xticks(range(len(piv.columns)), [f"{v:g}" for v in piv.columns])
-        ax.set_yticks(range(len(piv.index)), [f"{v:g}" for v in piv.index])
-        ax.set_xlabel(a)
-        ax.set_ylabel(b)
-        for (i, j), v in np.ndenumerate(piv.to_numpy(dtype=float)):
-            ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7)
-        fig.colorbar(im, ax=ax, label=label)
-        ax.set_title(f"case {df['case'].iloc[0]}: {label}")
-    fig.tight_layout()
-    atomic_write(root / "heatmap.png", lambda p: fig.savefig(p, dpi=110))
-    plt.close(fig)
-
-
-def _read_json(p: Path, flag: str, what: str) -> object:
-    """The JSON value of the regular file ``p``; one line naming it otherwise."""
-    data = _read_input(p, flag, what, _MAX_JSON)
-    try:
-        return json.loads(data.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise SweepError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
-    except RecursionError:
-        raise SweepError(f"{p}: not {what} (nested too deeply)") from None
-    except ValueError as e:
-        raise SweepError(f"{p}: not {what} (not JSON: {e})") from None
-
-
-def _def_path(d: dict[str, Any], p: Path, key: str, required: bool = False) -> Path | None:
-    v = d.get(key)
-    if v is None and not required:
-        return None
-    if not isinstance(v, str) or not v.strip():
-        what = "is missing" if v is None else f"{v!r} is not a path"
-        raise SweepError(f"{p}: key {key}: {what} (a file name relative to the definition)")
-    q = Path(v)
-    return q if q.is_absolute() else p.parent / q
-
-
-def _def_grid(grid: object, where: str) -> dict[str, list[str]]:
-    if not isinstance(grid, dict):
-        raise SweepError(f"{where}: {grid!r} is not an object of NAME: [values]")
-    g: dict[str, list[str]] = {}
-    for k, v in grid.items():
-        if not isinstance(v, list) or not v:
-            raise SweepError(f"{where}: {k}: {v!r} is not a list of values (write "
-                             f'"{k}": ["25", "50"])')
-        vals = []
-        for x in v:
-            if isinstance(x, bool) or not isinstance(x, str | int | float) or (
-                    isinstance(x, str) and not x.strip()):
-                raise SweepError(f"{where}: {k}: {x!r} is not a value")
-            vals.append(x.strip() if isinstance(x, str) else repr(x))
-        g[k] = vals
-    return g
-
-
-def _def_random(rand: object, where: str) -> dict[str, tuple[float, float]]:
-    if not isinstance(rand, dict):
-        raise SweepError(f"{where}: {rand!r} is not an object of NAME: [lo, hi]")
-    r: dict[str, tuple[float, float]] = {}
-    for k, v in rand.items():
-        if (not isinstance(v, list) or len(v) != 2
-                or any(isinstance(x, bool) or not isinstance(x, int | float) for x in v)):
-            raise SweepError(f"{where}: {k}: {v!r} is not [lo, hi] (two numbers)")
-        lo, hi = float(v[0]), float(v[1])
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise SweepError(f"{where}: {k}: {v!r}: lo and hi must be finite")
-        if lo > hi:
-            raise SweepError(f"{where}: {k}: lo = {lo:g} is above hi = {hi:g}")
-        r[k] = (lo, hi)
-    return r
-
-
-def from_definition(path: str | Path) -> dict[str, Any]:
-    """The keyword arguments of :func:`sweep` from a definition file (``sweep.json`` format,
-    docs/sweeps.md; ``scenarios``, ``ship`` and ``ports`` relative to the file).  Every key
-    is checked: one line names the file, the key and what is wrong."""
-    p = Path(path)
-    d = _read_json(p, "--from", "a sweep definition")
-    if not isinstance(d, dict):
-        raise SweepError(f"{p}: not a sweep definition (the root is a JSON "
-                         f"{_json_kind(d)}, not an object)")
-    for k in d:
-        if k not in DEFINITION_KEYS:
-            raise SweepError(f"{p}: unknown key {k!r} (keys: {', '.join(DEFINITION_KEYS)})")
-    cases = d.get("cases")
-    if cases is not None and (not isinstance(cases, list)
-                              or not all(isinstance(c, str) and c for c in cases)):
-        raise SweepError(f"{p}: key cases: {cases!r} is not a list of case ids")
-    counts = {}
-    for k in ("samples", "seed"):
-        v = d.get(k, 0)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise SweepError(f"{p}: key {k}: {v!r} is not a whole number >= 0")
-        counts[k] = v
-    return {"path": _def_path(d, p, "scenarios", True), "cases": cases or None,
-            "grid": _def_grid(d.get("grid", {}), f"{p}: key grid"),
-            "random": _def_random(d.get("random", {}), f"{p}: key random"),
-            "samples": counts["samples"], "seed": counts["seed"],
-            "ship": _def_path(d, p, "ship"), "ports": _def_path(d, p, "ports")}
-
-
-def _json_kind(v: object) -> str:
-    return {list: "array", str: "string", int: "number", float: "number", bool: "boolean",
-            type(None): "null"}.get(type(v), type(v).__name__)

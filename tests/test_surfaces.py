@@ -666,7 +666,7 @@ def test_fuzzed_sweep_definitions_raise_only_sweep_errors(tmp_path: Path, d: obj
                                _json, max_size=5)}) | _json)
 def test_fuzzed_rows_are_trusted_only_when_complete(tmp_path: Path, rec: object) -> None:
     from scenarios.scenario import load, select
-    from scenarios.sweep import _read_row, parse_grid, plan
+    from scenarios.sweep import parse_grid, plan, read_row
 
     csv = tmp_path / "s.csv"
     if not csv.exists():
@@ -674,7 +674,7 @@ def test_fuzzed_rows_are_trusted_only_when_complete(tmp_path: Path, rec: object)
     (run,) = plan(select(load(csv), None, str(csv)), parse_grid(["T_B=30"]), {})
     f = tmp_path / "row.json"
     f.write_text(json.dumps(rec).replace('"RID"', json.dumps(run.run_id)))
-    why, parsed = _read_row(f, run)
+    why, parsed = read_row(f, run)
     if why is None:
         s = parsed["summary"]
         assert parsed["run_id"] == run.run_id and parsed["params"] == {"T_B": "30"}
