@@ -39,7 +39,7 @@ __all__, __getattr__, __dir__ = public(__name__, {
     "Execution": "cosim.execution",
     "RunResult": "cosim.execution",
     "SimulationError": "cosim.execution",
-    "FMUSystem": "cosim.plant_system",
+    "FMUSystem": "cosim.fmu_system",
     "Structure": "cosim.plant_system",
     "load_structure": "cosim.plant_system",
     "StructureError": "cosim.plant_system",
@@ -60,11 +60,11 @@ if TYPE_CHECKING:
     from cosim.fmu import FMUError as FMUError
     from cosim.fmu import FMUSlave as FMUSlave
     from cosim.fmu import read_description as read_description
+    from cosim.fmu_system import FMUSystem as FMUSystem
     from cosim.observers import Observer as Observer
     from cosim.observers import Progress as Progress
     from cosim.observers import Recorder as Recorder
     from cosim.observers import StopCondition as StopCondition
-    from cosim.plant_system import FMUSystem as FMUSystem
     from cosim.plant_system import Structure as Structure
     from cosim.plant_system import StructureError as StructureError
     from cosim.plant_system import load_structure as load_structure

@@ -61,7 +61,8 @@ class ShipPlant(Slave):
                  extra: tuple[str, ...] = (),
                  initial: tuple[float, float, float, float] | None = None,
                  current: tuple[float, float] | None = None) -> None:
-        from cosim.plant_system import FMUSystem, from_section, is_structure, load_structure
+        from cosim.fmu_system import FMUSystem
+        from cosim.plant_system import from_section, is_structure, load_structure
 
         pm = ports if isinstance(ports, PortMap) else PortMap.load(ports or DEFAULT_PORTS)
         self.ports = pm
