@@ -90,3 +90,37 @@ def test_a_class_that_moved_module_is_still_importable_from_where_it_was() -> No
     assert old.SpeedUnicycleVS is SpeedUnicycleVS and old.PotentialVS is PotentialVS
     with pytest.raises(AttributeError, match="module 'guidance.vessels' has no attribute 'X'"):
         _ = old.X
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    ids = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                ids.add(id(body[0].value))
+    return ids
+
+
+def test_no_module_over_600_lines_and_no_function_over_60() -> None:
+    """A reviewer's limits (the house issue): modules up to 600 lines, the text of generated
+    C and XML aside (string literals that are not docstrings), functions up to 60."""
+    long_modules, long_functions = [], []
+    for pkg in PACKAGES:
+        for p in sorted((ROOT / pkg).rglob("*.py")):
+            text = p.read_text(encoding="utf-8")
+            tree = ast.parse(text)
+            docs = _docstrings(tree)
+            literal = set()
+            for node in ast.walk(tree):
+                if (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                        and id(node) not in docs and node.end_lineno - node.lineno >= 5):
+                    literal |= set(range(node.lineno + 1, node.end_lineno))
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    n = node.end_lineno - node.lineno + 1
+                    if n > 60:
+                        long_functions.append(f"{p.relative_to(ROOT)}:{node.name} {n}")
+            n = len(text.splitlines()) - len(literal)
+            if n > 600:
+                long_modules.append(f"{p.relative_to(ROOT)} {n}")
+    assert (long_modules, long_functions) == ([], [])
