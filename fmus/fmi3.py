@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 
 from cosim.errors import UsageError
+from fmus.fmistate import state_api
 
 FMI3_API = r"""
 /* ------------------------------------------------------------------------------------------
@@ -221,48 +222,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
                       take_bool3, in->msg, sizeof(in->msg)));
 }
 
-fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
-{
-    CHECKED3(core_state_get(&in->d, in->mode, FMUState, in->msg, sizeof(in->msg)));
-}
-
-fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
-{
-    CHECKED3(core_state_set(&in->d, &in->mode, FMUState, in->msg, sizeof(in->msg)));
-}
-
-fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
-{
-    Instance3 *in = (Instance3 *)instance;
-    if (!live_has(in)) return fmi3Error;
-    if (FMUState) {
-        free(*FMUState);
-        *FMUState = NULL;
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
-{
-    Instance3 *in = (Instance3 *)instance;
-    (void)FMUState;
-    if (!live_has(in)) return fmi3Error;
-    if (!size) return fail3(in, "null size pointer");
-    *size = STATE_BYTES;
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
-                                 fmi3Byte serializedState[], size_t size)
-{
-    CHECKED3(core_state_serialize(FMUState, serializedState, size, in->msg, sizeof(in->msg)));
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
-                                   size_t size, fmi3FMUState *FMUState)
-{
-    CHECKED3(core_state_deserialize(serializedState, size, FMUState, in->msg, sizeof(in->msg)));
-}
+@STATE_API@
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
                       fmi3Float64 communicationStepSize,
@@ -287,6 +247,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 """
 
 #: functions written above; every other one in the header becomes a stub
+FMI3_API = FMI3_API.replace("@STATE_API@", state_api(3))
 IMPLEMENTED = frozenset(re.findall(r"^\S.*?\b(fmi3\w+)\(", FMI3_API, flags=re.M))
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmus import model
+from fmus.fmistate import state_api
 from fmus.model import ModelError
 
 MODEL_NAME = "ShipPlant"
@@ -1037,50 +1038,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return nvr == 0 ? fmi2OK : fail2(in, "this FMU has no String variables");
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
-{
-    CHECKED2(core_state_get(&in->d, in->mode, FMUstate, in->msg, sizeof(in->msg)));
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
-{
-    CHECKED2(core_state_set(&in->d, &in->mode, FMUstate, in->msg, sizeof(in->msg)));
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
-{
-    Instance2 *in = (Instance2 *)c;
-    if (!live_has(in)) return fmi2Error;
-    if (FMUstate) {
-        free(*FMUstate);
-        *FMUstate = NULL;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
-{
-    Instance2 *in = (Instance2 *)c;
-    (void)FMUstate;
-    if (!live_has(in)) return fmi2Error;
-    if (!size) return fail2(in, "null size pointer");
-    *size = STATE_BYTES;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
-                                 size_t size)
-{
-    CHECKED2(core_state_serialize(FMUstate, (unsigned char *)data, size, in->msg,
-                                  sizeof(in->msg)));
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
-                                   size_t size, fmi2FMUstate *FMUstate)
-{
-    CHECKED2(core_state_deserialize((const unsigned char *)serializedState, size, FMUstate,
-                                    in->msg, sizeof(in->msg)));
-}
+@STATE_API@
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
                                         size_t nUnknown, const fmi2ValueReference vKnown[],
@@ -1203,7 +1161,7 @@ def c_source(fmi_version: int) -> str:
 
         parts.append(FMI1_API)
     elif fmi_version == 2:
-        parts.append(_FMI2_API)
+        parts.append(_FMI2_API.replace("@STATE_API@", state_api(2)))
     else:
         from fmus.fmi3 import FMI3_API, fmi3_stubs
 
