@@ -46,8 +46,9 @@ class ModifiedObstacleVS(UnicycleVS):
                  fixed: Sequence[bool] | None = None,
                  classes: Sequence[str] | None = None,
                  colreg: ColregTuning | None = None, u_min: float | None = None) -> None:
-        super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
-                         lam, psi0, solver, targets)
+        super().__init__(name=name, path=path, obstacles=obstacles, start=start,
+                         nominal=nominal, u_d=u_d, T_B=T_B, omega_sat=omega_sat, Delta=Delta,
+                         lam=lam, psi0=psi0, solver=solver, targets=targets)
         check(VSParams, "initial_logic", initial_logic)
         check(VSParams, "d_beta", d_beta)
         self.initial_logic = int(initial_logic)
@@ -163,9 +164,11 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
         if not self.u_min <= u_d:
             raise UserError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
         self.a_max = check(VSParams, "a_max", a_max)
-        super().__init__(path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta, lam,
-                         sigma, d_beta, initial_logic, None, psi0, name, "fast", targets,
-                         logic, fixed, classes, colreg, self.u_min)
+        super().__init__(path, obstacles, start, nominal=nominal, u_d=u_d, T_B=T_B,
+                         omega_sat=omega_sat, Delta=Delta, lam=lam, sigma=sigma,
+                         d_beta=d_beta, initial_logic=initial_logic, psi0=psi0, name=name,
+                         targets=targets, logic=logic, fixed=fixed, classes=classes,
+                         colreg=colreg, u_min=self.u_min)
         self.Q = ((1.0 / (self.omega_sat * self.omega_sat), 0.0),
                   (0.0, 1.0 / (self.a_max * self.a_max)))
         self._cvx2 = (CvxpyFilter(2, len(self._c), self.Q, (-self.omega_sat, -self.a_max),

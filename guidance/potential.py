@@ -42,7 +42,7 @@ class PotentialVS(VirtualVessel):
                  sigma: float | None = None, d_lim: float | None = None,
                  beta_P: float = _VS.beta_P, initial_logic: int = _VS.initial_logic,
                  name: str = "vs") -> None:
-        super().__init__(name, path, obstacles, u_d, T_B, "fast")
+        super().__init__(name, path, obstacles, u_d=u_d, T_B=T_B)
         if not self.obstacles:
             raise UserError("the potential VS needs a static obstacle")
         check(VSParams, "initial_logic", initial_logic)

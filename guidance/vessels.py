@@ -263,7 +263,8 @@ class ParticleVS(VirtualVessel):
                  u_d: float = _VS.u_d, T_B: float = _VS.T_B, k: float | None = None,
                  Q11: float = _VS.Q11, Q22: float = _VS.Q22, name: str = "vs",
                  solver: str = "fast", targets: Sequence[Target] = ()) -> None:
-        super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
+        super().__init__(name, path, obstacles, u_d=u_d, T_B=T_B, solver=solver,
+                         targets=targets)
         check(VSParams, "Q11", Q11)
         check(VSParams, "Q22", Q22)
         self.k = 0.1 * self.u_d / path.L_p if k is None else check(VSParams, "k", k)
@@ -329,7 +330,8 @@ class UnicycleVS(VirtualVessel):
                  start: Sequence[float], nominal: str, u_d: float, T_B: float,
                  omega_sat: float, Delta: float, lam: float, psi0: float | None,
                  solver: str, targets: Sequence[Target] = ()) -> None:
-        super().__init__(name, path, obstacles, u_d, T_B, solver, targets)
+        super().__init__(name, path, obstacles, u_d=u_d, T_B=T_B, solver=solver,
+                         targets=targets)
         if nominal not in ("los", "heading", "colreg"):
             raise UserError(f"nominal {nominal!r}: the unicycle takes 'los', 'heading' or "
                              "'colreg'")
@@ -468,8 +470,9 @@ class SynergisticVS(UnicycleVS):
                  psi0: float | None = None,
                  name: str = "vs", solver: str = "fast",
                  targets: Sequence[Target] = ()) -> None:
-        super().__init__(name, path, obstacles, start, nominal, u_d, T_B, omega_sat, Delta,
-                         lam, psi0, solver, targets)
+        super().__init__(name=name, path=path, obstacles=obstacles, start=start,
+                         nominal=nominal, u_d=u_d, T_B=T_B, omega_sat=omega_sat, Delta=Delta,
+                         lam=lam, psi0=psi0, solver=solver, targets=targets)
         check(VSParams, "k1", k1)
         l0, l1 = initial_logic
         check(VSParams, "initial_l0", l0)

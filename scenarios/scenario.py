@@ -293,26 +293,26 @@ def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
     tg = tuple(replace(t, r=t.r + m) for t in sc.targets) if m else sc.targets
     path = case.path
     if sc.vessel == "particle":
-        return ParticleVS(path, obs, sc.start, p.u_d, p.T_B, p.k, p.Q11, p.Q22, targets=tg)
+        return ParticleVS(path, obs, sc.start, u_d=p.u_d, T_B=p.T_B, k=p.k, Q11=p.Q11,
+                          Q22=p.Q22, targets=tg)
     if sc.barrier == "synergistic":
-        return SynergisticVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat, p.k1,
-                             p.Delta, p.lam, (int(p.initial_l0), int(p.initial_logic)),
+        return SynergisticVS(path, obs, sc.start, sc.nominal, u_d=p.u_d, T_B=p.T_B,
+                             omega_sat=p.omega_sat, k1=p.k1, Delta=p.Delta, lam=p.lam,
+                             initial_logic=(int(p.initial_l0), int(p.initial_logic)),
                              targets=tg)
     if sc.barrier == "modified_obstacle":
-        logic, fixed, classes = case.logic, case.fixed, case.classes
-        tuning = ColregTuning(range=p.colreg_range, horizon=p.colreg_horizon,
-                              margin=p.colreg_margin, stand_on_range=p.stand_on_range)
+        common: dict[str, Any] = dict(
+            u_d=p.u_d, T_B=p.T_B, omega_sat=p.omega_sat, Delta=p.Delta, lam=p.lam,
+            sigma=p.sigma, d_beta=p.d_beta, initial_logic=int(p.initial_logic), targets=tg,
+            logic=case.logic, fixed=case.fixed, classes=case.classes,
+            colreg=ColregTuning(range=p.colreg_range, horizon=p.colreg_horizon,
+                                margin=p.colreg_margin, stand_on_range=p.stand_on_range))
         if sc.vessel == "variable_speed_unicycle":
-            return SpeedUnicycleVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat,
-                                   p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic),
-                                   targets=tg, logic=logic, fixed=fixed, classes=classes,
-                                   colreg=tuning, u_min=p.u_min, a_max=p.a_max)
-        return ModifiedObstacleVS(path, obs, sc.start, sc.nominal, p.u_d, p.T_B, p.omega_sat,
-                                  p.Delta, p.lam, p.sigma, p.d_beta, int(p.initial_logic),
-                                  targets=tg, logic=logic, fixed=fixed, classes=classes,
-                                  colreg=tuning, u_min=p.u_d)
-    return PotentialVS(path, obs, sc.start, p.u_d, p.T_B, p.sigma, p.d_lim, p.beta_P,
-                       int(p.initial_logic))
+            return SpeedUnicycleVS(path, obs, sc.start, sc.nominal, u_min=p.u_min,
+                                   a_max=p.a_max, **common)
+        return ModifiedObstacleVS(path, obs, sc.start, sc.nominal, u_min=p.u_d, **common)
+    return PotentialVS(path, obs, sc.start, u_d=p.u_d, T_B=p.T_B, sigma=p.sigma,
+                       d_lim=p.d_lim, beta_P=p.beta_P, initial_logic=int(p.initial_logic))
 
 
 #: the project's plant's outputs of the force it applied (docs/equations.md §11)
