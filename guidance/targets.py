@@ -47,6 +47,8 @@ class Target:
     r: float
     model: str = "kinematic"
     t_start: float = 0.0
+    #: the encounter a situation file says this is (``expected`` column), or ``None``
+    expected: str | None = None
 
     @property
     def velocity(self) -> tuple[float, float]:

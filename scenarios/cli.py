@@ -46,16 +46,39 @@ def _build_fmu(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from scenarios.report import format_encounters
-    from scenarios.study import parse_size, print_summary, run_file
+    from scenarios.study import parse_size, run_file
 
     outs = _outputs(args.outputs)
-    results = run_file(args.scenarios, args.case, args.out, args.ship, args.ports,
-                       figures=not args.no_figures, progress=not args.no_progress,
-                       max_memory=parse_size(args.max_memory),
-                       warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr),
-                       targets=args.targets, fmt=args.figure_format,
-                       outputs=outs)
+    scenarios, targets, scratch = args.scenarios, args.targets, None
+    if _situations(scenarios):  # traffic situations: run as the import would write them
+        from scenarios.traffic import load_situations
+
+        if targets:
+            raise UserError(f"--targets {targets}: a traffic situation brings its own targets")
+        scenarios, targets, scratch = load_situations([args.scenarios])
+    try:
+        results = run_file(scenarios, args.case, args.out, args.ship, args.ports,
+                           figures=not args.no_figures, progress=not args.no_progress,
+                           max_memory=parse_size(args.max_memory),
+                           warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr),
+                           targets=targets, fmt=args.figure_format, outputs=outs)
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
+    return _report_run(args, outs, results)
+
+
+def _situations(path: str) -> bool:
+    from scenarios.traffic import is_situation_source
+
+    return is_situation_source(path)
+
+
+def _report_run(args: argparse.Namespace, outs: tuple[str, ...], results: list[Any]) -> int:
+    """Print the summary, the encounters and the warnings of a finished run."""
+    from scenarios.report import format_encounters
+    from scenarios.study import print_summary
+
     print_summary(results)
     if any(r.scenario.targets for r in results):
         print("\n" + format_encounters(results))
@@ -141,7 +164,7 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
-    for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate):
+    for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate, _add_import):
         add(sub)
     return p
 
@@ -158,7 +181,8 @@ def _add_run(sub: Any) -> None:
     r = sub.add_parser("run", help="run the cases of a scenario CSV and write the results",
                        epilog=__doc__[__doc__.index("exit codes"):],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    r.add_argument("scenarios", help="scenario CSV (docs/scenarios.md)")
+    r.add_argument("scenarios", help="scenario CSV (docs/scenarios.md), or a traffic "
+                   "situation file or folder of them (docs/dnv.md)")
     r.add_argument("--case", action="append", metavar="ID",
                    help="run only this case (repeatable; default: all)")
     r.add_argument("--out", default="results", help="output directory (default: results/)")
@@ -211,6 +235,33 @@ def _add_sweep(sub: Any) -> None:
     s.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for --scheduler (default 10)")
     s.set_defaults(func=_sweep)
+
+
+def _add_import(sub: Any) -> None:
+    m = sub.add_parser("import", help="turn traffic situations into a scenario file and its "
+                       "targets file (docs/dnv.md)")
+    m.add_argument("format", choices=("trafficgen",), help="trafficgen: DNV's Ship Traffic "
+                   "Generator's situation files (maritime-schema JSON)")
+    m.add_argument("sources", nargs="+", metavar="SRC", help="situation files or folders of "
+                   "them (*.json)")
+    m.add_argument("--out", required=True, metavar="FILE.csv", help="the scenario file to "
+                   "write (FILE.targets.csv beside it)")
+    m.add_argument("--design", choices=("thesis", "colreg"), default="colreg",
+                   help="the own ship's design (default colreg: the variable-speed unicycle "
+                   "with the COLREG nominal)")
+    m.add_argument("--margin", type=float, default=100.0, metavar="M", help="added to half "
+                   "the two ships' lengths for each target's radius [m] (default 100)")
+    m.add_argument("--force", action="store_true", help="replace the files if they exist")
+    m.set_defaults(func=_import)
+
+
+def _import(args: argparse.Namespace) -> int:
+    from scenarios.traffic import import_situations, situation_files, write
+
+    cases = import_situations(args.sources, args.design, args.margin)
+    a, b = write(cases, args.out, force=args.force, inputs=situation_files(args.sources))
+    print(f"{len(cases)} situations\n{a}\n{b}")
+    return EXIT_OK
 
 
 def _add_generate(sub: Any) -> None:

@@ -58,6 +58,16 @@ class RunOptions:
                                  default_text="the project's", kind="path")
     ports: str | None = param(None, "", "its port map TOML (path relative to the CSV)",
                               default_text="guidance/ports/shipplant.toml", kind="path")
+    origin_lat: float | None = param(None, "deg", "WGS84 latitude of the local frame's origin "
+                                     "(an imported traffic situation, docs/dnv.md)",
+                                     ge=-90, le=90)
+    origin_lon: float | None = param(None, "deg", "WGS84 longitude of the local frame's "
+                                     "origin", ge=-180, le=180)
+    own_length: float | None = param(None, "m", "the own ship's length as the situation "
+                                     "gives it (figures and replay; the plant stays the "
+                                     "case's)", default_text="the plant's", gt=0)
+    own_beam: float | None = param(None, "m", "the own ship's beam as the situation gives it",
+                                   default_text="the plant's", gt=0)
 
 
 #: columns that configure the project's own plant FMU (errors with ``ship_fmu``)
@@ -88,10 +98,11 @@ def _columns() -> dict[str, Column]:
                 if names is None or n in names]
 
     # the order of the documentation table: run length, VS, OS guidance, plant, controller,
-    # ship swap
+    # ship swap, where an imported situation is on the globe
     order = (take("run", ("t_end",)) + take("vs") + take("tracking", ("os_lookahead",))
              + take("plant") + [c for c in take("tracking") if c[0] != "os_lookahead"]
-             + take("run", ("ship_fmu", "ports")))
+             + take("run", ("ship_fmu", "ports"))
+             + take("run", ("origin_lat", "origin_lon", "own_length", "own_beam")))
     return dict(order)
 
 

@@ -23,7 +23,8 @@ if TYPE_CHECKING:
 
 #: columns of encounters.csv, in order
 ENCOUNTER_COLUMNS = ("id", "target", "encounter", "cpa_os", "tcpa_os", "cpa_vs", "tcpa_vs",
-                     "side", "crossed_ahead", "ahead_at_cpa", "colreg_ok")
+                     "side", "crossed_ahead", "ahead_at_cpa", "colreg_ok",
+                     "expected_encounter")
 ESCORT_DISTANCE = 20.0  #: m: within this of a circle ...
 ESCORT_SPEED = 0.1  #: ... with relative speed below this fraction of u_d: running alongside
 STAND_ON_HEADING = math.radians(5.0)  #: a stand-on VS keeps its heading within this ...
@@ -150,7 +151,8 @@ def encounter_rows(sc: Scenario, df: pd.DataFrame, classes: list[str]
     for tg, cls in zip(sc.targets, classes[k:]):
         n = tg.name
         cx, cy = df[f"tgt_{n}_x"].to_numpy(), df[f"tgt_{n}_y"].to_numpy()
-        rows.append(_row(sc, df, t, n, cls, cx, cy, tg.r, df[f"tgt_{n}_course"].to_numpy()))
+        rows.append(_row(sc, df, t, n, cls, cx, cy, tg.r, df[f"tgt_{n}_course"].to_numpy())
+                    | {"expected_encounter": tg.expected or ""})
     return rows
 
 
@@ -176,7 +178,7 @@ def _row(sc: Scenario, df: pd.DataFrame, t: np.ndarray, name: str, cls: str, cx:
             "tcpa_os": round(float(t[k_os]), 9), "cpa_vs": cpa_vs,
             "tcpa_vs": round(float(t[k_vs]), 9),
             "side": side, "crossed_ahead": crossed_ahead, "ahead_at_cpa": ahead_at_cpa,
-            "colreg_ok": bool(ok)}
+            "colreg_ok": bool(ok), "expected_encounter": ""}
 
 
 def _colreg(sc: Scenario, df: pd.DataFrame, cls: str, side: str, crossed_ahead: bool,

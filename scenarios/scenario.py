@@ -498,6 +498,10 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     m.update(ship_metrics(sc, df))
     plant = system.slaves.get("plant")
     dims = getattr(plant, "dimensions", None)
+    run = sc.config.run
+    if run.own_length is not None:  # the situation's own ship, drawn (docs/dnv.md)
+        dims = (run.own_length, run.own_beam if run.own_beam is not None
+                else run.own_length / 10.0)
     log, m["fmu_messages"] = _fmu_log(system)
     return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims,
                   enc, log)

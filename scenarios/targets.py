@@ -10,11 +10,12 @@ import re
 from pathlib import Path
 
 from cosim.errors import UserError
+from guidance.colreg import CLASSES
 from guidance.targets import MODELS, NAME_PATTERN, Target
 from scenarios.csvfile import number, read_rows, records
 
 REQUIRED = ("id", "target", "x", "y", "course", "speed", "r")
-OPTIONAL = ("model", "t_start")
+OPTIONAL = ("model", "t_start", "expected")
 #: the name the static obstacle of a case goes by in ``encounters.csv``
 STATIC_NAME = "obstacle"
 #: the most targets a case may have (docs/outputs.md): the run's cost grows linearly with
@@ -118,4 +119,8 @@ def _target(p: Path, line: int, rid: str, name: str, cells: dict[str, str]) -> T
         t_start = _num(where, "t_start", cells["t_start"])
         if t_start < 0.0:
             raise TargetsError(f"{where}: column t_start: {cells['t_start']} must be >= 0")
-    return Target(name, x, y, course, speed, r, model, t_start)
+    expected = cells.get("expected", "") or None
+    if expected is not None and expected not in CLASSES:
+        raise TargetsError(f"{where}: column expected: unknown encounter {expected!r} "
+                           f"(allowed: {', '.join(CLASSES)})")
+    return Target(name, x, y, course, speed, r, model, t_start, expected)
