@@ -98,7 +98,7 @@ def read_situation(path: str | Path) -> Situation:
     except UnicodeDecodeError as e:
         raise TrafficError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") \
             from None
-    except (json.JSONDecodeError, ValueError) as e:
+    except (json.JSONDecodeError, TrafficError) as e:
         raise TrafficError(f"{p}: not JSON ({e})") from None
     except RecursionError:
         raise TrafficError(f"{p}: nested too deeply to be a traffic situation") from None
@@ -117,7 +117,7 @@ def read_situation(path: str | Path) -> Situation:
 
 
 def _no_constant(name: str) -> None:
-    raise ValueError(f"{name} is not a JSON number")
+    raise TrafficError(f"{name} is not a JSON number")
 
 
 class _Json:
