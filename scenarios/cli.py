@@ -267,19 +267,31 @@ def _import(args: argparse.Namespace) -> int:
 def _add_generate(sub: Any) -> None:
     g = sub.add_parser("generate", help="write a standard suite of encounters as a scenario "
                        "file and its targets file")
-    g.add_argument("suite", choices=("imazu",), help="imazu: the 22 Imazu encounters "
-                   "(docs/equations.md §9e)")
+    g.add_argument("suite", choices=("imazu", "trafficgen"), help="imazu: the 22 Imazu "
+                   "encounters (docs/equations.md §9e); trafficgen: situations made by DNV's "
+                   "trafficgen, imported (docs/dnv.md; pip install -e '.[traffic]')")
     g.add_argument("--speed", type=float, default=None, metavar="U",
                    help="own-ship speed [m/s] (default: the thesis ship's u_d)")
     g.add_argument("--r", type=float, default=200.0, metavar="R",
                    help="targets' safety radius [m] (default 200)")
-    g.add_argument("--design", choices=("thesis", "colreg"), default="thesis",
-                   help="thesis: unicycle + modified obstacle + LOS (imazu.csv); colreg: the "
-                   "variable-speed unicycle with the COLREG nominal (imazu_colreg.csv)")
+    g.add_argument("--design", choices=("thesis", "colreg"), default=None,
+                   help="thesis: unicycle + modified obstacle + LOS (imazu.csv; imazu's "
+                   "default); colreg: the variable-speed unicycle with the COLREG nominal "
+                   "(imazu_colreg.csv; trafficgen's default)")
+    g.add_argument("--situations", metavar="INPUT", help="trafficgen: its situation inputs "
+                   "(a file or folder) or a table like scenarios/dnv_inputs.csv")
+    g.add_argument("--own-ship", metavar="F", help="trafficgen: the own ship's static file "
+                   "(default: the baseline's)")
+    g.add_argument("--targets", metavar="DIR", help="trafficgen: the target ships' static "
+                   "files (default: the baseline's three)")
+    g.add_argument("--seed", type=int, default=0, help="trafficgen: the seed of its random "
+                   "choices (default 0)")
+    g.add_argument("--margin", type=float, default=100.0, metavar="M",
+                   help="trafficgen: added to half the two ships' lengths [m] (default 100)")
     g.add_argument("--table", metavar="FILE.csv", help="another table of the same shape: "
                    "columns case,courses (degrees, '*' after a target we overtake)")
-    g.add_argument("--out", required=True, help="directory for imazu.csv and "
-                   "imazu.targets.csv")
+    g.add_argument("--out", required=True, help="imazu: the directory for imazu.csv and "
+                   "imazu.targets.csv; trafficgen: FILE.csv (FILE.targets.csv beside it)")
     g.add_argument("--force", action="store_true", help="replace the files if they exist "
                    "(never the --table file itself)")
     g.set_defaults(func=_generate)
@@ -289,6 +301,17 @@ def _generate(args: argparse.Namespace) -> int:
     from guidance.params import U_D
     from scenarios import imazu
 
+    if args.suite == "trafficgen":
+        from scenarios.trafficgen_suite import generate
+
+        if not args.situations:
+            raise UserError("generate trafficgen: --situations is required (trafficgen's "
+                            "inputs, or a table like scenarios/dnv_inputs.csv)")
+        a, b = generate(args.situations, args.out, args.own_ship, args.targets, args.seed,
+                        args.design or "colreg", args.margin, args.force)
+        print(f"{a}\n{b}")
+        return EXIT_OK
+    args.design = args.design or "thesis"
     table = imazu.read_table(args.table) if args.table else imazu.TABLE
     a, b = imazu.write(args.out, U_D if args.speed is None else args.speed, args.r,
                        table=table, design=args.design, force=args.force,

@@ -247,3 +247,30 @@ def test_run_takes_the_situation_file_itself(tmp_path: Path, capsys: pytest.Capt
     pd.testing.assert_frame_equal(a, b)
     s = pd.read_csv(tmp_path / "direct" / "summary.csv")
     assert s.loc[0, "stop_reason"] == "end_of_path" and s.loc[0, "min_clearance_os"] > 0
+
+
+def test_the_committed_dnv_suite_is_what_the_projects_command_makes(tmp_path: Path) -> None:
+    """scenarios/dnv.csv + dnv.targets.csv: trafficgen run on the project's table of the 55
+    baseline inputs with the recorded seed (0), then imported (docs/dnv.md)."""
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+    out = tmp_path / "dnv.csv"
+    assert main(["generate", "trafficgen", "--situations", str(root / "dnv_inputs.csv"),
+                 "--seed", "0", "--out", str(out)]) == 0
+    assert out.read_text() == (root / "dnv.csv").read_text()
+    assert (tmp_path / "dnv.targets.csv").read_text() == (root / "dnv.targets.csv").read_text()
+    s = pd.read_csv(out)
+    assert len(s) == 55 and (s["vessel"] == "variable_speed_unicycle").all()
+
+
+def test_the_import_needs_neither_trafficgen_nor_its_web_dependencies(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    p = _situation(tmp_path)
+    code = ("import sys; from scenarios.traffic import import_situations; "
+            f"import_situations([{str(p)!r}]); "
+            "print(sorted({'trafficgen', 'flask', 'pydantic', 'folium'} & "
+            "{m.split('.')[0] for m in sys.modules}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
