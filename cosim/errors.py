@@ -21,6 +21,8 @@ from __future__ import annotations
 #: exit codes of the ``shipcosim`` command line
 EXIT_OK, EXIT_CASE_ERROR, EXIT_USER_ERROR, EXIT_BUG = 0, 1, 2, 3
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+#: the reader of the output went away (a closed pipe): 128 + SIGPIPE, as a shell says it
+EXIT_SIGPIPE = 141
 
 
 class ShipCosimError(Exception):

@@ -22,6 +22,7 @@ from cosim.errors import (
     EXIT_CASE_ERROR,
     EXIT_OK,
     EXIT_SIGINT,
+    EXIT_SIGPIPE,
     EXIT_SIGTERM,
     EXIT_USER_ERROR,
     UserError,
@@ -164,7 +165,8 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
-    for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate, _add_import):
+    for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate, _add_import,
+                _add_export):
         add(sub)
     return p
 
@@ -264,6 +266,27 @@ def _import(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _add_export(sub: Any) -> None:
+    e = sub.add_parser("export", help="write the cases of a scenario file as traffic "
+                       "situations (docs/dnv.md)")
+    e.add_argument("format", choices=("trafficgen",), help="trafficgen: maritime-schema JSON "
+                   "as DNV's Ship Traffic Generator writes it")
+    e.add_argument("scenarios", help="scenario CSV with targets")
+    e.add_argument("--out", required=True, metavar="DIR", help="folder for <id>.json")
+    e.add_argument("--margin", type=float, default=100.0, metavar="M", help="the margin the "
+                   "radii hold beyond half the two ships' lengths [m] (default 100)")
+    e.add_argument("--force", action="store_true", help="replace the files if they exist")
+    e.set_defaults(func=_export)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from scenarios.traffic import export
+
+    for p in export(args.scenarios, args.out, args.margin, args.force):
+        print(p)
+    return EXIT_OK
+
+
 def _add_generate(sub: Any) -> None:
     g = sub.add_parser("generate", help="write a standard suite of encounters as a scenario "
                        "file and its targets file")
@@ -352,6 +375,11 @@ def boundary(func: Callable[[], int]) -> int:
         return EXIT_USER_ERROR
     except KeyboardInterrupt as e:
         return _interrupted(e)
+    except BrokenPipeError:  # the reader of our output went away (| head): stop quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_SIGPIPE
     except Exception:
         traceback.print_exc()
         print("shipcosim: internal error (a bug): please report it with the traceback above",

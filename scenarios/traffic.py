@@ -445,3 +445,84 @@ def is_situation_source(path: str | Path) -> bool:
     rather than a scenario CSV."""
     p = Path(path)
     return p.suffix.lower() == ".json" or (p.is_dir() and any(p.glob("*.json")))
+
+
+# ------------------------------------------------------------------------------ export
+#: the title abbreviation of each class (the inverse of :data:`TITLE_CLASSES`)
+CLASS_TITLES = {v: k for k, v in TITLE_CLASSES.items()}
+
+
+def situation_of(sc: Any, margin: float = DEFAULT_MARGIN) -> dict[str, Any]:
+    """The traffic situation (``schemaVersion`` 0.2.0, as trafficgen writes it) of a scenario
+    case with targets: the own ship from the path's start to its end at ``u_d``, each target
+    from its start along its course for the case's duration at its speed, the lengths such
+    that the import gives each target's radius back with ``margin``, the frame's origin from
+    ``origin_lat``/``origin_lon`` (else 0, 0)."""
+    from fmus import model
+    from scenarios.scenario import t_end_of
+
+    run, where = sc.config.run, sc.where
+    if not sc.targets:
+        raise TrafficError(f"{where}: a case without targets is no traffic situation")
+    if sc.obstacle is not None:
+        raise TrafficError(f"{where}: columns obstacle_x, obstacle_y, obstacle_r: a traffic "
+                           "situation has no static obstacle")
+    origin = (run.origin_lat or 0.0, run.origin_lon or 0.0)
+    L_own = run.own_length or model.L_PP
+    beam = run.own_beam or (model.BEAM if run.own_length is None else L_own / 10.0)
+    u = sc.config.vs.u_d
+    classes = sc.case.classes[len(sc.case.circles) - len(sc.targets):]
+    ships = []
+    duration = t_end_of(sc)
+    for t in sc.targets:
+        length = 2.0 * (t.r - margin) - L_own
+        if not length > 0:
+            raise TrafficError(f"{where}: target {t.name}: radius {t.r:g} m is no more than "
+                               f"the margin {margin:g} m plus half the own ship's length "
+                               f"{L_own:g} m: no target length gives it back (--margin)")
+        vx, vy = t.velocity
+        end = (t.x + vx * duration, t.y + vy * duration)
+        ships.append(_ship_json(geographic(origin, [(t.x, t.y), end]), t.speed,
+                                math.degrees(t.course) % 360, length, length / 6.0,
+                                t.name))
+    heading = math.degrees(sc.case.heading) % 360
+    own = _ship_json(geographic(origin, [sc.start, sc.end]), u, heading, L_own, beam, "own")
+    title = ", ".join(CLASS_TITLES.get(t.expected or c, c) for t, c in zip(sc.targets, classes))
+    from scenarios import version
+
+    # the schema asks who made the file in trafficgenVersion: the tool and its version
+    return {"trafficgenVersion": f"shipcosim {version()}", "schemaVersion": "0.2.0",
+            "title": title,
+            "description": f"{sc.id}, exported by shipcosim", "ownShip": own,
+            "targetShips": ships}
+
+
+def _ship_json(route: Sequence[tuple[float, float]], speed: float, heading: float,
+               length: float, width: float, name: str) -> dict[str, Any]:
+    return {"initial": {"heading": heading, "navStatus": "Under way using engine"},
+            "waypoints": [{"position": {"lon": lon, "lat": lat}, "leg": {"sog": speed / KNOT}}
+                          for lat, lon in route],
+            "static": {"id": 1, "name": name,
+                       "dimensions": {"length": length, "width": width}}}
+
+
+def export(path: str | Path, out: str | Path, margin: float = DEFAULT_MARGIN,
+           force: bool = False) -> list[Path]:
+    """Each case of the scenario file ``path`` with targets as ``out/<id>.json``, written
+    atomically; an existing file is replaced only with ``force``."""
+    from cosim.files import atomic_write
+    from scenarios.scenario import load
+
+    docs = {sc.id: situation_of(sc, margin) for sc in load(path)}
+    d = Path(out)
+    if d.exists() and not d.is_dir():
+        raise TrafficError(f"--out {d}: exists and is not a directory")
+    for cid in docs:
+        f = d / f"{cid}.json"
+        if f.is_symlink() or (f.exists() and not f.is_file()):
+            raise TrafficError(f"--out {d}: {f} exists and is not a regular file")
+        if f.exists() and not force:
+            raise TrafficError(f"--out {d}: {f} exists; pass --force to replace it")
+    d.mkdir(parents=True, exist_ok=True)
+    return [atomic_write(d / f"{cid}.json", _writer(json.dumps(doc, indent=4) + "\n"))
+            for cid, doc in docs.items()]

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from pyproj import Geod
 
 from scenarios.cli import main
+from scenarios.scenario import load as load_scenarios
 from scenarios.traffic import (
     KNOT,
     geographic,
@@ -274,3 +275,45 @@ def test_the_import_needs_neither_trafficgen_nor_its_web_dependencies(tmp_path: 
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_export_round_trips_through_trafficgens_own_reader(tmp_path: Path) -> None:
+    """The committed suite exported as situation files: trafficgen's reader (its pydantic
+    models of the 0.2.0 schema) accepts every one, and importing them gives the cases back."""
+    from trafficgen.read_files import read_generated_situation_files
+
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+    out = tmp_path / "exp"
+    assert main(["export", "trafficgen", str(root / "dnv.csv"), "--out", str(out)]) == 0
+    read = read_generated_situation_files(out)
+    assert len(read) == 55 and read[0].title == "HO"
+    back = {c.id: c for c in import_situations([out])}
+    for sc in load_scenarios(root / "dnv.csv"):
+        c = back[sc.id]
+        assert c.start == (0.0, 0.0)
+        assert c.end == pytest.approx(sc.end, abs=1e-6)
+        assert c.u_d == pytest.approx(sc.config.vs.u_d, rel=1e-12)
+        assert c.expected == tuple(t.expected for t in sc.targets)
+        for a, b in zip(c.targets, sc.targets):
+            assert (a.x, a.y, a.r) == pytest.approx((b.x, b.y, b.r), abs=1e-6)
+            assert a.speed == pytest.approx(b.speed, rel=1e-12)
+            assert math.remainder(a.course - b.course, 2 * math.pi) == pytest.approx(0.0,
+                                                                                      abs=1e-9)
+
+
+def test_output_into_a_closed_pipe_ends_quietly(capsys: pytest.CaptureFixture,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """A reader that goes away (``| head -1``) ends the command with 141 (128 + SIGPIPE), no
+    traceback; what it would still print goes nowhere."""
+    import os
+
+    from scenarios.cli import boundary
+
+    dup2 = []
+    monkeypatch.setattr(os, "dup2", lambda a, b: dup2.append(b))
+
+    def printing() -> int:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    assert boundary(printing) == 141
+    assert capsys.readouterr().err == "" and len(dup2) == 1
