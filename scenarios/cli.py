@@ -378,7 +378,10 @@ def boundary(func: Callable[[], int]) -> int:
     except BrokenPipeError:  # the reader of our output went away (| head): stop quietly
         import os
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        try:  # so that the interpreter's last flush finds somewhere to write
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):  # a stdout without a descriptor (io.UnsupportedOperation)
+            pass
         return EXIT_SIGPIPE
     except Exception:
         traceback.print_exc()

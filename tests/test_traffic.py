@@ -301,19 +301,13 @@ def test_export_round_trips_through_trafficgens_own_reader(tmp_path: Path) -> No
                                                                                       abs=1e-9)
 
 
-def test_output_into_a_closed_pipe_ends_quietly(capsys: pytest.CaptureFixture,
-                                                monkeypatch: pytest.MonkeyPatch) -> None:
+def test_output_into_a_closed_pipe_ends_quietly(capsys: pytest.CaptureFixture) -> None:
     """A reader that goes away (``| head -1``) ends the command with 141 (128 + SIGPIPE), no
     traceback; what it would still print goes nowhere."""
-    import os
-
     from scenarios.cli import boundary
-
-    dup2 = []
-    monkeypatch.setattr(os, "dup2", lambda a, b: dup2.append(b))
 
     def printing() -> int:
         raise BrokenPipeError(32, "Broken pipe")
 
     assert boundary(printing) == 141
-    assert capsys.readouterr().err == "" and len(dup2) == 1
+    assert capsys.readouterr().err == ""
