@@ -49,7 +49,7 @@ def test_a_plant_that_never_moves_is_an_error_and_its_log_a_file(
     after a minute with an error naming the plant, exit 1; its thousand-odd error messages
     are in ``fmu.log`` (capped), and none reached the terminal."""
     code, err, out = _run(tmp_path, dead_fmu, capsys)
-    assert code == 1
+    assert code == 1, err
     errors = [ln for ln in err.splitlines() if ln.startswith("shipcosim: error:")]
     assert len(errors) == 1
     assert errors[0].startswith("shipcosim: error: case a: plant.do_step at t = 59.9 s: ")
@@ -68,7 +68,7 @@ def test_exploding_states_stop_the_case_naming_the_plant(
     chases it until its speed leaves any ship's range; the error names the plant and its
     states, not a NaN further down the loop."""
     code, err, out = _run(tmp_path, dead_fmu, capsys, "[start]\nmass = 1.0\ngain = 1e6\n")
-    assert code == 1
+    assert code == 1, err
     errors = [ln for ln in err.splitlines() if ln.startswith("shipcosim: error:")]
     assert len(errors) == 1 and "case a: plant.do_step at t = " in errors[0]
     assert "PlantError: the plant's states left any ship's range" in errors[0]
@@ -81,8 +81,8 @@ def test_the_log_keeps_the_first_thousand_messages_and_counts_the_rest(
     import guidance.plant as plant
 
     monkeypatch.setattr(plant, "STUCK_AFTER", 150.0)  # 1500 steps, 1500 messages
-    code, _, out = _run(tmp_path, dead_fmu, capsys)
-    assert code == 1
+    code, err, out = _run(tmp_path, dead_fmu, capsys)
+    assert code == 1, err
     log = (out / "a" / "fmu.log").read_text(encoding="utf-8").splitlines()
     n = int(pd.read_csv(out / "summary.csv").loc[0, "fmu_messages"])
     assert n >= 1500  # one a step until the plant is stopped as stuck
@@ -107,7 +107,7 @@ def test_a_1000_kg_boat_is_controlled_from_its_design_model(
     D = [base.ctrl_D11 / g, base.ctrl_D22 / g, base.ctrl_D33 / g]
     start = f"[start]\nmass = 1.0\ngain = {g}\n"
     code, err, _ = _run(tmp_path, dead_fmu, capsys, start)
-    assert code == 1 and "controlled with the thesis ship's design model" in err
+    assert code == 1 and "controlled with the thesis ship's design model" in err, err
     design = (f"[design]\nM = {M!r}\nD = {D!r}\nlength = 8.0\nbeam = 2.5\n"
               "[initial]\nx = \"x0\"\ny = \"y0\"\npsi = \"psi0\"\nu = \"u0\"\n")
     code, err, out = _run(tmp_path, dead_fmu, capsys, start + design)
