@@ -8,6 +8,12 @@ from pathlib import Path
 
 import pytest
 
+# PythonFMU bound to the installed package before any test runs an FMU it made: such an FMU,
+# run in-process, puts its own embedded copy of pythonfmu (in its unpacked folder, removed
+# when it terminates) first on the path, and a builder imported after that finds neither its
+# binaries nor its sources and makes FMUs without them ("no binary for this platform")
+import pythonfmu.builder  # noqa: F401
+
 from fmus.build import build_fmu
 
 
@@ -30,11 +36,17 @@ def _python_fmu(tmp_path_factory: pytest.TempPathFactory, name: str, *sources: P
                 ) -> tuple[Path, ...]:
     """FMUs built with PythonFMU from ``sources``, once for the whole test run."""
     def make() -> tuple[Path, ...]:
+        import zipfile
+
         from pythonfmu.builder import FmuBuilder
 
         dest = tmp_path_factory.mktemp(name)
-        return tuple(FmuBuilder.build_FMU(src, dest=dest, needsExecutionTool="false")
+        made = tuple(FmuBuilder.build_FMU(src, dest=dest, needsExecutionTool="false")
                      for src in sources)
+        for fmu in made:  # a broken build fails here, not as an odd error in a test
+            names = zipfile.ZipFile(fmu).namelist()
+            assert any(n.startswith("binaries/linux64/") for n in names), (fmu, names)
+        return made
 
     return shared(tmp_path_factory, name, make)
 
