@@ -210,24 +210,39 @@ _row2 = st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-2, 2))
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-0.1, 0.1), st.lists(_row1, min_size=1, max_size=3))
 @example(0.0, [(1.0, 0.0), (0.03125, 2.0)])
+@example(0.0, [(-2.75, 0.78125), (2.0625, 0.25)])
+@example(-0.0625, [(-0.5, 0.0), (1.0, 0.0)])
+@example(0.0, [(1.0, 0.0), (-1.0, -7.892754292008807e-218)])
 def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
+    from guidance.qp import SolverError
+
     ws = OMEGA_SAT
     rows = [(a, b) for a, b in rows if abs(a) > 1e-3]
     if not rows:
         return
     fast = solve_1d(V, rows, -ws, ws)
-    ref = clarabel(1, len(rows), [[1.0]], [-ws], [ws]).solve(
-        (V,), [[a] for a, _ in rows], [b for _, b in rows])
-    assert fast.feasible == ref.feasible
     w = fast.u[0]
     assert -ws <= w <= ws
-    if fast.feasible:  # the exact answer is feasible and at least as near V as Clarabel's
+    # by hand: the rows cut [-ws, ws] to [lo, hi]; feasible exactly when lo <= hi, and the
+    # answer is then V clipped to it
+    lo = max([-ws] + [b / a for a, b in rows if a < 0])
+    hi = min([ws] + [b / a for a, b in rows if a > 0])
+    if abs(lo - hi) > 1e-9:  # (where the interval is a point, tolerances decide)
+        assert fast.feasible == (lo <= hi)
+    if fast.feasible:
         assert max(a * w - b for a, b in rows) <= 1e-12
-        assert abs(w - V) <= abs(ref.u[0] - V) + 1e-12
-        # by hand: the rows cut [-ws, ws] to [lo, hi] and the answer is V clipped to it
-        lo = max([-ws] + [b / a for a, b in rows if a < 0])
-        hi = min([ws] + [b / a for a, b in rows if a > 0])
         assert w == pytest.approx(min(max(V, lo), hi), abs=1e-12)
+    try:
+        ref = clarabel(1, len(rows), [[1.0]], [-ws], [ws]).solve(
+            (V,), [[a] for a, _ in rows], [b for _, b in rows])
+    except SolverError:
+        # Clarabel itself can fail on these degenerate rows at its tight tolerances (V = 0
+        # inside [-0.28, 0.12] came back 'user_limit'): the by-hand oracle above decides
+        return
+    assert fast.feasible == ref.feasible
+    if fast.feasible:  # the exact answer is as near V as Clarabel's, to Clarabel's
+        # tolerance (on a point interval it may stand 2.6e-12 outside it, nearer V)
+        assert abs(w - V) <= abs(ref.u[0] - V) + 1e-9
     # Clarabel stops short of the optimum when V lies on a row (degenerate: V = 0 on the
     # row w <= 0 came back as -6.4e-6, and as -3.9e-5 beside a second, flat row)
     assert w == pytest.approx(ref.u[0], abs=1e-4)
