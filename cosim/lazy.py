@@ -24,15 +24,24 @@ def public(package: str, where: Mapping[str, str]
     from its module."""
     namespace = importlib.import_module(package).__dict__
 
-    def getattr_(name: str) -> Any:
-        module = where.get(name)
-        if module is None:
-            raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        value = getattr(importlib.import_module(module), name)
-        namespace[name] = value  # found once; later lookups do not come here
-        return value
-
     def dir_() -> list[str]:
         return sorted(set(namespace) | set(where))
 
-    return list(where), getattr_, dir_
+    return list(where), moved(package, where), dir_
+
+
+def moved(module: str, where: Mapping[str, str]) -> Callable[[str], Any]:
+    """A ``__getattr__`` for ``module`` that finds each name of ``where`` in its module on
+    first use (a public face's names, or names that moved to another module and stay
+    importable from the old one without an import cycle)."""
+    namespace = importlib.import_module(module).__dict__
+
+    def getattr_(name: str) -> Any:
+        home = where.get(name)
+        if home is None:
+            raise AttributeError(f"module {module!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(home), name)
+        namespace[name] = value  # found once; later lookups do not come here
+        return value
+
+    return getattr_

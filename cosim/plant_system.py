@@ -19,6 +19,7 @@ from typing import Any
 
 from cosim.errors import UserError
 from cosim.interrupt import remove_tree
+from cosim.lazy import moved
 from cosim.units import osp_sidecar
 
 
@@ -399,10 +400,6 @@ def _section_connections(items: Any, source: str) -> tuple[tuple[str, str, str, 
     return tuple(conns)
 
 
-def __getattr__(name: str) -> object:  # PEP 562: FMUSystem moved, still importable from here
-    if name == "FMUSystem":
-        from cosim.fmu_system import FMUSystem
-
-        return FMUSystem
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: FMUSystem moved to cosim.fmu_system, still importable from here (PEP 562: no import cycle)
+__getattr__ = moved(__name__, {"FMUSystem": "cosim.fmu_system"})
 

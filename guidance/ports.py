@@ -27,6 +27,7 @@ from typing import Any
 
 from cosim.errors import UserError
 from cosim.fmu import settable
+from cosim.lazy import moved
 
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
@@ -437,13 +438,6 @@ def with_units(pm: PortMap, md: Any, fmu_path: str | Path,
 
 
 #: what moved to guidance.plant, still importable from here
-_MOVED = ("ShipPlant", "PlantError", "MAX_SPEED", "MAX_RATE", "MAX_DISTANCE", "STUCK_AFTER")
-
-
-def __getattr__(name: str) -> object:  # PEP 562: loaded on first use, no import cycle
-    if name in _MOVED:
-        import guidance.plant
-
-        return getattr(guidance.plant, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = moved(__name__, {n: "guidance.plant" for n in (  # PEP 562: no import cycle
+    "ShipPlant", "PlantError", "MAX_SPEED", "MAX_RATE", "MAX_DISTANCE", "STUCK_AFTER")})
 

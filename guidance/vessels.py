@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 from cosim.errors import UserError
 from cosim.execution import Execution, RunResult, StopCondition
+from cosim.lazy import moved
 from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
 from cosim.system import SystemBuilder
@@ -566,15 +567,8 @@ def run_alone(vs: VirtualVessel, h: float, t_end: float = 5000.0,
 
 
 #: the VS classes that moved to their own modules, still importable from here
-_MOVED = {"ModifiedObstacleVS": "guidance.modified", "SpeedUnicycleVS": "guidance.modified",
-          "U_MIN_FRACTION": "guidance.modified", "A_MAX": "guidance.modified",
-          "PotentialVS": "guidance.potential"}
-
-
-def __getattr__(name: str) -> object:  # PEP 562: loaded on first use, no import cycle
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(_MOVED[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = moved(__name__, {  # PEP 562: loaded on first use, no import cycle
+    "ModifiedObstacleVS": "guidance.modified", "SpeedUnicycleVS": "guidance.modified",
+    "U_MIN_FRACTION": "guidance.modified", "A_MAX": "guidance.modified",
+    "PotentialVS": "guidance.potential"})
 

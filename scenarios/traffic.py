@@ -73,8 +73,7 @@ class Situation:
         title does not say)."""
         words = [w.strip() for w in self.title.split(",")] if self.title else []
         out = [TITLE_CLASSES.get(w) for w in words]
-        return (out + [None] * len(self.targets))[:len(self.targets)] \
-            if len(out) == len(self.targets) else [None] * len(self.targets)
+        return out if len(out) == len(self.targets) else [None] * len(self.targets)
 
 
 # ------------------------------------------------------------------------------ reading
