@@ -26,7 +26,7 @@ from _fmpy_raw import open_fmu2
 
 from cosim.execution import Execution
 from fmus.build import cached_fmu
-from guidance.vessels import stop_conditions
+from guidance.stops import stop_conditions
 from scenarios.scenario import build, load, record_of, t_end_of
 
 BAR = 20_000.0

@@ -20,8 +20,8 @@ __all__, __getattr__, __dir__ = public(__name__, {
     "ModifiedObstacleVS": "guidance.modified",
     "SpeedUnicycleVS": "guidance.modified",
     "PotentialVS": "guidance.potential",
-    "stop_conditions": "guidance.vessels",
-    "run_alone": "guidance.vessels",
+    "stop_conditions": "guidance.stops",
+    "run_alone": "guidance.stops",
     "Target": "guidance.targets",
     "KinematicTarget": "guidance.targets",
     "LOSGuidance": "guidance.tracking",
@@ -38,6 +38,10 @@ __all__, __getattr__, __dir__ = public(__name__, {
     "solve_1d": "guidance.qp",
     "solve_2d": "guidance.qp",
     "QPResult": "guidance.qp",
+    "Nominal": "guidance.plugin",
+    "Situation": "guidance.plugin",
+    "Command": "guidance.plugin",
+    "SBMPC": "guidance.sbmpc",
 })
 
 if TYPE_CHECKING:
@@ -57,15 +61,21 @@ if TYPE_CHECKING:
         Path as Path,
     )
     from guidance.plant import ShipPlant as ShipPlant
+    from guidance.plugin import Command as Command
+    from guidance.plugin import Nominal as Nominal
+    from guidance.plugin import Situation as Situation
     from guidance.ports import PortMap as PortMap
     from guidance.ports import PortMapError as PortMapError
     from guidance.potential import PotentialVS as PotentialVS
     from guidance.qp import QPResult as QPResult
     from guidance.qp import solve_1d as solve_1d
     from guidance.qp import solve_2d as solve_2d
+    from guidance.sbmpc import SBMPC as SBMPC
     from guidance.shipfilter import (
         ShipFilter as ShipFilter,
     )
+    from guidance.stops import run_alone as run_alone
+    from guidance.stops import stop_conditions as stop_conditions
     from guidance.targets import KinematicTarget as KinematicTarget
     from guidance.targets import Target as Target
     from guidance.tracking import BacksteppingController as BacksteppingController
@@ -75,5 +85,3 @@ if TYPE_CHECKING:
     from guidance.vessels import ParticleVS as ParticleVS
     from guidance.vessels import SynergisticVS as SynergisticVS
     from guidance.vessels import VirtualVessel as VirtualVessel
-    from guidance.vessels import run_alone as run_alone
-    from guidance.vessels import stop_conditions as stop_conditions

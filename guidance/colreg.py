@@ -153,28 +153,29 @@ class ColregNominal:
             score = np.where(wrong, np.minimum(score, -1.0), score)
         return score.min(axis=0)
 
-    def _escorting(self, t: float, q: tuple[float, float], u: float, Z: tuple[float, float],
+    def _escorting(self, t: float, q: tuple[float, float], qd: tuple[float, float],
                    near: list[tuple[float, float, float, float, float, str, float]]) -> bool:
         """Whether the VS runs alongside a target (a circle within ``escort_distance``, the
         relative speed below ``escort_speed u_d``), or did so less than ``escort_hold`` ago
         (docs/equations.md §10b)."""
         tu = self.t
         for px, py, rm, tvx, tvy, _, _ in near:
-            rel = math.hypot(u * Z[0] - tvx, u * Z[1] - tvy)
+            rel = math.hypot(qd[0] - tvx, qd[1] - tvy)
             if (math.hypot(q[0] - px, q[1] - py) - rm < tu.escort_distance
                     and rel < tu.escort_speed * self.u_d):
                 self.escort_until = t + tu.escort_hold
         return t < self.escort_until
 
     def choose(self, t: float, q: tuple[float, float], u: float, Z: tuple[float, float],
-               psi_los: float, circles: list[tuple[float, float, float, float, float, str, float]]
-               ) -> tuple[float, float]:
+               psi_los: float, circles: list[tuple[float, float, float, float, float, str, float]],
+               velocity: tuple[float, float] | None = None) -> tuple[float, float]:
         """The desired heading and speed at ``t``.  ``circles``: per obstacle and target the
         modified (or plain) circle's centre and radius, its velocity, its class and the
         distance between centres.  Between updates the last choice is held (as an absolute
         heading).  The candidates are tried in order of cost, a chunk at a time (the
         cheapest admissible one is in the first chunk that has one), the held one always
-        with the first: the answer is the same as trying them all at once."""
+        with the first: the answer is the same as trying them all at once.  ``velocity`` is
+        the VS's velocity in {n} (default ``u Z``)."""
         if self.choice is not None and t < self.next_t:
             return self.held
         tu = self.t
@@ -205,7 +206,8 @@ class ColregNominal:
             k = int(np.argmin(np.where(worst >= worst.max() - 1e-9, self.cost, np.inf)))
         self.choice = k
         speed = float(self.U[k])
-        if self._escorting(t, q, u, Z, near):  # slow down and let it go
+        qd = velocity if velocity is not None else (u * Z[0], u * Z[1])
+        if self._escorting(t, q, qd, near):  # slow down and let it go
             speed = float(self.U.min())
         #: the choice held until the next update: absolute heading [rad] and speed [m/s]
         self.held = (psi_los + float(self.dpsi[k]), speed)

@@ -40,6 +40,8 @@ def ship_loop(vs: Slave, plant: Slave, los: LOSGuidance | None = None,
     for port, src in OS_SOURCES.items():
         b.connect(f"{plant.name}.{src}", f"{los.name}.{port}")
         b.connect(f"{plant.name}.{src}", f"{ctrl.name}.{port}")
+        if f"own_{src}" in vs.input_index:  # a plug-in nominal reads the own ship
+            b.connect(f"{plant.name}.{src}", f"{vs.name}.own_{src}")
     for port in ("x_e", "y_e", "chi_d", "chi_d_dot", "chi_d_ddot"):
         b.connect(f"{los.name}.{port}", f"{ctrl.name}.{port}")
     _forces(b, ctrl, plant, ship_filter)

@@ -12,9 +12,10 @@ from collections.abc import Sequence
 from cosim.errors import UserError
 from cosim.params import check
 from guidance import barriers
-from guidance.colreg import ColregNominal, ColregTuning, classify
+from guidance.colreg import ColregTuning, classify
 from guidance.params import VS_DEFAULTS, VSParams, modified_sigma
 from guidance.path import Path
+from guidance.plugin import CaseParams, Nominal
 from guidance.qp import CvxpyFilter, QPResult, solve_2d
 from guidance.targets import Target
 from guidance.vessels import (
@@ -23,6 +24,18 @@ from guidance.vessels import (
 )
 
 _VS = VS_DEFAULTS
+
+
+def builtin_colreg(u_d: float, u_min: float, tuning: ColregTuning) -> Nominal:
+    """The built-in ``colreg`` nominal (:class:`guidance.nominals.Colreg`) for a VS built
+    from the Python API with ``nominal = "colreg"``."""
+    from guidance.nominals import Colreg  # the layer above the VS classes
+
+    nom = Colreg(CaseParams({"u_d": u_d, "u_least": u_min, "colreg_range": tuning.range,
+                             "colreg_horizon": tuning.horizon, "colreg_margin": tuning.margin,
+                             "stand_on_range": tuning.stand_on_range}))
+    nom.period = tuning.update
+    return nom
 
 
 class ModifiedObstacleVS(UnicycleVS):
@@ -45,10 +58,17 @@ class ModifiedObstacleVS(UnicycleVS):
                  logic: Sequence[int | None] | None = None,
                  fixed: Sequence[bool] | None = None,
                  classes: Sequence[str] | None = None,
-                 colreg: ColregTuning | None = None, u_min: float | None = None) -> None:
+                 colreg: ColregTuning | None = None, u_min: float | None = None,
+                 plugin: Nominal | None = None, own_inputs: bool = False,
+                 filtered: bool = True) -> None:
+        if plugin is None and nominal == "colreg":  # the built-in, through the protocol
+            plugin = builtin_colreg(u_d, u_d if u_min is None else u_min,
+                                    colreg or ColregTuning())
         super().__init__(name=name, path=path, obstacles=obstacles, start=start,
                          nominal=nominal, u_d=u_d, T_B=T_B, omega_sat=omega_sat, Delta=Delta,
-                         lam=lam, psi0=psi0, solver=solver, targets=targets)
+                         lam=lam, psi0=psi0, solver=solver, targets=targets, plugin=plugin,
+                         own_inputs=own_inputs)
+        self.filtered = bool(filtered)
         check(VSParams, "initial_logic", initial_logic)
         check(VSParams, "d_beta", d_beta)
         self.initial_logic = int(initial_logic)
@@ -77,15 +97,9 @@ class ModifiedObstacleVS(UnicycleVS):
                     for t in self.targets))
         if len(self.classes) != n:
             raise UserError(f"classes needs one entry per obstacle and target ({n})")
-        if nominal == "colreg":
-            self.colreg = ColregNominal(self.u_d, self.u_d if u_min is None else u_min,
-                                        colreg or ColregTuning())
 
     def _init_logic(self) -> None:
         self.l = list(self.initial_logics)
-        if self.colreg is not None:
-            self.colreg.choice = None
-            self.colreg.next_t = self.colreg.escort_until = -math.inf
 
     def _circle(self, i: int) -> tuple[float, float, float]:
         c = self._c[i]
@@ -159,7 +173,8 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
                  fixed: Sequence[bool] | None = None,
                  classes: Sequence[str] | None = None,
                  colreg: ColregTuning | None = None, u_min: float | None = None,
-                 a_max: float = A_MAX, solver: str = "fast") -> None:
+                 a_max: float = A_MAX, solver: str = "fast", plugin: Nominal | None = None,
+                 own_inputs: bool = False, filtered: bool = True) -> None:
         self.u_min = U_MIN_FRACTION * u_d if u_min is None else check(VSParams, "u_min", u_min)
         if not self.u_min <= u_d:
             raise UserError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
@@ -168,7 +183,8 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
                          omega_sat=omega_sat, Delta=Delta, lam=lam, sigma=sigma,
                          d_beta=d_beta, initial_logic=initial_logic, psi0=psi0, name=name,
                          targets=targets, logic=logic, fixed=fixed, classes=classes,
-                         colreg=colreg, u_min=self.u_min)
+                         colreg=colreg, u_min=self.u_min, plugin=plugin,
+                         own_inputs=own_inputs, filtered=filtered)
         self.Q = ((1.0 / (self.omega_sat * self.omega_sat), 0.0),
                   (0.0, 1.0 / (self.a_max * self.a_max)))
         self._cvx2 = (CvxpyFilter(2, len(self._c), self.Q, (-self.omega_sat, -self.a_max),
@@ -213,7 +229,9 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
             hi_a = min(am, (self.u_d - u) / h)
         ws = self.omega_sat
         V2 = min(max(V2, lo_a), hi_a)  # the nominal rate within the speed limits
-        if self._cvx2 is None:
+        if not self.filtered:  # barrier = none: the nominal as it is (docs/plugins.md)
+            res = QPResult((V1, V2), True, False)
+        elif self._cvx2 is None:
             if -ws <= V1 <= ws and all(a1 * V1 + a2 * V2 <= b for a1, a2, b in rows):
                 res = QPResult((V1, V2), True, False)  # the nominal is admissible
             else:

@@ -42,20 +42,26 @@ the thesis' VS always did (the same numbers, bit for bit).
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from cosim.errors import UserError
-from cosim.execution import Execution, RunResult, StopCondition
 from cosim.lazy import moved
 from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
-from cosim.system import SystemBuilder
 from guidance import barriers
-from guidance.colreg import ColregNominal
 from guidance.params import VS_DEFAULTS, VSParams
 from guidance.path import Path
+from guidance.plugin import (
+    Nominal,
+    PathState,
+    ShipState,
+    Situation,
+    StaticObstacle,
+    TargetState,
+    VesselState,
+    call,
+)
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
 from guidance.targets import Target
 from guidance.tracking import los_vectors
@@ -97,6 +103,8 @@ _WRITE_COMMON = VS_OUT.writer(
     "qp_feasible", "jumps", "qp_slack")
 #: the inputs a VS has per target ``<name>``: ``tgt_<name>_<port>``
 TARGET_IN = ("x", "y", "x_dot", "y_dot")
+#: the inputs of a VS with a plug-in nominal: the own ship, ``own_<port>`` (docs/plugins.md)
+OWN_IN = (("x", "m"), ("y", "m"), ("psi", "rad"), ("u", "m/s"), ("v", "m/s"), ("r", "rad/s"))
 
 
 def _suffix(i: int) -> str:
@@ -117,7 +125,7 @@ class VirtualVessel(PythonSlave):
 
     def __init__(self, name: str, path: Path, obstacles: Sequence[Obstacle],
                  u_d: float, T_B: float, solver: str = "fast",
-                 targets: Sequence[Target] = ()) -> None:
+                 targets: Sequence[Target] = (), own_inputs: bool = False) -> None:
         check(VSParams, "u_d", u_d)
         check(VSParams, "T_B", T_B)
         if solver not in ("fast", "cvxpy"):
@@ -134,7 +142,9 @@ class VirtualVessel(PythonSlave):
         self._c = [[o.x, o.y] for o in self.obstacles] + [[t.x, t.y] for t in self.targets]
         self._v = [[0.0, 0.0] for _ in self._c]
         self.radii = tuple([o.r for o in self.obstacles] + [t.r for t in self.targets])
-        self.feedthrough = bool(self.targets)
+        #: whether the VS reads inputs (targets, the own ship) and so evaluates in its publish
+        self._reads = bool(self.targets) or own_inputs
+        self.feedthrough = self._reads
         self._h: float | None = None
         self.u_d = float(u_d)
         self.T_B = float(T_B)
@@ -148,6 +158,10 @@ class VirtualVessel(PythonSlave):
         units["V1"], units["V2"] = self.input_units
         ins = [Variable(f"tgt_{t.name}_{p}", "input", u, 0.0) for t in self.targets
                for p, u in zip(TARGET_IN, ("m", "m", "m/s", "m/s"))]
+        #: the own ship's pose and velocity (``own_x`` ...), read by a plug-in nominal
+        self._own_at = len(ins) if own_inputs else None
+        if own_inputs:
+            ins += [Variable(f"own_{p}", "input", u, 0.0) for p, u in OWN_IN]
         super().__init__(name, ins + [Variable(n, "output", units[n], 0.0) for n, _ in names])
         self._idx = {n: i for i, (n, _) in enumerate(names)}
         #: per obstacle, the output indices of its B, l0, l1
@@ -168,8 +182,9 @@ class VirtualVessel(PythonSlave):
 
     @property
     def needs_publish(self) -> bool:
-        """A VS that reads targets evaluates in its publish (module docstring)."""
-        return bool(self.targets)
+        """A VS that reads targets (or the own ship) evaluates in its publish (module
+        docstring)."""
+        return self._reads
 
     def _publish(self, t: float) -> None:
         u, c, v = self.u, self._c, self._v
@@ -227,13 +242,13 @@ class VirtualVessel(PythonSlave):
             self._c[i][:] = [t.x, t.y]
             self._v[i][:] = [0.0, 0.0]
         self._init_state()
-        if not self.targets:
+        if not self._reads:
             self._evaluate(None)
 
     def _do_step(self, t: float, h: float) -> None:
         self._flow(h)
         self._t = t + h
-        if self.targets:
+        if self._reads:
             self._h = h  # evaluated in the next publish, with the targets at t + h
         else:
             self._evaluate(h)
@@ -330,41 +345,49 @@ class UnicycleVS(VirtualVessel):
     def __init__(self, name: str, path: Path, obstacles: Sequence[Obstacle],
                  start: Sequence[float], nominal: str, u_d: float, T_B: float,
                  omega_sat: float, Delta: float, lam: float, psi0: float | None,
-                 solver: str, targets: Sequence[Target] = ()) -> None:
+                 solver: str, targets: Sequence[Target] = (),
+                 plugin: Nominal | None = None, own_inputs: bool = False) -> None:
         super().__init__(name, path, obstacles, u_d=u_d, T_B=T_B, solver=solver,
-                         targets=targets)
-        if nominal not in ("los", "heading", "colreg"):
-            raise UserError(f"nominal {nominal!r}: the unicycle takes 'los', 'heading' or "
-                             "'colreg'")
+                         targets=targets, own_inputs=own_inputs and plugin is not None)
+        if plugin is None and nominal not in ("los", "heading"):
+            raise UserError(f"nominal {nominal!r}: this VS takes 'los' or 'heading', or a "
+                             "plug-in nominal object")
         check(VSParams, "omega_sat", omega_sat)
         check(VSParams, "Delta", Delta)
         check(VSParams, "lam", lam)
-        self.nominal = nominal
+        #: the nominal: ``los``/``heading`` inline, anything else through the protocol
+        self.nominal = type(plugin).name if plugin is not None else nominal
+        self.plugin = plugin
         self.omega_sat = float(omega_sat)
         self.Delta = float(Delta)
         self.lam = float(lam)
         self.start = (float(start[0]), float(start[1]))
-        self.psi0 = math.atan2(path.T[1], path.T[0]) if psi0 is None else float(psi0)
+        self.heading = math.atan2(path.T[1], path.T[0])
+        self.psi0 = self.heading if psi0 is None else float(psi0)
         self._cvx = (CvxpyFilter(1, len(self._c), [[1.0]], [-omega_sat], [omega_sat])
                      if solver == "cvxpy" else None)
+        self._held: tuple[float, float] | None = None
+        self._next_call = -math.inf
 
     def _nominal(self, qx: float, qy: float, Zx: float, Zy: float) -> float:
         p = self.path
         N1, N2 = p.N
-        if self.nominal == "heading":
+        plugin = self.plugin
+        if plugin is None and self.nominal == "heading":
             return -(N1 * Zx + N2 * Zy)
         e2 = N1 * (qx - p.d1[0]) + N2 * (qy - p.d1[1])
         _, (Zdx, Zdy) = los_vectors(e2, p.T, self.Delta)  # Z_d = [T N] Z_LOS, N = S T
-        if self.nominal == "colreg":
-            psi, self._u_star = self._colreg_choice(qx, qy, Zx, Zy, math.atan2(Zdy, Zdx))
+        if plugin is not None:
+            psi, self._u_star = self._command(plugin, qx, qy, Zx, Zy, e2,
+                                              math.atan2(Zdy, Zdx))
             Zdx, Zdy = math.cos(psi), math.sin(psi)
         zt1 = Zdx * Zx + Zdy * Zy
         zt2 = -Zdy * Zx + Zdx * Zy  # (S Z_d)^T Z
         return -self.omega_sat * zt2 / math.sqrt(1.0 - self.lam * self.lam * zt1 * zt1)
 
-    #: the COLREG nominal (``nominal = "colreg"``), set by the subclasses that take it
-    colreg: ColregNominal | None = None
     classes: tuple[str, ...] = ()
+    #: whether the barrier filters the nominal (``barrier = none``: it does not)
+    filtered = True
     _u_star = 0.0
 
     def _speed(self) -> float:
@@ -375,24 +398,57 @@ class UnicycleVS(VirtualVessel):
         c = self._c[i]
         return c[0], c[1], self.radii[i]
 
-    def _colreg_choice(self, qx: float, qy: float, Zx: float, Zy: float,
-                       psi_los: float) -> tuple[float, float]:
-        """The COLREG nominal's heading and speed (docs/equations.md §10b)."""
-        col = self.colreg
-        assert col is not None
-        if col.choice is not None and self._t < col.next_t:
-            return col.held  # between updates: nothing to compute
-        circles = []
-        for i, (c, v) in enumerate(zip(self._c, self._v)):
-            px, py, rm = self._circle(i)
-            circles.append((px, py, rm, v[0], v[1], self.classes[i],
-                            math.hypot(qx - c[0], qy - c[1])))
-        return col.choose(self._t, (qx, qy), self._speed(), (Zx, Zy), psi_los, circles)
+    def _command(self, plugin: Nominal, qx: float, qy: float, Zx: float, Zy: float,
+                 e2: float, psi_los: float) -> tuple[float, float]:
+        """The plug-in's course and speed, asked for every ``period`` seconds and held in
+        between (docs/plugins.md)."""
+        if self._held is None or self._t >= self._next_call:
+            cmd = call(plugin, self._situation(qx, qy, Zx, Zy, e2, psi_los))
+            self._held = (cmd.course, cmd.speed)
+            self._next_call = self._t + plugin.period
+        return self._held
+
+    def _situation(self, qx: float, qy: float, Zx: float, Zy: float, e2: float,
+                   psi_los: float) -> Situation:
+        """What the plug-in sees now (docs/plugins.md)."""
+        p, u, no = self.path, self._speed(), len(self.obstacles)
+        vs = VesselState(qx, qy, math.atan2(Zy, Zx), u, u * Zx, u * Zy)
+        along = p.T[0] * (qx - p.d1[0]) + p.T[1] * (qy - p.d1[1])
+        path = PathState(p.d1, p.d2, self.heading, along, e2, psi_los)
+        static = tuple(StaticObstacle(o.x, o.y, self.radii[i], self._keep_out(i))
+                       for i, o in enumerate(self.obstacles))
+        cls = self.classes if len(self.classes) == len(self._c) else ("unknown",) * len(self._c)
+        tgts = []
+        for j, t in enumerate(self.targets):
+            i = no + j
+            (cx, cy), (vx, vy) = self._c[i], self._v[i]
+            tgts.append(TargetState(t.name, cx, cy, math.atan2(vy, vx), math.hypot(vx, vy),
+                                    vx, vy, self.radii[i], cls[i], self._keep_out(i)))
+        return Situation(self._t, self.u_d, self._own_state(vs), vs, path, tuple(tgts),
+                         static)
+
+    def _keep_out(self, i: int) -> tuple[float, float, float]:
+        if self.filtered:
+            return self._circle(i)
+        c = self._c[i]
+        return c[0], c[1], self.radii[i]
+
+    def _own_state(self, vs: VesselState) -> ShipState:
+        """The own ship from the inputs, or (a VS run alone) the VS itself."""
+        k = self._own_at
+        if k is None:
+            return ShipState(vs.x, vs.y, vs.course, vs.speed, 0.0, self.omega, vs.course,
+                             vs.speed)
+        x, y, psi, u, v, r = self.u[k:k + 6]
+        return ShipState(x, y, psi, u, v, r, psi + math.atan2(v, u), math.hypot(u, v))
 
     def _init_state(self) -> None:
         self.q = list(self.start)
         self.Z = [math.cos(self.psi0), math.sin(self.psi0)]
         self.omega = 0.0
+        self._held, self._next_call = None, -math.inf
+        if self.plugin is not None:
+            self.plugin.reset()
         self._init_logic()
 
     def _init_logic(self) -> None:
@@ -424,7 +480,9 @@ class UnicycleVS(VirtualVessel):
             Bs.append(B)
             rows.append((LgB, -g * B - LfB))
         ws = self.omega_sat
-        if self._cvx is None:
+        if not self.filtered:  # barrier = none: the nominal as it is (docs/plugins.md)
+            res = QPResult((V1,), True, False)
+        elif self._cvx is None:
             res = solve_1d(V1, rows, -ws, ws)
         else:
             res = self._cvx.solve((V1,), [[a] for a, _ in rows], [b for _, b in rows])
@@ -509,66 +567,12 @@ class SynergisticVS(UnicycleVS):
 
 
 
-# =============================================================================== stop rules
-#: along-path speed below which the VS has stagnated [m/s] (docs/equations.md §6)
-STAGNATION_SPEED = 1e-5
-GOAL_RADIUS = 1.0  #: the potential VS has arrived within this distance of the goal [m]
-
-
-#: with targets: stagnation is along-path progress below this fraction of ``u_d`` ...
-STAGNATION_FRACTION = 0.1
-STAGNATION_WINDOW = 600.0  #: ... over this window [s] (docs/equations.md §9d)
-
-
-class WindowedStagnation:
-    """True once the along-path progress over the last ``window`` seconds (``steps``
-    communication steps) is below ``fraction * u_d * window``: the liveness rule of a VS among
-    targets, which a constant-speed unicycle crossing the path meets only by chance in its
-    instantaneous form.  One instance per run: it keeps the window's samples."""
-
-    def __init__(self, u_d: float, h: float, window: float = STAGNATION_WINDOW,
-                 fraction: float = STAGNATION_FRACTION) -> None:
-        self.steps = max(1, round(window / h))
-        self.least = fraction * u_d * self.steps * h
-        self.buf: deque[float] = deque(maxlen=self.steps + 1)
-
-    def __call__(self, s: float) -> bool:
-        buf = self.buf
-        buf.append(s)
-        return len(buf) > self.steps and s - buf[0] < self.least
-
-
-def stop_conditions(vs: VirtualVessel, h: float | None = None) -> list[StopCondition]:
-    """The stop rules (docs/equations.md §6) for a VS published under ``vs.name``: the end
-    of the path (along-path distance), the goal (potential VS, within 1 m), stagnation
-    (``|T^T q_dot| < 1e-5``; for a VS with targets and a step ``h``, the windowed rule of
-    :class:`WindowedStagnation`)."""
-    n = vs.name
-    if vs.seeks_goal:
-        return [StopCondition("goal_reached", (f"{n}.goal_dist",),
-                              lambda d: d < GOAL_RADIUS)]
-    length = vs.path.length
-    end = StopCondition("end_of_path", (f"{n}.s",), lambda s: s >= length)
-    if vs.targets and h is not None:
-        return [end, StopCondition("stagnation", (f"{n}.s",), WindowedStagnation(vs.u_d, h))]
-    return [end, StopCondition("stagnation", (f"{n}.s_dot",),
-                               lambda v: abs(v) < STAGNATION_SPEED)]
-
-
-def run_alone(vs: VirtualVessel, h: float, t_end: float = 5000.0,
-              record: Sequence[str] = ("x", "y", "psi", "clearance", "U1", "U2", "l0", "l1",
-                                       "jumps", "s_dot")) -> RunResult:
-    """Run a VS by itself through the master (no own-ship) with the stop rules of
-    docs/equations.md §6."""
-    b = SystemBuilder()
-    b.add(vs)
-    rec = {k: f"{vs.name}.{k}" for k in record}
-    return Execution(b.build(), h, record=rec, stop=stop_conditions(vs)).run(t_end)
-
-
 #: the VS classes that moved to their own modules, still importable from here
 __getattr__ = moved(__name__, {  # PEP 562: loaded on first use, no import cycle
     "ModifiedObstacleVS": "guidance.modified", "SpeedUnicycleVS": "guidance.modified",
     "U_MIN_FRACTION": "guidance.modified", "A_MAX": "guidance.modified",
-    "PotentialVS": "guidance.potential"})
+    "PotentialVS": "guidance.potential", "STAGNATION_SPEED": "guidance.stops",
+    "GOAL_RADIUS": "guidance.stops", "STAGNATION_FRACTION": "guidance.stops",
+    "STAGNATION_WINDOW": "guidance.stops", "WindowedStagnation": "guidance.stops",
+    "stop_conditions": "guidance.stops", "run_alone": "guidance.stops"})
 

@@ -47,8 +47,10 @@ def _build_fmu(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from guidance.plugin import load_plugins
     from scenarios.study import parse_size, run_file
 
+    load_plugins(args.plugin or [])  # before the file: its nominal column names them
     outs = _outputs(args.outputs)
     scenarios, targets, scratch = args.scenarios, args.targets, None
     if _situations(scenarios):  # traffic situations: run as the import would write them
@@ -105,7 +107,9 @@ def _report_run(args: argparse.Namespace, outs: tuple[str, ...], results: list[A
             why = (f" after {n} infeasible QP steps from t = "
                    f"{cast(float, r.metrics['t_first_infeasible']):.6g} s: the QP could not "
                    "keep the promise, which holds on certified steps only "
-                   "(docs/equations.md §9)") if n else ": the barrier's promise did not hold"
+                   "(docs/equations.md §9)") if n else (
+                ": unfiltered (barrier = none), nothing promised it" if r.scenario.barrier
+                == "none" else ": the barrier's promise did not hold")
             print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
                   f"{-clear:.3g} m inside {what}{why} (vs_safe = False in summary.csv)",
                   file=sys.stderr)
@@ -146,6 +150,7 @@ def _sweep(args: argparse.Namespace) -> int:
               "random": args.random or [], "samples": args.samples or 0,
               "seed": args.seed or 0, "ship": args.ship, "ports": args.ports}
     table = sweep(**kw, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                  plugins=args.plugin or [],
                   timeseries=not args.no_timeseries, force=args.force,
                   progress=not args.no_progress, timeout=args.timeout,
                   max_runs=args.max_runs, max_memory=parse_size(args.max_memory),
@@ -166,7 +171,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate, _add_import,
-                _add_export):
+                _add_export, _add_scorecard):
         add(sub)
     return p
 
@@ -200,9 +205,16 @@ def _add_run(sub: Any) -> None:
                    help="what to write, of parquet,csv,figures,report (default all; what an "
                    "older run wrote and this one does not is kept)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_plugin(r)
     r.add_argument("--max-memory", default="4G", metavar="SIZE",
                    help="refuse a case whose estimated memory exceeds SIZE (default 4G)")
     r.set_defaults(func=_run)
+
+
+def _add_plugin(p: Any) -> None:
+    p.add_argument("--plugin", action="append", metavar="FILE.py|MODULE",
+                   help="register the nominals (collision-avoidance designs) a Python file "
+                   "or module defines, for the nominal column (repeatable; docs/plugins.md)")
 
 
 def _add_sweep(sub: Any) -> None:
@@ -234,6 +246,7 @@ def _add_sweep(sub: Any) -> None:
     s.add_argument("--ship", metavar="FMU", help="another ship plant FMU")
     s.add_argument("--ports", metavar="MAP.toml", help="port map of --ship")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_plugin(s)
     s.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for --scheduler (default 10)")
     s.set_defaults(func=_sweep)
@@ -340,6 +353,41 @@ def _generate(args: argparse.Namespace) -> int:
                        table=table, design=args.design, force=args.force,
                        inputs=[args.table] if args.table else [])
     print(f"{a}\n{b}")
+    return EXIT_OK
+
+
+def _add_scorecard(sub: Any) -> None:
+    c = sub.add_parser("scorecard", help="score finished runs side by side: one column per "
+                       "run folder (per design)", description="Reads each DIR's summary.csv "
+                       "and encounters.csv (docs/plugins.md, the scorecard).")
+    c.add_argument("dirs", nargs="+", metavar="DIR", help="the --out of a 'shipcosim run'")
+    c.add_argument("--out", metavar="FILE.csv", help="also write the table as CSV")
+    c.add_argument("--force", action="store_true", help="replace FILE.csv if it exists")
+    c.set_defaults(func=_scorecard)
+
+
+def _scorecard(args: argparse.Namespace) -> int:
+    from cosim.files import atomic_write
+    from scenarios.scorecard import ScorecardError, format_scorecard, scorecard
+
+    table = scorecard(args.dirs)
+    if args.out:
+        from pathlib import Path
+
+        out = Path(args.out)
+        if out.is_symlink() or out.is_dir():
+            raise ScorecardError(f"--out {out}: is a symbolic link or a folder; give a file")
+        if out.exists() and not args.force:
+            raise ScorecardError(f"--out {out}: exists; pass --force to replace it")
+        if not out.parent.is_dir():
+            raise ScorecardError(f"--out {out}: no folder {out.parent}")
+        inputs = {(Path(d) / f).resolve() for d in args.dirs
+                  for f in ("summary.csv", "encounters.csv")}
+        if out.resolve() in inputs:
+            raise ScorecardError(f"--out {out}: is one of the runs' own files; write the "
+                                 "scorecard elsewhere")
+        atomic_write(out, lambda p: table.to_csv(p, index=False))
+    print(format_scorecard(table))
     return EXIT_OK
 
 

@@ -1,10 +1,11 @@
 """One typed case configuration (``cosim.params``): every optional scenario column is a typed
-field of one of four dataclasses, which carries its default, unit, meaning and range once.
+field of one of five dataclasses, which carries its default, unit, meaning and range once.
 
 * :class:`~guidance.params.VSParams` — the virtual vessel and its safety filter;
 * :class:`~guidance.params.TrackingParams` — the own ship's LOS guidance and controller;
 * :class:`PlantOptions` — the project's own plant FMU: current and initial state;
-* :class:`RunOptions` — how long, and which ship FMU and port map.
+* :class:`RunOptions` — how long, and which ship FMU and port map;
+* :class:`~guidance.sbmpc.SBMPCParams` — the SB-MPC nominal's tuning.
 
 The scenario parser takes its columns, defaults and range checks from :data:`COLUMNS`; the
 constructors check their arguments against the same fields; the table of optional columns in
@@ -21,6 +22,7 @@ from typing import Any, NamedTuple
 
 from cosim.params import Spec, param, specs
 from guidance.params import TrackingParams, VSParams
+from guidance.sbmpc import SBMPCParams
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,7 @@ class Column(NamedTuple):
 
 def _columns() -> dict[str, Column]:
     groups = {"vs": VSParams, "tracking": TrackingParams, "plant": PlantOptions,
-              "run": RunOptions}
+              "run": RunOptions, "sbmpc": SBMPCParams}
     every = {g: [(n, d, sp) for n, d, sp in specs(cls)] for g, cls in groups.items()}
 
     def take(g: str, names: tuple[str, ...] | None = None) -> list[tuple[str, Column]]:
@@ -99,7 +101,8 @@ def _columns() -> dict[str, Column]:
 
     # the order of the documentation table: run length, VS, OS guidance, plant, controller,
     # ship swap, where an imported situation is on the globe
-    order = (take("run", ("t_end",)) + take("vs") + take("tracking", ("os_lookahead",))
+    order = (take("run", ("t_end",)) + take("vs") + take("sbmpc")
+             + take("tracking", ("os_lookahead",))
              + take("plant") + [c for c in take("tracking") if c[0] != "os_lookahead"]
              + take("run", ("ship_fmu", "ports"))
              + take("run", ("origin_lat", "origin_lon", "own_length", "own_beam")))
@@ -118,16 +121,19 @@ class CaseConfig:
     tracking: TrackingParams = dataclasses.field(default_factory=TrackingParams)
     plant: PlantOptions = dataclasses.field(default_factory=PlantOptions)
     run: RunOptions = dataclasses.field(default_factory=RunOptions)
+    sbmpc: SBMPCParams = dataclasses.field(default_factory=SBMPCParams)
 
     @classmethod
     def from_columns(cls, values: dict[str, Any]) -> CaseConfig:
         """From ``{column: value}`` of already checked values."""
-        per: dict[str, dict[str, Any]] = {"vs": {}, "tracking": {}, "plant": {}, "run": {}}
+        per: dict[str, dict[str, Any]] = {"vs": {}, "tracking": {}, "plant": {}, "run": {},
+                                          "sbmpc": {}}
         for col, v in values.items():
             c = COLUMNS[col]
             per[c.group][c.field] = v
         return cls(VSParams(**per["vs"]), TrackingParams(**per["tracking"]),
-                   PlantOptions(**per["plant"]), RunOptions(**per["run"]))
+                   PlantOptions(**per["plant"]), RunOptions(**per["run"]),
+                   SBMPCParams(**per["sbmpc"]))
 
 
 def markdown_table() -> str:

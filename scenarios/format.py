@@ -33,7 +33,7 @@ REQUIRED = ("id", "vessel", "barrier", "nominal", "start_x", "start_y", "end_x",
 OBSTACLE = ("obstacle_x", "obstacle_y", "obstacle_r")
 ENUMS = {
     "vessel": ("particle", "unicycle", "variable_speed_unicycle", "potential"),
-    "barrier": ("cbf", "synergistic", "modified_obstacle", "log_barrier"),
+    "barrier": ("cbf", "synergistic", "modified_obstacle", "log_barrier", "none"),
     "nominal": ("tanh_return", "los", "heading", "gradient", "colreg"),
     "integrator": ("rk4", "euler"),
 }
@@ -43,8 +43,12 @@ COMBINATIONS = {
     ("unicycle", "synergistic"): ("los", "heading"),
     ("unicycle", "modified_obstacle"): ("los", "heading", "colreg"),
     ("variable_speed_unicycle", "modified_obstacle"): ("colreg", "los", "heading"),
+    ("variable_speed_unicycle", "none"): ("colreg", "los", "heading"),
     ("potential", "log_barrier"): ("gradient",),
 }
+#: the (vessel, barrier) pairs that also take any registered plug-in nominal (docs/plugins.md)
+PLUGGABLE = (("unicycle", "modified_obstacle"), ("variable_speed_unicycle", "modified_obstacle"),
+             ("variable_speed_unicycle", "none"))
 
 
 class ScenarioError(UserError):
@@ -217,7 +221,7 @@ def _row(p: FsPath, line: int, rid: str, cells: dict[str, str]) -> Scenario:
 
 
 def _check_kind(where: str, cells: dict[str, str]) -> None:
-    for col in ("vessel", "barrier", "nominal"):
+    for col in ("vessel", "barrier"):
         if cells[col] not in ENUMS[col]:
             raise ScenarioError(f"{where}: column {col}: unknown value {cells[col]!r} "
                                 f"(allowed: {', '.join(ENUMS[col])})")
@@ -226,9 +230,25 @@ def _check_kind(where: str, cells: dict[str, str]) -> None:
         ok = ", ".join(f"{v}+{b}" for v, b in COMBINATIONS)
         raise ScenarioError(f"{where}: columns vessel, barrier: {key[0]} with {key[1]} is not "
                             f"a virtual vessel (choose one of {ok})")
-    if cells["nominal"] not in COMBINATIONS[key]:
-        raise ScenarioError(f"{where}: column nominal: {cells['nominal']!r} does not go with "
-                            f"{key[0]}+{key[1]} (allowed: {', '.join(COMBINATIONS[key])})")
+    nom = cells["nominal"]
+    if nom in COMBINATIONS[key]:
+        return
+    if nom not in ENUMS["nominal"]:
+        from cosim.errors import UnknownNameError
+        from guidance.plugin import lookup
+
+        try:
+            lookup(nom)
+        except UnknownNameError as e:
+            raise ScenarioError(f"{where}: column nominal: {e}") from None
+        if key in PLUGGABLE:
+            return
+        ok = ", ".join(f"{v}+{b}" for v, b in PLUGGABLE)
+        raise ScenarioError(f"{where}: column nominal: the plug-in nominal {nom!r} needs a "
+                            f"unicycle VS (vessel+barrier one of {ok}), not {key[0]}+{key[1]}")
+    raise ScenarioError(f"{where}: column nominal: {nom!r} does not go with "
+                        f"{key[0]}+{key[1]} (allowed: {', '.join(COMBINATIONS[key])}"
+                        f"{', or a plug-in' if key in PLUGGABLE else ''})")
 
 
 def _geometry(where: str, cells: dict[str, str], num: dict[str, float]

@@ -24,7 +24,6 @@ from cosim.system import AlgebraicLoopError, System, SystemBuilder
 from fmus import model
 from fmus.build import cached_fmu
 from fmus.model import parameter_problem
-from guidance.colreg import ColregTuning
 from guidance.loop import ship_loop
 from guidance.margin import premise
 from guidance.modified import ModifiedObstacleVS, SpeedUnicycleVS
@@ -33,6 +32,7 @@ from guidance.plant import ShipPlant
 from guidance.ports import DEFAULT_PORTS, PortMap
 from guidance.potential import PotentialVS
 from guidance.shipfilter import ShipFilter
+from guidance.stops import stop_conditions
 from guidance.targets import KinematicTarget, Target, fmu_target
 from guidance.tracking import BacksteppingController, ControllerParams, GainError, LOSGuidance
 from guidance.vessels import (
@@ -41,7 +41,6 @@ from guidance.vessels import (
     ParticleVS,
     SynergisticVS,
     VirtualVessel,
-    stop_conditions,
 )
 from scenarios.case import auto_margin as auto_margin
 from scenarios.case import (
@@ -63,6 +62,7 @@ from scenarios.format import check_id as check_id
 from scenarios.format import optional_columns as optional_columns
 from scenarios.format import read_cases
 from scenarios.format import select as select
+from scenarios.nominal import nominal_of
 from scenarios.targets import companion, load_targets
 
 
@@ -118,7 +118,8 @@ SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_s
                  "targets", "infeasible_steps", "t_first_infeasible",
                  "min_clearance_vs_certified", "colreg_violations", "escort_s", "max_offset",
                  "final_offset", "ship_filter_active_steps", "ship_filter_infeasible_steps",
-                 "saturated_steps", "os_margin", "os_margin_premise", "fmu_messages")
+                 "saturated_steps", "os_margin", "os_margin_premise", "fmu_messages",
+                 "design", "time_lost")
 #: every column of summary.csv, in order
 SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 
@@ -300,13 +301,12 @@ def virtual_vessel(sc: Scenario, p: VSParams) -> VirtualVessel:
                              omega_sat=p.omega_sat, k1=p.k1, Delta=p.Delta, lam=p.lam,
                              initial_logic=(int(p.initial_l0), int(p.initial_logic)),
                              targets=tg)
-    if sc.barrier == "modified_obstacle":
+    if sc.barrier in ("modified_obstacle", "none"):
         common: dict[str, Any] = dict(
             u_d=p.u_d, T_B=p.T_B, omega_sat=p.omega_sat, Delta=p.Delta, lam=p.lam,
             sigma=p.sigma, d_beta=p.d_beta, initial_logic=int(p.initial_logic), targets=tg,
             logic=case.logic, fixed=case.fixed, classes=case.classes,
-            colreg=ColregTuning(range=p.colreg_range, horizon=p.colreg_horizon,
-                                margin=p.colreg_margin, stand_on_range=p.stand_on_range))
+            plugin=nominal_of(sc), own_inputs=True, filtered=sc.barrier != "none")
         if sc.vessel == "variable_speed_unicycle":
             return SpeedUnicycleVS(path, obs, sc.start, sc.nominal, u_min=p.u_min,
                                    a_max=p.a_max, **common)
@@ -496,6 +496,10 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
     m["error"] = error or ""
     m.update(case_metrics(sc, df, enc))
     m.update(ship_metrics(sc, df))
+    m["design"] = f"{sc.vessel}+{sc.barrier}+{sc.nominal}"
+    # the time the case took beyond the path at u_d (a run that reached the path's end)
+    m["time_lost"] = (float(df.index[-1]) - sc.case.path.length / sc.config.vs.u_d
+                      if reason == "end_of_path" and len(df) else math.nan)
     plant = system.slaves.get("plant")
     dims = getattr(plant, "dimensions", None)
     run = sc.config.run

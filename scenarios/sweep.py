@@ -159,15 +159,18 @@ def _write_text(path: Path, text: str) -> None:
 
 
 def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
-             timeseries: bool) -> dict[str, Any]:
+             timeseries: bool, plugins: tuple[tuple[str, str | None], ...] = ()
+             ) -> dict[str, Any]:
     """Run one point where this function runs (a Dask worker): returns its summary row and,
     if asked, its time series as Parquet bytes.  Never raises for a bad run: the error is in
-    the row."""
+    the row.  ``plugins`` are registered here first (:func:`guidance.plugin.sources`)."""
+    from guidance.plugin import load_sources
     from guidance.ports import PortMap
     from scenarios.scenario import build, run_scenario
 
     t0 = time.perf_counter()
     try:
+        load_sources(plugins)
         if spec.kind == "own":
             path = _fmu_on_worker(blobs[spec.sha], spec.sha)
             res = run_scenario(run.scenario, built=build(run.scenario, own_fmu=path))
@@ -384,8 +387,11 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
                           "--no-timeseries, or fewer runs)")
 
 
-def check_options(workers: int | None, timeout: float, max_runs: int = MAX_RUNS) -> None:
-    """``--workers``, ``--timeout`` and ``--max-runs`` as values a sweep can use."""
+def check_options(workers: int | None, timeout: float, max_runs: int = MAX_RUNS,
+                  ship: str | Path | None = None, ports: str | Path | None = None) -> None:
+    """``--workers``, ``--timeout``, ``--max-runs`` and ``--ports`` as a sweep can use them."""
+    if ports is not None and ship is None:
+        raise SweepError("--ports needs --ship (the project's plant has its own map)")
     if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
         raise SweepError(f"--max-runs {max_runs}: must be at least 1")
     if workers is not None and (isinstance(workers, bool) or workers < 1):
@@ -403,22 +409,23 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
           ports: str | Path | None = None, progress: bool = False,
           timeout: float = 10.0, max_runs: int = MAX_RUNS,
           max_memory: int | None = None, definition: str | Path | None = None,
-          warn: Callable[[str], None] | None = None) -> pd.DataFrame:
+          warn: Callable[[str], None] | None = None,
+          plugins: Sequence[str] = ()) -> pd.DataFrame:
     """Run a sweep (module docstring) and return ``sweep.parquet`` as a DataFrame: one row per
     run, its parameters, then every summary column, the package version and the FMU's
     SHA-256.  Runs already on disk in ``out`` are kept (``force`` reruns them).  Everything is
     checked before the first write: the flags, every value, the sweep's size against
     ``max_runs`` and its budgets, the ship, and the output folder (``prepare_out``);
-    ``definition`` is the ``--from`` file, if any."""
+    ``definition`` is the ``--from`` file; ``plugins`` are registered here and on each worker."""
+    from guidance.plugin import sources
     from scenarios.study import DEFAULT_MAX_MEMORY
 
-    check_options(workers, timeout, max_runs)
+    check_options(workers, timeout, max_runs, ship, ports)
+    srcs = sources(plugins)
     g = grid if isinstance(grid, dict) else parse_grid(grid)
     r = random if isinstance(random, dict) else parse_random(random)
-    scen = select(load(path), cases, str(path))
-    runs = plan(scen, g, r, samples, seed, max_runs)
-    if ports is not None and ship is None:
-        raise SweepError("--ports needs --ship (the project's plant has its own map)")
+    runs = plan(select(load(path), cases, str(path)), g, r, samples, seed, max_runs)
+    scen = [x.scenario for x in runs]
     say = warn or (lambda m: None)
     inputs = [Path(path), *(Path(p) for p in (ship, ports, definition) if p is not None)]
     inputs += [sc.file_column(k) for sc in scen for k in ("ship_fmu", "ports") if k in sc.opts]
@@ -437,7 +444,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
             write_definition(root, path, cases, g, r, samples, seed, ship, ports)
         try:
             if cl is not None:
-                _compute(cl, todo, specs, blobs, root, done, timeseries, progress)
+                _compute(cl, todo, specs, blobs, root, done, timeseries, progress, srcs)
         except KeyboardInterrupt as e:
             from cosim.interrupt import requested
             from scenarios.study import RunInterrupted
@@ -459,7 +466,8 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
 
 def _compute(cl: _Cluster, todo: list[Run], specs: dict[str, ShipSpec],
              blobs: dict[str, bytes], root: Path, done: dict[str, dict[str, Any]],
-             timeseries: bool, progress: bool) -> None:
+             timeseries: bool, progress: bool,
+             plugins: tuple[tuple[str, str | None], ...] = ()) -> None:
     """Submit the runs, write each one as it arrives; Ctrl-C cancels the rest."""
     from dask.distributed import as_completed
 
@@ -473,7 +481,7 @@ def _compute(cl: _Cluster, todo: list[Run], specs: dict[str, ShipSpec],
         for x in todo:
             sp = specs[x.run_id]
             futs[cl.client.submit(run_task, x, sp, {h: remote[h] for h in sp.blobs},
-                                  timeseries, pure=False)] = x
+                                  timeseries, plugins, pure=False)] = x
         if progress:
             import sys
 
