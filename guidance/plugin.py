@@ -1,6 +1,6 @@
 """Collision-avoidance designs as plug-ins (docs/plugins.md): a *nominal* turns the situation
 into a commanded course and speed; the case's barrier filters what the virtual vessel makes of
-it (docs/equations.md §10c), or ``barrier = none`` runs it unfiltered.
+it (docs/equations.md §13), or ``barrier = none`` runs it unfiltered.
 
 A plug-in is a subclass of :class:`Nominal` with a ``name`` (what a scenario's ``nominal``
 column says), a ``period`` (seconds between calls; the command is held in between) and a

@@ -1,5 +1,5 @@
 """Scenario-based MPC (SB-MPC), the field's baseline collision avoidance, as the built-in
-nominal ``sbmpc`` (docs/equations.md §13; Johansen, Perez, Cristofaro 2016, *Ship collision
+nominal ``sbmpc`` (docs/equations.md §13b; Johansen, Perez, Cristofaro 2016, *Ship collision
 avoidance and COLREGS compliance using simulation-based control behavior selection with
 predictive hazard assessment*, IEEE T-ITS 17(12)).
 
@@ -36,7 +36,7 @@ GIVE_WAY = ("head_on", "crossing_give_way")
 
 @dataclass(frozen=True)
 class SBMPCParams:
-    """SB-MPC's tuning (docs/equations.md §13); each field is a scenario column."""
+    """SB-MPC's tuning (docs/equations.md §13b); each field is a scenario column."""
 
     sbmpc_period: float = param(5.0, "s", "SB-MPC: time between re-plans", gt=0)
     sbmpc_horizon: float = param(600.0, "s", "SB-MPC: prediction horizon", gt=0)
@@ -70,7 +70,8 @@ class SBMPCParams:
 class Costs:
     """The parts of each behaviour's cost (one entry per behaviour, in the order of
     :attr:`SBMPC.chi` and :attr:`SBMPC.P`): the hazard ``max_i max_t [C R + kappa mu +
-    lambda tau]``, the deviation ``f`` and the change ``g``; ``total`` is their sum."""
+    lambda tau]`` (``tau`` at the closest approach), the deviation ``f`` and the change ``g``;
+    ``total`` is their sum."""
 
     hazard: NDArray[np.float64]
     f: NDArray[np.float64]
@@ -82,7 +83,7 @@ class Costs:
 
 
 class SBMPC(Nominal):
-    """SB-MPC (module docstring; docs/equations.md §13)."""
+    """SB-MPC (module docstring; docs/equations.md §13b)."""
 
     name = "sbmpc"
     period = SBMPCParams.sbmpc_period
@@ -106,7 +107,7 @@ class SBMPC(Nominal):
         return np.maximum(self.P * self.u_d, self.u_least)
 
     def costs(self, s: Situation) -> Costs:
-        """Every behaviour's cost in situation ``s`` (docs/equations.md §13)."""
+        """Every behaviour's cost in situation ``s`` (docs/equations.md §13b)."""
         p = self.p
         course = s.path.los_course + self.chi  # (K,)
         U = self.speeds()
@@ -128,7 +129,7 @@ class SBMPC(Nominal):
                 vy: NDArray[np.float64],
                 obs: list[tuple[float, float, float, float, float, str]]
                 ) -> NDArray[np.float64]:
-        """``max_i max_t [C_i R_i + kappa mu_i + lambda tau_i]`` per behaviour."""
+        """``max_i (max_t [C_i R_i + kappa mu_i] + lambda tau_i)`` per behaviour."""
         p, t = self.p, self.t
         a = np.array([o[:5] for o in obs])  # (M, 5)
         # relative position target - own at each instant: (K, M, T)
@@ -151,13 +152,16 @@ class SBMPC(Nominal):
         give_way = np.array([o[5] in GIVE_WAY for o in obs])[None, :, None]
         port = (self.chi < 0.0)[:, None, None]
         mu = close & starboard_or_ahead & give_way & port
-        # the own ship's bearing from a crossing give-way target's heading: cutting its bow
-        tcourse = np.arctan2(a[:, 3], a[:, 2])[None, :, None]
-        alpha = np.angle(np.exp(1j * (np.arctan2(-ey, -ex) - tcourse)))
+        # crossing a give-way target's bow: at the predicted closest approach, within
+        # d_close, the own ship is ahead of the target's beam (in front of it)
+        n = np.argmin(d, axis=2)[:, :, None]  # (K, M, 1): the instant of the CPA
+        cx, cy = np.take_along_axis(ex, n, 2), np.take_along_axis(ey, n, 2)
+        front = -(cx * a[:, 2][None, :, None] + cy * a[:, 3][None, :, None]) > 0.0
         crossing = np.array([o[5] == "crossing_give_way" for o in obs])[None, :, None]
-        tau = close & crossing & (np.abs(alpha) < ahead)
-        cost = C[:, :, None] * R + p.sbmpc_kappa * mu + p.sbmpc_lambda * tau
-        return np.asarray(cost.max(axis=(1, 2)), dtype=np.float64)
+        tau = (np.take_along_axis(d, n, 2) <= p.sbmpc_d_close) & crossing & front
+        cost = (C[:, :, None] * R + p.sbmpc_kappa * mu).max(axis=2) + p.sbmpc_lambda * tau[
+            :, :, 0]
+        return np.asarray(cost.max(axis=1), dtype=np.float64)
 
     def command(self, s: Situation) -> Command:
         total = self.costs(s).total

@@ -30,6 +30,8 @@ from cosim.errors import (
 from cosim.interrupt import install, requested
 from scenarios import version
 
+#: the designs of generated and imported cases (scenarios.imazu.DESIGNS, without importing it)
+DESIGN_CHOICES = ("thesis", "colreg", "sbmpc", "sbmpc-unfiltered")
 #: the default of ``sweep --max-runs`` (scenarios.sweep.MAX_RUNS, without importing Dask)
 MAX_RUNS = 10_000
 
@@ -261,9 +263,10 @@ def _add_import(sub: Any) -> None:
                    "them (*.json)")
     m.add_argument("--out", required=True, metavar="FILE.csv", help="the scenario file to "
                    "write (FILE.targets.csv beside it)")
-    m.add_argument("--design", choices=("thesis", "colreg"), default="colreg",
+    m.add_argument("--design", choices=DESIGN_CHOICES, default="colreg",
                    help="the own ship's design (default colreg: the variable-speed unicycle "
-                   "with the COLREG nominal)")
+                   "with the COLREG nominal; sbmpc: with SB-MPC under the barrier; "
+                   "sbmpc-unfiltered: SB-MPC alone)")
     m.add_argument("--margin", type=float, default=100.0, metavar="M", help="added to half "
                    "the two ships' lengths for each target's radius [m] (default 100)")
     m.add_argument("--force", action="store_true", help="replace the files if they exist")
@@ -310,7 +313,7 @@ def _add_generate(sub: Any) -> None:
                    help="own-ship speed [m/s] (default: the thesis ship's u_d)")
     g.add_argument("--r", type=float, default=200.0, metavar="R",
                    help="targets' safety radius [m] (default 200)")
-    g.add_argument("--design", choices=("thesis", "colreg"), default=None,
+    g.add_argument("--design", choices=DESIGN_CHOICES, default=None,
                    help="thesis: unicycle + modified obstacle + LOS (imazu.csv; imazu's "
                    "default); colreg: the variable-speed unicycle with the COLREG nominal "
                    "(imazu_colreg.csv; trafficgen's default)")

@@ -62,6 +62,11 @@ DESIGNS = {
     "thesis": (("unicycle", "modified_obstacle", "los"), "imazu_", "imazu"),
     "colreg": (("variable_speed_unicycle", "modified_obstacle", "colreg"), "imazu_colreg_",
                "imazu_colreg"),
+    # SB-MPC (docs/equations.md §13) under the barrier, and alone
+    "sbmpc": (("variable_speed_unicycle", "modified_obstacle", "sbmpc"), "imazu_sbmpc_",
+              "imazu_sbmpc"),
+    "sbmpc-unfiltered": (("variable_speed_unicycle", "none", "sbmpc"), "imazu_sbmpc_none_",
+                         "imazu_sbmpc_none"),
 }
 VESSEL = DESIGNS["thesis"][0]
 DT = 0.1

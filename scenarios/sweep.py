@@ -426,13 +426,12 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     r = random if isinstance(random, dict) else parse_random(random)
     runs = plan(select(load(path), cases, str(path)), g, r, samples, seed, max_runs)
     scen = [x.scenario for x in runs]
-    say = warn or (lambda m: None)
     inputs = [Path(path), *(Path(p) for p in (ship, ports, definition) if p is not None)]
     inputs += [sc.file_column(k) for sc in scen for k in ("ship_fmu", "ports") if k in sc.opts]
     root = prepare_out(out, inputs, definition)
     _check_budgets(runs, root, timeseries, max_memory or DEFAULT_MAX_MEMORY)
     specs, blobs = _specs(runs, ship, ports)
-    done = {} if force else runs_on_disk(root, runs, say)
+    done = {} if force else runs_on_disk(root, runs, warn or (lambda m: None))
     todo = [x for x in runs if x.run_id not in done]
     meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
                                      for rid, sp in specs.items()}
