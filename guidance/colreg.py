@@ -90,6 +90,9 @@ class ColregTuning:
     heading_step: float = 1.0  #: deg: the candidate headings, all round
     speeds: tuple[float, ...] = (1.0, 0.75, 0.5, 0.2)  #: candidate speeds, fractions of u_d
     speed_cost: float = 60.0  #: deg of heading change one full unit of speed fraction costs
+    #: ... when every target near is one we overtake (or static): slowing down behind a
+    #: slower ship is not how it is overtaken (rule 13), so a turn out past it is preferred
+    overtake_speed_cost: float = 240.0
     port_factor: float = 1.5  #: a turn to port costs this many times a turn to starboard
     hysteresis: float = 3.0  #: deg: the last choice is kept unless another is this much better
     update: float = 1.0  #: s: how often the choice is made
@@ -116,6 +119,9 @@ class ColregNominal:
         self.cost = turn + tuning.speed_cost * (1.0 - self.U / u_d)
         self._cos, self._sin = np.cos(self.dpsi), np.sin(self.dpsi)
         self._order = np.argsort(self.cost, kind="stable")
+        #: the costs and their order when only targets we overtake are near
+        self._overtake_cost = turn + tuning.overtake_speed_cost * (1.0 - self.U / u_d)
+        self._overtake_order = np.argsort(self._overtake_cost, kind="stable")
         n = self.U.size
         self._chunks = [(0, min(n, 160)), (min(n, 160), min(n, 640)), (min(n, 640), n)]
         self.choice: int | None = None
@@ -188,12 +194,15 @@ class ColregNominal:
             j = int(round((off + math.pi) / self._step)) % self._n
             held = int(np.argmin(np.abs(self._speeds - self.held[1]))) * self._n + j
         k = None
+        every_cost, order = self.cost, self._order
+        if near and all(cr[5] in ("overtaking", "static") for cr in near):
+            every_cost, order = self._overtake_cost, self._overtake_order
         if not near:  # nothing to keep clear of: the path's LOS course at full speed
             k = int(self._order[0])
         for a, b in self._chunks if near else ():
-            idx = self._order[a:b] if held is None else np.append(self._order[a:b], held)
+            idx = order[a:b] if held is None else np.append(order[a:b], held)
             worst = self._scores(idx, q, psi_los, near)
-            cost = self.cost[idx]
+            cost = every_cost[idx]
             if held is not None:
                 cost[-1] -= tu.hysteresis
             ok = worst >= 0.0
@@ -203,7 +212,7 @@ class ColregNominal:
         if k is None:  # no candidate clears everything: the one that violates least
             idx = np.arange(self.U.size)
             worst = self._scores(idx, q, psi_los, near)
-            k = int(np.argmin(np.where(worst >= worst.max() - 1e-9, self.cost, np.inf)))
+            k = int(np.argmin(np.where(worst >= worst.max() - 1e-9, every_cost, np.inf)))
         self.choice = k
         speed = float(self.U[k])
         qd = velocity if velocity is not None else (u * Z[0], u * Z[1])

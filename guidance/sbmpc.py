@@ -118,8 +118,10 @@ class SBMPC(Nominal):
         dchi = self.chi - chi0
         g = (p.sbmpc_k_dp * np.abs(self.P - P0)
              + np.where(dchi < 0.0, p.sbmpc_k_dchi_port, p.sbmpc_k_dchi) * dchi ** 2)
-        obs = [(t.x, t.y, t.x_dot, t.y_dot, t.r, t.encounter) for t in s.targets]
-        obs += [(o.x, o.y, 0.0, 0.0, o.r, "static") for o in s.static]
+        # each circle as the barrier keeps the VS out of it (the plain one when unfiltered)
+        obs = [(*t.keep_out[:2], t.x_dot, t.y_dot, t.keep_out[2], t.encounter)
+               for t in s.targets]
+        obs += [(*o.keep_out[:2], 0.0, 0.0, o.keep_out[2], "static") for o in s.static]
         hazard = np.zeros_like(f)
         if obs:
             hazard = self._hazard(s, course, vx, vy, obs)

@@ -35,9 +35,11 @@ def _situation(targets: tuple[TargetState, ...] = (),
 
 
 def _target(x: float, y: float, course: float, speed: float, enc: str,
-            r: float = 100.0) -> TargetState:
+            r: float = 100.0, shift: float = 0.0) -> TargetState:
+    """A target; its ``keep_out`` circle shifted ``shift`` to the east and grown by it (as the
+    modified obstacle does)."""
     vx, vy = speed * math.cos(course), speed * math.sin(course)
-    return TargetState("T1", x, y, course, speed, vx, vy, r, enc, (x, y, r))
+    return TargetState("T1", x, y, course, speed, vx, vy, r, enc, (x, y + shift, r + shift))
 
 
 def _k(chi_deg: float, P: float) -> int:
@@ -51,14 +53,15 @@ def _by_hand(chi_deg: float, P: float, tgt: TargetState, u_least: float = 0.4) -
     chi = math.radians(chi_deg)
     Uk = max(P * U, u_least)
     vx, vy = Uk * math.cos(chi), Uk * math.sin(chi)
-    d_safe = tgt.r + p.sbmpc_margin
     C = p.sbmpc_k_coll * ((vx - tgt.x_dot) ** 2 + (vy - tgt.y_dot) ** 2)
+    kx, ky, kr = tgt.keep_out  # the circle the barrier keeps the VS out of
+    d_safe = kr + p.sbmpc_margin
     worst, cpa = 0.0, (math.inf, 0.0, 0.0)
     n = math.ceil(p.sbmpc_horizon / p.sbmpc_step)
     for i in range(1, n + 1):
         t = i * p.sbmpc_step
         ox, oy = vx * t, vy * t
-        tx, ty = tgt.x + tgt.x_dot * t, tgt.y + tgt.y_dot * t
+        tx, ty = kx + tgt.x_dot * t, ky + tgt.y_dot * t
         d = math.hypot(tx - ox, ty - oy)
         R = (d_safe / max(d, 1e-9)) ** p.sbmpc_q / t ** p.sbmpc_p if d <= d_safe else 0.0
         beta = math.remainder(math.atan2(ty - oy, tx - ox) - chi, 2 * math.pi)
@@ -76,9 +79,11 @@ def _by_hand(chi_deg: float, P: float, tgt: TargetState, u_least: float = 0.4) -
 
 HEAD_ON = _target(1500.0, 0.0, math.pi, U, "head_on")
 CROSSING = _target(900.0, 900.0, -math.pi / 2, U, "crossing_give_way")  # from starboard
+SHIFTED = _target(1500.0, 0.0, math.pi, U, "head_on", shift=80.0)
 
 
-@pytest.mark.parametrize("tgt", [HEAD_ON, CROSSING], ids=["head_on", "crossing"])
+@pytest.mark.parametrize("tgt", [HEAD_ON, CROSSING, SHIFTED],
+                         ids=["head_on", "crossing", "keep_out"])
 @pytest.mark.parametrize(("chi", "P"), [(0.0, 1.0), (-30.0, 1.0), (45.0, 0.5), (90.0, 0.0),
                                         (-90.0, 0.5), (15.0, 1.0)])
 def test_the_hazard_of_a_behaviour_is_the_hand_computed_one(tgt: TargetState, chi: float,
