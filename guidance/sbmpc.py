@@ -153,7 +153,11 @@ class SBMPC(Nominal):
         starboard_or_ahead = (beta > -ahead) & (beta < math.pi)
         give_way = np.array([o[5] in GIVE_WAY for o in obs])[None, :, None]
         port = (self.chi < 0.0)[:, None, None]
-        mu = close & starboard_or_ahead & give_way & port
+        # still closing at t (the relative motion is a straight line: until its CPA)
+        wx, wy = a[:, 2][None, :, None] - vx[:, None, None], a[:, 3][None, :, None] - vy[:, None,
+                                                                                         None]
+        closing = ex * wx + ey * wy < 0.0
+        mu = close & starboard_or_ahead & give_way & port & closing
         # crossing a give-way target's bow: at the predicted closest approach, within
         # d_close, the own ship is ahead of the target's beam (in front of it)
         n = np.argmin(d, axis=2)[:, :, None]  # (K, M, 1): the instant of the CPA

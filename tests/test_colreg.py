@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from guidance import barriers
-from guidance.colreg import ColregNominal
+from guidance.colreg import ColregNominal, ColregTuning
 from guidance.modified import SpeedUnicycleVS
 from guidance.params import OMEGA_SAT, U_D
 from guidance.path import Path as GPath
@@ -164,6 +164,20 @@ def test_the_nominal_passes_a_head_on_target_port_to_port_and_keeps_the_path_whe
     assert nom.choose(20.0, (0.0, 0.0), U_D, (1.0, 0.0), 0.0, stand) == (0.0, U_D)
 
 
+def test_the_overtaking_weight_applies_only_when_every_ship_near_is_overtaken() -> None:
+    """With a head-on ship near as well, the choice is the ordinary weights' whatever the
+    overtaking weight (the give-way action may be to slow down); the overtaking weight's own
+    effect is the end-to-end verdict below (it overtakes a 0.4 u_d ship, < 200 s lost)."""
+    slow = (2500.0, 0.0, 280.0, 0.4 * U_D, 0.0, "overtaking", 2500.0)
+    # a ship crossing from starboard, 272 degrees: the ordinary choice is to slow down hard
+    c = math.radians(272.0)
+    give_way = (769.0, 2149.0, 280.0, U_D * math.cos(c), U_D * math.sin(c),
+                "crossing_give_way", math.hypot(769.0, 2149.0))
+    got = [ColregNominal(U_D, 0.2 * U_D, ColregTuning(overtake_speed_cost=w)).choose(
+        0.0, (0.0, 0.0), U_D, (1.0, 0.0), 0.0, [slow, give_way]) for w in (60.0, 240.0, 1e4)]
+    assert got[0] == got[1] == got[2] and got[0][1] < 0.5 * U_D
+
+
 # ------------------------------------------------------------------ verdicts end to end
 SINGLE = {  # one target per class, on a collision course (courses in degrees)
     "head_on": (180.0, 1.0), "give_way": (270.0, 1.0), "stand_on": (45.0, 1.0),
@@ -215,6 +229,8 @@ def test_each_colreg_class_on_a_single_target_gets_colreg_ok(tmp_path: Path) -> 
     s = pd.read_csv(res / "summary.csv").set_index("id")
     assert (s["infeasible_steps"] == 0).all() and (s["min_clearance_vs"] > 0).all()
     assert (s["stop_reason"] == "end_of_path").all()
+    # it overtakes the slow ship rather than following it (Imazu 3 lost 2513 s so)
+    assert s.loc["imazu_colreg_overtaking", "time_lost"] < 200.0
 
 
 def test_the_committed_colreg_suite_is_the_generators_output() -> None:

@@ -66,7 +66,8 @@ def _by_hand(chi_deg: float, P: float, tgt: TargetState, u_least: float = 0.4) -
         R = (d_safe / max(d, 1e-9)) ** p.sbmpc_q / t ** p.sbmpc_p if d <= d_safe else 0.0
         beta = math.remainder(math.atan2(ty - oy, tx - ox) - chi, 2 * math.pi)
         ahead = math.radians(p.sbmpc_phi_ahead)
-        mu = (d <= p.sbmpc_d_close and -ahead < beta < math.pi
+        closing = (tx - ox) * (tgt.x_dot - vx) + (ty - oy) * (tgt.y_dot - vy) < 0
+        mu = (d <= p.sbmpc_d_close and -ahead < beta < math.pi and closing
               and tgt.encounter in ("head_on", "crossing_give_way") and chi < 0)
         worst = max(worst, C * R + p.sbmpc_kappa * mu)
         if d < cpa[0]:

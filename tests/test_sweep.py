@@ -342,3 +342,33 @@ def test_a_row_of_an_older_version_is_done_again_with_a_warning(
             f"run {row.parent.name} of case 7.6.1 is done again") in cap.err
     assert "1 computed, 0 already on disk" in cap.out
     assert json.loads(row.read_text())["run_id"] == row.parent.name
+
+
+def test_a_plugin_file_travels_to_the_workers(tmp_path: Path, cluster: dict,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """``sweep --plugin rel.py``: the workers (other processes, another working folder) get
+    the file's text and register it; each run equals ``shipcosim run`` of the same point."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sweeper.py").write_text(
+        "from guidance.plugin import Command, Nominal\n\n"
+        "class Sweeper(Nominal):\n    name = 'sweeper'\n\n"
+        "    def command(self, s):\n        return Command(s.path.course + 0.1, s.u_d)\n")
+    head = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,dt,t_end"
+    (tmp_path / "c.csv").write_text(
+        f"{head}\nsw,variable_speed_unicycle,modified_obstacle,sweeper,0,0,1600,0,0.2,200\n")
+    (tmp_path / "c.targets.csv").write_text(
+        "id,target,x,y,course,speed,r,model,t_start\nsw,T1,1600,0,3.14159,2.0,100,kinematic,0\n")
+    assert main(["sweep", "c.csv", "--plugin", "sweeper.py", "--grid", "T_B=30,60", "--out",
+                 "sw", "--scheduler", cluster["address"], "--no-progress"]) == 0
+    t = pd.read_parquet(tmp_path / "sw" / "sweep.parquet").set_index("T_B")
+    assert list(t["error"]) == ["", ""] and set(t["stop_reason"]) == {"end_time"}
+    assert set(t["design"]) == {"variable_speed_unicycle+modified_obstacle+sweeper"}
+    (tmp_path / "r.csv").write_text(
+        f"{head},T_B\nsw,variable_speed_unicycle,modified_obstacle,sweeper,0,0,1600,0,0.2,200,"
+        "60\n")
+    (tmp_path / "r.targets.csv").write_text((tmp_path / "c.targets.csv").read_text())
+    assert main(["run", "r.csv", "--plugin", "sweeper.py", "--out", "ran", "--no-progress",
+                 "--outputs", "parquet"]) == 0
+    a = pd.read_parquet(tmp_path / "sw" / "runs" / t.loc[60.0, "run_id"] / "timeseries.parquet")
+    b = pd.read_parquet(tmp_path / "ran" / "sw" / "timeseries.parquet")
+    assert a.equals(b) and b["vs_psi"].iloc[-1] == pytest.approx(0.1, abs=1e-3)
