@@ -366,6 +366,7 @@ def _add_scorecard(sub: Any) -> None:
     c.add_argument("dirs", nargs="+", metavar="DIR", help="the --out of a 'shipcosim run'")
     c.add_argument("--out", metavar="FILE.csv", help="also write the table as CSV")
     c.add_argument("--force", action="store_true", help="replace FILE.csv if it exists")
+    c.add_argument("--markdown", action="store_true", help="print a Markdown table")
     c.set_defaults(func=_scorecard)
 
 
@@ -390,7 +391,7 @@ def _scorecard(args: argparse.Namespace) -> int:
             raise ScorecardError(f"--out {out}: is one of the runs' own files; write the "
                                  "scorecard elsewhere")
         atomic_write(out, lambda p: table.to_csv(p, index=False))
-    print(format_scorecard(table))
+    print(format_scorecard(table, args.markdown))
     return EXIT_OK
 
 

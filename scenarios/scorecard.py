@@ -98,7 +98,20 @@ def scorecard(dirs: Sequence[str | Path]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=[*COLUMNS, *extra])
 
 
-def format_scorecard(table: pd.DataFrame) -> str:
-    """The table transposed for a terminal: one column per run folder."""
+def format_scorecard(table: pd.DataFrame, markdown: bool = False) -> str:
+    """The table transposed for a terminal, one column per run folder; or as a Markdown
+    table (``--markdown``)."""
     t = table.set_index("run").T
-    return t.to_string(float_format=lambda v: f"{v:.4g}", na_rep="")
+    if not markdown:
+        return t.to_string(float_format=lambda v: f"{v:.4g}", na_rep="")
+
+    def cell(v: object) -> str:
+        if isinstance(v, float):
+            return "" if math.isnan(v) else f"{v:.4g}"
+        return str(v)
+
+    lines = ["| | " + " | ".join(f"`{c}`" for c in t.columns) + " |",
+             "|---|" + "---|" * len(t.columns)]
+    lines += [f"| {name} | " + " | ".join(cell(v) for v in row) + " |"
+              for name, row in t.iterrows()]
+    return "\n".join(lines)
