@@ -173,7 +173,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate, _add_import,
-                _add_export, _add_scorecard):
+                _add_export, _add_scorecard, _add_search):
         add(sub)
     return p
 
@@ -392,6 +392,64 @@ def _scorecard(args: argparse.Namespace) -> int:
                                  "scorecard elsewhere")
         atomic_write(out, lambda p: table.to_csv(p, index=False))
     print(format_scorecard(table, args.markdown))
+    return EXIT_OK
+
+
+def _add_search(sub: Any) -> None:
+    s = sub.add_parser("search", help="search a case's parameters for where a design fails "
+                       "(falsification, on Dask)", description="Search-based testing "
+                       "(docs/search.md): an objective below 0 is a failure.")
+    s.add_argument("scenarios", metavar="SCENARIOS.csv")
+    s.add_argument("--case", metavar="ID", help="the case to search (one)")
+    s.add_argument("--param", action="append", default=[], metavar="NAME=lo:hi",
+                   help="a scenario column, <target>.<field> or <target>.tcpa / .dcpa "
+                   "(repeatable)")
+    s.add_argument("--objective", default="min_clearance_os",
+                   help="min_clearance_os (default), min_clearance_vs, colreg or time_lost")
+    s.add_argument("--threshold", type=float, metavar="S", help="time_lost: the seconds "
+                   "lost that count as a failure (default 600)")
+    s.add_argument("--budget", type=int, default=100, metavar="N", help="runs (default 100)")
+    s.add_argument("--method", default="cem", help="cem (default), cmaes, tpe or random")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--batch", type=int, metavar="B", help="candidates run at once (default 8)")
+    s.add_argument("--workers", type=int, help="embedded LocalCluster processes")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="use a running Dask scheduler")
+    s.add_argument("--storage", metavar="URL", help="the study's database (default "
+                   "sqlite:///DIR/search.db; any SQLAlchemy URL)")
+    s.add_argument("--study", metavar="NAME", help="the study's name in the storage")
+    s.add_argument("--keep", type=int, default=5, metavar="K", help="the worst runs kept as "
+                   "worst.csv and their folders (default 5)")
+    s.add_argument("--compare", choices=("random",), help="also run the random baseline on "
+                   "the same budget and draw it beside")
+    s.add_argument("--targets", metavar="FILE.csv", help="the targets file")
+    s.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to reach --scheduler")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_plugin(s)
+    s.add_argument("--out", required=True, metavar="DIR")
+    s.set_defaults(func=_search)
+
+
+def _search(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from scenarios.search import check_search
+    from scenarios.searchrun import compare_of, run_search
+    from scenarios.sweep import check_options
+
+    check_options(args.workers, args.timeout)
+    s = check_search(args.scenarios, args.case, args.param, args.objective, args.budget,
+                     args.method, args.out, args.seed, args.batch, args.storage, args.keep,
+                     args.threshold, args.plugin or [], args.targets, args.study)
+    s = dataclasses.replace(s, argv=sys.argv[1:])
+    t = run_search(s, args.workers, args.scheduler, not args.no_progress, args.timeout,
+                   compare_of(s) if args.compare else None,
+                   warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
+    fails = int((t["objective"] < 0).sum())
+    best = t["objective"].min() if len(t) else float("nan")
+    print(f"{len(t)} runs in {args.out}/search.parquet; {fails} failures (objective < 0); "
+          f"least {args.objective} {best:.4g}; the worst {min(args.keep, len(t))} in "
+          f"{args.out}/worst.csv")
     return EXIT_OK
 
 

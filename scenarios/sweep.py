@@ -181,6 +181,7 @@ def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
         else:
             res = run_scenario(run.scenario, spec.label, _plant_map(spec, blobs))
         row = dict(res.metrics)
+        enc: list[dict[str, Any]] = list(res.encounters)
         # the whole case, building included, as wall_s means in summary.csv
         row["wall_s"] = time.perf_counter() - t0
         data = None
@@ -193,8 +194,8 @@ def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
         row |= {"id": run.scenario.id, "stop_reason": "error", "steps": 0,
                 "error": f"{type(e).__name__}: {' '.join(str(e).split())}",
                 "wall_s": time.perf_counter() - t0, "vs_safe": False}
-        data = None
-    return {"row": row, "timeseries": data}
+        data, enc = None, []
+    return {"row": row, "timeseries": data, "encounters": enc}
 
 
 def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
@@ -286,7 +287,7 @@ def _probe(address: str, timeout: float) -> None:
         raise OSError("it answered, but is not a Dask scheduler")
 
 
-class _Cluster:
+class Cluster:
     """A Dask client: on a running scheduler, or on an embedded ``LocalCluster``."""
 
     def __init__(self, workers: int | None, scheduler: str | None, timeout: float) -> None:
@@ -321,7 +322,7 @@ class _Cluster:
             self.cluster.close()
 
 
-def _specs(runs: Sequence[Run], ship: str | Path | None, ports: str | Path | None
+def ship_specs(runs: Sequence[Run], ship: str | Path | None, ports: str | Path | None
            ) -> tuple[dict[str, ShipSpec], dict[str, bytes]]:
     """Each run's ship (``--ship``/``--ports``, else the row's ``ship_fmu``/``ports``, else the
     project's plant), each ship read and checked once, and the bytes of every file by
@@ -430,12 +431,12 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     inputs += [sc.file_column(k) for sc in scen for k in ("ship_fmu", "ports") if k in sc.opts]
     root = prepare_out(out, inputs, definition)
     _check_budgets(runs, root, timeseries, max_memory or DEFAULT_MAX_MEMORY)
-    specs, blobs = _specs(runs, ship, ports)
+    specs, blobs = ship_specs(runs, ship, ports)
     done = {} if force else runs_on_disk(root, runs, warn or (lambda m: None))
     todo = [x for x in runs if x.run_id not in done]
     meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
                                      for rid, sp in specs.items()}
-    cl = _Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write
+    cl = Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write
     try:
         root = writable_dir(out, "--out", SweepError)
         write_marker(root)
@@ -463,7 +464,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     return table
 
 
-def _compute(cl: _Cluster, todo: list[Run], specs: dict[str, ShipSpec],
+def _compute(cl: Cluster, todo: list[Run], specs: dict[str, ShipSpec],
              blobs: dict[str, bytes], root: Path, done: dict[str, dict[str, Any]],
              timeseries: bool, progress: bool,
              plugins: tuple[tuple[str, str | None], ...] = ()) -> None:

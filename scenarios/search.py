@@ -1,0 +1,258 @@
+"""``shipcosim search``: search-based testing of a design (docs/search.md).
+
+The candidates of a method (:mod:`scenarios.searchmethods`) over a case's parameters
+(:mod:`scenarios.searchspace`) run in batches on the sweep's Dask cluster; every run is a trial
+of an Optuna study in a real database (SQLite at ``DIR/search.db`` unless ``--storage`` names
+another), which is what a resumed or a second search reads.  The objective is smaller when the
+design does worse and below 0 when it fails (:func:`objective`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cosim.files import atomic_write
+from scenarios.format import Scenario, select
+from scenarios.searchmethods import METHODS, Method
+from scenarios.searchspace import Param, SearchError, apply, parse_params
+
+OBJECTIVES = ("min_clearance_os", "min_clearance_vs", "colreg", "time_lost")
+#: the default threshold of ``--objective time_lost`` [s]
+TIME_LOST = 600.0
+#: where a search folder remembers the client that last wrote it (its trials in flight are
+#: failed when the next one starts)
+CLIENT_FILE = ".search-client"
+
+
+def objective(name: str, row: dict[str, Any], encounters: Sequence[dict[str, Any]],
+              threshold: float = TIME_LOST) -> float:
+    """The objective of one run (docs/search.md): the least clearance [m]; ``colreg``, the
+    least over the targets of ``cpa_os`` where the rule held and ``-1 - max(0, -cpa_os)``
+    where it was broken [m]; ``time_lost``, ``threshold - time_lost`` [s] (``-threshold`` for
+    a run that did not reach its path's end).  ``nan`` for a run that stopped on an error."""
+    if row.get("stop_reason") == "error":
+        return math.nan
+    if name in ("min_clearance_os", "min_clearance_vs"):
+        return float(row[name])
+    if name == "time_lost":
+        lost = row.get("time_lost")
+        ok = isinstance(lost, int | float) and math.isfinite(float(lost))
+        return threshold - float(lost) if ok else -threshold  # type: ignore[arg-type]
+    scores = [float(e["cpa_os"]) if e["colreg_ok"] else -1.0 - max(0.0, -float(e["cpa_os"]))
+              for e in encounters]
+    return min(scores) if scores else float(row["min_clearance_os"])
+
+
+@dataclass
+class Search:
+    """One search, checked before anything runs."""
+
+    scenario: Scenario
+    params: list[Param]
+    objective: str
+    threshold: float
+    budget: int
+    method: str
+    seed: int
+    batch: int
+    out: Path
+    storage: str
+    study: str
+    keep: int
+    plugins: tuple[tuple[str, str | None], ...] = ()
+    argv: list[str] = field(default_factory=list)
+
+    def values(self, x: np.ndarray) -> dict[str, float]:
+        """A point of the unit box as parameter values."""
+        return {p.name: p.lo + float(xi) * (p.hi - p.lo) for p, xi in zip(self.params, x)}
+
+    def point(self, values: dict[str, Any]) -> np.ndarray:
+        return np.array([(float(values[p.name]) - p.lo) / (p.hi - p.lo) for p in self.params])
+
+
+def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: str,
+                 budget: int, meth: str, out: str | Path, seed: int = 0,
+                 batch: int | None = None, storage: str | None = None, keep: int = 5,
+                 threshold: float | None = None, plugins: Sequence[str] = (),
+                 targets: str | Path | None = None, study: str | None = None) -> Search:
+    """Every flag checked, one line each, before anything is run or written."""
+    from guidance.plugin import sources
+    from scenarios.case import check_case
+    from scenarios.scenario import load
+
+    for flag, v, least in (("--budget", budget, 1), ("--keep", keep, 0), ("--seed", seed, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < least:
+            raise SearchError(f"{flag} {v!r}: must be a whole number >= {least}")
+    if batch is not None and (isinstance(batch, bool) or batch < 1):
+        raise SearchError(f"--batch {batch!r}: must be a whole number >= 1")
+    if obj not in OBJECTIVES:
+        raise SearchError(f"--objective {obj!r}: choose one of {', '.join(OBJECTIVES)}")
+    if meth not in METHODS:
+        raise SearchError(f"--method {meth!r}: choose one of {', '.join(METHODS)}")
+    if threshold is not None and obj != "time_lost":
+        raise SearchError(f"--threshold: only --objective time_lost takes one, not {obj}")
+    srcs = sources(plugins)
+    if not case:
+        raise SearchError("search needs --case ID (one case of the file)")
+    (sc,) = select(load(path, targets), [case], str(path))
+    params = parse_params(specs, sc)
+    check_case(apply(sc, params, {p.name: 0.5 * (p.lo + p.hi) for p in params}))  # the centre
+    root = Path(out).resolve()
+    if root.exists() and not root.is_dir():
+        raise SearchError(f"--out {out}: exists and is not a directory")
+    url = storage or f"sqlite:///{root / 'search.db'}"
+    key = json.dumps([sc.id, obj, meth, [(p.name, p.lo, p.hi) for p in params]])
+    name = study or f"{sc.id}-{obj}-{meth}-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
+    return Search(sc, params, obj, TIME_LOST if threshold is None else float(threshold),
+                  budget, meth, seed, batch or 8, root, url, name, keep, srcs)
+
+
+# ============================================================================ the database
+def open_study(s: Search) -> Any:
+    """The search's Optuna study (made, or loaded to resume), on its storage."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    kw: dict[str, Any] = {}
+    if s.storage.startswith("sqlite"):
+        kw = {"engine_kwargs": {"connect_args": {"timeout": 120}}}
+    try:
+        storage = optuna.storages.RDBStorage(s.storage, **kw)
+    except Exception as e:
+        raise SearchError(f"--storage {s.storage}: cannot be opened "
+                          f"({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+    sampler = (optuna.samplers.TPESampler(seed=s.seed, n_startup_trials=min(10, s.budget))
+               if s.method == "tpe" else optuna.samplers.RandomSampler(seed=s.seed))
+    study = optuna.create_study(study_name=s.study, storage=storage, sampler=sampler,
+                                direction="minimize", load_if_exists=True)
+    box = [[p.name, p.lo, p.hi] for p in s.params]
+    if study.user_attrs.get("box") is None:
+        study.set_user_attr("box", box)
+        study.set_user_attr("objective", s.objective)
+    elif study.user_attrs["box"] != box:
+        raise SearchError(f"--storage {s.storage}: study {s.study} searches "
+                          f"{study.user_attrs['box']}, not {box}")
+    return study
+
+
+def distributions(s: Search) -> dict[str, Any]:
+    import optuna
+
+    return {p.name: optuna.distributions.FloatDistribution(p.lo, p.hi) for p in s.params}
+
+
+def history(s: Search, study: Any) -> list[tuple[int, np.ndarray, float]]:
+    """Every finished trial as ``(batch, point, value)`` in the order they were made."""
+    from optuna.trial import TrialState
+
+    out = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL)):
+        if set(t.params) != {p.name for p in s.params}:
+            continue
+        v = t.value if t.state == TrialState.COMPLETE and t.value is not None else math.nan
+        out.append((int(t.user_attrs.get("batch", 0)), s.point(t.params), float(v)))
+    return out
+
+
+def fail_stale(s: Search, study: Any, client: str) -> None:
+    """The trials the previous client of this folder left running (it was killed) are failed;
+    then this client is the folder's."""
+    from optuna.trial import TrialState
+
+    f = s.out / CLIENT_FILE
+    old = f.read_text().strip() if f.is_file() else None
+    if old:
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            if t.user_attrs.get("client") == old:
+                study.tell(t.number, state=TrialState.FAIL)
+    atomic_write(f, lambda p: p.write_text(client + "\n"))
+
+
+def ask(s: Search, study: Any, meth: Method | None, n: int, client: str,
+        batch: int) -> list[Any]:
+    """``n`` new trials of the study: the method's points (enqueued, then asked), or
+    Optuna's own (``tpe``)."""
+    dists = distributions(s)
+    if meth is not None:
+        base = len(study.get_trials(deepcopy=False))
+        for x in meth.ask(list(range(base, base + n)), history(s, study)):
+            study.enqueue_trial(s.values(np.clip(x, 0.0, 1.0)), skip_if_exists=False)
+    trials = [study.ask(dists) for _ in range(n)]
+    for t in trials:
+        t.set_user_attr("client", client)
+        t.set_user_attr("batch", batch)
+        t.set_user_attr("method", s.method)
+    return trials
+
+
+def new_client() -> str:
+    return uuid.uuid4().hex
+
+
+def finished(study: Any) -> tuple[int, int]:
+    """How many trials are finished, and how many run (any client)."""
+    from optuna.trial import TrialState
+
+    ts = study.get_trials(deepcopy=False)
+    done = sum(t.state in (TrialState.COMPLETE, TrialState.FAIL) for t in ts)
+    return done, sum(t.state == TrialState.RUNNING for t in ts)
+
+
+def record(s: Search, study: Any, trial: Any, result: dict[str, Any], wall: float) -> float:
+    """One run's result into its trial: the summary row, the objective (``nan``: failed)."""
+    from optuna.trial import TrialState
+
+    from scenarios.sweepout import jsonable
+
+    row = result["row"]
+    value = objective(s.objective, row, result.get("encounters", ()), s.threshold)
+    trial.set_user_attr("row", jsonable(row))
+    trial.set_user_attr("wall_s", wall)
+    if math.isfinite(value):
+        study.tell(trial, value)
+    else:
+        study.tell(trial, state=TrialState.FAIL)
+    return value
+
+
+def table(s: Search, study: Any) -> pd.DataFrame:
+    """``search.parquet``: one row per finished run of the study (every client's)."""
+    from optuna.trial import TrialState
+
+    from scenarios.scenario import SUMMARY_ALL
+
+    rows = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL)):
+        summ = t.user_attrs.get("row", {})
+        r: dict[str, Any] = {"trial": t.number, **{p.name: t.params.get(p.name)
+                                                    for p in s.params}}
+        r |= {"objective": t.value if t.state == TrialState.COMPLETE else math.nan,
+              "method": t.user_attrs.get("method", ""), "batch": t.user_attrs.get("batch", 0),
+              "client": t.user_attrs.get("client", ""),
+              "run_wall_s": t.user_attrs.get("wall_s")}
+        r |= {c: summ.get(c) for c in SUMMARY_ALL}
+        rows.append(r)
+    cols = ["trial", *[p.name for p in s.params], "objective", "method", "batch", "client",
+            "run_wall_s", *SUMMARY_ALL]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def run_point(s: Search, trial: Any) -> tuple[Any, Scenario]:
+    """A trial's run: the case with the trial's values (checked), as a sweep run."""
+    from scenarios.sweepplan import Run, run_id
+
+    values = {p.name: float(trial.params[p.name]) for p in s.params}
+    sc = apply(s.scenario, s.params, values)
+    params = tuple(sorted((k, repr(v)) for k, v in values.items()))
+    return Run(run_id(sc.id, params), sc, params), sc
+

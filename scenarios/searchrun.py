@@ -1,0 +1,262 @@
+"""The loop of ``shipcosim search`` and what it writes (docs/search.md): batches of a method's
+candidates on the Dask cluster, each result into the study's database as it arrives; then
+``search.parquet``, the worst runs as a suite (``worst.csv``, ``worst.targets.csv``) and their
+folders with figures and ``report.html``, ``search.json`` and ``progress.png``."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from cosim.files import atomic_write, writable_dir
+from scenarios import version
+from scenarios.format import Scenario
+from scenarios.search import (
+    Search,
+    ask,
+    fail_stale,
+    finished,
+    history,
+    new_client,
+    open_study,
+    record,
+    run_point,
+    table,
+)
+from scenarios.searchmethods import method
+from scenarios.searchspace import SearchError
+
+
+def run_search(s: Search, workers: int | None = None, scheduler: str | None = None,
+               progress: bool = False, timeout: float = 10.0,
+               compare: Search | None = None,
+               warn: Callable[[str], None] | None = None) -> pd.DataFrame:
+    """Run the search ``s`` (and, with ``compare``, the random baseline on the same budget)
+    and write its outputs; returns ``search.parquet``'s table."""
+    from scenarios.sweep import Cluster
+
+    root = writable_dir(s.out, "--out", SearchError)
+    study = open_study(s)
+    base = open_study(compare) if compare is not None else None
+    client = new_client()
+    fail_stale(s, study, client)
+    cl = Cluster(workers, scheduler, timeout)
+    tb = None
+    try:
+        _loop(s, study, cl, client, progress)
+        if compare is not None and base is not None:
+            _loop(compare, base, cl, client, progress)
+    except KeyboardInterrupt:
+        _fail_mine(study, client)
+        if base is not None:
+            _fail_mine(base, client)
+        raise
+    finally:
+        cl.close()
+        t = table(s, study)
+        atomic_write(root / "search.parquet", lambda p: t.to_parquet(p, index=False))
+        if base is not None and compare is not None:
+            tb = table(compare, base)
+            atomic_write(root / "search_random.parquet",
+                         lambda p: tb.to_parquet(p, index=False))
+    _outputs(s, t, tb, warn)
+    return t
+
+
+def _fail_mine(study: Any, client: str) -> None:
+    """This client's trials in flight are failed (an interrupted search leaves no trial
+    running that nobody will finish)."""
+    from optuna.trial import TrialState
+
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        if t.user_attrs.get("client") == client:
+            study.tell(t.number, state=TrialState.FAIL)
+
+
+def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
+    """Batches until the study holds ``budget`` finished runs."""
+    from dask.distributed import as_completed
+
+    from cosim.interrupt import check
+    from scenarios.sweep import run_task, ship_specs
+
+    meth = None if s.method == "tpe" else method(s.method, len(s.params), s.seed, s.batch)
+    if meth is not None:
+        meth.replay(history(s, study))
+    bar = _bar(s, study) if progress else None
+    try:
+        while True:
+            done, running = finished(study)
+            n = min(s.batch, s.budget - done - running)
+            if n <= 0:
+                break
+            batch = max([int(t.user_attrs.get("batch", -1)) for t in
+                         study.get_trials(deepcopy=False)] + [-1]) + 1
+            trials = ask(s, study, meth, n, client, batch)
+            runs = [run_point(s, t)[0] for t in trials]
+            specs, blobs = ship_specs(runs, None, None)
+            remote = {h: cl.client.scatter(b, broadcast=True) for h, b in blobs.items()}
+            futs = {cl.client.submit(run_task, r, specs[r.run_id],
+                                     {h: remote[h] for h in specs[r.run_id].blobs}, False,
+                                     s.plugins, pure=False): (t, time.perf_counter())
+                    for r, t in zip(runs, trials)}
+            values = {}
+            for f in as_completed(futs):
+                t, t0 = futs[f]
+                values[t.number] = record(s, study, t, f.result(), time.perf_counter() - t0)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(_best(study))
+                check()
+            if meth is not None:
+                meth.tell([s.point(t.params) for t in trials],
+                          [values[t.number] for t in trials])
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _bar(s: Search, study: Any) -> Any:
+    from tqdm import tqdm
+
+    done, _ = finished(study)
+    return tqdm(total=s.budget, initial=min(done, s.budget), desc=f"search {s.method}",
+                unit="run", file=sys.stderr)
+
+
+def _best(study: Any) -> str:
+    try:
+        return f"best {study.best_value:.4g}"
+    except ValueError:
+        return "no run finished"
+
+
+# =============================================================================== outputs
+def _outputs(s: Search, t: pd.DataFrame, base: pd.DataFrame | None,
+             warn: Callable[[str], None] | None) -> None:
+    root = s.out
+    worst = t[t["objective"].notna()].sort_values("objective", kind="stable").head(s.keep)
+    scs = [_worst_case(s, row, i) for i, (_, row) in enumerate(worst.iterrows(), start=1)]
+    if scs:
+        csv, tg = suite_text(scs)
+        atomic_write(root / "worst.csv", lambda p: p.write_text(csv))
+        atomic_write(root / "worst.targets.csv", lambda p: p.write_text(tg))
+    meta = {"command": ["shipcosim", *s.argv], "version": version(),
+            "python": sys.version.split()[0], "seed": s.seed, "method": s.method,
+            "objective": s.objective, "budget": s.budget, "batch": s.batch,
+            "storage": s.storage, "study": s.study, "fmu_sha256": _fmu_sha(),
+            "params": [[p.name, p.lo, p.hi] for p in s.params], "packages": _versions()}
+    atomic_write(root / "search.json", lambda p: p.write_text(json.dumps(meta, indent=2) + "\n"))
+    _progress_figure(t, base, root / "progress.png", s)
+    if scs:
+        from scenarios.study import run_file
+
+        run_file(root / "worst.csv", out=root / "worst", warn=warn)
+
+
+def _worst_case(s: Search, row: pd.Series, rank: int) -> Scenario:
+    import dataclasses
+
+    from scenarios.searchspace import apply
+
+    sc = apply(s.scenario, s.params, {p.name: float(row[p.name]) for p in s.params})
+    return dataclasses.replace(sc, id=f"{s.scenario.id}_worst{rank}")
+
+
+def suite_text(scs: Sequence[Scenario]) -> tuple[str, str]:
+    """A scenario file and its targets file that give back ``scs`` exactly (every number
+    written as Python's ``repr``, paths absolute)."""
+    from scenarios.format import OBSTACLE, REQUIRED
+
+    opt_cols = sorted({k for sc in scs for k in sc.opts})
+    fmu_cols = sorted({k for sc in scs for k in sc.fmu_start})
+    head = [*REQUIRED[:-1], *OBSTACLE, "dt", *opt_cols, *[f"fmu:{k}" for k in fmu_cols]]
+    lines = [",".join(head)]
+    for sc in scs:
+        ob = [repr(float(v)) for v in sc.obstacle] if sc.obstacle else ["", "", ""]
+        cells = [sc.id, sc.vessel, sc.barrier, sc.nominal, *(repr(float(v)) for v in
+                                                              (*sc.start, *sc.end)), *ob,
+                 repr(float(sc.dt))]
+        for k in opt_cols:
+            v = sc.opts.get(k)
+            if v is None:
+                cells.append("")
+            elif k in ("ship_fmu", "ports"):
+                cells.append(str(sc.file_column(k)))
+            else:
+                cells.append(repr(float(v)) if isinstance(v, float) else str(v))
+        cells += [repr(float(sc.fmu_start[k])) if k in sc.fmu_start else "" for k in fmu_cols]
+        lines.append(",".join(cells))
+    tl = ["id,target,x,y,course,speed,r,model,t_start"]
+    for sc in scs:
+        for t in sc.targets:
+            nums = ",".join(repr(float(v)) for v in (t.x, t.y, t.course, t.speed, t.r))
+            tl.append(f"{sc.id},{t.name},{nums},{t.model},{float(t.t_start)!r}")
+    return "\n".join(lines) + "\n", "\n".join(tl) + "\n"
+
+
+def _fmu_sha() -> str:
+    import hashlib
+
+    from fmus.build import cached_fmu
+
+    return hashlib.sha256(Path(cached_fmu()).read_bytes()).hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import version as v
+
+    out = {}
+    for pkg in ("optuna", "cma", "scikit-learn", "dask", "numpy"):
+        try:
+            out[pkg] = v(pkg)
+        except Exception:
+            out[pkg] = "missing"
+    return out
+
+
+def _progress_figure(t: pd.DataFrame, base: pd.DataFrame | None, path: Path,
+                     s: Search) -> None:
+    """The objective against the runs, the best so far and the failure threshold; the random
+    baseline's best so far beside it (``--compare random``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for df, label, c in ((t, s.method, "C0"), (base, "random", "C1")):
+        if df is None or not len(df):
+            continue
+        v = df.sort_values("trial")["objective"].to_numpy()
+        n = range(1, len(v) + 1)
+        if label == s.method:
+            ax.plot(n, v, ".", color=c, alpha=0.5, label=f"{label}: each run")
+        best = pd.Series(v).cummin().to_numpy()
+        ax.step(n, best, where="post", color=c, label=f"{label}: best so far")
+    ax.axhline(0.0, color="r", lw=1, ls="--", label="failure below 0")
+    ax.set_xlabel("runs")
+    ax.set_ylabel(s.objective)
+    ax.set_title(f"search {s.scenario.id}: {s.method}, {len(t)} runs")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+
+    def write(p: Path) -> None:
+        fig.savefig(p, dpi=100)
+
+    atomic_write(path, write)
+    plt.close(fig)
+
+
+def compare_of(s: Search) -> Search:
+    """The random baseline of ``s``: the same box, budget and seed, its own study."""
+    import dataclasses
+
+    return dataclasses.replace(s, method="random", study=f"{s.study}-random-baseline")
+
