@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import time
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -80,12 +81,21 @@ class Search:
         return np.array([(float(values[p.name]) - p.lo) / (p.hi - p.lo) for p in self.params])
 
 
+def _check_extra() -> None:
+    import importlib.util
+
+    for mod, pkg in (("optuna", "optuna"), ("cma", "cma"), ("sklearn", "scikit-learn")):
+        if importlib.util.find_spec(mod) is None:
+            raise SearchError(f"shipcosim search needs {pkg}: pip install -e '.[search]'")
+
+
 def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: str,
                  budget: int, meth: str, out: str | Path, seed: int = 0,
                  batch: int | None = None, storage: str | None = None, keep: int = 5,
                  threshold: float | None = None, plugins: Sequence[str] = (),
                  targets: str | Path | None = None, study: str | None = None) -> Search:
     """Every flag checked, one line each, before anything is run or written."""
+    _check_extra()
     from guidance.plugin import sources
     from scenarios.case import check_case
     from scenarios.scenario import load
@@ -126,11 +136,17 @@ def open_study(s: Search) -> Any:
     kw: dict[str, Any] = {}
     if s.storage.startswith("sqlite"):
         kw = {"engine_kwargs": {"connect_args": {"timeout": 120}}}
-    try:
-        storage = optuna.storages.RDBStorage(s.storage, **kw)
-    except Exception as e:
-        raise SearchError(f"--storage {s.storage}: cannot be opened "
-                          f"({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+    storage = None
+    for attempt in range(6):  # two clients making the same new database race for its schema
+        try:
+            storage = optuna.storages.RDBStorage(s.storage, **kw)
+            break
+        except Exception as e:
+            if attempt == 5 or "IntegrityError" not in type(e).__name__ + str(e):
+                raise SearchError(f"--storage {s.storage}: cannot be opened "
+                                  f"({type(e).__name__}: {' '.join(str(e).split())[:200]})"
+                                  ) from None
+            time.sleep(0.2 * (attempt + 1))
     sampler = (optuna.samplers.TPESampler(seed=s.seed, n_startup_trials=min(10, s.budget))
                if s.method == "tpe" else optuna.samplers.RandomSampler(seed=s.seed))
     study = optuna.create_study(study_name=s.study, storage=storage, sampler=sampler,

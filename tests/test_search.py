@@ -1,0 +1,270 @@
+"""``shipcosim search`` (docs/search.md): the encounter placement against a by-hand CPA, each
+method on a synthetic objective with a known minimum, bad specs, the worst suite rerun, a
+client killed and resumed and two clients on one SQLite storage (a real scheduler and real
+workers on loopback)."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance.targets import Target
+from scenarios.cli import main
+from scenarios.search import (
+    ask,
+    check_search,
+    fail_stale,
+    finished,
+    new_client,
+    objective,
+    open_study,
+)
+from scenarios.searchmethods import method
+from scenarios.searchspace import cpa_of, place
+from tests.test_hardening import one_error_line, run_cli, tree
+from tests.test_sweep import cluster  # noqa: F401  (the real scheduler and workers)
+
+HEAD = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,obstacle_r,dt"
+PARAMS = ["--param", "T1.tcpa=200:500", "--param", "T1.dcpa=-300:300"]
+
+
+def _case(tmp: Path, t_end: float = 500.0) -> Path:
+    """A short crossing from starboard (thesis design, dt 0.5 s)."""
+    csv = tmp / "c.csv"
+    csv.write_text(f"{HEAD},t_end\ncross,unicycle,modified_obstacle,los,0,0,2000,0,,,,0.5,"
+                   f"{t_end}\n")
+    (tmp / "c.targets.csv").write_text("id,target,x,y,course,speed,r,model,t_start\n"
+                                       "cross,T1,800,1200,4.71238898038469,2.0,120,kinematic,0\n")
+    return csv
+
+
+# ================================================================ placement by tcpa and dcpa
+@settings(max_examples=60, deadline=None)
+@given(heading=st.floats(-math.pi, math.pi), u_d=st.floats(0.5, 5.0),
+       course=st.floats(-math.pi, math.pi), speed=st.floats(0.2, 6.0),
+       tcpa=st.floats(50.0, 2000.0), dcpa=st.floats(-800.0, 800.0),
+       t_start=st.sampled_from([0.0, 0.0, 30.0]))
+def test_a_placed_target_meets_the_own_ship_at_tcpa_with_miss_dcpa(
+        heading: float, u_d: float, course: float, speed: float, tcpa: float, dcpa: float,
+        t_start: float) -> None:
+    """The straight lines sampled every 0.01 s by hand: the least distance comes at ``tcpa``
+    and is ``|dcpa|``, the target ahead of the own ship (along its path) exactly when
+    ``dcpa > 0``; ``cpa_of`` gives both back."""
+    T = (math.cos(heading), math.sin(heading))
+    vx, vy = speed * math.cos(course), speed * math.sin(course)
+    if math.hypot(vx - u_d * T[0], vy - u_d * T[1]) < 0.05:
+        return  # no relative motion to speak of: refused (tested below)
+    start = (120.0, -40.0)
+    x, y = place(start, T, u_d, course, speed, tcpa, dcpa, t_start)
+    ts = np.arange(max(t_start, tcpa - 40.0), tcpa + 40.0, 0.01)
+    ox, oy = start[0] + u_d * T[0] * ts, start[1] + u_d * T[1] * ts
+    tx, ty = x + vx * (ts - t_start), y + vy * (ts - t_start)
+    d = np.hypot(tx - ox, ty - oy)
+    k = int(np.argmin(d))
+    assert abs(ts[k] - tcpa) < 0.02 or abs(d[k] - abs(dcpa)) < 1e-6
+    assert d[k] == pytest.approx(abs(dcpa), abs=1e-3)
+    ahead = (tx[k] - ox[k]) * T[0] + (ty[k] - oy[k]) * T[1]
+    if abs(ahead) > 1e-3:
+        assert (ahead > 0) == (dcpa > 0)
+    tc, dc = cpa_of(start, T, u_d, Target("T", x, y, course, speed, 100.0, t_start=t_start))
+    assert tc == pytest.approx(tcpa, rel=1e-9, abs=1e-6)
+    assert dc == pytest.approx(dcpa, rel=1e-9, abs=1e-6)
+
+
+def test_a_target_with_no_relative_motion_cannot_be_placed() -> None:
+    from scenarios.searchspace import SearchError
+
+    with pytest.raises(SearchError, match="no relative motion"):
+        place((0.0, 0.0), (1.0, 0.0), 2.0, 0.0, 2.0, 300.0, 100.0)
+
+
+def test_the_colreg_objective_is_the_least_target_score() -> None:
+    row = {"stop_reason": "end_of_path", "min_clearance_os": 12.0}
+    ok = {"cpa_os": 40.0, "colreg_ok": True}
+    assert objective("colreg", row, [ok, {"cpa_os": 25.0, "colreg_ok": True}]) == 25.0
+    assert objective("colreg", row, [ok, {"cpa_os": 80.0, "colreg_ok": False}]) == -1.0
+    assert objective("colreg", row, [ok, {"cpa_os": -30.0, "colreg_ok": False}]) == -31.0
+    assert objective("time_lost", row | {"time_lost": 200.0}, [], 600.0) == 400.0
+    assert objective("time_lost", row | {"time_lost": math.nan}, [], 600.0) == -600.0
+    assert math.isnan(objective("min_clearance_os", {"stop_reason": "error"}, []))
+
+
+# ================================================================ the methods, synthetic
+@pytest.mark.parametrize("name", ["random", "cem", "cmaes", "tpe"])
+def test_each_method_finds_the_minimum_of_a_synthetic_objective(tmp_path: Path,
+                                                                name: str) -> None:
+    """The search's own ask-and-tell on its database, the objective a paraboloid with its
+    minimum at T1.tcpa = 320, T1.dcpa = 75 (no simulation): the best point found in 160
+    evaluations is within 6 % of the box of it (random: 15 %)."""
+    s = check_search(_case(tmp_path), "cross", PARAMS[1::2], "min_clearance_os", 160, name,
+                     tmp_path / "o", seed=3, batch=8)
+    s.out.mkdir()
+    study = open_study(s)
+    meth = None if name == "tpe" else method(name, 2, s.seed, s.batch)
+    client = new_client()
+    batch = 0
+    while (n := min(s.batch, s.budget - finished(study)[0])) > 0:
+        trials = ask(s, study, meth, n, client, batch)
+        vals = []
+        for t in trials:
+            x = s.point(t.params)
+            v = float((x[0] - 0.4) ** 2 + (x[1] - 0.625) ** 2)
+            study.tell(t, v)
+            vals.append(v)
+        if meth is not None:
+            meth.tell([s.point(t.params) for t in trials], vals)
+        batch += 1
+    assert finished(study) == (160, 0)
+    best = study.best_trial.params
+    err = math.hypot((best["T1.tcpa"] - 320.0) / 300.0, (best["T1.dcpa"] - 75.0) / 600.0)
+    assert err < (0.15 if name == "random" else 0.06), (name, best)
+
+
+# ================================================================ bad specs
+@pytest.mark.parametrize(("extra", "says"), [
+    (["--param", "T9.speed=1:2"], "--param T9.speed: case cross has no target T9 (it has: T1)"),
+    (["--param", "T1.tcpa=500:500"], "--param T1.tcpa: lo = 500 must be below hi = 500"),
+    (["--param", "nosuch=1:2"], "--param nosuch: unknown parameter"),
+    (["--param", "T1.wobble=1:2"], "--param T1.wobble: unknown field 'wobble' of a target"),
+    (["--param", "T_B=-5:50"], "--param T_B"),
+    (["--budget", "0"], "--budget 0: must be a whole number >= 1"),
+    (["--method", "annealing"], "--method 'annealing': choose one of random, cem, cmaes, tpe"),
+    (["--objective", "beauty"], "--objective 'beauty': choose one of"),
+    (["--threshold", "5"], "--threshold: only --objective time_lost takes one"),
+])
+def test_a_bad_search_is_one_line_and_writes_nothing(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture,
+                                                     extra: list[str], says: str) -> None:
+    csv = _case(tmp_path)
+    before = tree(tmp_path)
+    argv = ["search", str(csv), "--case", "cross", "--out", str(tmp_path / "o"), *extra]
+    if not any(a == "--param" for a in extra):
+        argv += PARAMS
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 2
+    assert one_error_line(err).startswith(says), err
+    assert tree(tmp_path) == before
+
+
+# ================================================================ end to end on a cluster
+def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dict,  # noqa: F811
+                                                    capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "o"
+    code, text, err = run_cli(capsys, "search", str(_case(tmp_path)), "--case", "cross",
+                              *PARAMS, "--budget", "8", "--batch", "4", "--method", "cem",
+                              "--keep", "3", "--scheduler", cluster["address"], "--out",
+                              str(out), "--no-progress")
+    assert code == 0, err
+    t = pd.read_parquet(out / "search.parquet")
+    assert len(t) == 8 and t["objective"].notna().all()
+    assert (t["objective"] == t["min_clearance_os"]).all()
+    assert set(t["batch"]) == {0, 1} and set(t["method"]) == {"cem"}
+    for f in ("worst.csv", "worst.targets.csv", "search.json", "progress.png",
+              "worst/report.html"):
+        assert (out / f).is_file(), f
+    # `shipcosim run worst.csv` gives the search's rows back
+    again = tmp_path / "again"
+    assert main(["run", str(out / "worst.csv"), "--out", str(again), "--outputs", "csv",
+                 "--no-progress"]) == 0
+    w = pd.read_csv(again / "summary.csv")
+    best = t.sort_values("objective", kind="stable").head(3)
+    for (_, a), (_, b) in zip(best.iterrows(), w.iterrows()):
+        assert abs(a["min_clearance_os"] - b["min_clearance_os"]) <= 1e-9
+        assert a["steps"] == b["steps"]
+    assert f"8 runs in {out}/search.parquet" in text
+
+
+def _count(db: Path) -> dict[str, int]:
+    con = sqlite3.connect(db)
+    try:
+        rows = con.execute("select state, count(*) from trials group by state").fetchall()
+        assert con.execute("pragma integrity_check").fetchone()[0] == "ok"
+    finally:
+        con.close()
+    return {str(k): int(v) for k, v in rows}
+
+
+def _cli(*argv: str) -> list[str]:
+    return [sys.executable, "-m", "scenarios.cli", *argv]
+
+
+def test_a_killed_search_resumes_losing_at_most_its_batch(tmp_path: Path,
+                                                          cluster: dict) -> None:  # noqa: F811
+    out = tmp_path / "o"
+    argv = _cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS, "--budget",
+                "24", "--batch", "4", "--method", "random", "--scheduler", cluster["address"],
+                "--keep", "0", "--out", str(out), "--no-progress")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    db = out / "search.db"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:
+        if db.is_file() and _count(db).get("COMPLETE", 0) >= 6:
+            break
+        time.sleep(0.2)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    before = _count(db)
+    assert before.get("COMPLETE", 0) < 24
+    r = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    after = _count(db)
+    # the killed client's runs in flight are failed (at most one batch), the rest finished
+    assert after.get("RUNNING", 0) == 0 and after.get("FAIL", 0) <= 4
+    assert after["COMPLETE"] + after.get("FAIL", 0) == 24
+    assert after["COMPLETE"] >= before["COMPLETE"]
+    t = pd.read_parquet(out / "search.parquet")
+    assert len(t) == 24 and t["trial"].is_unique
+
+
+def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
+                                               cluster: dict) -> None:  # noqa: F811
+    """Two clients on one study in one SQLite file, at the same time: the budget is the
+    study's, every trial finished once, the database intact."""
+    db = tmp_path / "shared.db"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    procs = [subprocess.Popen(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross",
+                                   *PARAMS, "--budget", "16", "--batch", "4", "--method",
+                                   "tpe", "--seed", str(k), "--scheduler", cluster["address"],
+                                   "--storage", f"sqlite:///{db}", "--study", "shared",
+                                   "--keep", "0", "--out", str(tmp_path / f"o{k}"),
+                                   "--no-progress"),
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True) for k in (1, 2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    n = _count(db)
+    assert n.get("RUNNING", 0) == 0 and n["COMPLETE"] >= 16
+    assert n["COMPLETE"] <= 16 + 4  # each asks for what is left; at most one batch more
+    a = pd.read_parquet(tmp_path / "o1" / "search.parquet")
+    b = pd.read_parquet(tmp_path / "o2" / "search.parquet")
+    assert set(a["client"]) == set(b["client"]) and len(set(a["client"])) == 2
+    assert a["trial"].is_unique
+
+
+def test_fail_stale_fails_only_this_folders_previous_client(tmp_path: Path) -> None:
+    s = check_search(_case(tmp_path), "cross", PARAMS[1::2], "min_clearance_os", 10,
+                     "random", tmp_path / "o")
+    s.out.mkdir()
+    study = open_study(s)
+    old, other = new_client(), new_client()
+    (s.out / ".search-client").write_text(old + "\n")
+    mine = ask(s, study, method("random", 2, 0, 2), 2, old, 0)
+    theirs = ask(s, study, method("random", 2, 1, 2), 1, other, 0)
+    fail_stale(s, study, new_client())
+    states = {t.number: t.state.name for t in study.get_trials()}
+    assert [states[t.number] for t in mine] == ["FAIL", "FAIL"]
+    assert states[theirs[0].number] == "RUNNING"
