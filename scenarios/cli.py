@@ -459,7 +459,11 @@ def _interrupted(e: KeyboardInterrupt) -> int:
     name = requested() or ("SIGTERM" if str(e) == "SIGTERM" else "SIGINT")
     if isinstance(e, RunInterrupted):
         where = f" in {e.out}" if e.out is not None else ""
-        if e.what == "runs":
+        if e.what == "search":
+            print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} runs "
+                  f"of the search; search.parquet{where} lists them, its database keeps them; "
+                  "rerun the same command to continue", file=sys.stderr)
+        elif e.what == "runs":
             print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} runs "
                   f"of the sweep; sweep.parquet{where} lists the complete ones; rerun the same "
                   "command to compute the rest", file=sys.stderr)

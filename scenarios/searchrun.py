@@ -52,11 +52,17 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
         _loop(s, study, cl, client, progress)
         if compare is not None and base is not None:
             _loop(compare, base, cl, client, progress)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        from cosim.interrupt import requested
+        from scenarios.study import RunInterrupted
+
         _fail_mine(study, client)
         if base is not None:
             _fail_mine(base, client)
-        raise
+        done = [str(t.number) for t in study.get_trials(deepcopy=False)
+                if t.state.name == "COMPLETE"]
+        raise RunInterrupted(requested() or str(e) or "SIGINT", done, s.budget, root,
+                             "search") from None
     finally:
         cl.close()
         t = table(s, study)

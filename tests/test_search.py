@@ -268,3 +268,74 @@ def test_fail_stale_fails_only_this_folders_previous_client(tmp_path: Path) -> N
     states = {t.number: t.state.name for t in study.get_trials()}
     assert [states[t.number] for t in mine] == ["FAIL", "FAIL"]
     assert states[theirs[0].number] == "RUNNING"
+
+
+def test_ctrl_c_leaves_a_consistent_database_and_table(tmp_path: Path,
+                                                       cluster: dict) -> None:  # noqa: F811
+    """SIGINT during a search: exit 130 with one line saying what is kept, no trial left
+    running in the database, search.parquet listing exactly the finished ones."""
+    out = tmp_path / "o"
+    argv = _cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS, "--budget",
+                "40", "--batch", "4", "--method", "cem", "--scheduler", cluster["address"],
+                "--keep", "0", "--out", str(out), "--no-progress")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True)
+    db = out / "search.db"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:
+        if db.is_file() and _count(db).get("COMPLETE", 0) >= 4:
+            break
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("shipcosim: interrupted by SIGINT after ")
+    assert "rerun the same command to continue" in lines[0]
+    n = _count(db)
+    assert n.get("RUNNING", 0) == 0
+    t = pd.read_parquet(out / "search.parquet")
+    assert len(t) == n["COMPLETE"] + n.get("FAIL", 0)
+
+
+def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
+    """Its own scheduler and two workers (no nanny): one is SIGKILLed mid-search; the
+    scheduler gives its runs to the other, and the study ends with every run finished once."""
+    from tests.test_sweep import DASK, _free_port, _wait_for_workers
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--no-dashboard"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    ws = [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
+                            "--no-dashboard", "--host", "127.0.0.1"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+          for _ in range(2)]
+    out = tmp_path / "o"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    try:
+        _wait_for_workers(address, 2)
+        p = subprocess.Popen(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross",
+                                  *PARAMS, "--budget", "16", "--batch", "8", "--method",
+                                  "cmaes", "--scheduler", address, "--keep", "0", "--out",
+                                  str(out), "--no-progress"),
+                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             text=True)
+        db = out / "search.db"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (db.is_file()
+                                                   and _count(db).get("COMPLETE", 0) >= 1):
+            time.sleep(0.05)
+        ws[1].send_signal(signal.SIGKILL)
+        at_kill = _count(db).get("COMPLETE", 0)
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        assert at_kill < 16
+    finally:
+        for q in (*ws, sched):
+            q.kill()
+            q.wait()
+    n = _count(db)
+    assert n == {"COMPLETE": 16}
