@@ -234,6 +234,9 @@ def record(s: Search, study: Any, trial: Any, result: dict[str, Any], wall: floa
     value = objective(s.objective, row, result.get("encounters", ()), s.threshold)
     trial.set_user_attr("row", jsonable(row))
     trial.set_user_attr("wall_s", wall)
+    trial.set_user_attr("rule_broken", ",".join(
+        f"{e['target']}:{e['encounter']}" for e in result.get("encounters", ())
+        if not e.get("colreg_ok", True)))
     if math.isfinite(value):
         study.tell(trial, value)
     else:
@@ -255,11 +258,12 @@ def table(s: Search, study: Any) -> pd.DataFrame:
         r |= {"objective": t.value if t.state == TrialState.COMPLETE else math.nan,
               "method": t.user_attrs.get("method", ""), "batch": t.user_attrs.get("batch", 0),
               "client": t.user_attrs.get("client", ""),
-              "run_wall_s": t.user_attrs.get("wall_s")}
+              "run_wall_s": t.user_attrs.get("wall_s"),
+              "rule_broken": t.user_attrs.get("rule_broken", "")}
         r |= {c: summ.get(c) for c in SUMMARY_ALL}
         rows.append(r)
     cols = ["trial", *[p.name for p in s.params], "objective", "method", "batch", "client",
-            "run_wall_s", *SUMMARY_ALL]
+            "run_wall_s", "rule_broken", *SUMMARY_ALL]
     return pd.DataFrame(rows, columns=cols)
 
 
