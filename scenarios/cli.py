@@ -415,7 +415,7 @@ def _add_search(sub: Any) -> None:
     s.add_argument("--workers", type=int, help="embedded LocalCluster processes")
     s.add_argument("--scheduler", metavar="ADDRESS", help="use a running Dask scheduler")
     s.add_argument("--storage", metavar="URL", help="the study's database (default "
-                   "sqlite:///DIR/search.db; any SQLAlchemy URL)")
+                   "sqlite:///DIR/search.db; any SQLAlchemy URL; 'memory': none)")
     s.add_argument("--study", metavar="NAME", help="the study's name in the storage")
     s.add_argument("--keep", type=int, default=5, metavar="K", help="the worst runs kept as "
                    "worst.csv and their folders (default 5)")

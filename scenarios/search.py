@@ -16,6 +16,7 @@ import time
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -136,8 +137,11 @@ def open_study(s: Search) -> Any:
     kw: dict[str, Any] = {}
     if s.storage.startswith("sqlite"):
         kw = {"engine_kwargs": {"connect_args": {"timeout": 120}}}
-    storage = None
-    for attempt in range(6):  # two clients making the same new database race for its schema
+    storage: Any = None
+    if s.storage == "memory":  # no database: an experiment that need not survive its process
+        storage = optuna.storages.InMemoryStorage()
+    # two clients making the same new database race for its schema: retried
+    for attempt in range(6 if storage is None else 0):
         try:
             storage = optuna.storages.RDBStorage(s.storage, **kw)
             break
@@ -176,7 +180,7 @@ def history(s: Search, study: Any) -> list[tuple[int, np.ndarray, float]]:
         if set(t.params) != {p.name for p in s.params}:
             continue
         v = t.value if t.state == TrialState.COMPLETE and t.value is not None else math.nan
-        out.append((int(t.user_attrs.get("batch", 0)), s.point(t.params), float(v)))
+        out.append((int(meta(t).get("batch", 0)), s.point(t.params), float(v)))
     return out
 
 
@@ -187,28 +191,71 @@ def fail_stale(s: Search, study: Any, client: str) -> None:
 
     f = s.out / CLIENT_FILE
     old = f.read_text().strip() if f.is_file() else None
-    if old:
-        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            if t.user_attrs.get("client") == old:
-                study.tell(t.number, state=TrialState.FAIL)
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        mine = old is not None and meta(t).get("client") == old
+        # a trial asked for by a client killed before it could say whose it is
+        orphan = "meta" not in t.user_attrs and t.datetime_start is not None and (
+            datetime.now() - t.datetime_start).total_seconds() > 60
+        if mine or orphan:
+            study.tell(t.number, state=TrialState.FAIL)
     atomic_write(f, lambda p: p.write_text(client + "\n"))
 
 
+@dataclass
+class Pending:
+    """A candidate being run: its parameter values, who asked for it, and for ``tpe`` the
+    study's running trial (the other methods' candidates enter the study only when their run
+    has finished: a killed client leaves nothing behind)."""
+
+    params: dict[str, float]
+    meta: dict[str, Any]
+    trial: Any = None
+
+
 def ask(s: Search, study: Any, meth: Method | None, n: int, client: str,
-        batch: int) -> list[Any]:
-    """``n`` new trials of the study: the method's points (enqueued, then asked), or
-    Optuna's own (``tpe``)."""
-    dists = distributions(s)
-    if meth is not None:
-        base = len(study.get_trials(deepcopy=False))
-        for x in meth.ask(list(range(base, base + n)), history(s, study)):
-            study.enqueue_trial(s.values(np.clip(x, 0.0, 1.0)), skip_if_exists=False)
-    trials = [study.ask(dists) for _ in range(n)]
-    for t in trials:
-        t.set_user_attr("client", client)
-        t.set_user_attr("batch", batch)
-        t.set_user_attr("method", s.method)
-    return trials
+        batch: int) -> list[Pending]:
+    """``n`` new candidates: the method's points, or Optuna's own (``tpe``, asked of the
+    study)."""
+    m = {"client": client, "batch": batch, "method": s.method}
+    if meth is None:
+        out = []
+        for _ in range(n):
+            t = study.ask(distributions(s))
+            t.set_user_attr("meta", m)
+            out.append(Pending({k: float(v) for k, v in t.params.items()}, m, t))
+        return out
+    base = len(study.get_trials(deepcopy=False))
+    return [Pending(s.values(np.clip(x, 0.0, 1.0)), m)
+            for x in meth.ask(list(range(base, base + n)), history(s, study))]
+
+
+def tell(s: Search, study: Any, p: Pending, value: float,
+         attrs: dict[str, Any] | None = None) -> None:
+    """A finished candidate into the study: its objective (``nan``: a failed run) and
+    ``attrs`` as its user attributes."""
+    import optuna
+    from optuna.trial import TrialState
+
+    attrs = {"meta": p.meta} | (attrs or {})
+    ok = math.isfinite(value)
+    if p.trial is not None:
+        for k, v in attrs.items():
+            if k != "meta":
+                p.trial.set_user_attr(k, v)
+        if ok:
+            study.tell(p.trial, value)
+        else:
+            study.tell(p.trial, state=TrialState.FAIL)
+        return
+    study.add_trial(optuna.trial.create_trial(
+        params=p.params, distributions=distributions(s), value=value if ok else None,
+        state=TrialState.COMPLETE if ok else TrialState.FAIL, user_attrs=attrs))
+
+
+def meta(t: Any) -> dict[str, Any]:
+    """A trial's ``client``, ``batch`` and ``method`` (set when it was asked for)."""
+    m = t.user_attrs.get("meta")
+    return m if isinstance(m, dict) else {}
 
 
 def new_client() -> str:
@@ -224,23 +271,16 @@ def finished(study: Any) -> tuple[int, int]:
     return done, sum(t.state == TrialState.RUNNING for t in ts)
 
 
-def record(s: Search, study: Any, trial: Any, result: dict[str, Any], wall: float) -> float:
-    """One run's result into its trial: the summary row, the objective (``nan``: failed)."""
-    from optuna.trial import TrialState
-
+def record(s: Search, study: Any, p: Pending, result: dict[str, Any], wall: float) -> float:
+    """One run's result into the study: the summary row, the objective (``nan``: failed)."""
     from scenarios.sweepout import jsonable
 
     row = result["row"]
     value = objective(s.objective, row, result.get("encounters", ()), s.threshold)
-    trial.set_user_attr("row", jsonable(row))
-    trial.set_user_attr("wall_s", wall)
-    trial.set_user_attr("rule_broken", ",".join(
-        f"{e['target']}:{e['encounter']}" for e in result.get("encounters", ())
-        if not e.get("colreg_ok", True)))
-    if math.isfinite(value):
-        study.tell(trial, value)
-    else:
-        study.tell(trial, state=TrialState.FAIL)
+    broken = ",".join(f"{e['target']}:{e['encounter']}" for e in result.get("encounters", ())
+                      if not e.get("colreg_ok", True))
+    tell(s, study, p, value,
+         {"run": {"row": jsonable(row), "wall_s": wall, "rule_broken": broken}})
     return value
 
 
@@ -252,14 +292,14 @@ def table(s: Search, study: Any) -> pd.DataFrame:
 
     rows = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL)):
-        summ = t.user_attrs.get("row", {})
+        run, m = t.user_attrs.get("run", {}), meta(t)
+        summ = run.get("row", {})
         r: dict[str, Any] = {"trial": t.number, **{p.name: t.params.get(p.name)
                                                     for p in s.params}}
         r |= {"objective": t.value if t.state == TrialState.COMPLETE else math.nan,
-              "method": t.user_attrs.get("method", ""), "batch": t.user_attrs.get("batch", 0),
-              "client": t.user_attrs.get("client", ""),
-              "run_wall_s": t.user_attrs.get("wall_s"),
-              "rule_broken": t.user_attrs.get("rule_broken", "")}
+              "method": m.get("method", ""), "batch": m.get("batch", 0),
+              "client": m.get("client", ""), "run_wall_s": run.get("wall_s"),
+              "rule_broken": run.get("rule_broken", "")}
         r |= {c: summ.get(c) for c in SUMMARY_ALL}
         rows.append(r)
     cols = ["trial", *[p.name for p in s.params], "objective", "method", "batch", "client",
@@ -267,11 +307,11 @@ def table(s: Search, study: Any) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
-def run_point(s: Search, trial: Any) -> tuple[Any, Scenario]:
-    """A trial's run: the case with the trial's values (checked), as a sweep run."""
+def run_point(s: Search, cand: Pending) -> tuple[Any, Scenario]:
+    """A candidate's run: the case with its values (checked), as a sweep run."""
     from scenarios.sweepplan import Run, run_id
 
-    values = {p.name: float(trial.params[p.name]) for p in s.params}
+    values = {p.name: float(cand.params[p.name]) for p in s.params}
     sc = apply(s.scenario, s.params, values)
     params = tuple(sorted((k, repr(v)) for k, v in values.items()))
     return Run(run_id(sc.id, params), sc, params), sc

@@ -23,6 +23,7 @@ from scenarios.search import (
     fail_stale,
     finished,
     history,
+    meta,
     new_client,
     open_study,
     record,
@@ -81,7 +82,7 @@ def _fail_mine(study: Any, client: str) -> None:
     from optuna.trial import TrialState
 
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        if t.user_attrs.get("client") == client:
+        if meta(t).get("client") == client:
             study.tell(t.number, state=TrialState.FAIL)
 
 
@@ -102,7 +103,7 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
             n = min(s.batch, s.budget - done - running)
             if n <= 0:
                 break
-            batch = max([int(t.user_attrs.get("batch", -1)) for t in
+            batch = max([int(meta(t).get("batch", -1)) for t in
                          study.get_trials(deepcopy=False)] + [-1]) + 1
             trials = ask(s, study, meth, n, client, batch)
             runs = [run_point(s, t)[0] for t in trials]
@@ -115,14 +116,13 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
             values = {}
             for f in as_completed(futs):
                 t, t0 = futs[f]
-                values[t.number] = record(s, study, t, f.result(), time.perf_counter() - t0)
+                values[id(t)] = record(s, study, t, f.result(), time.perf_counter() - t0)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix_str(_best(study))
                 check()
             if meth is not None:
-                meth.tell([s.point(t.params) for t in trials],
-                          [values[t.number] for t in trials])
+                meth.tell([s.point(t.params) for t in trials], [values[id(t)] for t in trials])
     finally:
         if bar is not None:
             bar.close()

@@ -30,6 +30,7 @@ from scenarios.search import (
     new_client,
     objective,
     open_study,
+    tell,
 )
 from scenarios.searchmethods import method
 from scenarios.searchspace import cpa_of, place
@@ -109,7 +110,7 @@ def test_each_method_finds_the_minimum_of_a_synthetic_objective(tmp_path: Path,
     minimum at T1.tcpa = 320, T1.dcpa = 75 (no simulation): the best point found in 160
     evaluations is within 6 % of the box of it (random: 15 %)."""
     s = check_search(_case(tmp_path), "cross", PARAMS[1::2], "min_clearance_os", 160, name,
-                     tmp_path / "o", seed=3, batch=8)
+                     tmp_path / "o", seed=3, batch=8, storage="memory")
     s.out.mkdir()
     study = open_study(s)
     meth = None if name == "tpe" else method(name, 2, s.seed, s.batch)
@@ -121,7 +122,7 @@ def test_each_method_finds_the_minimum_of_a_synthetic_objective(tmp_path: Path,
         for t in trials:
             x = s.point(t.params)
             v = float((x[0] - 0.4) ** 2 + (x[1] - 0.625) ** 2)
-            study.tell(t, v)
+            tell(s, study, t, v)
             vals.append(v)
         if meth is not None:
             meth.tell([s.point(t.params) for t in trials], vals)
@@ -189,7 +190,10 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
 def _count(db: Path) -> dict[str, int]:
     con = sqlite3.connect(db)
     try:
-        rows = con.execute("select state, count(*) from trials group by state").fetchall()
+        try:
+            rows = con.execute("select state, count(*) from trials group by state").fetchall()
+        except sqlite3.OperationalError:  # the first client has not made the schema yet
+            return {}
         assert con.execute("pragma integrity_check").fetchone()[0] == "ok"
     finally:
         con.close()
@@ -256,18 +260,24 @@ def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
 
 
 def test_fail_stale_fails_only_this_folders_previous_client(tmp_path: Path) -> None:
+    """``tpe``'s candidates are trials running in the study while they run: the ones this
+    folder's previous client left are failed, another client's are left alone.  The other
+    methods' candidates enter the study only when finished: a killed one leaves nothing."""
     s = check_search(_case(tmp_path), "cross", PARAMS[1::2], "min_clearance_os", 10,
-                     "random", tmp_path / "o")
+                     "tpe", tmp_path / "o")
     s.out.mkdir()
     study = open_study(s)
     old, other = new_client(), new_client()
     (s.out / ".search-client").write_text(old + "\n")
-    mine = ask(s, study, method("random", 2, 0, 2), 2, old, 0)
-    theirs = ask(s, study, method("random", 2, 1, 2), 1, other, 0)
+    mine = ask(s, study, None, 2, old, 0)
+    theirs = ask(s, study, None, 1, other, 0)
+    assert finished(study) == (0, 3)
+    pending = ask(s, study, method("random", 2, 0, 2), 2, old, 1)
+    assert finished(study) == (0, 3) and len(pending) == 2  # nothing entered the study
     fail_stale(s, study, new_client())
     states = {t.number: t.state.name for t in study.get_trials()}
-    assert [states[t.number] for t in mine] == ["FAIL", "FAIL"]
-    assert states[theirs[0].number] == "RUNNING"
+    assert [states[p.trial.number] for p in mine] == ["FAIL", "FAIL"]
+    assert states[theirs[0].trial.number] == "RUNNING"
 
 
 def test_ctrl_c_leaves_a_consistent_database_and_table(tmp_path: Path,
