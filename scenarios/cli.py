@@ -173,7 +173,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"shipcosim {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     for add in (_add_build_fmu, _add_run, _add_sweep, _add_generate, _add_import,
-                _add_export, _add_scorecard, _add_search):
+                _add_export, _add_scorecard, _add_search, _add_identify):
         add(sub)
     return p
 
@@ -450,6 +450,57 @@ def _search(args: argparse.Namespace) -> int:
     print(f"{len(t)} runs in {args.out}/search.parquet; {fails} failures (objective < 0); "
           f"least {args.objective} {best:.4g}; the worst {min(args.keep, len(t))} in "
           f"{args.out}/worst.csv")
+    return EXIT_OK
+
+
+def _add_identify(sub: Any) -> None:
+    i = sub.add_parser("identify", help="identify a ship's design model (M, D) from "
+                       "manoeuvres run on it", description="Probes, surge steps, sway and "
+                       "yaw multisines, a turning circle and a held-out zig-zag, current "
+                       "off (docs/ports.md, Identify your ship).")
+    i.add_argument("--ship", metavar="SHIP", help="the ship (default: the project's plant)")
+    i.add_argument("--ports", metavar="MAP.toml", help="its port map")
+    i.add_argument("--speed", type=float, default=2.0, metavar="U",
+                   help="cruise speed of the manoeuvres [m/s] (default 2)")
+    i.add_argument("--out", metavar="DIR", help="write identify.json and identify.png here")
+    i.add_argument("--write", action="store_true", help="write the [design] section into "
+                   "--ports (its other lines and comments kept)")
+    i.set_defaults(func=_identify)
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from scenarios.identify import (
+        IdentifyError,
+        check_result,
+        design_text,
+        identify,
+        write_design,
+        write_outputs,
+    )
+
+    if args.write and not args.ports:
+        raise UserError("--write needs --ports (the port map to write [design] into)")
+    try:
+        res = identify(args.ship, args.ports, args.speed,
+                       log=lambda m: print(f"identify: {m}", file=sys.stderr))
+        check_result(res)
+    except IdentifyError as e:
+        _err(str(e))
+        return EXIT_CASE_ERROR
+    label = args.ship or "the project's plant"
+    if args.out:
+        write_outputs(res, args.out, label)
+    old: dict[str, Any] = {}
+    if args.ports:
+        from guidance.ports import PortMap
+
+        old = dict(PortMap.load(args.ports).design or {})
+    text = design_text(res, old.get("length"), old.get("beam"))
+    if args.write:
+        write_design(args.ports, text)
+    z = res["nrmse"]
+    print(text + f"# held-out zig-zag NRMSE: u {z['u']:.2%}, v {z['v']:.2%}, r {z['r']:.2%}; "
+          f"condition number {res['fit'].condition:.3g}")
     return EXIT_OK
 
 

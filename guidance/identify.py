@@ -1,0 +1,135 @@
+"""Identifying a ship's 3-DOF design model from its motion (docs/equations.md §15): the
+velocities and accelerations from recorded signals by a Savitzky–Golay smoothing
+differentiator, the stacked least-squares fit of ``M`` (diagonal), linear and quadratic
+damping with the Coriolis and Munk terms that share the masses, its standard errors and
+condition number, and the fitted model's simulation of a held-out manoeuvre with its NRMSE.
+
+With ``nu = (u, v, r)`` and ``tau = (X, Y, N)`` the model is linear in its parameters
+``theta = (m11, m22, m33, d11, d22, d33, d11q, d22q, d33q)``::
+
+    X = m11 u_dot - m22 v r + d11 u + d11q |u| u
+    Y = m22 v_dot + m11 u r + d22 v + d22q |v| v
+    N = m33 r_dot + (m22 - m11) u v + d33 r + d33q |r| r
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+from scipy.signal import savgol_filter
+
+Array = NDArray[np.float64]
+#: the parameters of the fit, in order
+NAMES = ("m11", "m22", "m33", "d11", "d22", "d33", "d11q", "d22q", "d33q")
+
+
+def derivative(t: Array, y: Array, window: float = 2.0, order: int = 3) -> tuple[Array, Array]:
+    """``(y_smooth, y_dot)`` of a signal sampled at the even times ``t`` by a Savitzky–Golay
+    filter over ``window`` seconds (an odd number of samples, at least ``order + 2``)."""
+    h = float(t[1] - t[0])
+    n = max(order + 2, int(round(window / h)) | 1)
+    if n % 2 == 0:
+        n += 1
+    n = min(n, len(y) - (1 - len(y) % 2))
+    return (savgol_filter(y, n, order, mode="interp"),
+            savgol_filter(y, n, order, deriv=1, delta=h, mode="interp"))
+
+
+def body_velocity(t: Array, x: Array, y: Array, psi: Array,
+                  window: float = 2.0) -> tuple[Array, Array, Array]:
+    """``(u, v, r)`` from the pose alone: the smoothed rates of ``x, y`` rotated into {b},
+    and of the unwrapped heading."""
+    _, xd = derivative(t, x, window)
+    _, yd = derivative(t, y, window)
+    _, r = derivative(t, np.unwrap(psi), window)
+    c, s = np.cos(psi), np.sin(psi)
+    return c * xd + s * yd, -s * xd + c * yd, r
+
+
+def regressors(u: Array, v: Array, r: Array, ud: Array, vd: Array,
+               rd: Array) -> tuple[Array, Array, Array]:
+    """The rows of the X, Y and N equations (module docstring), columns :data:`NAMES`."""
+    z = np.zeros_like(u)
+    ax = np.column_stack([ud, -v * r, z, u, z, z, np.abs(u) * u, z, z])
+    ay = np.column_stack([u * r, vd, z, z, v, z, z, np.abs(v) * v, z])
+    an = np.column_stack([-u * v, u * v, rd, z, z, r, z, z, np.abs(r) * r])
+    return ax, ay, an
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A least-squares fit: the parameters (:data:`NAMES`), their standard errors, the
+    condition number of the scaled problem, the residuals' RMS per equation and the number
+    of samples."""
+
+    theta: dict[str, float]
+    stderr: dict[str, float]
+    condition: float
+    rms: tuple[float, float, float]
+    samples: int
+
+    def design(self) -> tuple[list[float], list[float]]:
+        """``M`` and the linear ``D`` as ``[design]`` takes them."""
+        th = self.theta
+        return [th["m11"], th["m22"], th["m33"]], [th["d11"], th["d22"], th["d33"]]
+
+
+def fit(u: Array, v: Array, r: Array, ud: Array, vd: Array, rd: Array, X: Array, Y: Array,
+        N: Array, keep: Array | None = None) -> Fit:
+    """The stacked least-squares fit (each equation weighted by the inverse of its force's
+    RMS, each column scaled to unit norm); ``keep`` selects the samples used."""
+    sel = np.ones(len(u), dtype=bool) if keep is None else keep
+    blocks = regressors(u[sel], v[sel], r[sel], ud[sel], vd[sel], rd[sel])
+    rhs = (X[sel], Y[sel], N[sel])
+    w = [1.0 / max(float(np.sqrt(np.mean(b * b))), 1e-300) for b in rhs]
+    A = np.vstack([a * wi for a, wi in zip(blocks, w)])
+    b = np.concatenate([y * wi for y, wi in zip(rhs, w)])
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0] = 1.0
+    As = A / scale
+    sol, *_ = np.linalg.lstsq(As, b, rcond=None)
+    theta = sol / scale
+    res = b - As @ sol
+    dof = max(len(b) - len(theta), 1)
+    sigma2 = float(res @ res) / dof
+    cov = sigma2 * np.linalg.pinv(As.T @ As)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0)) / scale
+    sv = np.linalg.svd(As, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    n = int(sel.sum())
+    rms = tuple(float(np.sqrt(np.mean((res[k * n:(k + 1) * n] / w[k]) ** 2))) for k in range(3))
+    return Fit(dict(zip(NAMES, map(float, theta))), dict(zip(NAMES, map(float, se))), cond,
+               rms, n)  # type: ignore[arg-type]
+
+
+def simulate(theta: dict[str, float], t: Array, tau: Array, nu0: Array) -> Array:
+    """The fitted model's velocities ``(u, v, r)`` at ``t`` driven by the recorded forces
+    ``tau`` (held over each sample interval), from ``nu0``."""
+    th = theta
+    m11, m22, m33 = th["m11"], th["m22"], th["m33"]
+
+    def f(tt: float, nu: Array) -> Array:
+        k = min(int(np.searchsorted(t, tt, side="right")) - 1, len(t) - 1)
+        X, Y, N = tau[max(k, 0)]
+        u, v, r = nu
+        return np.array([
+            (X + m22 * v * r - th["d11"] * u - th["d11q"] * abs(u) * u) / m11,
+            (Y - m11 * u * r - th["d22"] * v - th["d22q"] * abs(v) * v) / m22,
+            (N - (m22 - m11) * u * v - th["d33"] * r - th["d33q"] * abs(r) * r) / m33])
+
+    h = float(t[1] - t[0])
+    sol = solve_ivp(f, (float(t[0]), float(t[-1])), nu0, t_eval=t, max_step=h,
+                    rtol=1e-8, atol=1e-10)
+    return np.asarray(sol.y.T, dtype=np.float64)
+
+
+def nrmse(measured: Array, predicted: Array) -> float:
+    """The RMS error over the measured signal's range (0 for a perfect prediction)."""
+    span = float(np.max(measured) - np.min(measured))
+    if span <= 0:
+        return math.inf
+    return float(np.sqrt(np.mean((measured - predicted) ** 2))) / span

@@ -1,0 +1,157 @@
+"""``shipcosim identify`` (docs/ports.md, *Identify your ship*; docs/equations.md §15): the
+least-squares fit on synthetic data with known parameters, the smoothing differentiator on
+analytic signals, the project's plant and a thruster ship of another scale identified through
+their port maps, the honest refusals, and the written port map read back."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fmus import model
+from guidance.identify import NAMES, body_velocity, derivative, fit
+from guidance.ports import PortMap
+from scenarios.cli import main
+from scenarios.identify import IdentifyError, check_result
+from tests.test_guards import MAP
+from tests.test_hardening import one_error_line, run_cli
+
+TRUE = {"m11": model.MASS + model.A11, "m22": model.MASS + model.A22,
+        "m33": model.IZ + model.A33, "d11": model.D11, "d22": model.D22, "d33": model.D33,
+        "d11q": model.D11Q, "d22q": model.D22Q, "d33q": model.D33Q}
+
+
+def _forces(th: dict[str, float], u, v, r, ud, vd, rd):  # type: ignore[no-untyped-def]
+    """The model's forces written out by hand (docs/equations.md §15)."""
+    X = th["m11"] * ud - th["m22"] * v * r + th["d11"] * u + th["d11q"] * abs(u) * u
+    Y = th["m22"] * vd + th["m11"] * u * r + th["d22"] * v + th["d22q"] * abs(v) * v
+    N = (th["m33"] * rd + (th["m22"] - th["m11"]) * u * v + th["d33"] * r
+         + th["d33q"] * abs(r) * r)
+    return X, Y, N
+
+
+@settings(max_examples=25, deadline=None)
+@given(scale=st.floats(1e-3, 1e3), seed=st.integers(0, 2**31), noise=st.floats(0.0, 0.01))
+def test_the_fit_recovers_known_parameters_from_noisy_forces(scale: float, seed: int,
+                                                             noise: float) -> None:
+    """Random states and rates, the forces of a ship ``scale`` times the thesis ship's, noise
+    of ``noise`` of each force's RMS: every parameter within 6 standard errors of the truth
+    (and within 1e-9 relative without noise)."""
+    rng = np.random.default_rng(seed)
+    th = {k: v * scale for k, v in TRUE.items()}
+    n = 4000
+    u, v, r = rng.uniform(0, 4, n), rng.uniform(-0.5, 0.5, n), rng.uniform(-0.03, 0.03, n)
+    ud, vd, rd = (rng.normal(0, s, n) for s in (0.02, 0.02, 5e-4))
+    X, Y, N = _forces(th, u, v, r, ud, vd, rd)
+    X, Y, N = (f + noise * np.sqrt(np.mean(f * f)) * rng.standard_normal(n) for f in (X, Y, N))
+    f = fit(u, v, r, ud, vd, rd, X, Y, N)
+    for k in NAMES:
+        if noise == 0.0:
+            assert f.theta[k] == pytest.approx(th[k], rel=1e-9), k
+        else:
+            assert abs(f.theta[k] - th[k]) <= 6 * f.stderr[k] + 1e-12 * abs(th[k]), k
+    assert f.condition < 1e3
+
+
+def test_the_smoother_differentiates_analytic_signals() -> None:
+    """A sine and a circle sailed at constant speed: the Savitzky-Golay derivative and the
+    body velocities from the pose alone match the analytic ones (the ends excepted)."""
+    t = np.arange(0, 600, 0.1)
+    w = 2 * math.pi / 120
+    y, yd = derivative(t, np.sin(w * t))
+    assert np.abs(yd[30:-30] - w * np.cos(w * t[30:-30])).max() < 1e-5
+    assert np.abs(y - np.sin(w * t)).max() < 1e-6
+    R, om = 400.0, 0.01  # a circle to starboard at R om = 4 m/s
+    psi = om * t
+    u, v, r = body_velocity(t, R * np.sin(psi), R * (1 - np.cos(psi)), np.angle(np.exp(1j * psi)))
+    assert np.abs(u[30:-30] - R * om).max() < 1e-6 and np.abs(v[30:-30]).max() < 1e-6
+    assert np.abs(r[30:-30] - om).max() < 1e-8  # across the heading's wraps too
+
+
+def test_the_projects_plant_is_identified_from_its_pose(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    """The project's FMU through a port map without [velocity]: M and D within 3 % of the
+    model's own values (here within 1 %), the held-out zig-zag predicted within 2 %
+    (NRMSE); --write puts [design] into the map, every other line kept, and it reads back."""
+    from fmus.build import cached_fmu
+
+    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    text = src.read_text().split("[velocity]")[0] + "# pose only\n[options]\nfeedthrough = false\n"
+    pm = tmp_path / "ship.toml"
+    pm.write_text(text)
+    code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports", str(pm),
+                             "--out", str(tmp_path / "o"), "--write")
+    assert code == 0, err
+    import json
+
+    doc = json.loads((tmp_path / "o" / "identify.json").read_text())
+    assert doc["from_pose"] is True
+    for k in ("m11", "m22", "m33", "d11", "d22", "d33"):
+        assert doc["estimates"][k] == pytest.approx(TRUE[k], rel=0.01), k
+    assert max(doc["zigzag_nrmse"].values()) < 0.02
+    assert (tmp_path / "o" / "identify.png").stat().st_size > 10_000
+    written = pm.read_text()
+    assert written.startswith(text)  # the map as it was, [design] after it
+    d = PortMap.load(pm).design
+    assert d is not None
+    assert d["M"] == pytest.approx(doc["design"]["M"], rel=1e-5)
+    assert d["D"] == pytest.approx(doc["design"]["D"], rel=1e-5)
+    assert out.startswith("[design]")
+
+
+def test_a_thruster_ship_of_another_scale_is_identified(tmp_path: Path,
+                                                        dead_fmu: Path) -> None:
+    """A PythonFMU ship with other names (``F[1..3]``) taking its forces 5000 times as
+    strong: it moves like a 1050 kg boat with the thesis ship's shape, and identify finds
+    M and D of that boat within 3 %."""
+    pm = tmp_path / "boat.toml"
+    pm.write_text(MAP + "[start]\nmass = 1.0\ngain = 5000.0\n")
+    from scenarios.identify import identify
+
+    res = identify(str(dead_fmu), str(pm), speed=2.0)
+    check_result(res)
+    M, D = res["fit"].design()
+    want_M = [TRUE[k] / 5000 for k in ("m11", "m22", "m33")]
+    want_D = [TRUE[k] / 5000 for k in ("d11", "d22", "d33")]
+    assert M == pytest.approx(want_M, rel=0.03) and D == pytest.approx(want_D, rel=0.03)
+
+
+def test_a_ship_that_does_not_move_is_refused(tmp_path: Path, dead_fmu: Path,
+                                              capsys: pytest.CaptureFixture) -> None:
+    pm = tmp_path / "dead.toml"
+    pm.write_text(MAP)
+    before = pm.read_text()
+    code, out, err = run_cli(capsys, "identify", "--ship", str(dead_fmu), "--ports", str(pm),
+                             "--write", "--out", str(tmp_path / "o"))
+    assert code == 1
+    lines = [ln for ln in err.splitlines() if ln.startswith("shipcosim:")]
+    assert len(lines) == 1 and "failed a manoeuvre" in lines[0]
+    assert "has not moved for 60 s" in lines[0]
+    assert pm.read_text() == before and not (tmp_path / "o").exists() and out == ""
+
+
+def test_an_ill_conditioned_fit_is_refused() -> None:
+    """A data set with no yaw in it cannot separate m33, d33, d33q: the condition number says
+    so and nothing is written."""
+    rng = np.random.default_rng(1)
+    n = 2000
+    u, v = rng.uniform(1, 3, n), rng.uniform(-0.3, 0.3, n)
+    r = rd = np.zeros(n)
+    ud, vd = rng.normal(0, 0.02, n), rng.normal(0, 0.02, n)
+    X, Y, N = _forces(TRUE, u, v, r, ud, vd, rd)
+    f = fit(u, v, r, ud, vd, rd, X, Y, N + rng.normal(0, 1.0, n))
+    assert f.condition > 1e5
+    with pytest.raises(IdentifyError, match="ill-conditioned"):
+        check_result({"fit": f, "nrmse": {"u": 0.0, "v": 0.0, "r": 0.0}})
+
+
+def test_write_needs_a_port_map(capsys: pytest.CaptureFixture) -> None:
+    code, _, err = run_cli(capsys, "identify", "--write")
+    assert code == 2 and one_error_line(err) == ("--write needs --ports (the port map to write "
+                                                 "[design] into)")
+    assert main(["identify", "--speed", "-1"]) == 2
