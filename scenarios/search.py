@@ -146,7 +146,9 @@ def open_study(s: Search) -> Any:
             storage = optuna.storages.RDBStorage(s.storage, **kw)
             break
         except Exception as e:
-            if attempt == 5 or "IntegrityError" not in type(e).__name__ + str(e):
+            racing = any(w in f"{type(e).__name__} {e}" for w in (
+                "IntegrityError", "already exists", "database is locked"))
+            if attempt == 5 or not racing:
                 raise SearchError(f"--storage {s.storage}: cannot be opened "
                                   f"({type(e).__name__}: {' '.join(str(e).split())[:200]})"
                                   ) from None

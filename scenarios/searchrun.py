@@ -18,6 +18,7 @@ from cosim.files import atomic_write, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
 from scenarios.search import (
+    Pending,
     Search,
     ask,
     fail_stale,
@@ -97,6 +98,11 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
     if meth is not None:
         meth.replay(history(s, study))
     bar = _bar(s, study) if progress else None
+    # the ship's files go to the workers once, and stay there for the whole search
+    centre = _centre(s)
+    specs, blobs = ship_specs([centre], None, None)
+    spec = specs[centre.run_id]
+    remote = {h: cl.client.scatter(b, broadcast=True) for h, b in blobs.items()}
     try:
         while True:
             done, running = finished(study)
@@ -107,16 +113,13 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
                          study.get_trials(deepcopy=False)] + [-1]) + 1
             trials = ask(s, study, meth, n, client, batch)
             runs = [run_point(s, t)[0] for t in trials]
-            specs, blobs = ship_specs(runs, None, None)
-            remote = {h: cl.client.scatter(b, broadcast=True) for h, b in blobs.items()}
-            futs = {cl.client.submit(run_task, r, specs[r.run_id],
-                                     {h: remote[h] for h in specs[r.run_id].blobs}, False,
-                                     s.plugins, pure=False): (t, time.perf_counter())
+            futs = {cl.client.submit(run_task, r, spec, {h: remote[h] for h in spec.blobs},
+                                     False, s.plugins, pure=False): (t, r, time.perf_counter())
                     for r, t in zip(runs, trials)}
             values = {}
             for f in as_completed(futs):
-                t, t0 = futs[f]
-                values[id(t)] = record(s, study, t, f.result(), time.perf_counter() - t0)
+                t, r, t0 = futs[f]
+                values[id(t)] = record(s, study, t, _result(f, r), time.perf_counter() - t0)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix_str(_best(study))
@@ -126,6 +129,20 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
     finally:
         if bar is not None:
             bar.close()
+
+
+def _centre(s: Search) -> Any:
+    return run_point(s, Pending({p.name: 0.5 * (p.lo + p.hi) for p in s.params}, {}))[0]
+
+
+def _result(fut: Any, run: Any) -> dict[str, Any]:
+    """A run's result, or a failed row when the cluster lost it (a worker gone for good)."""
+    try:
+        return dict(fut.result())
+    except Exception as e:
+        return {"row": {"id": run.scenario.id, "stop_reason": "error",
+                        "error": f"{type(e).__name__}: {' '.join(str(e).split())}"},
+                "encounters": []}
 
 
 def _bar(s: Search, study: Any) -> Any:
