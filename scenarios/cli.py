@@ -441,7 +441,7 @@ def _search(args: argparse.Namespace) -> int:
     s = check_search(args.scenarios, args.case, args.param, args.objective, args.budget,
                      args.method, args.out, args.seed, args.batch, args.storage, args.keep,
                      args.threshold, args.plugin or [], args.targets, args.study)
-    s = dataclasses.replace(s, argv=sys.argv[1:])
+    s = dataclasses.replace(s, argv=list(args.argv))
     t = run_search(s, args.workers, args.scheduler, not args.no_progress, args.timeout,
                    compare_of(s) if args.compare else None,
                    warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
@@ -558,6 +558,7 @@ def boundary(func: Callable[[], int]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``shipcosim`` console script."""
     args = parser().parse_args(argv)
+    args.argv = list(argv) if argv is not None else sys.argv[1:]  # as given, for the records
     restore = install()
     try:
         return boundary(lambda: args.func(args))

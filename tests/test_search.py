@@ -349,3 +349,22 @@ def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
             q.wait()
     n = _count(db)
     assert n == {"COMPLETE": 16}
+
+
+def test_compare_random_runs_the_baseline_on_the_same_budget(
+        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:  # noqa: F811
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "search", str(_case(tmp_path, 300.0)), "--case", "cross",
+                           *PARAMS, "--budget", "4", "--batch", "4", "--method", "tpe",
+                           "--compare", "random", "--keep", "0", "--scheduler",
+                           cluster["address"], "--out", str(out), "--no-progress")
+    assert code == 0, err
+    a = pd.read_parquet(out / "search.parquet")
+    b = pd.read_parquet(out / "search_random.parquet")
+    assert (len(a), len(b)) == (4, 4)
+    assert set(a["method"]) == {"tpe"} and set(b["method"]) == {"random"}
+    import json
+
+    meta = json.loads((out / "search.json").read_text())
+    assert meta["budget"] == 4 and meta["method"] == "tpe" and len(meta["fmu_sha256"]) == 64
+    assert meta["command"][:2] == ["shipcosim", "search"]
