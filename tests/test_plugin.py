@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -273,8 +274,7 @@ def test_the_barrier_keeps_its_promise_on_a_nominal_that_avoids_nothing(
     chi, sp = math.radians(course), speed * U
     mx, my = U * tcpa, miss
     x, y = mx - tcpa * sp * math.cos(chi), my - tcpa * sp * math.sin(chi)
-    d = tmp_path / f"r{abs(hash((miss, course, speed, tcpa)))}"
-    d.mkdir()
+    d = Path(tempfile.mkdtemp(dir=tmp_path))  # hypothesis may run one example twice
     (d / "c.csv").write_text(HEADER + ",t_end\n" + "rnd,variable_speed_unicycle,"
                              f"modified_obstacle,straight,0,0,{2 * U * tcpa!r},0,,,,0.2,"
                              f"{2 * tcpa + 200!r}\n")
