@@ -360,7 +360,7 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _add_scorecard(sub: Any) -> None:
-    c = sub.add_parser("scorecard", help="score finished runs side by side: one column per "
+    c = sub.add_parser("scorecard", help="score finished runs side by side: one row per "
                        "run folder (per design)", description="Reads each DIR's summary.csv "
                        "and encounters.csv (docs/plugins.md, the scorecard).")
     c.add_argument("dirs", nargs="+", metavar="DIR", help="the --out of a 'shipcosim run'")

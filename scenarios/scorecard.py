@@ -1,5 +1,5 @@
 """``shipcosim scorecard DIR... [--out FILE]``: one row per finished run folder (per design),
-side by side (docs/plugins.md, the scorecard).
+printed and, with ``--out``, written as CSV (docs/plugins.md, the scorecard).
 
 Each ``DIR`` is the ``--out`` of a ``shipcosim run``: its ``summary.csv`` (required) and
 ``encounters.csv`` (read when present).  The row's columns are :data:`COLUMNS`; the
@@ -99,19 +99,18 @@ def scorecard(dirs: Sequence[str | Path]) -> pd.DataFrame:
 
 
 def format_scorecard(table: pd.DataFrame, markdown: bool = False) -> str:
-    """The table transposed for a terminal, one column per run folder; or as a Markdown
-    table (``--markdown``)."""
-    t = table.set_index("run").T
+    """The table as printed: one row per run folder, in the order given (``--markdown``: as
+    a Markdown table)."""
     if not markdown:
-        return t.to_string(float_format=lambda v: f"{v:.4g}", na_rep="")
+        return table.to_string(index=False, float_format=lambda v: f"{v:.4g}", na_rep="")
 
     def cell(v: object) -> str:
         if isinstance(v, float):
             return "" if math.isnan(v) else f"{v:.4g}"
         return str(v)
 
-    lines = ["| | " + " | ".join(f"`{c}`" for c in t.columns) + " |",
-             "|---|" + "---|" * len(t.columns)]
-    lines += [f"| {name} | " + " | ".join(cell(v) for v in row) + " |"
-              for name, row in t.iterrows()]
+    lines = ["| " + " | ".join(f"`{c}`" for c in table.columns) + " |",
+             "|" + "---|" * len(table.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |"
+              for row in table.itertuples(index=False)]
     return "\n".join(lines)

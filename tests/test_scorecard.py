@@ -55,10 +55,13 @@ def test_the_scorecard_is_the_hand_computed_table(tmp_path: Path,
                                                                                           0)
     assert all(isinstance(got_b[c], float) and math.isnan(got_b[c])
                for c in ("colreg_ok_head_on", "colreg_ok_overtaking"))  # no encounters.csv
-    # printed: one column per run, the rows in the order of the table
+    # printed: one row per run folder, in the order given, under the table's columns
     lines = text.splitlines()
-    assert lines[0].split() == ["run", str(a), str(b)]
-    assert [ln.split()[0] for ln in lines[1:]] == list(t.columns)
+    assert lines[0].split() == ["run", *t.columns]
+    assert [ln.split()[0] for ln in lines[1:]] == [str(a), str(b)]
+    code, md, _ = run_cli(capsys, "scorecard", str(a), str(b), "--markdown")
+    rows = md.splitlines()
+    assert code == 0 and len(rows) == 4 and rows[2].startswith(f"| {a} | vsu+mo+x | 3 | 1 | 1 |")
 
 
 def test_the_scorecard_refuses_to_touch_what_it_reads(tmp_path: Path,
