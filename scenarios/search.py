@@ -309,12 +309,12 @@ def table(s: Search, study: Any) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
-def run_point(s: Search, cand: Pending) -> tuple[Any, Scenario]:
+def run_point(s: Search, cand: Pending) -> Any:
     """A candidate's run: the case with its values (checked), as a sweep run."""
     from scenarios.sweepplan import Run, run_id
 
     values = {p.name: float(cand.params[p.name]) for p in s.params}
     sc = apply(s.scenario, s.params, values)
     params = tuple(sorted((k, repr(v)) for k, v in values.items()))
-    return Run(run_id(sc.id, params), sc, params), sc
+    return Run(run_id(sc.id, params), sc, params)
 

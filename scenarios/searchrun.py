@@ -112,7 +112,7 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
             batch = max([int(meta(t).get("batch", -1)) for t in
                          study.get_trials(deepcopy=False)] + [-1]) + 1
             trials = ask(s, study, meth, n, client, batch)
-            runs = [run_point(s, t)[0] for t in trials]
+            runs = [run_point(s, t) for t in trials]
             futs = {cl.client.submit(run_task, r, spec, {h: remote[h] for h in spec.blobs},
                                      False, s.plugins, pure=False): (t, r, time.perf_counter())
                     for r, t in zip(runs, trials)}
@@ -132,7 +132,7 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
 
 
 def _centre(s: Search) -> Any:
-    return run_point(s, Pending({p.name: 0.5 * (p.lo + p.hi) for p in s.params}, {}))[0]
+    return run_point(s, Pending({p.name: 0.5 * (p.lo + p.hi) for p in s.params}, {}))
 
 
 def _result(fut: Any, run: Any) -> dict[str, Any]:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -15,6 +14,7 @@ from cosim.errors import UserError
 from guidance.targets import Target
 from scenarios.config import COLUMNS
 from scenarios.format import Scenario, ScenarioError, check_consistent, optional_columns
+from scenarios.sweepplan import parse_range
 
 #: the fields of a target a search may set, as ``<target>.<field>``
 TARGET_FIELDS = ("x", "y", "course", "speed", "r", "t_start")
@@ -38,9 +38,6 @@ class Param:
     field: str | None = None
 
 
-_SPEC = re.compile(r"\s*([A-Za-z0-9_.]+)\s*=\s*([^:]+):([^:]+)\s*")
-
-
 def parse_params(specs: Sequence[str], sc: Scenario) -> list[Param]:
     """``["T1.tcpa=300:900", "T_B=20:80"]`` for the case ``sc``: every name, box and value
     checked (one line naming the flag, the parameter and what is wrong)."""
@@ -48,16 +45,8 @@ def parse_params(specs: Sequence[str], sc: Scenario) -> list[Param]:
         raise SearchError("search needs at least one --param NAME=lo:hi")
     out: list[Param] = []
     for spec in specs:
-        m = _SPEC.fullmatch(spec)
-        if not m:
-            raise SearchError(f"--param {spec!r}: write NAME=lo:hi (e.g. T1.tcpa=300:900)")
-        name = m.group(1)
-        try:
-            lo, hi = float(m.group(2)), float(m.group(3))
-        except ValueError:
-            raise SearchError(f"--param {spec!r}: lo and hi must be numbers") from None
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise SearchError(f"--param {spec!r}: lo and hi must be finite")
+        name, lo, hi = parse_range(spec, "--param", "T1.tcpa=300:900", SearchError,
+                                   r"[A-Za-z0-9_.]+")
         if not lo < hi:
             raise SearchError(f"--param {name}: lo = {lo:g} must be below hi = {hi:g}")
         if any(p.name == name for p in out):

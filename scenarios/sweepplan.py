@@ -92,20 +92,27 @@ def parse_grid(specs: Sequence[str]) -> dict[str, list[str]]:
     return out
 
 
+def parse_range(spec: str, flag: str, example: str, error: type[UserError],
+                name: str = r"[A-Za-z0-9_:]+") -> tuple[str, float, float]:
+    """``"NAME=lo:hi"`` -> ``(NAME, lo, hi)``, two finite numbers; else one ``error`` naming
+    ``flag`` and the spec (``sweep --random``, ``search --param``)."""
+    m = re.fullmatch(rf"\s*({name})\s*=\s*([^:]+):([^:]+)\s*", spec)
+    if not m:
+        raise error(f"{flag} {spec!r}: write NAME=lo:hi (e.g. {example})")
+    try:
+        lo, hi = float(m.group(2)), float(m.group(3))
+    except ValueError:
+        raise error(f"{flag} {spec!r}: lo and hi must be numbers") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise error(f"{flag} {spec!r}: lo and hi must be finite")
+    return m.group(1), lo, hi
+
+
 def parse_random(specs: Sequence[str]) -> dict[str, tuple[float, float]]:
     """``["current_speed=0:1.5"]`` -> ``{"current_speed": (0.0, 1.5)}``."""
     out: dict[str, tuple[float, float]] = {}
     for spec in specs:
-        m = re.fullmatch(r"\s*([A-Za-z0-9_:]+)\s*=\s*([^:]+):([^:]+)\s*", spec)
-        if not m:
-            raise SweepError(f"--random {spec!r}: write NAME=lo:hi (e.g. current_speed=0:1.5)")
-        name = m.group(1)
-        try:
-            lo, hi = float(m.group(2)), float(m.group(3))
-        except ValueError:
-            raise SweepError(f"--random {spec!r}: lo and hi must be numbers") from None
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise SweepError(f"--random {spec!r}: lo and hi must be finite")
+        name, lo, hi = parse_range(spec, "--random", "current_speed=0:1.5", SweepError)
         if lo > hi:
             raise SweepError(f"--random {name}: lo = {lo:g} is above hi = {hi:g}")
         if name in out:

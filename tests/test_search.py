@@ -204,25 +204,35 @@ def _cli(*argv: str) -> list[str]:
     return [sys.executable, "-m", "scenarios.cli", *argv]
 
 
+ENV = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+
+
+def _start(argv: list[str], db: Path, complete: int, poll: float = 0.2) -> subprocess.Popen:
+    """A search started as a user starts it, once its database holds ``complete`` finished
+    runs (or after two minutes)."""
+    p = subprocess.Popen(argv, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:
+        if db.is_file() and _count(db).get("COMPLETE", 0) >= complete:
+            break
+        time.sleep(poll)
+    return p
+
+
 def test_a_killed_search_resumes_losing_at_most_its_batch(tmp_path: Path,
                                                           cluster: dict) -> None:  # noqa: F811
     out = tmp_path / "o"
     argv = _cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS, "--budget",
                 "24", "--batch", "4", "--method", "random", "--scheduler", cluster["address"],
                 "--keep", "0", "--out", str(out), "--no-progress")
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     db = out / "search.db"
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 120:
-        if db.is_file() and _count(db).get("COMPLETE", 0) >= 6:
-            break
-        time.sleep(0.2)
+    p = _start(argv, db, 6)
     p.send_signal(signal.SIGKILL)
     p.wait()
     before = _count(db)
     assert before.get("COMPLETE", 0) < 24
-    r = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(argv, env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     after = _count(db)
     # the killed client's runs in flight are failed (at most one batch), the rest finished
@@ -238,14 +248,13 @@ def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
     """Two clients on one study in one SQLite file, at the same time: the budget is the
     study's, every trial finished once, the database intact."""
     db = tmp_path / "shared.db"
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
     procs = [subprocess.Popen(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross",
                                    *PARAMS, "--budget", "16", "--batch", "4", "--method",
                                    "tpe", "--seed", str(k), "--scheduler", cluster["address"],
                                    "--storage", f"sqlite:///{db}", "--study", "shared",
                                    "--keep", "0", "--out", str(tmp_path / f"o{k}"),
                                    "--no-progress"),
-                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               text=True) for k in (1, 2)]
     for p in procs:
         _, err = p.communicate(timeout=300)
@@ -288,15 +297,8 @@ def test_ctrl_c_leaves_a_consistent_database_and_table(tmp_path: Path,
     argv = _cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS, "--budget",
                 "40", "--batch", "4", "--method", "cem", "--scheduler", cluster["address"],
                 "--keep", "0", "--out", str(out), "--no-progress")
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                         text=True)
     db = out / "search.db"
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 120:
-        if db.is_file() and _count(db).get("COMPLETE", 0) >= 4:
-            break
-        time.sleep(0.2)
+    p = _start(argv, db, 4)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
@@ -312,41 +314,20 @@ def test_ctrl_c_leaves_a_consistent_database_and_table(tmp_path: Path,
 def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
     """Its own scheduler and two workers (no nanny): one is SIGKILLed mid-search; the
     scheduler gives its runs to the other, and the study ends with every run finished once."""
-    from tests.test_sweep import DASK, _free_port, _wait_for_workers
+    from tests.test_sweep import own_cluster
 
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                              "--no-dashboard"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
-    ws = [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
-                            "--no-dashboard", "--host", "127.0.0.1"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-          for _ in range(2)]
     out = tmp_path / "o"
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    try:
-        _wait_for_workers(address, 2)
-        p = subprocess.Popen(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross",
-                                  *PARAMS, "--budget", "16", "--batch", "8", "--method",
-                                  "cmaes", "--scheduler", address, "--keep", "0", "--out",
-                                  str(out), "--no-progress"),
-                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                             text=True)
-        db = out / "search.db"
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not (db.is_file()
-                                                   and _count(db).get("COMPLETE", 0) >= 1):
-            time.sleep(0.05)
+    with own_cluster() as (address, ws):
+        p = _start(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS,
+                        "--budget", "16", "--batch", "8", "--method", "cmaes", "--scheduler",
+                        address, "--keep", "0", "--out", str(out), "--no-progress"),
+                   out / "search.db", 1, 0.05)
         ws[1].send_signal(signal.SIGKILL)
-        at_kill = _count(db).get("COMPLETE", 0)
+        at_kill = _count(out / "search.db").get("COMPLETE", 0)
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
         assert at_kill < 16
-    finally:
-        for q in (*ws, sched):
-            q.kill()
-            q.wait()
+    db = out / "search.db"
     n = _count(db)
     assert n == {"COMPLETE": 16}
 

@@ -4,6 +4,7 @@ bit for bit, also when a worker is killed; resume; bad input."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -131,9 +132,10 @@ def test_a_sweep_on_a_real_cluster_equals_the_serial_run(cluster: dict, serial: 
         assert (cluster["logs"] / f"cache{i}" / "fmus" / f"{sha}.fmu").is_file()
 
 
-def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> None:
-    """Its own cluster (the killed worker would spoil the shared one)."""
-    grid = ["T_B=30,60,120", "current_speed=0,1", "t_end=400"]
+@contextlib.contextmanager
+def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
+    """A scheduler and two workers (no nanny: a killed worker stays dead) of one test's own,
+    for a test that kills one (it would spoil the shared one); all killed at the end."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
@@ -143,9 +145,20 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
                             "--no-dashboard", "--host", "127.0.0.1"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
           for _ in range(2)]
-    out = tmp_path / "sw"
     try:
         _wait_for_workers(address, 2)
+        yield address, ws
+    finally:
+        for q in (*ws, sched):
+            q.kill()
+            q.wait()
+
+
+def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> None:
+    """Its own cluster (the killed worker would spoil the shared one)."""
+    grid = ["T_B=30,60,120", "current_speed=0,1", "t_end=400"]
+    out = tmp_path / "sw"
+    with own_cluster() as (address, ws):
         cmd = [sys.executable, "-m", "scenarios.cli", "sweep", str(THESIS), "--case", "7.6.1",
                "--out", str(out), "--scheduler", address, "--no-progress"]
         for g in grid:
@@ -159,10 +172,6 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
         assert at_kill < 6  # the kill came while runs were still to do
-    finally:
-        for q in (*ws, sched):
-            q.kill()
-            q.wait()
     _assert_equal_to_serial(out, _serial(grid))
 
 
