@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
 from guidance.nominals import LOS
 from guidance.plugin import Command, Nominal, Situation, load_plugin, registered
 from scenarios.cli import DESIGN_CHOICES
 from scenarios.imazu import DESIGNS
-from scenarios.scenario import load, run_scenario
+from scenarios.scenario import ScenarioError, load, run_scenario
 from tests.test_hardening import HEADER, one_error_line, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -268,8 +268,9 @@ def test_the_committed_sbmpc_suites_are_the_generators_output() -> None:
 def test_the_barrier_keeps_its_promise_on_a_nominal_that_avoids_nothing(
         tmp_path: Path, miss: float, course: float, speed: float, tcpa: float) -> None:
     """Random encounters (a target placed to be within ``miss`` of the own path's middle when
-    the own ship gets there), the path-following plug-in under the barrier: the clearance
-    stays non-negative up to the first infeasible step."""
+    the own ship gets there; starts the scenario format refuses are not encounters), the
+    path-following plug-in under the barrier: the clearance stays non-negative up to the
+    first infeasible step."""
     load_plugin(str(STRAIGHT))
     chi, sp = math.radians(course), speed * U
     mx, my = U * tcpa, miss
@@ -280,7 +281,10 @@ def test_the_barrier_keeps_its_promise_on_a_nominal_that_avoids_nothing(
                              f"{2 * tcpa + 200!r}\n")
     (d / "c.targets.csv").write_text(TGT_HEADER + f"\nrnd,T1,{x!r},{y!r},{chi!r},{sp!r},80,"
                                      "kinematic,0\n")
-    (sc,) = load(d / "c.csv")
+    try:
+        (sc,) = load(d / "c.csv")
+    except ScenarioError:  # a start the format refuses (inside or closing on the circle)
+        reject()
     m = run_scenario(sc).metrics
     assert float(m["min_clearance_vs_certified"]) >= -1e-6, m  # type: ignore[arg-type]
 
