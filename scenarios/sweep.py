@@ -310,10 +310,12 @@ class Cluster:
             n = workers or os.cpu_count() or 1
             # the workers' statistical profiler samples every 10 ms and costs pure-Python runs
             # about a quarter of their speed (benchmarks/sweep.py): off, as docs/sweeps.md
-            # recommends for real workers too
+            # recommends for real workers too; no dashboard (its web server costs every
+            # embedded cluster a second to start, and nothing prints its address: a user who
+            # wants one starts a scheduler and passes --scheduler)
             with dask.config.set(WORKER_CONFIG):
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=":0", silence_logs=logging.ERROR)
+                                            dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
 
     def close(self) -> None:

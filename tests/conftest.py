@@ -112,6 +112,26 @@ def thesis_results(tmp_path_factory: pytest.TempPathFactory) -> dict:
                   lambda: {sc.id: run_scenario(sc) for sc in load(thesis)})
 
 
+@pytest.fixture(scope="session")
+def cli_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One folder written by two ``shipcosim run`` commands, as a user makes it (once for the
+    whole test run; its tests only read it): Imazu 1 and 21 with every output, then the
+    thesis cases 7.3.1 and 7.3.1-ship into the same folder (a ``--case`` rerun adds)."""
+    from scenarios.cli import main
+
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+
+    def make() -> Path:
+        out = tmp_path_factory.mktemp("cli-study") / "out"
+        assert main(["run", str(root / "imazu.csv"), "--case", "imazu_1", "--case",
+                     "imazu_21", "--out", str(out), "--no-progress"]) == 0
+        assert main(["run", str(root / "thesis.csv"), "--case", "7.3.1", "--case",
+                     "7.3.1-ship", "--out", str(out), "--no-progress"]) == 0
+        return out
+
+    return shared(tmp_path_factory, "cli_study", make)
+
+
 def clarabel(n: int, m: int, Q, lo=None, hi=None):  # type: ignore[no-untyped-def]
     """The cvxpy + Clarabel reference filter for ``n`` inputs and ``m`` rows, formulated once
     per shape and bounds in this process (formulating and compiling the problem is what

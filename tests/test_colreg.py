@@ -137,8 +137,8 @@ def test_targets_no_faster_than_the_vs_keep_it_outside_on_every_certified_step(d
             return
     path = GPath((0.0, 0.0), (2 * U_D * 1500.0, 0.0), 1.0)
     vs = SpeedUnicycleVS(path, [], (0.0, 0.0), "colreg", targets=targets)
-    # every target is on a collision course at t = 1500 s: 2000 s see each one pass and go
-    df = _run(vs, targets, 2000.0)
+    # each target is on the VS's path at its T <= 1200 s: 500 s more see each one pass
+    df = _run(vs, targets, max(d[0] for d in draws) + 500.0)
     bad = np.nonzero(df["feasible"].to_numpy() != 1.0)[0]
     upto = bad[0] + 1 if len(bad) else len(df)
     for t in targets:

@@ -194,7 +194,8 @@ def test_certified_steps_keep_the_vs_outside_every_target(draws, kind) -> None:
         vs: VirtualVessel = ParticleVS(path, [], (0.0, 0.0), targets=targets)
     else:
         vs = ModifiedObstacleVS(path, [], (0.0, 0.0), targets=targets)
-    df = _run(vs, targets, 2000.0)
+    # each target is on the VS's path at its T <= 1200 s: 500 s more see each one pass
+    df = _run(vs, targets, max(d[0] for d in draws) + 500.0)
     bad = np.nonzero(df["feasible"].to_numpy() == 0)[0]
     upto = bad[0] + 1 if len(bad) else len(df)
     for t in targets:
@@ -374,17 +375,9 @@ IMAZU = ROOT / "scenarios" / "imazu.csv"
 
 
 @pytest.fixture(scope="module")
-def imazu_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Imazu 1 and 21 through the CLI (once for the whole test run; its tests only read)."""
-    from tests.conftest import shared
-
-    def make() -> Path:
-        out = tmp_path_factory.mktemp("imazu") / "out"
-        assert main(["run", str(IMAZU), "--case", "imazu_1", "--case", "imazu_21", "--out",
-                     str(out), "--no-progress"]) == 0
-        return out
-
-    return shared(tmp_path_factory, "imazu_run", make)
+def imazu_run(cli_study: Path) -> Path:
+    """Imazu 1 and 21 through the CLI (``cli_study``, beside two thesis cases)."""
+    return cli_study
 
 
 def test_a_head_on_imazu_case_passes_port_to_port_and_says_so(imazu_run: Path) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -27,19 +28,10 @@ HOSTILE = "ship<!--<script>.fmu </script><b>x</b> &amp;"
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two runs into one folder (made once for the whole test run, its tests only read it)."""
-    from tests.conftest import shared
-
-    def make() -> Path:
-        out = tmp_path_factory.mktemp("report") / "out"
-        assert main(["run", str(ROOT / "scenarios" / "imazu.csv"), "--case", "imazu_1",
-                     "--out", str(out), "--no-progress"]) == 0
-        assert main(["run", str(ROOT / "scenarios" / "thesis.csv"), "--case", "7.3.1",
-                     "--case", "7.3.1-ship", "--out", str(out), "--no-progress"]) == 0
-        return out / "report.html"
-
-    return shared(tmp_path_factory, "report", make)
+def report(cli_study: Path) -> Path:
+    """The report of ``cli_study``: Imazu 1 and 21, then 7.3.1 and 7.3.1-ship, run into one
+    folder."""
+    return cli_study / "report.html"
 
 
 def test_the_report_is_one_self_contained_page_of_every_case(report: Path) -> None:
@@ -49,14 +41,14 @@ def test_the_report_is_one_self_contained_page_of_every_case(report: Path) -> No
     # no script or style sheet from elsewhere: Bokeh's code is inline (the browser test also
     # checks that opening it asks the network for nothing)
     assert not re.search(r"<(script|link)[^>]+(src|href)=[\"']https?:", html)
-    for cid in ("imazu_1", "7.3.1", "7.3.1-ship"):  # a --case rerun adds, never drops
+    for cid in ("imazu_1", "imazu_21", "7.3.1", "7.3.1-ship"):  # a --case rerun adds
         assert f'"{cid}"' in html
 
 
 @pytest.fixture(scope="module")
 def thesis_report(report: Path, thesis_results: dict, tmp_path_factory: pytest.TempPathFactory
                   ) -> Path:
-    """A report of the whole thesis study (its fourteen cases) beside the three cases of
+    """A report of the whole thesis study (its fourteen cases) beside the four cases of
     ``report`` with their figures, one of them with a hostile string in its error column."""
     from scenarios.outputs import MARKER
     from scenarios.report import write_case, write_summary
@@ -95,10 +87,11 @@ def test_the_report_works_in_a_real_browser(thesis_report: Path) -> None:
             summary = pd.read_csv(thesis_report.parent / "summary.csv", dtype={"id": str})
             page.goto(thesis_report.as_uri())
             page.wait_for_selector(".slick-header-column", timeout=30_000)
-            # every root rendered: the table and the fifteen replays, though one cell holds
-            # a string that would end a badly embedded data element
-            page.wait_for_function("() => window.Bokeh && Bokeh.documents.length == 16",
-                                   timeout=60_000)
+            # every root rendered: the table and a replay per case, though one cell holds a
+            # string that would end a badly embedded data element
+            assert len(summary) == 16  # the fourteen thesis cases and two of Imazu
+            page.wait_for_function(f"() => window.Bokeh && Bokeh.documents.length == "
+                                   f"{1 + len(summary)}", timeout=60_000)
             assert page.title() == f"shipcosim report: {thesis_report.parent.name}"
             headers = page.locator(".slick-header-column").all_inner_texts()
             assert headers[:3] == ["id", "stop_reason", "t_end"]
@@ -142,7 +135,10 @@ def test_the_report_works_in_a_real_browser(thesis_report: Path) -> None:
 def test_a_rerun_keeps_what_it_does_not_write(tmp_path: Path) -> None:
     """``--no-figures`` and ``--outputs`` rewrite only what they name: an older run's figures
     and CSV stay; ``--figure-format svg`` writes SVG figures; the comparison figure is there."""
-    thesis = ROOT / "scenarios" / "thesis.csv"
+    rows = (ROOT / "scenarios" / "thesis.csv").read_text(encoding="utf-8").splitlines()
+    thesis = tmp_path / "thesis.csv"  # case 7.6.1's first 200 s: what is written is the same
+    thesis.write_text(rows[0] + ",t_end\n" + [r for r in rows if r.startswith("7.6.1,")][0]
+                      + ",200\n", encoding="utf-8")
     out = tmp_path / "out"
     assert main(["run", str(thesis), "--case", "7.6.1", "--out", str(out), "--no-progress",
                  "--outputs", "parquet,csv,figures"]) == 0
@@ -230,7 +226,9 @@ def test_a_report_of_folders_without_a_replay_makes_it_from_the_time_series(
     (out / "7.3.1" / "replay.json").unlink()
     html = write_report_file(out).read_text(encoding="utf-8")
     items = json.loads(re.search(r'id="shipcosim-items">(.*?)</script>', html, re.S)[1])
-    assert sorted(items) == ["replay-0", "replay-1", "replay-2", "summary"]
+    cases = [d for d in out.iterdir() if d.is_dir()]
+    assert len(cases) == 4
+    assert sorted(items) == sorted([f"replay-{k}" for k in range(len(cases))] + ["summary"])
 
     def shape(item: dict) -> list[str]:  # the models of the item, ids aside
         return sorted(re.findall(r'"name": "([A-Za-z]+)"', json.dumps(item["doc"])))
@@ -247,7 +245,9 @@ def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path,
     from scenarios.scenario import load, run_scenario
 
     imazu = {s.id: s for s in load(ROOT / "scenarios" / "imazu.csv")}
-    a, b = thesis_results["7.3.1"], run_scenario(imazu["imazu_5"])
+    # the first 600 s of a case with targets: their legends, texts and colours are drawn
+    b5 = imazu["imazu_5"]
+    a, b = thesis_results["7.3.1"], run_scenario(replace(b5, opts=b5.opts | {"t_end": 600.0}))
     rp._DRAWN.clear()
     fresh = {p.name: p.read_bytes() for p in rp.plot_case(a, tmp_path / "fresh")}
     rp.plot_case(b, tmp_path / "b")
@@ -257,18 +257,16 @@ def test_a_figure_drawn_again_is_the_figure_drawn_first(tmp_path: Path,
 
 
 def test_the_workers_draw_from_the_thinned_rows_the_figures_of_the_whole_series(
-        tmp_path: Path, thesis_results: dict) -> None:
+        tmp_path: Path, thesis_results: dict, report: Path) -> None:
     """A run of two cases sends its workers the thinned rows only (every column's extremes
     kept): each figure is byte for byte the one drawn in-process from the whole series (the
     same case run by the shared fixture: the same series, bit for bit)."""
     from scenarios import figures as rp
-    from scenarios.study import run_file
 
-    thesis = ROOT / "scenarios" / "thesis.csv"
-    run_file(thesis, ["7.3.1", "7.6.1"], tmp_path / "out")
+    # ``report`` ran 7.3.1 and 7.3.1-ship in one ``run``: its workers drew their figures
     rp._DRAWN.clear()
-    paths = rp.plot_case(thesis_results["7.6.1"], tmp_path / "fresh")
+    paths = rp.plot_case(thesis_results["7.3.1"], tmp_path / "fresh")
     assert len(paths) == len(rp.FIGURES)
     assert [p.name for p in paths
-            if p.read_bytes() != (tmp_path / "out" / "7.6.1" / "figures" / p.name).read_bytes()
+            if p.read_bytes() != (report.parent / "7.3.1" / "figures" / p.name).read_bytes()
             ] == []

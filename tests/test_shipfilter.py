@@ -137,8 +137,9 @@ def test_the_ship_filter_holds_on_random_encounters(tmp_path_factory, enc) -> No
         return
     kind = "cbf,tanh_return" if vessel == "particle" else "modified_obstacle,los"
     d = tmp_path_factory.mktemp("enc")
+    end = ox + r + 300.0  # the path ends once the obstacle is behind the ship
     (d / "e.csv").write_text(HEADER + ",ship_filter,current_speed,t_end\n"
-                             f"e,{vessel},{kind},0,{y0},2500,{y0},{ox},{oy},{r},0.1,hocbf,0,"
+                             f"e,{vessel},{kind},0,{y0},{end},{y0},{ox},{oy},{r},0.1,hocbf,0,"
                              "1500\n")
     r_ = run_scenario(load(d / "e.csv")[0])
     df = r_.df

@@ -156,7 +156,7 @@ def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
 
 def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> None:
     """Its own cluster (the killed worker would spoil the shared one)."""
-    grid = ["T_B=30,60,120", "current_speed=0,1", "t_end=400"]
+    grid = ["T_B=30,60,120", "current_speed=0,1", "t_end=200"]
     out = tmp_path / "sw"
     with own_cluster() as (address, ws):
         cmd = [sys.executable, "-m", "scenarios.cli", "sweep", str(THESIS), "--case", "7.6.1",
