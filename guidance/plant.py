@@ -14,6 +14,7 @@ from cosim.errors import UserError
 from cosim.fmu import FMUSlave, read_description
 from cosim.slave import Ports, Slave, Variable
 from guidance.adapters import body_to_ned, ned_to_body, velocity_from_pose
+from guidance.observer import PoseKalman
 from guidance.ports import (
     DEFAULT_PORTS,
     FORCES,
@@ -129,6 +130,11 @@ class ShipPlant(Slave):
         self._v0 = tuple(float(x) for x in initial_velocity)
         self._prev = (0.0, 0.0, 0.0)
         self._h = 0.0
+        # a pose-only ship's velocity: the Kalman filter of [observer], else the backward
+        # difference (docs/equations.md §16)
+        self._obs = (PoseKalman(pm.observer, pm.design) if pm.velocity is None
+                     and pm.observer is not None and pm.observer.kind == "kalman" else None)
+        self._tau = (0.0, 0.0, 0.0)
         self._still = 0.0
         ft_in = f.feedthrough_inputs
         ft_out = f.feedthrough_outputs
@@ -183,9 +189,13 @@ class ShipPlant(Slave):
                 a, b = ned_to_body(a, b, psi)
         elif mode == "init":
             a, b, r = self._v0
+            if self._obs is not None:
+                self._obs.reset((x, y, psi), self._v0)
         elif mode == "refresh":
             out[_OUT.x], out[_OUT.y], out[_OUT.psi] = x, y, psi
             return
+        elif self._obs is not None:
+            a, b, r = self._obs.update((x, y, psi), self._tau, self._h)
         else:
             a, b, r = velocity_from_pose(self._prev, (x, y, psi), self._h)
         self._prev = (x, y, psi)
@@ -210,6 +220,9 @@ class ShipPlant(Slave):
         self._forces_to_fmu()
         self._fmu_step(t, h)
         self._h = h
+        if self._obs is not None:  # the force applied over this step
+            u = self.u
+            self._tau = (u[_IN.X], u[_IN.Y], u[_IN.N])
         before = self._prev
         self._read("step")
         y = self.y

@@ -28,6 +28,7 @@ from typing import Any
 from cosim.errors import UserError
 from cosim.fmu import settable
 from cosim.lazy import moved
+from guidance.observer import ObserverError, ObserverSpec
 
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
@@ -86,6 +87,9 @@ class PortMap:
     #: (:class:`~guidance.adapters.LinearAllocation`), as ``(inputs, A, f0)``
     allocation: tuple[tuple[str, ...], tuple[tuple[float, float, float], ...],
                       tuple[float, ...]] | None = None
+    #: ``[observer]``: how a ship without ``[velocity]`` gets its velocity from the pose
+    #: (:class:`~guidance.observer.ObserverSpec`; the backward difference without one)
+    observer: ObserverSpec | None = None
 
     def current_start(self, speed: float, direction: float) -> dict[str, float]:
         """The FMU start values of the scenario's current (``speed`` m/s flowing towards
@@ -142,7 +146,7 @@ class PortMap:
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
         known = {"forces", "pose", "velocity", "start", "options", "initial", "plant",
-                 "environment", "allocation", "design"}
+                 "environment", "allocation", "design", "observer"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
@@ -166,8 +170,22 @@ class PortMap:
         _distinct(source, [("forces", forces)], alloc)
         _distinct(source, [("pose", pose), ("velocity", vel or {})])
         _distinct(source, [("initial", init or {}), ("environment", env or {})])
+        obs = None
+        if "observer" in data:
+            if vel is not None:
+                raise PortMapError(f"{source}: [observer] estimates the velocity of a ship "
+                                   "without [velocity]; this port map has one (keep one)")
+            try:
+                obs = ObserverSpec.from_section(data["observer"], source)
+            except ObserverError as e:
+                raise PortMapError(str(e)) from None
+            design = data.get("design")
+            if obs.use_design and not (isinstance(design, Mapping) and "M" in design
+                                       and "D" in design):
+                raise PortMapError(f"{source}: [observer] use_design = true needs the "
+                                   "[design] model's M and D")
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source, init, plant, env, conv, _design(data, source), alloc)
+                   source, init, plant, env, conv, _design(data, source), alloc, obs)
 
 
 def _distinct(source: str, sections: list[tuple[str, Mapping[str, Port]]],

@@ -59,6 +59,14 @@ def other_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def noisy_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A ship FMU that reports only its pose, through a noisy sensor
+    (``tests/data/noisyship.py``)."""
+    return _python_fmu(tmp_path_factory, "noisy",
+                       Path(__file__).parent / "data" / "noisyship.py")[0]
+
+
+@pytest.fixture(scope="session")
 def fmu1(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return shared(tmp_path_factory, "fmu1", lambda: build_fmu(fmu_dir, 1))
 
