@@ -13,7 +13,8 @@ are the body forces rotated by ``psi``: ``[F_north, F_east] = R(psi) [X, Y]``, `
 Without a ``[velocity]`` section the velocities are estimated from the pose by a backward
 difference over the last communication step, rotated into {b}:
 ``[u, v] = R(psi_k)^T (p_k - p_{k-1}) / h`` and ``r = wrap(psi_k - psi_{k-1}) / h``
-(at ``t0`` they are the ``initial_velocity`` given to :class:`ShipPlant`, zero by default).
+(at ``t0`` they are the ``initial_velocity`` given to :class:`ShipPlant`, zero by default),
+or, with ``[observer] kind = "kalman"``, by the Kalman filter of docs/equations.md §16.
 """
 
 from __future__ import annotations

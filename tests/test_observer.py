@@ -127,9 +127,13 @@ heading_noise = 2e-4
 seed = 7
 [options]
 feedthrough = false
+[design]  # the ship's own model (the project's plant's mass and linear damping)
+M = [5.25e6, 6.5e6, 4.0625e9]
+D = [7.5e4, 5.0e5, 2.72707695624114e8]
 """
 CASE = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
-        "obstacle_r,dt,t_end\nn,unicycle,modified_obstacle,los,0,0,2500,0,1000,40,100,0.1,900\n")
+        "obstacle_r,dt,t_end,current_speed\n"
+        "n,unicycle,modified_obstacle,los,0,0,2500,0,1000,40,100,0.1,900,0\n")
 
 
 def test_on_a_noisy_ship_the_filter_calms_the_forces_and_still_tracks(
