@@ -155,3 +155,51 @@ def test_write_needs_a_port_map(capsys: pytest.CaptureFixture) -> None:
     assert code == 2 and one_error_line(err) == ("--write needs --ports (the port map to write "
                                                  "[design] into)")
     assert main(["identify", "--speed", "-1"]) == 2
+
+
+CASE = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
+        "obstacle_r,dt,t_end,current_speed\n"
+        "a,unicycle,modified_obstacle,los,0,0,2500,0,1000,0,100,0.1,600,0\n")
+
+
+def _track(tmp: Path, capsys: pytest.CaptureFixture, *ship: str) -> float:
+    """The largest distance between the ship and its virtual vessel over the case."""
+    import pandas as pd
+
+    (tmp / "s.csv").write_text(CASE)
+    code, _, err = run_cli(capsys, "run", str(tmp / "s.csv"), *ship, "--out", str(tmp / "o"),
+                           "--no-progress", "--outputs", "parquet")
+    assert code == 0, err
+    ts = pd.read_parquet(tmp / "o" / "a" / "timeseries.parquet")
+    return float(np.hypot(ts["os_x"] - ts["vs_x"], ts["os_y"] - ts["vs_y"]).max())
+
+
+@pytest.mark.parametrize("ship", ["other conventions", "1000 kg boat"])
+def test_an_identified_ship_tracks_as_the_thesis_ship_does(
+        tmp_path: Path, ship: str, other_fmu: Path, dead_fmu: Path,
+        capsys: pytest.CaptureFixture) -> None:
+    """identify --write, then run, nothing tuned by hand: the PythonFMU ship with kN, degrees
+    and north/east forces, and the thesis ship scaled to a tonne (its forces 5000 times as
+    strong), each with the model identify wrote into its port map, keep within twice the
+    thesis ship's own largest tracking error on the same case (the same hull: the same
+    metres)."""
+    if ship == "other conventions":
+        fmu = other_fmu
+        text = (Path(__file__).parent / "data" / "othership.toml").read_text()
+        # the current off while identifying, as identify asks (this map has no [environment])
+        text = text.replace("U_c = 1.0\n", "").replace("beta_c = 0.7853981633974483\n", "")
+    else:
+        fmu = dead_fmu  # with the parameters that start it where the case starts it
+        text = (MAP + "[start]\nmass = 1.0\ngain = 5000.0\n"
+                '[initial]\nx = "x0"\ny = "y0"\npsi = "psi0"\nu = "u0"\n')
+    pm = tmp_path / "ship.toml"
+    pm.write_text(text)
+    code, _, err = run_cli(capsys, "identify", "--ship", str(fmu), "--ports", str(pm), "--out",
+                           str(tmp_path / "id"), "--write", "--speed", "2.0")
+    assert code == 0, err
+    assert PortMap.load(pm).design is not None
+    (tmp_path / "theirs").mkdir()
+    (tmp_path / "ours").mkdir()
+    theirs = _track(tmp_path / "theirs", capsys, "--ship", str(fmu), "--ports", str(pm))
+    ours = _track(tmp_path / "ours", capsys)
+    assert theirs < 2.0 * ours, (theirs, ours)
