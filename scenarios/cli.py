@@ -462,6 +462,9 @@ def _add_identify(sub: Any) -> None:
     i.add_argument("--ports", metavar="MAP.toml", help="its port map")
     i.add_argument("--speed", type=float, default=2.0, metavar="U",
                    help="cruise speed of the manoeuvres [m/s] (default 2)")
+    i.add_argument("--duration", type=float, metavar="T", help="the manoeuvres' simulated "
+                   "time together [s] (default: what the probes ask for, a few dozen of the "
+                   "ship's time constants; shorter for a slow ship FMU)")
     i.add_argument("--out", metavar="DIR", help="write identify.json and identify.png here")
     i.add_argument("--write", action="store_true", help="write the [design] section into "
                    "--ports (its other lines and comments kept)")
@@ -482,7 +485,8 @@ def _identify(args: argparse.Namespace) -> int:
         raise UserError("--write needs --ports (the port map to write [design] into)")
     try:
         res = identify(args.ship, args.ports, args.speed,
-                       log=lambda m: print(f"identify: {m}", file=sys.stderr))
+                       log=lambda m: print(f"identify: {m}", file=sys.stderr),
+                       duration=args.duration)
         check_result(res)
     except IdentifyError as e:
         _err(str(e))

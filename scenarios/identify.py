@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -37,6 +37,8 @@ H = 0.1
 MAX_CONDITION = 1e5
 #: a held-out NRMSE above this is a poor model
 MAX_NRMSE = 0.1
+#: the shortest ``--duration`` [s]
+MIN_DURATION = 200.0
 #: the heading of the zig-zag's switches [rad]
 ZIGZAG = math.radians(10.0)
 
@@ -183,51 +185,69 @@ class Plan:
     t_up: float
     t_v: float
     t_r: float
+    #: every manoeuvre's length times this (``--duration``: 1 gives the lengths the probes
+    #: ask for)
+    scale: float = 1.0
 
     @classmethod
-    def from_probes(cls, pu: Probe, pv: Probe, pr: Probe, speed: float) -> Plan:
-        return cls(speed / pu.gain, 0.1 * speed / abs(pv.gain), 0.02 / abs(pr.gain),
+    def from_probes(cls, pu: Probe, pv: Probe, pr: Probe, speed: float,
+                    duration: float | None = None) -> Plan:
+        """The plan the probes give; with ``duration`` its four manoeuvres together last
+        that many seconds, each shortened (or lengthened) in proportion."""
+        plan = cls(speed / pu.gain, 0.1 * speed / abs(pv.gain), 0.02 / abs(pr.gain),
                    min(max(4.0 * pu.tau, 60.0), 1200.0), min(max(pv.tau, 5.0), 300.0),
                    min(max(pr.tau, 5.0), 300.0))
+        if duration is None:
+            return plan
+        return replace(plan, scale=duration / plan.total())
+
+    def total(self) -> float:
+        """The four manoeuvres' simulated time [s]."""
+        return sum(getattr(self, n)()[1] for n in ("surge", "multisine", "turn", "zigzag"))
+
+    @property
+    def _lead(self) -> float:
+        """The time at cruise thrust before a manoeuvre excites sway and yaw."""
+        return self.scale * self.t_up
 
     def surge(self) -> tuple[Callable[[float, float], tuple[float, float, float]], float]:
-        lv = [(k * self.t_up, (f * self.X_cruise, 0.0, 0.0))
+        lv = [(k * self._lead, (f * self.X_cruise, 0.0, 0.0))
               for k, f in enumerate((0.5, 1.0, 1.5))]
-        return _hold(lv), 3.0 * self.t_up
+        return _hold(lv), 3.0 * self._lead
 
     def multisine(self) -> tuple[Callable[[float, float], tuple[float, float, float]], float]:
-        T = max(30.0 * self.t_r, 300.0)
+        T = self.scale * max(30.0 * self.t_r, 300.0)
         fv = [c / (2 * math.pi * self.t_v) for c in (0.3, 0.7, 1.5, 3.0)]
         fr = [c / (2 * math.pi * self.t_r) for c in (0.25, 0.6, 1.3, 2.7)]
 
         def prog(t: float, psi: float) -> tuple[float, float, float]:
-            if t < self.t_up:
+            if t < self._lead:
                 return self.X_cruise, 0.0, 0.0
-            s = t - self.t_up
+            s = t - self._lead
             Y = 0.5 * self.Ya * sum(math.sin(2 * math.pi * f * s + 1.3 * i)
                                     for i, f in enumerate(fv))
             N = 0.5 * self.Na * sum(math.sin(2 * math.pi * f * s + 0.7 * i)
                                     for i, f in enumerate(fr))
             return self.X_cruise, Y, N
-        return prog, self.t_up + T
+        return prog, self._lead + T
 
     def turn(self) -> tuple[Callable[[float, float], tuple[float, float, float]], float]:
         return (_hold([(0.0, (self.X_cruise, 0.0, 0.0)),
-                       (self.t_up, (self.X_cruise, 0.0, self.Na))]),
-                self.t_up + max(10.0 * self.t_r, 200.0))
+                       (self._lead, (self.X_cruise, 0.0, self.Na))]),
+                self._lead + self.scale * max(10.0 * self.t_r, 200.0))
 
     def zigzag(self) -> tuple[Callable[[float, float], tuple[float, float, float]], float]:
         state = {"sign": 1.0}
 
         def prog(t: float, psi: float) -> tuple[float, float, float]:
-            if t < self.t_up:
+            if t < self._lead:
                 return self.X_cruise, 0.0, 0.0
             if psi > ZIGZAG:
                 state["sign"] = -1.0
             elif psi < -ZIGZAG:
                 state["sign"] = 1.0
             return self.X_cruise, 0.0, state["sign"] * self.Na
-        return prog, self.t_up + max(40.0 * self.t_r, 400.0)
+        return prog, self._lead + self.scale * max(40.0 * self.t_r, 400.0)
 
 
 # =================================================================================== fit
@@ -260,21 +280,28 @@ def _signals(df: pd.DataFrame, from_pose: bool) -> dict[str, np.ndarray]:
 
 
 def identify(ship: str | None = None, ports: str | None = None, speed: float = 2.0,
-             log: Callable[[str], None] | None = None) -> dict[str, Any]:
+             log: Callable[[str], None] | None = None,
+             duration: float | None = None) -> dict[str, Any]:
     """Probe, excite, fit and validate (module docstring): the result as ``identify.json``
-    holds it, with the zig-zag's measured and predicted velocities under ``"zigzag"``."""
+    holds it, with the zig-zag's measured and predicted velocities under ``"zigzag"``.
+    ``duration``: the four manoeuvres' simulated time together [s] (``--duration``; by
+    default what the probes ask for)."""
     from guidance.identify import fit, nrmse, simulate
 
     say = log or (lambda m: None)
     if not (speed > 0 and math.isfinite(speed)):
         raise UserError(f"--speed {speed!r}: must be a positive number (m/s)")
+    if duration is not None and not (duration >= MIN_DURATION and math.isfinite(duration)):
+        raise UserError(f"--duration {duration!r}: must be at least {MIN_DURATION:g} s (the "
+                        "four manoeuvres together)")
     sut = _ship(ship, ports)
     from_pose = sut.ports.velocity is None
     pu = probe(sut, 0, 0.02 * speed, 120.0)
     pv = probe(sut, 1, 0.005 * speed, 60.0)
     pr = probe(sut, 2, 2e-3, 60.0)
-    plan = Plan.from_probes(pu, pv, pr, speed)
-    say(f"probes: surge tau {pu.tau:.3g} s, sway {pv.tau:.3g} s, yaw {pr.tau:.3g} s")
+    plan = Plan.from_probes(pu, pv, pr, speed, duration)
+    say(f"probes: surge tau {pu.tau:.3g} s, sway {pv.tau:.3g} s, yaw {pr.tau:.3g} s; "
+        f"the manoeuvres {plan.total():.0f} s")
     runs = {}
     for name in ("surge", "multisine", "turn", "zigzag"):
         prog, T = getattr(plan, name)()

@@ -85,12 +85,14 @@ def test_the_projects_plant_is_identified_from_its_pose(tmp_path: Path,
     pm = tmp_path / "ship.toml"
     pm.write_text(text)
     code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports", str(pm),
-                             "--out", str(tmp_path / "o"), "--write")
+                             "--out", str(tmp_path / "o"), "--write", "--duration", "1500")
     assert code == 0, err
     import json
 
     doc = json.loads((tmp_path / "o" / "identify.json").read_text())
     assert doc["from_pose"] is True
+    # --duration: the four manoeuvres last 1500 s together (each sampled to its last step)
+    assert sum(doc["manoeuvres"]["durations_s"].values()) == pytest.approx(1500.0, abs=0.5)
     for k in ("m11", "m22", "m33", "d11", "d22", "d33"):
         assert doc["estimates"][k] == pytest.approx(TRUE[k], rel=0.01), k
     assert max(doc["zigzag_nrmse"].values()) < 0.02
@@ -148,6 +150,15 @@ def test_an_ill_conditioned_fit_is_refused() -> None:
     assert f.condition > 1e5
     with pytest.raises(IdentifyError, match="ill-conditioned"):
         check_result({"fit": f, "nrmse": {"u": 0.0, "v": 0.0, "r": 0.0}})
+
+
+@pytest.mark.parametrize("value", ["100", "nan", "-5"])
+def test_a_duration_too_short_to_excite_is_refused(capsys: pytest.CaptureFixture,
+                                                   value: str) -> None:
+    code, _, err = run_cli(capsys, "identify", "--duration", value)
+    assert code == 2
+    assert one_error_line(err) == (f"--duration {float(value)!r}: must be at least 200 s (the "
+                                   "four manoeuvres together)")
 
 
 def test_write_needs_a_port_map(capsys: pytest.CaptureFixture) -> None:
