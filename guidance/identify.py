@@ -106,6 +106,11 @@ def fit(u: Array, v: Array, r: Array, ud: Array, vd: Array, rd: Array, X: Array,
                rms, n)  # type: ignore[arg-type]
 
 
+#: a simulated speed [m/s] or yaw rate [rad/s] beyond this: the model diverges (the
+#: integration stops there instead of chasing the blow-up)
+DIVERGED = 1e3
+
+
 def simulate(theta: dict[str, float], t: Array, tau: Array, nu0: Array) -> Array:
     """The fitted model's velocities ``(u, v, r)`` at ``t`` driven by the recorded forces
     ``tau`` (held over each sample interval), from ``nu0``."""
@@ -121,15 +126,25 @@ def simulate(theta: dict[str, float], t: Array, tau: Array, nu0: Array) -> Array
             (Y - m11 * u * r - th["d22"] * v - th["d22q"] * abs(v) * v) / m22,
             (N - (m22 - m11) * u * v - th["d33"] * r - th["d33q"] * abs(r) * r) / m33])
 
+    def runaway(tt: float, nu: Array) -> float:  # beyond any ship: the model diverges
+        return DIVERGED - float(np.max(np.abs(nu)))
+
+    runaway.terminal = True  # type: ignore[attr-defined]
     h = float(t[1] - t[0])
     sol = solve_ivp(f, (float(t[0]), float(t[-1])), nu0, t_eval=t, max_step=h,
-                    rtol=1e-8, atol=1e-10)
-    return np.asarray(sol.y.T, dtype=np.float64)
+                    rtol=1e-8, atol=1e-10, events=runaway)
+    # a model whose motion diverges stops the integration early: the samples it did not
+    # reach are nan (a prediction that fails, not a shorter one)
+    out = np.full((len(t), 3), np.nan)
+    y = np.asarray(sol.y.T, dtype=np.float64)
+    out[:len(y)] = y
+    return out
 
 
 def nrmse(measured: Array, predicted: Array) -> float:
-    """The RMS error over the measured signal's range (0 for a perfect prediction)."""
+    """The RMS error over the measured signal's range (0 for a perfect prediction; inf where
+    the prediction failed or the signal never moved)."""
     span = float(np.max(measured) - np.min(measured))
-    if span <= 0:
+    if span <= 0 or not np.all(np.isfinite(predicted)):
         return math.inf
     return float(np.sqrt(np.mean((measured - predicted) ** 2))) / span

@@ -483,15 +483,21 @@ def _identify(args: argparse.Namespace) -> int:
 
     if args.write and not args.ports:
         raise UserError("--write needs --ports (the port map to write [design] into)")
+    label = args.ship or "the project's plant"
     try:
         res = identify(args.ship, args.ports, args.speed,
                        log=lambda m: print(f"identify: {m}", file=sys.stderr),
                        duration=args.duration)
-        check_result(res)
     except IdentifyError as e:
         _err(str(e))
         return EXIT_CASE_ERROR
-    label = args.ship or "the project's plant"
+    try:
+        check_result(res)
+    except IdentifyError as e:  # what was found is still worth a look: --out keeps it
+        if args.out:
+            write_outputs(res, args.out, label, refused=str(e))
+        _err(str(e) + (f" (what was found: {args.out}/identify.json)" if args.out else ""))
+        return EXIT_CASE_ERROR
     if args.out:
         write_outputs(res, args.out, label)
     old: dict[str, Any] = {}

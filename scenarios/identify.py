@@ -348,13 +348,25 @@ def check_result(result: dict[str, Any]) -> None:
         raise IdentifyError(f"the fit gives no physical model (M = {M}, D = {D}); nothing "
                             "written")
     worst = max(result["nrmse"].items(), key=lambda kv: kv[1])
+    z, pred = result["zigzag"]
+    if not np.all(np.isfinite(pred)):
+        at = float(z["t"][int(np.argmax(~np.all(np.isfinite(pred), axis=1)))] - z["t"][0])
+        raise IdentifyError(f"the identified model (M = {_g(M)}, D = {_g(D)}) cannot predict "
+                            f"the held-out zig-zag: its motion diverges {at:.0f} s into it; "
+                            "nothing written")
     if not worst[1] < MAX_NRMSE:
         raise IdentifyError(f"the model predicts the held-out zig-zag poorly ({worst[0]}: "
                             f"NRMSE {worst[1]:.1%} > {MAX_NRMSE:.0%}); nothing written")
 
 
-def write_outputs(result: dict[str, Any], out: Any, label: str) -> None:
-    """``identify.json`` and ``identify.png`` in ``out``."""
+def _g(xs: Any) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in xs) + "]"
+
+
+def write_outputs(result: dict[str, Any], out: Any, label: str,
+                  refused: str | None = None) -> None:
+    """``identify.json`` and ``identify.png`` in ``out``; ``refused`` is why the model was
+    not accepted (then nothing goes into the port map, and these say what was found)."""
     import json
     from dataclasses import asdict
     from pathlib import Path
@@ -367,7 +379,10 @@ def write_outputs(result: dict[str, Any], out: Any, label: str) -> None:
            "stderr": f.stderr, "condition": f.condition, "samples": f.samples,
            "residual_rms": dict(zip(("X", "Y", "N"), f.rms)),
            "design": {"M": f.design()[0], "D": f.design()[1]},
-           "zigzag_nrmse": result["nrmse"], "probes": [asdict(p) for p in result["probes"]],
+           "refused": refused,
+           "zigzag_nrmse": {k: v if math.isfinite(v) else None
+                            for k, v in result["nrmse"].items()},
+           "probes": [asdict(p) for p in result["probes"]],
            "manoeuvres": {"plan": asdict(result["plan"]), "durations_s": result["durations"],
                           "fit": ["surge", "multisine", "turn"], "held_out": "zigzag"}}
     atomic_write(root / "identify.json", lambda p: p.write_text(json.dumps(doc, indent=2)

@@ -137,6 +137,32 @@ def test_a_ship_that_does_not_move_is_refused(tmp_path: Path, dead_fmu: Path,
     assert pm.read_text() == before and not (tmp_path / "o").exists() and out == ""
 
 
+def test_a_refused_fit_leaves_the_map_and_keeps_what_it_found(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The project's plant held to an NRMSE no fit reaches: exit 1 with one line, the port
+    map byte for byte, no [design] printed, and --out's identify.json saying why."""
+    import json
+
+    import scenarios.identify as si
+    from fmus.build import cached_fmu
+
+    monkeypatch.setattr(si, "MAX_NRMSE", 1e-12)
+    pm = tmp_path / "ship.toml"
+    pm.write_text((Path(__file__).resolve().parents[1] / "guidance" / "ports"
+                   / "shipplant.toml").read_text())
+    before = pm.read_bytes()
+    code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports", str(pm),
+                             "--write", "--out", str(tmp_path / "o"), "--duration", "600")
+    assert code == 1 and out == "" and pm.read_bytes() == before
+    msg = one_error_line("\n".join(ln for ln in err.splitlines()
+                                   if not ln.startswith("identify: ")))  # the progress lines
+    assert msg.startswith("the model predicts the held-out zig-zag poorly (")
+    assert msg.endswith(f"nothing written (what was found: {tmp_path / 'o'}/identify.json)")
+    doc = json.loads((tmp_path / "o" / "identify.json").read_text())
+    assert doc["refused"] == msg.split(" (what was found")[0]
+    assert doc["estimates"]["m11"] == pytest.approx(TRUE["m11"], rel=0.03)
+
+
 def test_an_ill_conditioned_fit_is_refused() -> None:
     """A data set with no yaw in it cannot separate m33, d33, d33q: the condition number says
     so and nothing is written."""
@@ -214,3 +240,28 @@ def test_an_identified_ship_tracks_as_the_thesis_ship_does(
     theirs = _track(tmp_path / "theirs", capsys, "--ship", str(fmu), "--ports", str(pm))
     ours = _track(tmp_path / "ours", capsys)
     assert theirs < 2.0 * ours, (theirs, ours)
+
+
+def test_a_model_whose_prediction_diverges_is_refused_naming_it() -> None:
+    """A fit whose quadratic yaw damping came out negative (its linear model, M and D, looks
+    physical): its simulation of the zig-zag blows up;
+    the prediction is nan from there on (not a shorter array), and the result is refused in
+    one line that gives the model and when it diverged."""
+    from guidance.identify import Fit, nrmse, simulate
+
+    th = dict(TRUE) | {"d33q": -1e12}
+    t = np.arange(0.0, 300.0, 0.1)
+    tau = np.tile([2e5, 0.0, 5e6], (len(t), 1))
+    pred = simulate(th, t, tau, np.array([2.0, 0.0, 0.001]))
+    assert pred.shape == (len(t), 3) and np.isnan(pred[-1]).all()
+    assert nrmse(np.linspace(0, 1, len(t)), pred[:, 2]) == math.inf
+    f = Fit(th, dict.fromkeys(NAMES, 0.0), 10.0, (0.0, 0.0, 0.0), len(t))
+    z = {"t": t}
+    with pytest.raises(IdentifyError) as e:
+        check_result({"fit": f, "nrmse": {"u": math.inf, "v": math.inf, "r": math.inf},
+                      "zigzag": (z, pred)})
+    msg = str(e.value)
+    assert msg.startswith("the identified model (M = [5.25e+06, 6.5e+06, 4.062e+09], D = "
+                          "[7.5e+04, 5e+05, 2.727e+08]) cannot predict the held-out zig-zag: its "
+                          "motion diverges ")
+    assert msg.endswith(" s into it; nothing written")
