@@ -24,7 +24,7 @@ from scipy.signal import savgol_filter
 
 Array = NDArray[np.float64]
 #: the parameters of the fit, in order
-NAMES = ("m11", "m22", "m33", "d11", "d22", "d33", "d11q", "d22q", "d33q")
+NAMES = ("m11", "m22", "m33", "d11", "d22", "d33", "d11q", "d22q", "d33q", "bX", "bY", "bN")
 
 
 def derivative(t: Array, y: Array, window: float = 2.0, order: int = 3) -> tuple[Array, Array]:
@@ -53,10 +53,10 @@ def body_velocity(t: Array, x: Array, y: Array, psi: Array,
 def regressors(u: Array, v: Array, r: Array, ud: Array, vd: Array,
                rd: Array) -> tuple[Array, Array, Array]:
     """The rows of the X, Y and N equations (module docstring), columns :data:`NAMES`."""
-    z = np.zeros_like(u)
-    ax = np.column_stack([ud, -v * r, z, u, z, z, np.abs(u) * u, z, z])
-    ay = np.column_stack([u * r, vd, z, z, v, z, z, np.abs(v) * v, z])
-    an = np.column_stack([-u * v, u * v, rd, z, z, r, z, z, np.abs(r) * r])
+    z, one = np.zeros_like(u), -np.ones_like(u)
+    ax = np.column_stack([ud, -v * r, z, u, z, z, np.abs(u) * u, z, z, one, z, z])
+    ay = np.column_stack([u * r, vd, z, z, v, z, z, np.abs(v) * v, z, z, one, z])
+    an = np.column_stack([-u * v, u * v, rd, z, z, r, z, z, np.abs(r) * r, z, z, one])
     return ax, ay, an
 
 
@@ -122,9 +122,10 @@ def simulate(theta: dict[str, float], t: Array, tau: Array, nu0: Array) -> Array
         X, Y, N = tau[max(k, 0)]
         u, v, r = nu
         return np.array([
-            (X + m22 * v * r - th["d11"] * u - th["d11q"] * abs(u) * u) / m11,
-            (Y - m11 * u * r - th["d22"] * v - th["d22q"] * abs(v) * v) / m22,
-            (N - (m22 - m11) * u * v - th["d33"] * r - th["d33q"] * abs(r) * r) / m33])
+            (X + th["bX"] + m22 * v * r - th["d11"] * u - th["d11q"] * abs(u) * u) / m11,
+            (Y + th["bY"] - m11 * u * r - th["d22"] * v - th["d22q"] * abs(v) * v) / m22,
+            (N + th["bN"] - (m22 - m11) * u * v - th["d33"] * r - th["d33q"] * abs(r) * r)
+            / m33])
 
     def runaway(tt: float, nu: Array) -> float:  # beyond any ship: the model diverges
         return DIVERGED - float(np.max(np.abs(nu)))

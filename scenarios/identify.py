@@ -3,9 +3,10 @@ itself in co-simulation (docs/ports.md, *Identify your ship*; docs/equations.md 
 
 The manoeuvres, all with the current off, in the order they run:
 
-1. **probes**: a force on each axis from rest, started small and multiplied by ten until the
-   ship moves; a first-order fit of each response gives the axis' time constant and the
-   force scale of everything after;
+1. **probes**: first the ship left alone (its drift), then a force on each axis from rest,
+   started small and multiplied by ten until the ship moves beyond its drift; a first-order
+   fit of each response (less the drift) gives the axis' time constant and the force scale
+   of everything after;
 2. **surge steps** to about 0.5, 1 and 1.5 times the cruise speed ``--speed``;
 3. **sway and yaw multisines** at cruise speed;
 4. **a turning circle** at cruise speed;
@@ -140,9 +141,13 @@ class Probe:
     gain: float
 
 
-def probe(ship: ShipUnderTest, axis: int, want: float, T: float) -> Probe:
+def probe(ship: ShipUnderTest, axis: int, want: float, T: float,
+          drift: pd.DataFrame | None = None) -> Probe:
     """Start at 1000 (N or N.m), times ten until the axis' velocity passes ``want`` within
-    ``T`` seconds; a ship still at rest under 1e12 does not move."""
+    ``T`` seconds; a ship still at rest under 1e12 does not move.  ``drift`` is the ship's
+    motion without force (a run of at least ``T`` seconds): the response is the motion beyond
+    it (a ship that moves by itself, under a thruster offset or its own controller's start, is
+    not taken to answer the first probe)."""
     col = ("u", "v", "r")[axis]
     F = 1e3
     while F <= 1e12:
@@ -155,6 +160,8 @@ def probe(ship: ShipUnderTest, axis: int, want: float, T: float) -> Probe:
         y = df[col].to_numpy()
         if not np.all(np.isfinite(y)):
             raise IdentifyError(f"the ship's {col} is not finite under a {F:g} probe")
+        if drift is not None:
+            y = y - drift[col].to_numpy()[:len(y)]
         if abs(y[-1]) >= want:
             a, tau = _first_order(df["t"].to_numpy(), y)
             return Probe(F, tau, a / F)
@@ -296,9 +303,10 @@ def identify(ship: str | None = None, ports: str | None = None, speed: float = 2
                         "four manoeuvres together)")
     sut = _ship(ship, ports)
     from_pose = sut.ports.velocity is None
-    pu = probe(sut, 0, 0.02 * speed, 120.0)
-    pv = probe(sut, 1, 0.005 * speed, 60.0)
-    pr = probe(sut, 2, 2e-3, 60.0)
+    drift = sut.run(lambda t, psi: (0.0, 0.0, 0.0), 120.0)  # the ship left alone
+    pu = probe(sut, 0, 0.02 * speed, 120.0, drift)
+    pv = probe(sut, 1, 0.005 * speed, 60.0, drift)
+    pr = probe(sut, 2, 2e-3, 60.0, drift)
     plan = Plan.from_probes(pu, pv, pr, speed, duration)
     say(f"probes: surge tau {pu.tau:.3g} s, sway {pv.tau:.3g} s, yaw {pr.tau:.3g} s; "
         f"the manoeuvres {plan.total():.0f} s")

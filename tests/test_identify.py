@@ -23,15 +23,18 @@ from tests.test_hardening import one_error_line, run_cli
 
 TRUE = {"m11": model.MASS + model.A11, "m22": model.MASS + model.A22,
         "m33": model.IZ + model.A33, "d11": model.D11, "d22": model.D22, "d33": model.D33,
-        "d11q": model.D11Q, "d22q": model.D22Q, "d33q": model.D33Q}
+        "d11q": model.D11Q, "d22q": model.D22Q, "d33q": model.D33Q, "bX": 0.0, "bY": 0.0,
+        "bN": 0.0}
 
 
 def _forces(th: dict[str, float], u, v, r, ud, vd, rd):  # type: ignore[no-untyped-def]
     """The model's forces written out by hand (docs/equations.md §15)."""
-    X = th["m11"] * ud - th["m22"] * v * r + th["d11"] * u + th["d11q"] * abs(u) * u
-    Y = th["m22"] * vd + th["m11"] * u * r + th["d22"] * v + th["d22q"] * abs(v) * v
+    X = (th["m11"] * ud - th["m22"] * v * r + th["d11"] * u + th["d11q"] * abs(u) * u
+         - th["bX"])
+    Y = (th["m22"] * vd + th["m11"] * u * r + th["d22"] * v + th["d22q"] * abs(v) * v
+         - th["bY"])
     N = (th["m33"] * rd + (th["m22"] - th["m11"]) * u * v + th["d33"] * r
-         + th["d33q"] * abs(r) * r)
+         + th["d33q"] * abs(r) * r - th["bN"])
     return X, Y, N
 
 
@@ -39,11 +42,12 @@ def _forces(th: dict[str, float], u, v, r, ud, vd, rd):  # type: ignore[no-untyp
 @given(scale=st.floats(1e-3, 1e3), seed=st.integers(0, 2**31), noise=st.floats(0.0, 0.01))
 def test_the_fit_recovers_known_parameters_from_noisy_forces(scale: float, seed: int,
                                                              noise: float) -> None:
-    """Random states and rates, the forces of a ship ``scale`` times the thesis ship's, noise
-    of ``noise`` of each force's RMS: every parameter within 6 standard errors of the truth
-    (and within 1e-9 relative without noise)."""
+    """Random states and rates, the forces of a ship ``scale`` times the thesis ship's with a
+    steady bias force and moment (a thruster offset, wind), noise of ``noise`` of each force's
+    RMS: every parameter within 6 standard errors of the truth (and within 1e-9 relative
+    without noise)."""
     rng = np.random.default_rng(seed)
-    th = {k: v * scale for k, v in TRUE.items()}
+    th = {k: v * scale for k, v in (TRUE | {"bX": -2e4, "bY": 5e3, "bN": 3e6}).items()}
     n = 4000
     u, v, r = rng.uniform(0, 4, n), rng.uniform(-0.5, 0.5, n), rng.uniform(-0.03, 0.03, n)
     ud, vd, rd = (rng.normal(0, s, n) for s in (0.02, 0.02, 5e-4))
@@ -121,6 +125,27 @@ def test_a_thruster_ship_of_another_scale_is_identified(tmp_path: Path,
     want_M = [TRUE[k] / 5000 for k in ("m11", "m22", "m33")]
     want_D = [TRUE[k] / 5000 for k in ("d11", "d22", "d33")]
     assert M == pytest.approx(want_M, rel=0.03) and D == pytest.approx(want_D, rel=0.03)
+
+
+def test_a_ship_that_drifts_by_itself_is_probed_beyond_its_drift(tmp_path: Path,
+                                                                 dead_fmu: Path) -> None:
+    """The thesis ship pushed astern by a steady 5 kN and turned by 0.2 MN.m (a thruster
+    offset): left alone it drifts past what the first 1 kN probe is asked to reach, the
+    wrong way.  The probes answer beyond that drift (each gain positive), and the fit finds
+    M and D within 3 % and the bias within 10 %."""
+    pm = tmp_path / "drift.toml"
+    pm.write_text(MAP + "[start]\nmass = 1.0\nbias_X = -5000.0\nbias_N = 2.0e5\n")
+    from scenarios.identify import identify
+
+    res = identify(str(dead_fmu), str(pm), speed=2.0)
+    check_result(res)
+    assert all(p.gain > 0 for p in res["probes"]), res["probes"]
+    M, D = res["fit"].design()
+    assert M == pytest.approx([TRUE[k] for k in ("m11", "m22", "m33")], rel=0.03)
+    assert D == pytest.approx([TRUE[k] for k in ("d11", "d22", "d33")], rel=0.03)
+    th = res["fit"].theta
+    assert th["bX"] == pytest.approx(-5000.0, rel=0.1)
+    assert th["bN"] == pytest.approx(2.0e5, rel=0.1)
 
 
 def test_a_ship_that_does_not_move_is_refused(tmp_path: Path, dead_fmu: Path,
