@@ -310,12 +310,16 @@ class Cluster:
             n = workers or os.cpu_count() or 1
             # the workers' statistical profiler samples every 10 ms and costs pure-Python runs
             # about a quarter of their speed (benchmarks/sweep.py): off, as docs/sweeps.md
-            # recommends for real workers too; no dashboard (its web server costs every
+            # recommends for real workers too; no dashboard (its Bokeh pages cost every
             # embedded cluster a second to start, and nothing prints its address: a user who
-            # wants one starts a scheduler and passes --scheduler)
+            # wants one starts a scheduler and passes --scheduler).  The scheduler's own HTTP
+            # server (health, metrics) still starts: on a free port, not on 8787, which a
+            # second cluster on the machine would find taken
             with dask.config.set(WORKER_CONFIG):
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=None, silence_logs=logging.ERROR)
+                                            dashboard_address=":0",
+                                            scheduler_kwargs={"dashboard": False},
+                                            silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
 
     def close(self) -> None:
