@@ -21,7 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from cosim.errors import UserError
+from guidance.adapters import body_to_ned, ned_to_body
 
 KINDS = ("backward", "kalman")
 #: the standard deviations the filter assumes when the port map gives none: the pose's noise
@@ -30,51 +30,15 @@ POSE_NOISE = (0.01, 0.01, 1e-4)
 ACCELERATION_NOISE = (0.02, 0.02, 2e-4)
 
 
-class ObserverError(UserError):
-    """An ``[observer]`` section that cannot be used; names the port map and the key."""
-
-
 @dataclass(frozen=True)
 class ObserverSpec:
-    """What the port map's ``[observer]`` says (the defaults without one)."""
+    """What the port map's ``[observer]`` says (the defaults without one; parsed and checked
+    by :class:`guidance.ports.PortMap`)."""
 
     kind: str = "backward"
     pose_noise: tuple[float, float, float] = POSE_NOISE
     acceleration_noise: tuple[float, float, float] = ACCELERATION_NOISE
     use_design: bool = False
-
-    @classmethod
-    def from_section(cls, sec: Any, source: str) -> ObserverSpec:
-        """``[observer]``: ``kind``, and for ``kalman`` optionally ``pose_noise`` and
-        ``acceleration_noise`` (three numbers > 0 each: x, y, psi and surge, sway, yaw) and
-        ``use_design`` (true or false)."""
-        keys = ("kind", "pose_noise", "acceleration_noise", "use_design")
-        if not isinstance(sec, Mapping):
-            raise ObserverError(f"{source}: [observer] must be a table (keys: {', '.join(keys)})")
-        for k in sec:
-            if k not in keys:
-                raise ObserverError(f"{source}: [observer] unknown key {k!r} (keys: "
-                                    f"{', '.join(keys)})")
-        kind = sec.get("kind", "backward")
-        if kind not in KINDS:
-            raise ObserverError(f"{source}: [observer] kind = {kind!r}: one of "
-                                f"{', '.join(map(repr, KINDS))}")
-        use = sec.get("use_design", False)
-        if not isinstance(use, bool):
-            raise ObserverError(f"{source}: [observer] use_design = {use!r}: true or false")
-        out: dict[str, tuple[float, float, float]] = {}
-        for k in keys[1:3]:
-            if k not in sec:
-                continue
-            v = sec[k]
-            if (not isinstance(v, list) or len(v) != 3
-                    or not all(not isinstance(x, bool) and isinstance(x, int | float)
-                               and math.isfinite(x) and x > 0 for x in v)):
-                raise ObserverError(f"{source}: [observer] {k} = {v!r}: three finite numbers "
-                                    "> 0 (standard deviations of x, y, psi or surge, sway, yaw)")
-            out[k] = (float(v[0]), float(v[1]), float(v[2]))
-        return cls(kind, out.get("pose_noise", POSE_NOISE),
-                   out.get("acceleration_noise", ACCELERATION_NOISE), use)
 
 
 def steady_gain(h: float, pose_sd: float, acc_sd: float) -> tuple[float, float]:
@@ -110,15 +74,13 @@ class PoseKalman:
 
     def reset(self, pose: Sequence[float], nu: Sequence[float]) -> None:
         x, y, psi = pose
-        c, s = math.cos(psi), math.sin(psi)
         u, v, r = nu
-        self.state = [x, y, psi, c * u - s * v, s * u + c * v, r]
+        self.state = [x, y, psi, *body_to_ned(u, v, psi), r]
 
     def body_velocity(self, psi: float) -> tuple[float, float, float]:
         """The filtered velocity in {b} at the heading ``psi``."""
         _, _, _, vn, ve, r = self.state
-        c, s = math.cos(psi), math.sin(psi)
-        return c * vn + s * ve, -s * vn + c * ve, r
+        return (*ned_to_body(vn, ve, psi), r)
 
     def _acceleration(self, tau: Sequence[float]) -> tuple[float, float, float]:
         """The acceleration in {n} (and of the heading) at the estimate: a steady body
@@ -130,9 +92,7 @@ class PoseKalman:
         if self.model is not None:
             (M1, M2, M3), (D1, D2, D3) = self.model
             du, dv, dr = (tau[0] - D1 * u) / M1, (tau[1] - D2 * v) / M2, (tau[2] - D3 * r) / M3
-        du, dv = du - r * v, dv + r * u
-        c, s = math.cos(psi), math.sin(psi)
-        return c * du - s * dv, s * du + c * dv, dr
+        return (*body_to_ned(du - r * v, dv + r * u, psi), dr)
 
     def update(self, pose: Sequence[float], tau: Sequence[float], h: float
                ) -> tuple[float, float, float]:

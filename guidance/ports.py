@@ -29,7 +29,7 @@ from typing import Any
 from cosim.errors import UserError
 from cosim.fmu import settable
 from cosim.lazy import moved
-from guidance.observer import ObserverError, ObserverSpec
+from guidance.observer import ACCELERATION_NOISE, KINDS, POSE_NOISE, ObserverSpec
 
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
@@ -171,22 +171,10 @@ class PortMap:
         _distinct(source, [("forces", forces)], alloc)
         _distinct(source, [("pose", pose), ("velocity", vel or {})])
         _distinct(source, [("initial", init or {}), ("environment", env or {})])
-        obs = None
-        if "observer" in data:
-            if vel is not None:
-                raise PortMapError(f"{source}: [observer] estimates the velocity of a ship "
-                                   "without [velocity]; this port map has one (keep one)")
-            try:
-                obs = ObserverSpec.from_section(data["observer"], source)
-            except ObserverError as e:
-                raise PortMapError(str(e)) from None
-            design = data.get("design")
-            if obs.use_design and not (isinstance(design, Mapping) and "M" in design
-                                       and "D" in design):
-                raise PortMapError(f"{source}: [observer] use_design = true needs the "
-                                   "[design] model's M and D")
+        design = _design(data, source)
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
-                   source, init, plant, env, conv, _design(data, source), alloc, obs)
+                   source, init, plant, env, conv, design, alloc,
+                   _observer(data, source, vel is not None, design))
 
 
 def _distinct(source: str, sections: list[tuple[str, Mapping[str, Port]]],
@@ -262,6 +250,49 @@ def _design(data: Mapping[str, Any], source: str) -> dict[str, Any] | None:
             raise PortMapError(f"{source}: [design] unknown key {k!r} (keys: M, D, length, "
                                "beam)")
     return out
+
+
+def _observer(data: Mapping[str, Any], source: str, has_velocity: bool,
+              design: Mapping[str, Any] | None) -> ObserverSpec | None:
+    """``[observer]`` (docs/ports.md, "Velocity estimated from the pose"): ``kind``, and for
+    ``kalman`` optionally ``pose_noise`` and ``acceleration_noise`` (three numbers > 0 each:
+    x, y, psi and surge, sway, yaw) and ``use_design`` (true or false)."""
+    if "observer" not in data:
+        return None
+    if has_velocity:
+        raise PortMapError(f"{source}: [observer] estimates the velocity of a ship without "
+                           "[velocity]; this port map has one (keep one)")
+    sec = data["observer"]
+    keys = ("kind", "pose_noise", "acceleration_noise", "use_design")
+    if not isinstance(sec, Mapping):
+        raise PortMapError(f"{source}: [observer] must be a table (keys: {', '.join(keys)})")
+    for k in sec:
+        if k not in keys:
+            raise PortMapError(f"{source}: [observer] unknown key {k!r} (keys: "
+                               f"{', '.join(keys)})")
+    kind = sec.get("kind", "backward")
+    if kind not in KINDS:
+        raise PortMapError(f"{source}: [observer] kind = {kind!r}: one of "
+                           f"{', '.join(map(repr, KINDS))}")
+    use = sec.get("use_design", False)
+    if not isinstance(use, bool):
+        raise PortMapError(f"{source}: [observer] use_design = {use!r}: true or false")
+    pose = _deviations(sec, "pose_noise", POSE_NOISE, source)
+    acc = _deviations(sec, "acceleration_noise", ACCELERATION_NOISE, source)
+    if use and not (design and "M" in design and "D" in design):
+        raise PortMapError(f"{source}: [observer] use_design = true needs the [design] "
+                           "model's M and D")
+    return ObserverSpec(kind, pose, acc, use)
+
+
+def _deviations(sec: Mapping[str, Any], key: str, default: tuple[float, float, float],
+                source: str) -> tuple[float, float, float]:
+    """``[observer] key``: three standard deviations > 0 (``default`` when absent)."""
+    v = sec.get(key, list(default))
+    if not isinstance(v, list) or len(v) != 3 or not all(_finite(x) and x > 0 for x in v):
+        raise PortMapError(f"{source}: [observer] {key} = {v!r}: three finite numbers > 0 "
+                           "(standard deviations of x, y, psi or surge, sway, yaw)")
+    return float(v[0]), float(v[1]), float(v[2])
 
 
 ENVIRONMENT = ("current_speed", "current_direction", "current_north", "current_east")
