@@ -5,11 +5,13 @@ damping with the Coriolis and Munk terms that share the masses, its standard err
 condition number, and the fitted model's simulation of a held-out manoeuvre with its NRMSE.
 
 With ``nu = (u, v, r)`` and ``tau = (X, Y, N)`` the model is linear in its parameters
-``theta = (m11, m22, m33, d11, d22, d33, d11q, d22q, d33q)``::
+``theta = (m11, m22, m33, d11, d22, d33, d11q, d22q, d33q, bX, bY, bN)``::
 
-    X = m11 u_dot - m22 v r + d11 u + d11q |u| u
-    Y = m22 v_dot + m11 u r + d22 v + d22q |v| v
-    N = m33 r_dot + (m22 - m11) u v + d33 r + d33q |r| r
+    X = m11 u_dot - m22 v r + d11 u + d11q |u| u - bX
+    Y = m22 v_dot + m11 u r + d22 v + d22q |v| v - bY
+    N = m33 r_dot + (m22 - m11) u v + d33 r + d33q |r| r - bN
+
+``(bX, bY, bN)``: a steady force and moment the ship feels with no command.
 """
 
 from __future__ import annotations

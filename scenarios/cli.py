@@ -500,11 +500,7 @@ def _identify(args: argparse.Namespace) -> int:
         return EXIT_CASE_ERROR
     if args.out:
         write_outputs(res, args.out, label)
-    old: dict[str, Any] = {}
-    if args.ports:
-        from guidance.ports import PortMap
-
-        old = dict(PortMap.load(args.ports).design or {})
+    old = res["ports"].design or {}  # the map identify read: its length and beam stay
     text = design_text(res, old.get("length"), old.get("beam"))
     if args.write:
         write_design(args.ports, text)

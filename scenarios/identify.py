@@ -324,7 +324,7 @@ def identify(ship: str | None = None, ports: str | None = None, speed: float = 2
     pred = simulate(f.theta, z["t"], tau, np.array([z["u"][0], z["v"][0], z["r"][0]]))
     scores = {k: nrmse(z[k], pred[:, i]) for i, k in enumerate(("u", "v", "r"))}
     return {"fit": f, "nrmse": scores, "plan": plan, "probes": [pu, pv, pr],
-            "from_pose": from_pose, "zigzag": (z, pred),
+            "from_pose": from_pose, "zigzag": (z, pred), "ports": sut.ports,
             "durations": {n: float(runs[n]["t"][-1]) for n in runs}}
 
 
@@ -355,13 +355,13 @@ def check_result(result: dict[str, Any]) -> None:
     if min(M) <= 0 or min(D) < 0:
         raise IdentifyError(f"the fit gives no physical model (M = {M}, D = {D}); nothing "
                             "written")
-    worst = max(result["nrmse"].items(), key=lambda kv: kv[1])
     z, pred = result["zigzag"]
     if not np.all(np.isfinite(pred)):
         at = float(z["t"][int(np.argmax(~np.all(np.isfinite(pred), axis=1)))] - z["t"][0])
         raise IdentifyError(f"the identified model (M = {_g(M)}, D = {_g(D)}) cannot predict "
                             f"the held-out zig-zag: its motion diverges {at:.0f} s into it; "
                             "nothing written")
+    worst = max(result["nrmse"].items(), key=lambda kv: kv[1])
     if not worst[1] < MAX_NRMSE:
         raise IdentifyError(f"the model predicts the held-out zig-zag poorly ({worst[0]}: "
                             f"NRMSE {worst[1]:.1%} > {MAX_NRMSE:.0%}); nothing written")
@@ -424,6 +424,7 @@ def _figure(result: dict[str, Any], path: Any, label: str) -> None:
 def write_design(ports: str, text: str) -> None:
     """Replace the port map's ``[design]`` section with ``text`` (or append it), keeping every
     other line and comment as it is; the result is read back as a port map first."""
+    import tomllib
     from pathlib import Path
 
     from cosim.files import atomic_write
@@ -448,10 +449,5 @@ def write_design(ports: str, text: str) -> None:
             out[-1] += "\n"
         out.append("\n" + text)
     new = "".join(out)
-    tmp = p.with_name(f".{p.name}.check.toml")
-    try:
-        tmp.write_text(new, encoding="utf-8")
-        PortMap.load(tmp)
-    finally:
-        tmp.unlink(missing_ok=True)
+    PortMap.from_dict(tomllib.loads(new), str(p))  # read back before it replaces the map
     atomic_write(p, lambda q: q.write_text(new, encoding="utf-8"))
