@@ -132,7 +132,7 @@ def _sha256(path: Path) -> str:
 
 
 @contextlib.contextmanager
-def _locked(d: Path) -> Iterator[None]:
+def locked(d: Path) -> Iterator[None]:
     """An exclusive ``flock`` on ``d/.lock``: one process builds, the others wait."""
     with open(d / ".lock", "a+") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
@@ -167,7 +167,7 @@ def cached_fmu(fmi_version: int = 2) -> Path:
     except OSError as e:
         raise BuildError(f"FMU cache {d}: cannot create it ({e.strerror}); set "
                          "SHIPCOSIM_CACHE to a writable folder") from None
-    with _locked(d):
+    with locked(d):
         if not _valid(fmu, sums):
             build_fmu(d, fmi_version)
             digest = f"{_sha256(fmu)}  {name}\n"

@@ -68,7 +68,7 @@ class PotentialVS(VirtualVessel):
         self.q = list(self.start)
         self.l = [self.initial_logic for _ in self.obstacles]
         self._qd = (0.0, 0.0)
-        self._prev_rates = None
+        self._rates[:] = [0.0, 0.0, 0.0, 0.0]
 
     def _evaluate(self, h: float | None) -> None:
         qx, qy = self.q

@@ -27,13 +27,15 @@ signals are not known at the instant and are chosen so (the documented smoothing
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from cosim.errors import UserError
 from cosim.params import check
 from cosim.slave import Ports, PythonSlave
+from guidance import native
 from guidance.params import TrackingParams
 
 TWO_PI = 2.0 * math.pi
@@ -106,17 +108,27 @@ class LOSGuidance(PythonSlave):
         self.Delta = check(TrackingParams, "os_lookahead", Delta)
         super().__init__(name, LOS_IN.variables() + LOS_OUT.variables())
         self._prev: tuple[float, float] | None = None
-        self._acc = (0.0, 0.0)
+        #: ``[Delta, u_dot, v_dot]``: the look-ahead and the OS acceleration of the last step
+        #: (the state the compiled kernel shares, docs/native.md)
+        self._st = [self.Delta, 0.0, 0.0]
 
     def _setup(self, t0: float) -> None:
         self._prev = None
-        self._acc = (0.0, 0.0)
+        self._st[:] = [self.Delta, 0.0, 0.0]
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The compiled publish when the kernels are on (docs/native.md)."""
+        publish, step = super().hot_calls()
+        k = native.kernels()
+        if k is not None:
+            publish = functools.partial(k.los_publish, self._st, self.u, self.y)
+        return publish, step
 
     def _publish(self, t: float) -> None:
         (qx, qy, Z1, Z2, qdx, qdy, qddx, qddy, w,
          px, py, psi, su, sv, r) = _LOS_READ(self.u)
         c, s = math.cos(psi), math.sin(psi)
-        ud, vd = self._acc
+        _, ud, vd = self._st
         ax, ay = ud - r * sv, vd + r * su  # [u_dot, v_dot] + r S [u, v]
         x_e, y_e, chi, chi_dot, chi_ddot = los(
             (px, py), (c * su - s * sv, s * su + c * sv), (c * ax - s * ay, s * ax + c * ay),
@@ -128,7 +140,8 @@ class LOSGuidance(PythonSlave):
         u = self.u
         su, sv = u[_OS_U], u[_OS_V]
         if self._prev is not None:
-            self._acc = ((su - self._prev[0]) / h, (sv - self._prev[1]) / h)
+            self._st[1] = (su - self._prev[0]) / h
+            self._st[2] = (sv - self._prev[1]) / h
         self._prev = (su, sv)
 
 
@@ -231,7 +244,17 @@ class BacksteppingController(PythonSlave):
         self.e_I = [0.0, 0.0, 0.0]
 
     def _setup(self, t0: float) -> None:
-        self.e_I = [0.0, 0.0, 0.0]
+        self.e_I[:] = [0.0, 0.0, 0.0]  # in place: the compiled publish holds this list
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The compiled publish when the kernels are on (docs/native.md)."""
+        publish, step = super().hot_calls()
+        k = native.kernels()
+        if k is not None:
+            P = self.params
+            gains = (*P.K1, *P.M, *P.D_l, *P.K2, *P.K_I)
+            publish = functools.partial(k.ctrl_publish, gains, self.e_I, self.u, self.y)
+        return publish, step
 
     def _publish(self, t: float) -> None:
         (px, py, psi, u, v, r, qx, qy, qdx, qdy, qddx, qddy,

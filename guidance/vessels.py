@@ -42,14 +42,14 @@ the thesis' VS always did (the same numbers, bit for bit).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from cosim.errors import UserError
 from cosim.lazy import moved
 from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
-from guidance import barriers
+from guidance import barriers, native
 from guidance.params import VS_DEFAULTS, VSParams
 from guidance.path import Path
 from guidance.plugin import (
@@ -168,7 +168,10 @@ class VirtualVessel(PythonSlave):
         self._obs_out = [tuple(obstacle_index(i, n) for n in PER_OBSTACLE)
                          for i in range(len(self._c))]
         self._moving = [(len(self.obstacles) + j, 4 * j) for j in range(len(self.targets))]
-        self._prev_rates: tuple[float, float, float] | None = None
+        #: ``[q_dot x, q_dot y, psi, have]`` of the last evaluation (``have`` 0 before the
+        #: first), for the backward differences of :meth:`_velocity_rates`; a list the
+        #: compiled kernels share (docs/native.md)
+        self._rates = [0.0, 0.0, 0.0, 0.0]
         self.jumps = 0
         self.jump_times: list[float] = []
         self._t = 0.0
@@ -215,13 +218,13 @@ class VirtualVessel(PythonSlave):
         sp = math.hypot(qdx, qdy)
         Zx, Zy = (qdx / sp, qdy / sp) if sp > 0.0 else self.path.T
         psi = math.atan2(Zy, Zx)
-        prev = self._prev_rates
-        if h is None or prev is None:
+        prev = self._rates
+        if h is None or not prev[3]:
             qddx = qddy = omega = 0.0
         else:
             qddx, qddy = (qdx - prev[0]) / h, (qdy - prev[1]) / h
             omega = math.remainder(psi - prev[2], TWO_PI) / h
-        self._prev_rates = (qdx, qdy, psi)
+        prev[:] = [qdx, qdy, psi, 1.0]
         return Zx, Zy, qddx, qddy, omega
 
     def modified_circles(self) -> list[tuple[float, float, float, int]]:
@@ -252,6 +255,34 @@ class VirtualVessel(PythonSlave):
             self._h = h  # evaluated in the next publish, with the targets at t + h
         else:
             self._evaluate(h)
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The compiled evaluation in the fast path when the kernels are on and this VS has
+        one (docs/native.md); the Python methods otherwise."""
+        publish, step = super().hot_calls()
+        evaluate = self._native_evaluate()
+        if evaluate is None:
+            return publish, step
+        flow, reads = self._flow, self._reads
+
+        def do_step(t: float, h: float) -> None:
+            flow(h)
+            self._t = t + h
+            if reads:
+                self._h = h
+            else:
+                evaluate(h)
+
+        def publish_targets(t: float) -> None:
+            u, c, v = self.u, self._c, self._v
+            for i, k in self._moving:
+                c[i][0], c[i][1], v[i][0], v[i][1] = u[k], u[k + 1], u[k + 2], u[k + 3]
+            evaluate(self._h)
+        return (publish_targets if publish is not None else None), do_step
+
+    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+        """``evaluate(h)`` through the compiled kernel, or ``None`` (no kernel for this VS)."""
+        return None
 
     def _init_state(self) -> None:
         raise NotImplementedError
@@ -291,8 +322,8 @@ class ParticleVS(VirtualVessel):
 
     def _init_state(self) -> None:
         self.xi = list(self.path.xi(self.start))
-        self._U = (0.0, 0.0)
-        self._prev_rates = None
+        self._U = [0.0, 0.0]
+        self._rates[:] = [0.0, 0.0, 0.0, 0.0]
 
     def _evaluate(self, h: float | None) -> None:
         p = self.path
@@ -316,7 +347,7 @@ class ParticleVS(VirtualVessel):
         else:
             res = self._cvx.solve((V1, V2), [r[:2] for r in rows], [r[2] for r in rows])
         U1, U2 = res.u
-        self._U = (U1, U2)
+        self._U[:] = [U1, U2]
         qdx, qdy = p.q_dot(U1, U2)
         Zx, Zy, qddx, qddy, omega = self._velocity_rates(qdx, qdy, h)
         self._publish_common(qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, (U1, U2), (V1, V2),
@@ -328,6 +359,21 @@ class ParticleVS(VirtualVessel):
     def _flow(self, h: float) -> None:
         self.xi[0] += self._U[0] * h
         self.xi[1] += self._U[1] * h
+
+    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+        k = native.kernels()
+        if k is None or self._cvx is not None:
+            return None
+        p = self.path
+        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
+        prm = (self.u_d, self.k, self.Q[0][0], self.Q[1][1], self.gamma)
+        args = (geom, prm, self.xi, self._U, self._rates, self._c, self._v, self.radii, self.y)
+        kernel, reference = k.particle_eval, self._evaluate
+
+        def evaluate(h: float | None) -> None:
+            if not kernel(*args, h):  # a step the kernel leaves to the reference
+                reference(h)
+        return evaluate
 
 
 # =============================================================================== unicycles

@@ -1,0 +1,698 @@
+/* The per-step arithmetic of the guidance slaves in C (docs/native.md).
+ *
+ * Each function here is the compiled twin of one method of the readable reference in Python,
+ * written operation for operation in the same order so that the two agree to the last bit
+ * wherever the C library's functions agree with Python's (docs/native.md, "Agreement"):
+ *
+ *   los_publish      guidance.tracking.LOSGuidance._publish       (docs/equations.md §4)
+ *   ctrl_publish     guidance.tracking.BacksteppingController._publish     (§5)
+ *   particle_eval    guidance.vessels.ParticleVS._evaluate         (§3a, the fast QP)
+ *   modified_eval    guidance.modified.ModifiedObstacleVS._evaluate (§3c, §9, the 1-D QP)
+ *
+ * The slaves keep their values in Python lists (inputs u, outputs y, state); a kernel reads
+ * them, computes in locals and writes back only when it has handled the step.  A case it does
+ * not handle (an infeasible QP, a vessel at an obstacle's centre) returns False before
+ * writing anything, and the slave runs its Python method for that step instead.
+ *
+ * Built on first use with the compiler and flags of the plant FMU (no fused multiply-add),
+ * cached beside the FMU (guidance/native/__init__.py).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+#define TWO_PI (2.0 * M_PI)
+#define TOL 1e-10
+#define MAX_ROWS 64
+
+/* ------------------------------------------------------------------ list access */
+static inline int get(PyObject *list, Py_ssize_t i, double *out)
+{
+    PyObject *o = PyList_GET_ITEM(list, i);
+    if (PyFloat_CheckExact(o)) {
+        *out = PyFloat_AS_DOUBLE(o);
+        return 0;
+    }
+    *out = PyFloat_AsDouble(o);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static inline int put(PyObject *list, Py_ssize_t i, double v)
+{
+    PyObject *o = PyFloat_FromDouble(v);
+    if (o == NULL)
+        return -1;
+    PyObject *old = PyList_GET_ITEM(list, i);
+    PyList_SET_ITEM(list, i, o);
+    Py_XDECREF(old);
+    return 0;
+}
+
+static int list_of(PyObject *o, Py_ssize_t n, const char *what)
+{
+    if (!PyList_CheckExact(o) || PyList_GET_SIZE(o) < n) {
+        PyErr_Format(PyExc_TypeError, "%s must be a list of at least %zd floats", what, n);
+        return -1;
+    }
+    return 0;
+}
+
+static int tuple_of(PyObject *o, Py_ssize_t n, const char *what)
+{
+    if (!PyTuple_CheckExact(o) || PyTuple_GET_SIZE(o) != n) {
+        PyErr_Format(PyExc_TypeError, "%s must be a tuple of %zd floats", what, n);
+        return -1;
+    }
+    return 0;
+}
+
+static int unpack(PyObject *tup, double *out, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(tup, i));
+        if (out[i] == -1.0 && PyErr_Occurred())
+            return -1;
+    }
+    return 0;
+}
+
+static int read_n(PyObject *list, double *out, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (get(list, i, &out[i]) < 0)
+            return -1;
+    return 0;
+}
+
+static int write_n(PyObject *list, Py_ssize_t at, const double *v, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (put(list, at + i, v[i]) < 0)
+            return -1;
+    return 0;
+}
+
+/* math.hypot of two finite floats as CPython 3.11 computes it (Modules/mathmodule.c,
+ * vector_norm): scale by the larger magnitude's power of two, then the square root of the
+ * sum of squares with one Newton correction.  glibc's hypot rounds differently in the last
+ * bit now and then; this keeps the kernels equal to the reference. */
+static double py_hypot(double x, double y)
+{
+    x = fabs(x);
+    y = fabs(y);
+    double max = x > y ? x : y;
+    if (max == 0.0 || isinf(max) || isnan(x) || isnan(y))
+        return hypot(x, y);
+    int max_e;
+    frexp(max, &max_e);
+    if (max_e < -1023) { /* subnormal: the reference's own branch */
+        return hypot(x, y);
+    }
+    double vec[2] = {x, y};
+    double csum = 1.0, frac1 = 0.0, frac2 = 0.0;
+    for (int i = 0; i < 2; i++) {
+        double v = ldexp(vec[i], -max_e);
+        double x2 = v * v;
+        /* dl_mul: the product's exact low part, by Dekker's split */
+        double c = 134217729.0 * v; /* 2**27 + 1 */
+        double hi = c - (c - v);
+        double lo = v - hi;
+        double pr_lo = ((hi * hi - x2) + 2.0 * hi * lo) + lo * lo;
+        double oldcsum = csum;
+        csum += x2;
+        frac1 += (oldcsum - csum) + x2;
+        frac2 += pr_lo;
+    }
+    double h = sqrt(csum - 1.0 + (frac1 + frac2));
+    /* one correction: h -= (h^2 - sum) / (2 h), the square in two parts */
+    double c = 134217729.0 * h;
+    double hhi = c - (c - h);
+    double hlo = h - hhi;
+    double pr_hi = h * h;
+    double pr_lo = ((hhi * hhi - pr_hi) + 2.0 * hhi * hlo) + hlo * hlo;
+    double x2 = -pr_hi;
+    double oldcsum = csum;
+    csum += x2;
+    frac1 += (oldcsum - csum) + x2;
+    frac2 += -pr_lo;
+    x2 = csum - 1.0 + (frac1 + frac2);
+    h += x2 / (2.0 * h);
+    return ldexp(h, max_e);
+}
+
+/* ------------------------------------------------------------------ LOS (§4) */
+/* los_publish(state, u, y[, t]): state = [Delta, acc_u, acc_v]; u the 15 inputs in the order of
+ * guidance.tracking.LOS_IN, y the 9 outputs in the order of LOS_OUT. */
+/* (the master's publish(t) passes t last; these laws do not depend on it) */
+static PyObject *los_publish(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if ((nargs != 3 && nargs != 4) || list_of(args[0], 3, "state") || list_of(args[1], 15, "u")
+        || list_of(args[2], 9, "y")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "los_publish(state, u, y)");
+        return NULL;
+    }
+    double st[3], in[15];
+    if (read_n(args[0], st, 3) || read_n(args[1], in, 15))
+        return NULL;
+    double Delta = st[0], ud = st[1], vd = st[2];
+    double qx = in[0], qy = in[1], Zx = in[2], Zy = in[3], qdx = in[4], qdy = in[5];
+    double qddx = in[6], qddy = in[7], omega = in[8];
+    double px = in[9], py = in[10], psi = in[11], su = in[12], sv = in[13], r = in[14];
+    double c = cos(psi), s = sin(psi);
+    double ax = ud - r * sv, ay = vd + r * su;
+    double pdx = c * su - s * sv, pdy = s * su + c * sv;
+    double pddx = c * ax - s * ay, pddy = s * ax + c * ay;
+    double omega_dot = 0.0;
+    double SZx = -Zy, SZy = Zx;
+    double ex = px - qx, ey = py - qy;
+    double edx = pdx - qdx, edy = pdy - qdy;
+    double eddx = pddx - qddx, eddy = pddy - qddy;
+    double x_e = Zx * ex + Zy * ey;
+    double y_e = SZx * ex + SZy * ey;
+    double Ze_d = Zx * edx + Zy * edy;
+    double y_e_dot = SZx * edx + SZy * edy - omega * x_e;
+    double y_e_ddot = (SZx * eddx + SZy * eddy - 2.0 * omega * Ze_d - omega_dot * x_e
+                       - omega * omega * y_e);
+    double D = Delta * Delta + y_e * y_e;
+    double chi = remainder(atan2(Zy, Zx) + atan2(-y_e, Delta), TWO_PI);
+    double chi_dot = omega - Delta * y_e_dot / D;
+    double chi_ddot = omega_dot - Delta * y_e_ddot / D
+                      + 2.0 * Delta * y_e * y_e_dot * y_e_dot / (D * D);
+    double rr = sqrt(Delta * Delta + y_e * y_e);
+    double a = Delta / rr, b = -y_e / rr;
+    double out[9] = {x_e, y_e, chi, chi_dot, chi_ddot, a, b, Zx * a - Zy * b, Zy * a + Zx * b};
+    if (write_n(args[2], 0, out, 9))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ controller (§5) */
+/* ctrl_publish(gains, eI, u, y[, t]): gains = (k1x, k1y, k1p, m1, m2, m3, d1, d2, d3, k21, k22,
+ * k23, ki1, ki2, ki3); eI = [eI_x, eI_y, eI_psi]; u the 17 inputs of guidance.tracking.C_IN,
+ * y the 13 outputs of C_OUT. */
+static PyObject *ctrl_publish(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if ((nargs != 4 && nargs != 5) || tuple_of(args[0], 15, "gains") || list_of(args[1], 3, "eI")
+        || list_of(args[2], 17, "u") || list_of(args[3], 13, "y")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "ctrl_publish(gains, eI, u, y)");
+        return NULL;
+    }
+    double g[15], eI[3], in[17];
+    if (unpack(args[0], g, 15) || read_n(args[1], eI, 3) || read_n(args[2], in, 17))
+        return NULL;
+    double k1x = g[0], k1y = g[1], k1p = g[2], m1 = g[3], m2 = g[4], m3 = g[5];
+    double d1 = g[6], d2 = g[7], d3 = g[8], k21 = g[9], k22 = g[10], k23 = g[11];
+    double ki1 = g[12], ki2 = g[13], ki3 = g[14];
+    double px = in[0], py = in[1], psi = in[2], u = in[3], v = in[4], r = in[5];
+    double qx = in[6], qy = in[7], qdx = in[8], qdy = in[9], qddx = in[10], qddy = in[11];
+    double chi = in[14], chi_dot = in[15], chi_ddot = in[16];
+    double c = cos(psi), s = sin(psi);
+    double ex = px - qx, ey = py - qy;
+    double z1x = c * ex + s * ey, z1y = -s * ex + c * ey;
+    double z1p = remainder(psi - chi, TWO_PI);
+    double rqx = c * qdx + s * qdy, rqy = -s * qdx + c * qdy;
+    double rqax = c * qddx + s * qddy, rqay = -s * qddx + c * qddy;
+    double ax = -k1x * z1x + rqx, ay = -k1y * z1y + rqy;
+    double ap = -k1p * z1p + chi_dot;
+    double z2u = u - ax, z2v = v - ay, z2r = r - ap;
+    double adx = k1x * (-r * z1y - u) + (k1x * rqx + r * rqy) + rqax;
+    double ady = k1y * (r * z1x - v) + (k1y * rqy - r * rqx) + rqay;
+    double adp = -k1p * (r - chi_dot) + chi_ddot;
+    double out[13] = {
+        -z1x + d1 * ax + m1 * adx - k21 * z2u - ki1 * eI[0],
+        -z1y + d2 * ay + m2 * ady - k22 * z2v - ki2 * eI[1],
+        -z1p + d3 * ap + m3 * adp - k23 * z2r - ki3 * eI[2],
+        z1x, z1y, z1p, z2u, z2v, z2r,
+        0.5 * (z1x * z1x + z1y * z1y + z1p * z1p + m1 * z2u * z2u + m2 * z2v * z2v
+               + m3 * z2r * z2r),
+        eI[0], eI[1], eI[2]};
+    if (write_n(args[3], 0, out, 13))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ the 2-D QP (§3a) */
+typedef struct {
+    double a1, a2, b;
+} Row2;
+
+static int feasible2(const Row2 *rows, const double *scale, int n, double x, double y)
+{
+    for (int i = 0; i < n; i++)
+        if (rows[i].a1 * x + rows[i].a2 * y - rows[i].b > TOL * scale[i] * (1.0 + fabs(x) + fabs(y)))
+            return 0;
+    return 1;
+}
+
+/* guidance.qp._qp2 without bounds: 1 and the answer when the exact fast path solves it, 0
+ * when the reference must take the soft fallback. */
+static int qp2(double v1, double v2, double q11, double q12, double q22, const Row2 *rows,
+               int n, double *ux, double *uy)
+{
+    double det = q11 * q22 - q12 * q12;
+    double i11 = q22 / det, i12 = -q12 / det, i22 = q11 / det;
+    double scale[MAX_ROWS];
+    for (int i = 0; i < n; i++) {
+        scale[i] = 1.0 + fabs(rows[i].b);
+        if (rows[i].a1 == 0.0 && rows[i].a2 == 0.0 && rows[i].b < 0.0)
+            return 0;
+    }
+    if (feasible2(rows, scale, n, v1, v2)) {
+        *ux = v1;
+        *uy = v2;
+        return 1;
+    }
+    int found = 0;
+    double bx = 0.0, by = 0.0, best = INFINITY;
+#define CONSIDER(X, Y)                                                                     \
+    do {                                                                                   \
+        double x_ = (X), y_ = (Y);                                                         \
+        if (feasible2(rows, scale, n, x_, y_)) {                                           \
+            double dx_ = x_ - v1, dy_ = y_ - v2;                                           \
+            double c_ = q11 * dx_ * dx_ + 2.0 * q12 * dx_ * dy_ + q22 * dy_ * dy_;         \
+            if (c_ < best) {                                                               \
+                bx = x_; by = y_; best = c_; found = 1;                                    \
+            }                                                                              \
+        }                                                                                  \
+    } while (0)
+    for (int i = 0; i < n; i++) {
+        double a1 = rows[i].a1, a2 = rows[i].a2, b = rows[i].b;
+        double g1 = i11 * a1 + i12 * a2, g2 = i12 * a1 + i22 * a2;
+        double den = a1 * g1 + a2 * g2;
+        if (den > 0.0) {
+            double lam = (a1 * v1 + a2 * v2 - b) / den;
+            CONSIDER(v1 - lam * g1, v2 - lam * g2);
+        }
+    }
+    for (int i = 0; i < n; i++) {
+        double a1 = rows[i].a1, a2 = rows[i].a2, b = rows[i].b;
+        for (int j = i + 1; j < n; j++) {
+            double c1 = rows[j].a1, c2 = rows[j].a2, d = rows[j].b;
+            double dt = a1 * c2 - a2 * c1;
+            if (fabs(dt) > 1e-14 * (fabs(a1 * c2) + fabs(a2 * c1)) && dt != 0.0)
+                CONSIDER((b * c2 - a2 * d) / dt, (a1 * d - b * c1) / dt);
+        }
+    }
+#undef CONSIDER
+    if (!found)
+        return 0;
+    *ux = bx;
+    *uy = by;
+    return 1;
+}
+
+/* The outputs every VS has (guidance.vessels.VS_OUT) from the quantities of one evaluation
+ * (VirtualVessel._publish_common). */
+typedef struct {
+    double L, T1, T2, N1, N2, d1x, d1y, d2x, d2y;
+} PathC;
+
+static void common_out(const PathC *p, double *o, double qx, double qy, double Zx, double Zy,
+                       double qdx, double qdy, double qddx, double qddy, double omega,
+                       double U1, double U2, double V1, double V2, double clearance,
+                       int active, double jumps)
+{
+    double ex = qx - p->d1x, ey = qy - p->d1y;
+    o[0] = qx;
+    o[1] = qy;
+    o[2] = atan2(Zy, Zx);
+    o[3] = Zx;
+    o[4] = Zy;
+    o[5] = qdx;
+    o[6] = qdy;
+    o[7] = qddx;
+    o[8] = qddy;
+    o[9] = omega;
+    o[10] = (p->T1 * ex + p->T2 * ey) / p->L;
+    o[11] = (p->N1 * ex + p->N2 * ey) / p->L;
+    o[12] = p->T1 * ex + p->T2 * ey;
+    o[13] = p->T1 * qdx + p->T2 * qdy;
+    o[14] = py_hypot(qx - p->d2x, qy - p->d2y);
+    o[15] = U1;
+    o[16] = U2;
+    o[17] = V1;
+    o[18] = V2;
+    o[19] = clearance;
+    o[20] = active ? 1.0 : 0.0;
+    o[21] = 1.0; /* qp_feasible: an infeasible QP is the reference's */
+    o[22] = jumps;
+    o[23] = 0.0; /* qp_slack */
+}
+
+static int path_of(PyObject *tup, PathC *p)
+{
+    double v[9];
+    if (tuple_of(tup, 9, "path") || unpack(tup, v, 9))
+        return -1;
+    p->L = v[0]; p->T1 = v[1]; p->T2 = v[2]; p->N1 = v[3]; p->N2 = v[4];
+    p->d1x = v[5]; p->d1y = v[6]; p->d2x = v[7]; p->d2y = v[8];
+    return 0;
+}
+
+/* The circles' centres and velocities (lists of [x, y]) and radii (a tuple). */
+static int circles(PyObject *c, PyObject *v, PyObject *radii, int n, double *cx, double *cy,
+                   double *vx, double *vy, double *r)
+{
+    if (list_of(c, n, "centres") || list_of(v, n, "velocities") || !PyTuple_CheckExact(radii)
+        || PyTuple_GET_SIZE(radii) != n) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "radii must be a tuple, one per centre");
+        return -1;
+    }
+    for (int i = 0; i < n; i++) {
+        PyObject *ci = PyList_GET_ITEM(c, i), *vi = PyList_GET_ITEM(v, i);
+        if (list_of(ci, 2, "centre") || list_of(vi, 2, "velocity"))
+            return -1;
+        if (get(ci, 0, &cx[i]) || get(ci, 1, &cy[i]) || get(vi, 0, &vx[i])
+            || get(vi, 1, &vy[i]))
+            return -1;
+        r[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(radii, i));
+        if (r[i] == -1.0 && PyErr_Occurred())
+            return -1;
+    }
+    return 0;
+}
+
+/* Heading, q_ddot and omega of a VS given by its velocity (VirtualVessel._velocity_rates);
+ * prev = [qdx, qdy, psi, have] is read here and written by the caller on success. */
+static void velocity_rates(const PathC *p, const double *prev, int have_h, double h,
+                           double qdx, double qdy, double *Zx, double *Zy, double *qddx,
+                           double *qddy, double *omega, double *psi)
+{
+    double sp = py_hypot(qdx, qdy);
+    if (sp > 0.0) {
+        *Zx = qdx / sp;
+        *Zy = qdy / sp;
+    } else {
+        *Zx = p->T1;
+        *Zy = p->T2;
+    }
+    *psi = atan2(*Zy, *Zx);
+    if (!have_h || prev[3] == 0.0) {
+        *qddx = *qddy = *omega = 0.0;
+    } else {
+        *qddx = (qdx - prev[0]) / h;
+        *qddy = (qdy - prev[1]) / h;
+        *omega = remainder(*psi - prev[2], TWO_PI) / h;
+    }
+}
+
+/* particle_eval(path, params, xi, U, rates, c, v, radii, y, h) -> bool
+ * path = (L_p, T1, T2, N1, N2, d1x, d1y, d2x, d2y); params = (u_d, k, Q11, Q22, gamma);
+ * xi = [xi1, xi2] (read), U = [U1, U2] and rates = [qdx, qdy, psi, have] (written);
+ * c, v: the circles' centres and velocities; radii a tuple; h a float or None. */
+static PyObject *particle_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError,
+                        "particle_eval(path, params, xi, U, rates, c, v, radii, y, h)");
+        return NULL;
+    }
+    PathC p;
+    double prm[5], xi[2], rates[4];
+    if (path_of(args[0], &p) || tuple_of(args[1], 5, "params") || unpack(args[1], prm, 5)
+        || list_of(args[2], 2, "xi") || read_n(args[2], xi, 2) || list_of(args[3], 2, "U")
+        || list_of(args[4], 4, "rates") || read_n(args[4], rates, 4))
+        return NULL;
+    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
+    if (n < 0 || n > MAX_ROWS)
+        Py_RETURN_FALSE;
+    double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    double Bs[MAX_ROWS];
+    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad))
+        return NULL;
+    PyObject *y = args[8];
+    if (list_of(y, 24 + 3 * n, "y"))
+        return NULL;
+    int have_h = args[9] != Py_None;
+    double h = have_h ? PyFloat_AsDouble(args[9]) : 0.0;
+    if (h == -1.0 && PyErr_Occurred())
+        return NULL;
+    double u_d = prm[0], k = prm[1], Q11 = prm[2], Q22 = prm[3], gamma = prm[4];
+    double L = p.L, xi1 = xi[0], xi2 = xi[1];
+    double qx = L * (xi1 * p.T1 + xi2 * p.N1) + p.d1x;
+    double qy = L * (xi1 * p.T2 + xi2 * p.N2) + p.d1y;
+    double ud = u_d / L;
+    double V2 = -k * tanh(xi2);
+    double m = ud * ud - V2 * V2;
+    double V1 = sqrt(m > 0.0 ? m : 0.0);
+    Row2 rows[MAX_ROWS];
+    double clearance = INFINITY;
+    for (int i = 0; i < n; i++) {
+        double dx = qx - cx[i], dy = qy - cy[i];
+        double rho = py_hypot(dx, dy);
+        if (rho == 0.0)
+            Py_RETURN_FALSE; /* the reference raises its BarrierError */
+        double nx = dx / rho, ny = dy / rho;
+        double B = rho - rad[i];
+        Bs[i] = B;
+        rows[i].a1 = -L * (nx * p.T1 + ny * p.T2);
+        rows[i].a2 = -L * (nx * p.N1 + ny * p.N2);
+        rows[i].b = gamma * B - (nx * vx[i] + ny * vy[i]);
+        double cl = py_hypot(qx - cx[i], qy - cy[i]) - rad[i];
+        if (cl < clearance)
+            clearance = cl;
+    }
+    double U1, U2;
+    if (!qp2(V1, V2, Q11, 0.0, Q22, rows, (int)n, &U1, &U2))
+        Py_RETURN_FALSE; /* the soft fallback: the reference's */
+    double qdx = L * (p.T1 * U1 + p.N1 * U2), qdy = L * (p.T2 * U1 + p.N2 * U2);
+    double Zx, Zy, qddx, qddy, omega, psi;
+    velocity_rates(&p, rates, have_h, h, qdx, qdy, &Zx, &Zy, &qddx, &qddy, &omega, &psi);
+    double o[24];
+    common_out(&p, o, qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, U1, U2, V1, V2, clearance,
+               !(U1 == V1 && U2 == V2), 0.0);
+    double nU[2] = {U1, U2}, nr[4] = {qdx, qdy, psi, 1.0};
+    if (write_n(y, 0, o, 24) || write_n(args[3], 0, nU, 2) || write_n(args[4], 0, nr, 4))
+        return NULL;
+    for (int i = 0; i < n; i++)
+        if (put(y, 24 + 3 * i, Bs[i]))
+            return NULL;
+    Py_RETURN_TRUE;
+}
+
+/* ------------------------------------------------------------------ the unicycles (§3b, §3c) */
+/* guidance.qp.solve_1d's exact path: 1 and w when it solves it, 0 for the soft fallback. */
+static int qp1(double V, const double *a, const double *b, int n, double lo, double hi,
+               double *w)
+{
+    double L = lo, H = hi, zero_bad = 0.0;
+    for (int i = 0; i < n; i++) {
+        if (a[i] > 0.0) {
+            double x = b[i] / a[i];
+            if (x < H) H = x;
+        } else if (a[i] < 0.0) {
+            double x = b[i] / a[i];
+            if (x > L) L = x;
+        } else if (b[i] < 0.0) {
+            if (-b[i] > zero_bad) zero_bad = -b[i];
+        }
+    }
+    double tol = TOL * (1.0 + fabs(L) + fabs(H));
+    if (!(L <= H + tol && zero_bad == 0.0))
+        return 0;
+    double x = (L <= V && V <= H) ? V : (V < L ? L : H);
+    if (lo > x) x = lo; /* min(max(w, lo), hi) */
+    if (hi < x) x = hi;
+    *w = x;
+    return 1;
+}
+
+/* B0 of guidance.barriers.b0 on the circle (px, py, r): B, L_f B, L_g B; 0 at the centre. */
+static int b0(double qx, double qy, double Zx, double Zy, double px, double py, double r,
+              double t0, double u_d, double vx, double vy, double *B, double *LfB,
+              double *LgB)
+{
+    double dx = qx - px, dy = qy - py;
+    double rho = py_hypot(dx, dy);
+    if (rho == 0.0)
+        return 0;
+    double nx = dx / rho, ny = dy / rho;
+    double b = -nx * Zy + ny * Zx;
+    if (vx == 0.0 && vy == 0.0) {
+        double a = nx * Zx + ny * Zy;
+        *B = r - rho - t0 * u_d * a;
+        *LfB = -u_d * a - t0 * u_d * u_d * (1.0 - a * a) / rho;
+        *LgB = -t0 * u_d * b;
+        return 1;
+    }
+    double wx = u_d * Zx - vx, wy = u_d * Zy - vy;
+    double nw = nx * wx + ny * wy;
+    *B = r - rho - t0 * nw;
+    *LfB = -nw - t0 * (wx * wx + wy * wy - nw * nw) / rho;
+    *LgB = -t0 * u_d * b;
+    return 1;
+}
+
+/* The inline nominals of UnicycleVS._nominal: 0 = "los" (method 1), 1 = "heading". */
+static double unicycle_nominal(const PathC *p, int kind, double omega_sat, double Delta,
+                               double lam, double qx, double qy, double Zx, double Zy)
+{
+    if (kind == 1)
+        return -(p->N1 * Zx + p->N2 * Zy);
+    double e2 = p->N1 * (qx - p->d1x) + p->N2 * (qy - p->d1y);
+    double rr = sqrt(Delta * Delta + e2 * e2);
+    double a = Delta / rr, b = -e2 / rr;
+    double Zdx = p->T1 * a - p->T2 * b, Zdy = p->T2 * a + p->T1 * b;
+    double zt1 = Zdx * Zx + Zdy * Zy;
+    double zt2 = -Zdy * Zx + Zdx * Zy;
+    return -omega_sat * zt2 / sqrt(1.0 - lam * lam * zt1 * zt1);
+}
+
+static int long_list(PyObject *o, Py_ssize_t n, const char *what, long *out)
+{
+    if (list_of(o, n, what))
+        return -1;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyLong_AsLong(PyList_GET_ITEM(o, i));
+        if (out[i] == -1 && PyErr_Occurred())
+            return -1;
+    }
+    return 0;
+}
+
+static int doubles_of(PyObject *o, Py_ssize_t n, const char *what, double *out)
+{
+    PyObject *seq = PySequence_Fast(o, what);
+    if (seq == NULL)
+        return -1;
+    if (PySequence_Fast_GET_SIZE(seq) != n) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_TypeError, "%s needs %zd entries", what, n);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+/* modified_eval(path, params, q, Z, l, c, v, radii, sigmas, deltas, fixed, jumps, y)
+ *   -> None (the reference takes this step) or the number of logic jumps taken
+ * ModifiedObstacleVS._evaluate with an inline nominal: the jumps, the nominal, B0 on each
+ * shifted circle and the 1-D QP on omega.  path as particle_eval; params = (u_d, omega_sat,
+ * Delta, lam, gamma, t0, nominal: 0 los / 1 heading); q, Z lists of 2 (read); l the logic
+ * list of ints (written); jumps the count before this step. */
+static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 13) {
+        PyErr_SetString(PyExc_TypeError, "modified_eval(path, params, q, Z, l, c, v, radii, "
+                                         "sigmas, deltas, fixed, jumps, y)");
+        return NULL;
+    }
+    PathC p;
+    double prm[7], q[2], Z[2];
+    if (path_of(args[0], &p) || tuple_of(args[1], 7, "params") || unpack(args[1], prm, 7)
+        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
+        || read_n(args[3], Z, 2))
+        return NULL;
+    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
+    if (n < 0 || n > MAX_ROWS)
+        Py_RETURN_NONE;
+    double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    double sig[MAX_ROWS], del[MAX_ROWS], fix[MAX_ROWS], Bs[MAX_ROWS], a[MAX_ROWS], b[MAX_ROWS];
+    long l[MAX_ROWS];
+    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad)
+        || long_list(args[4], n, "l", l) || doubles_of(args[8], n, "sigmas", sig)
+        || doubles_of(args[9], n, "deltas", del) || doubles_of(args[10], n, "fixed", fix))
+        return NULL;
+    long jumps0 = PyLong_AsLong(args[11]);
+    if (jumps0 == -1 && PyErr_Occurred())
+        return NULL;
+    PyObject *y = args[12];
+    if (list_of(y, 24 + 3 * n, "y"))
+        return NULL;
+    double u_d = prm[0], ws = prm[1], Delta = prm[2], lam = prm[3], gamma = prm[4];
+    double t0 = prm[5];
+    int kind = (int)prm[6];
+    double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
+    long jumped = 0;
+    for (int i = 0; i < n; i++) { /* ModifiedObstacleVS._jump */
+        if (fix[i] != 0.0)
+            continue;
+        double sl = (double)l[i] * sig[i], sm = (double)(-l[i]) * sig[i];
+        double da = py_hypot(qx - (cx[i] + sl * p.N1), qy - (cy[i] + sl * p.N2));
+        double db = py_hypot(qx - (cx[i] + sm * p.N1), qy - (cy[i] + sm * p.N2));
+        if (da - db <= -del[i]) {
+            l[i] = -l[i];
+            jumped++;
+        }
+    }
+    double V1 = unicycle_nominal(&p, kind, ws, Delta, lam, qx, qy, Zx, Zy);
+    double clearance = INFINITY;
+    for (int i = 0; i < n; i++) {
+        double sl = (double)l[i] * sig[i];
+        double B, LfB, LgB;
+        if (!b0(qx, qy, Zx, Zy, cx[i] + sl * p.N1, cy[i] + sl * p.N2, rad[i] + sig[i], t0, u_d,
+                vx[i], vy[i], &B, &LfB, &LgB))
+            Py_RETURN_NONE; /* the reference raises its BarrierError */
+        Bs[i] = B;
+        a[i] = LgB;
+        b[i] = -gamma * B - LfB;
+        double cl = py_hypot(qx - cx[i], qy - cy[i]) - rad[i];
+        if (cl < clearance)
+            clearance = cl;
+    }
+    double w;
+    if (!qp1(V1, a, b, (int)n, -ws, ws, &w))
+        Py_RETURN_NONE; /* the soft fallback: the reference's */
+    double o[24];
+    common_out(&p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
+               0.0, V1, 0.0, clearance, w != V1, (double)(jumps0 + jumped));
+    if (write_n(y, 0, o, 24))
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *li = PyLong_FromLong(l[i]);
+        if (li == NULL)
+            return NULL;
+        PyList_SetItem(args[4], i, li);
+        if (put(y, 24 + 3 * i, Bs[i]) || put(y, 25 + 3 * i, 0.0)
+            || put(y, 26 + 3 * i, (double)l[i]))
+            return NULL;
+    }
+    return PyLong_FromLong(jumped);
+}
+
+/* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
+static PyObject *hypot_(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "hypot(x, y)");
+        return NULL;
+    }
+    double x = PyFloat_AsDouble(args[0]), y = PyFloat_AsDouble(args[1]);
+    if (PyErr_Occurred())
+        return NULL;
+    return PyFloat_FromDouble(py_hypot(x, y));
+}
+
+static PyMethodDef methods[] = {
+    {"hypot", (PyCFunction)(void (*)(void))hypot_, METH_FASTCALL,
+     "math.hypot of two floats, as the kernels compute it"},
+    {"los_publish", (PyCFunction)(void (*)(void))los_publish, METH_FASTCALL,
+     "LOSGuidance._publish (docs/equations.md §4)"},
+    {"ctrl_publish", (PyCFunction)(void (*)(void))ctrl_publish, METH_FASTCALL,
+     "BacksteppingController._publish (docs/equations.md §5)"},
+    {"particle_eval", (PyCFunction)(void (*)(void))particle_eval, METH_FASTCALL,
+     "ParticleVS._evaluate (docs/equations.md §3a)"},
+    {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,
+     "ModifiedObstacleVS._evaluate with an inline nominal (docs/equations.md §3c)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_shipcosim_kernels",
+                                    "The guidance slaves' per-step arithmetic (docs/native.md)",
+                                    -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__shipcosim_kernels(void) { return PyModule_Create(&module); }
