@@ -4,10 +4,13 @@ case 21 (three kinematic target slaves, three QP rows) with the thesis design an
 COLREG design (variable-speed VS, 2-D QP, COLREG nominal), beside the bare plant loop through
 FMPy (the FMU's ``doStep`` called by FMPy's own wrapper, nothing else).
 
-Prints communication steps per second of the loop (set-up excluded) for each case and the
-ratio to the 20,000 steps/s bar.  ``--against REV`` also measures the code of an earlier commit
-(exported with ``git archive`` into a temporary folder, its own FMU cache), interleaved case by
-case with this tree on the same machine, and prints the two side by side with their ratio.
+Prints communication steps per second of the loop (set-up excluded) for each case with the
+compiled kernels (docs/native.md) and with the Python reference (``SHIPCOSIM_NATIVE=0``),
+measured in turns in this one process, their ratio, and how many times the bare plant loop's
+time a step takes (``x plant``: bare FMPy steps/s over the loop's).  ``--against REV`` also
+measures the code of an earlier commit (exported with ``git archive`` into a temporary folder,
+its own FMU cache), interleaved case by case with this tree on the same machine, and prints the
+two side by side with their ratio.
 
 Run: ``python benchmarks/closed_loop.py [--against REV] [--repeats N]``.
 """
@@ -26,6 +29,7 @@ from _fmpy_raw import open_fmu2
 
 from cosim.execution import Execution
 from fmus.build import cached_fmu
+from guidance import native
 from guidance.stops import stop_conditions
 from scenarios.scenario import build, load, record_of, t_end_of
 
@@ -49,12 +53,26 @@ print(m.rate(sc, int(sys.argv[4])))
 def rate(sc, repeats: int = 3) -> float:
     best = 0.0
     for _ in range(repeats):
-        system, vs = build(sc)
-        ex = Execution(system, sc.dt, record=record_of(sc, system),
-                       stop=stop_conditions(vs, sc.dt))
-        res = ex.run(t_end_of(sc))
-        best = max(best, res.steps / res.wall_s)
+        best = max(best, _once(sc))
     return best
+
+
+def _once(sc) -> float:
+    system, vs = build(sc)
+    ex = Execution(system, sc.dt, record=record_of(sc, system), stop=stop_conditions(vs, sc.dt))
+    res = ex.run(t_end_of(sc))
+    return res.steps / res.wall_s
+
+
+def both_rates(sc, repeats: int = 3) -> tuple[float, float]:
+    """Best steps/s with the kernels and with the Python reference, measured in turns."""
+    fast = ref = 0.0
+    for _ in range(repeats):
+        with native.use_native(True):
+            fast = max(fast, _once(sc))
+        with native.use_native(False):
+            ref = max(ref, _once(sc))
+    return fast, ref
 
 
 def _old_rate(tree: Path, csv: Path, case: str, repeats: int, cache: Path) -> float:
@@ -91,13 +109,18 @@ def main() -> None:
     ap.add_argument("--against", metavar="REV", help="also measure this git revision")
     ap.add_argument("--repeats", type=int, default=3, help="best of N runs per case")
     args = ap.parse_args()
+    if native.kernels() is None:
+        sys.exit("the compiled kernels are not available here (docs/native.md)")
+    bare = bare_fmpy_rate(repeats=args.repeats)
     if not args.against:
-        print(f"{'case':16s} {'steps/s':>10s} {'x bar':>7s}")
+        print(f"{'case':16s} {'kernels':>10s} {'reference':>10s} {'ratio':>7s} {'x plant':>8s} "
+              f"{'x bar':>7s}")
         for sc in _cases():
-            r = rate(sc, args.repeats)
-            print(f"{sc.id:16s} {r:10.0f} {r / BAR:7.2f}")
-        r = bare_fmpy_rate(repeats=args.repeats)
-        print(f"{'bare FMPy':16s} {r:10.0f} {r / BAR:7.2f}   (plant doStep alone)")
+            fast, ref = both_rates(sc, args.repeats)
+            print(f"{sc.id:16s} {fast:10.0f} {ref:10.0f} {fast / ref:7.2f} {bare / fast:8.1f} "
+                  f"{fast / BAR:7.2f}")
+        print(f"{'bare FMPy':16s} {bare:10.0f} {'':10s} {'':7s} {1.0:8.1f} {bare / BAR:7.2f}"
+              "   (plant doStep alone)")
         return
     with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
         tree = Path(tmp) / "tree"
@@ -106,11 +129,13 @@ def main() -> None:
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
         print(f"{'case':16s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} "
-              f"{'x bar':>7s}")
+              f"{'x plant':>8s} {'x bar':>7s}")
         for sc in _cases():
             old = _old_rate(tree, Path(sc.source), sc.id, args.repeats, Path(tmp) / "cache")
             new = rate(sc, args.repeats)
-            print(f"{sc.id:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {new / BAR:7.2f}")
+            print(f"{sc.id:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {bare / new:8.1f} "
+                  f"{new / BAR:7.2f}")
+        print(f"{'bare FMPy':16s} {bare:10.0f}   (plant doStep alone)")
 
 
 if __name__ == "__main__":

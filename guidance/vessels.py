@@ -610,6 +610,30 @@ class SynergisticVS(UnicycleVS):
     def _logic_out(self, i: int) -> tuple[float, float]:
         return float(self.l[i][0]), float(self.l[i][1])
 
+    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+        k = native.kernels()
+        if (k is None or self._cvx is not None or self.plugin is not None or not self.filtered
+                or type(self)._evaluate is not UnicycleVS._evaluate):
+            return None
+        p = self.path
+        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
+        prm = (self.u_d, self.omega_sat, self.Delta, self.lam, self.gamma,
+               0.0 if self.nominal == "los" else 1.0)
+        cbf = tuple(x for c in self.cbfs for x in (c.t0, c.t1, c.k1, c.delta))
+        y, kernel, reference = self.y, k.synergistic_eval, self._evaluate
+        omega = VS_OUT.omega
+
+        def evaluate(h: float | None) -> None:
+            jumped = kernel(geom, prm, self.q, self.Z, self.l, self._c, self._v, self.radii,
+                            cbf, self.jumps, y)
+            if jumped is None:  # a step the kernel leaves to the reference
+                reference(h)
+                return
+            self.omega = y[omega]
+            for _ in range(jumped):
+                self._count_jump()
+        return evaluate
+
 
 
 

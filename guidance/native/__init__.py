@@ -30,8 +30,10 @@ from fmus.build import cache_dir, locked
 
 SOURCE = Path(__file__).with_name("kernels.c")
 NAME = "_shipcosim_kernels"
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
-          "-ffp-contract=off", "-fno-strict-aliasing")
+#: no ``-Werror`` here: a newer compiler's new warning must not cost a user the kernels (the
+#: tests compile with it, tests/test_native.py)
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-ffp-contract=off",
+          "-fno-strict-aliasing")
 
 _switch: list[bool] = [os.environ.get("SHIPCOSIM_NATIVE", "1").strip() not in ("0", "off",
                                                                                "no", "false")]

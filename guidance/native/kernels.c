@@ -255,7 +255,7 @@ static int qp2(double v1, double v2, double q11, double q12, double q22, const R
 {
     double det = q11 * q22 - q12 * q12;
     double i11 = q22 / det, i12 = -q12 / det, i22 = q11 / det;
-    double scale[MAX_ROWS];
+    double scale[MAX_ROWS] = {0.0};
     for (int i = 0; i < n; i++) {
         scale[i] = 1.0 + fabs(rows[i].b);
         if (rows[i].a1 == 0.0 && rows[i].a2 == 0.0 && rows[i].b < 0.0)
@@ -664,6 +664,165 @@ static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     return PyLong_FromLong(jumped);
 }
 
+/* B1 of guidance.barriers.b1 on the circle (px, py, r) with logic l1: 0 at the centre. */
+static int b1(double qx, double qy, double Zx, double Zy, double px, double py, double r,
+              double t1, double u_d, double k1, long l1, double vx, double vy, double *B,
+              double *LfB, double *LgB)
+{
+    double dx = qx - px, dy = qy - py;
+    double rho = py_hypot(dx, dy);
+    if (rho == 0.0)
+        return 0;
+    double nx = dx / rho, ny = dy / rho;
+    double c = cos((double)l1 * k1), s = sin((double)l1 * k1);
+    double RZx = c * Zx - s * Zy, RZy = s * Zx + c * Zy;
+    double RSZx = -RZy, RSZy = RZx;
+    double P = nx * RZx + ny * RZy;
+    double LgP = nx * RSZx + ny * RSZy;
+    *B = r - rho - t1 * u_d * (P - sin(k1));
+    if (vx == 0.0 && vy == 0.0) {
+        double a = nx * Zx + ny * Zy;
+        double b = -nx * Zy + ny * Zx;
+        double LfP = u_d / rho * b * LgP;
+        *LfB = -u_d * a - t1 * u_d * LfP;
+        *LgB = -t1 * u_d * LgP;
+        return 1;
+    }
+    double wx = u_d * Zx - vx, wy = u_d * Zy - vy;
+    double nw = nx * wx + ny * wy;
+    double LfP = (wx * RZx + wy * RZy - nw * P) / rho;
+    *LfB = -nw - t1 * u_d * LfP;
+    *LgB = -t1 * u_d * LgP;
+    return 1;
+}
+
+/* The four (B, L_f B, L_g B) of Synergistic.evaluate, in the order (0,-1), (0,1), (1,-1),
+ * (1,1); 0 at the centre. */
+static int synergistic_values(double qx, double qy, double Zx, double Zy, double px,
+                              double py, double r, double vx, double vy, double u_d,
+                              const double *cb, double val[4][3])
+{
+    double t0 = cb[0], t1 = cb[1], k1 = cb[2];
+    if (!b0(qx, qy, Zx, Zy, px, py, r, t0, u_d, vx, vy, &val[0][0], &val[0][1], &val[0][2]))
+        return 0;
+    for (int j = 0; j < 3; j++)
+        val[1][j] = val[0][j];
+    if (!b1(qx, qy, Zx, Zy, px, py, r, t1, u_d, k1, -1, vx, vy, &val[2][0], &val[2][1],
+            &val[2][2]))
+        return 0;
+    if (!b1(qx, qy, Zx, Zy, px, py, r, t1, u_d, k1, 1, vx, vy, &val[3][0], &val[3][1],
+            &val[3][2]))
+        return 0;
+    return 1;
+}
+
+static int slot(long l0, long l1) { return 2 * (int)(l0 != 0) + (l1 > 0 ? 1 : 0); }
+
+/* synergistic_eval(path, params, q, Z, l, c, v, radii, cbf, jumps, y)
+ *   -> None (the reference takes this step) or the number of logic jumps taken
+ * SynergisticVS._evaluate with an inline nominal: per obstacle the four barrier values, the
+ * jump map of Synergistic.jump (ties as there), then the nominal and the 1-D QP.  params =
+ * (u_d, omega_sat, Delta, lam, gamma, nominal: 0 los / 1 heading); l the list of [l0, l1]
+ * lists of ints (written); cbf a tuple of (t0, t1, k1, delta) per obstacle. */
+static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "synergistic_eval(path, params, q, Z, l, c, v, radii, "
+                                         "cbf, jumps, y)");
+        return NULL;
+    }
+    PathC p;
+    double prm[6], q[2], Z[2];
+    if (path_of(args[0], &p) || tuple_of(args[1], 6, "params") || unpack(args[1], prm, 6)
+        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
+        || read_n(args[3], Z, 2))
+        return NULL;
+    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
+    if (n < 0 || n > MAX_ROWS)
+        Py_RETURN_NONE;
+    double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    double cb[4 * MAX_ROWS], Bs[MAX_ROWS], a[MAX_ROWS], b[MAX_ROWS];
+    long l0[MAX_ROWS], l1[MAX_ROWS];
+    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad)
+        || doubles_of(args[8], 4 * n, "cbf", cb) || list_of(args[4], n, "l"))
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        long pair[2];
+        if (long_list(PyList_GET_ITEM(args[4], i), 2, "l[i]", pair))
+            return NULL;
+        l0[i] = pair[0];
+        l1[i] = pair[1];
+    }
+    long jumps0 = PyLong_AsLong(args[9]);
+    if (jumps0 == -1 && PyErr_Occurred())
+        return NULL;
+    PyObject *y = args[10];
+    if (list_of(y, 24 + 3 * n, "y"))
+        return NULL;
+    double u_d = prm[0], ws = prm[1], Delta = prm[2], lam = prm[3], gamma = prm[4];
+    int kind = (int)prm[5];
+    double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
+    long jumped = 0;
+    int changed[MAX_ROWS];
+    double val[MAX_ROWS][4][3];
+    for (int i = 0; i < n; i++) { /* SynergisticVS._jump */
+        changed[i] = 0;
+        if (!synergistic_values(qx, qy, Zx, Zy, cx[i], cy[i], rad[i], vx[i], vy[i], u_d,
+                                cb + 4 * i, val[i]))
+            Py_RETURN_NONE; /* the reference raises its BarrierError */
+        double M = val[i][0][0];
+        for (int k = 1; k < 4; k++)
+            if (val[i][k][0] < M)
+                M = val[i][k][0];
+        if (M - val[i][slot(l0[i], l1[i])][0] > -cb[4 * i + 3])
+            continue;
+        const long order[6][2] = {{0, l1[i]}, {1, l1[i]}, {0, 1}, {1, 1}, {0, -1}, {1, -1}};
+        for (int k = 0; k < 6; k++) {
+            if (val[i][slot(order[k][0], order[k][1])][0] == M) {
+                if (order[k][0] != l0[i] || order[k][1] != l1[i]) {
+                    l0[i] = order[k][0];
+                    l1[i] = order[k][1];
+                    changed[i] = 1;
+                    jumped++;
+                }
+                break;
+            }
+        }
+    }
+    double V1 = unicycle_nominal(&p, kind, ws, Delta, lam, qx, qy, Zx, Zy);
+    double clearance = INFINITY;
+    for (int i = 0; i < n; i++) {
+        const double *bv = val[i][slot(l0[i], l1[i])];
+        Bs[i] = bv[0];
+        a[i] = bv[2];
+        b[i] = -gamma * bv[0] - bv[1];
+        double cl = py_hypot(qx - cx[i], qy - cy[i]) - rad[i];
+        if (cl < clearance)
+            clearance = cl;
+    }
+    double w;
+    if (!qp1(V1, a, b, (int)n, -ws, ws, &w))
+        Py_RETURN_NONE; /* the soft fallback: the reference's */
+    double o[24];
+    common_out(&p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
+               0.0, V1, 0.0, clearance, w != V1, (double)(jumps0 + jumped));
+    if (write_n(y, 0, o, 24))
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        if (changed[i]) {
+            PyObject *pair = Py_BuildValue("[ll]", l0[i], l1[i]);
+            if (pair == NULL)
+                return NULL;
+            PyList_SetItem(args[4], i, pair);
+        }
+        if (put(y, 24 + 3 * i, Bs[i]) || put(y, 25 + 3 * i, (double)l0[i])
+            || put(y, 26 + 3 * i, (double)l1[i]))
+            return NULL;
+    }
+    return PyLong_FromLong(jumped);
+}
+
 /* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
 static PyObject *hypot_(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -687,6 +846,8 @@ static PyMethodDef methods[] = {
      "BacksteppingController._publish (docs/equations.md §5)"},
     {"particle_eval", (PyCFunction)(void (*)(void))particle_eval, METH_FASTCALL,
      "ParticleVS._evaluate (docs/equations.md §3a)"},
+    {"synergistic_eval", (PyCFunction)(void (*)(void))synergistic_eval, METH_FASTCALL,
+     "SynergisticVS._evaluate with an inline nominal (docs/equations.md §3b)"},
     {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,
      "ModifiedObstacleVS._evaluate with an inline nominal (docs/equations.md §3c)"},
     {NULL, NULL, 0, NULL}};
