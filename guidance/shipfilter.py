@@ -31,11 +31,12 @@ target ``<name>`` ``tgt_<name>_x, _y, _x_dot, _y_dot``.  Outputs: ``X, Y, N``, `
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from cosim.params import check
 from cosim.slave import PythonSlave, Variable
 from fmus import model, oracle
+from guidance import native
 from guidance.params import TrackingParams
 from guidance.qp import solve_2d
 
@@ -170,3 +171,32 @@ class ShipFilter(PythonSlave):
     def _do_step(self, t: float, h: float) -> None:
         self._prev = self._out
         self._h = h
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The compiled publish when the kernels are on (docs/native.md); a step it leaves
+        to the reference (a soft QP, the ship at a centre) runs :meth:`_publish`."""
+        publish, step = super().hot_calls()
+        k = native.kernels()
+        if k is None or len(self.obstacles) + len(self.targets) > 60:
+            return publish, step
+        lim = self.limits
+        fixed = (self.alpha, self.M11, self.M22, self.Q[0][0], self.Q[1][1])
+        bounds = tuple(lim[f"{f}_max"] for f in model.FORCE_NAMES) + tuple(
+            lim[f"{f}_rate_max"] for f in model.FORCE_NAMES)
+        radii = (float(len(self.targets)), *(r for _, r in self.targets))
+        P = tuple(float(self.params[v.name]) for v in model.PARAMETERS)
+        static = tuple(float(x) for o in self.obstacles for x in o)
+        prev, out = [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        kernel, reference, u, y = k.shipfilter_publish, self._publish, self.u, self.y
+
+        def fast_publish(t: float) -> None:
+            h = math.nan if self._h is None else self._h
+            if self._prev is None:
+                prev[3] = 0.0
+            else:
+                prev[0], prev[1], prev[2], prev[3] = *self._prev, 1.0
+            if kernel((*fixed, h, *bounds, *radii), P, static, prev, u, y, out):
+                self._out = (out[0], out[1], out[2])
+            else:  # a step the kernel leaves to the reference
+                reference(t)
+        return fast_publish, step

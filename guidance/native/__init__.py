@@ -78,8 +78,32 @@ def _loaded() -> ModuleType | None:
         return None
 
 
+@functools.cache
+def ship_rhs_header() -> str:
+    """``ship_rhs(P, S, T, DS)``: the plant's state derivatives in C, generated from the
+    expression strings of :mod:`fmus.model` (those the plant FMU and :mod:`fmus.oracle`
+    evaluate); ``P`` in the order of ``model.PARAMETERS``, ``S`` of ``model.STATES``, ``T`` of
+    ``model.INPUTS``."""
+    from fmus import model
+
+    lines = ["/* Generated from fmus/model.py by guidance/native/__init__.py: do not edit. */",
+             f"#define SHIP_NP {len(model.PARAMETERS)}",
+             "static void ship_rhs(const double *P_, const double *S_, const double *T_, "
+             "double *DS_)", "{"]
+    lines += [f"    const double {st} = S_[{i}];" for i, st in enumerate(model.STATES)]
+    lines += [f"    const double {v.name} = P_[{j}];" for j, v in enumerate(model.PARAMETERS)]
+    lines += [f"    const double {v.name} = T_[{k}];" for k, v in enumerate(model.INPUTS)]
+    lines += [f"    const double {name} = {expr};" for name, expr in model.EQUATIONS]
+    names = [*model.STATES, *(v.name for v in model.PARAMETERS),
+             *(v.name for v in model.INPUTS), *(n for n, _ in model.EQUATIONS)]
+    lines += [f"    (void){n};" for n in names]
+    lines += [f"    DS_[{i}] = {model.DERIVATIVES[st]};" for i, st in enumerate(model.STATES)]
+    return "\n".join([*lines, "}", ""])
+
+
 def _key() -> str:
-    text = SOURCE.read_bytes() + " ".join(CFLAGS).encode() + sys.version.encode()
+    text = (SOURCE.read_bytes() + ship_rhs_header().encode() + " ".join(CFLAGS).encode()
+            + sys.version.encode())
     return hashlib.sha256(text).hexdigest()[:16]
 
 
@@ -102,10 +126,13 @@ def _compile(lib: Path) -> None:
     if not (Path(include) / "Python.h").is_file():
         raise NativeBuildError(f"no Python headers in {include}")
     cc = os.environ.get("CC", "gcc")
+    header = lib.parent / "ship_rhs.h"
+    header.write_text(ship_rhs_header())
     fd, tmp = tempfile.mkstemp(prefix=NAME, suffix=".so", dir=lib.parent)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *CFLAGS, f"-I{include}", str(SOURCE), "-o", tmp, "-lm"],
+        proc = subprocess.run([cc, *CFLAGS, f"-I{include}", f"-I{lib.parent}", str(SOURCE),
+                               "-o", tmp, "-lm"],
                               capture_output=True, text=True, timeout=120)
         if proc.returncode != 0:
             raise NativeBuildError(f"{cc} failed on {SOURCE.name}: "

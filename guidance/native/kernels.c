@@ -823,6 +823,135 @@ static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssiz
     return PyLong_FromLong(jumped);
 }
 
+/* ------------------------------------------------------------------ ship filter (§12) */
+/* ship_rhs(P, S, T, DS): the plant's state derivatives, generated from fmus/model.py's
+ * equations (the same strings the plant FMU and fmus.oracle evaluate) into ship_rhs.h. */
+#include "ship_rhs.h"
+
+/* shipfilter_publish(cfg, P, static, prev, u, y, out) -> bool
+ * ShipFilter._publish: cfg = (alpha, M11, M22, Q11, Q22, h or NaN, X_max, Y_max, N_max,
+ * X_rate_max, Y_rate_max, N_rate_max, n_targets, r_1 ... r_T); P the design model's
+ * parameters in fmus.model.PARAMETERS order; static a tuple of (x, y, r) triples flattened;
+ * prev = [X, Y, N, have] the force of the last step; out = [X, Y, N] (written). */
+static PyObject *shipfilter_publish(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 7 && nargs != 8) {
+        PyErr_SetString(PyExc_TypeError,
+                        "shipfilter_publish(cfg, P, static, prev, u, y, out[, t])");
+        return NULL;
+    }
+    double cfg[12 + MAX_ROWS], P[SHIP_NP], st[3 * MAX_ROWS], prev[4];
+    Py_ssize_t ncfg = PyTuple_Check(args[0]) ? PyTuple_GET_SIZE(args[0]) : -1;
+    Py_ssize_t nst = PyTuple_Check(args[2]) ? PyTuple_GET_SIZE(args[2]) : -1;
+    if (ncfg < 13 || ncfg > 12 + MAX_ROWS || nst < 0 || nst % 3 || nst > 3 * MAX_ROWS)
+        Py_RETURN_FALSE;
+    if (unpack(args[0], cfg, ncfg) || tuple_of(args[1], SHIP_NP, "P")
+        || unpack(args[1], P, SHIP_NP) || unpack(args[2], st, nst)
+        || list_of(args[3], 4, "prev") || read_n(args[3], prev, 4))
+        return NULL;
+    int nt = (int)cfg[12], ns = (int)(nst / 3), n = ns + nt;
+    if (nt != ncfg - 13 || n > MAX_ROWS - 4)
+        Py_RETURN_FALSE;
+    double in[9 + 4 * MAX_ROWS];
+    if (list_of(args[4], 9 + 4 * nt, "u") || read_n(args[4], in, 9 + 4 * nt)
+        || list_of(args[5], 7, "y") || list_of(args[6], 3, "out"))
+        return NULL;
+    double alpha = cfg[0], M11 = cfg[1], M22 = cfg[2], Q11 = cfg[3], Q22 = cfg[4];
+    double hstep = cfg[5];
+    double Xc = in[0], Yc = in[1], Nc = in[2];
+    double x = in[3], yy = in[4], psi = in[5], u = in[6], v = in[7], r = in[8];
+    double S[6] = {x, yy, psi, u, v, r}, T[3] = {0.0, 0.0, 0.0}, DS[6];
+    ship_rhs(P, S, T, DS);
+    double ud = DS[3], vd = DS[4];
+    double a1 = alpha, a2 = alpha;
+    double c = cos(psi), sn = sin(psi);
+    Row2 rows[MAX_ROWS];
+    double h_min = INFINITY;
+    for (int j = 0; j < n; j++) {
+        double pjx, pjy, vjx = 0.0, vjy = 0.0, rj;
+        if (j < ns) {
+            pjx = st[3 * j];
+            pjy = st[3 * j + 1];
+            rj = st[3 * j + 2];
+        } else {
+            int k = 9 + 4 * (j - ns);
+            pjx = in[k];
+            pjy = in[k + 1];
+            vjx = in[k + 2];
+            vjy = in[k + 3];
+            rj = cfg[13 + j - ns];
+        }
+        double ex = x - pjx, ey = yy - pjy;
+        double rho = py_hypot(ex, ey);
+        if (rho == 0.0)
+            Py_RETURN_FALSE; /* the reference's ZeroDivisionError */
+        double nx = ex / rho, ny = ey / rho;
+        double Vx = c * u - sn * v - vjx, Vy = sn * u + c * v - vjy;
+        double hd = nx * Vx + ny * Vy;
+        double ax = ud - r * v, ay = vd + r * u;
+        double pddx = c * ax - sn * ay, pddy = sn * ax + c * ay;
+        double hdd = nx * pddx + ny * pddy + (Vx * Vx + Vy * Vy - hd * hd) / rho;
+        double bX = (nx * c + ny * sn) / M11;
+        double bY = (-nx * sn + ny * c) / M22;
+        double h = rho - rj;
+        if (h < h_min)
+            h_min = h;
+        rows[j].a1 = -bX;
+        rows[j].a2 = -bY;
+        rows[j].b = hdd + (a1 + a2) * hd + a1 * a2 * h;
+    }
+    double lo[3], hi[3];
+    for (int j = 0; j < 3; j++) { /* ShipFilter._bounds */
+        double a = -INFINITY, b = INFINITY;
+        double rate = cfg[9 + j], mx = cfg[6 + j];
+        if (rate > 0.0 && prev[3] != 0.0 && !isnan(hstep)) {
+            a = prev[j] - rate * hstep;
+            b = prev[j] + rate * hstep;
+        }
+        if (mx > 0.0) {
+            if (-mx > a) a = -mx;
+            if (mx < b) b = mx;
+        }
+        lo[j] = a;
+        hi[j] = b;
+    }
+    double N = Nc, X = Xc, Y = Yc;
+    if (lo[2] > N) N = lo[2];
+    if (hi[2] < N) N = hi[2];
+    if (lo[0] > X) X = lo[0];
+    if (hi[0] < X) X = hi[0];
+    if (lo[1] > Y) Y = lo[1];
+    if (hi[1] < Y) Y = hi[1];
+    int any = 0;
+    for (int j = 0; j < n; j++)
+        if (rows[j].a1 * X + rows[j].a2 * Y > rows[j].b)
+            any = 1;
+    if (any) { /* solve_2d((Xc, Yc), Q, rows, lo, hi): the bounds as rows, in its order */
+        int m = n;
+        for (int k = 0; k < 2; k++) {
+            if (isfinite(hi[k])) {
+                rows[m].a1 = k == 0 ? 1.0 : 0.0;
+                rows[m].a2 = k == 0 ? 0.0 : 1.0;
+                rows[m++].b = hi[k];
+            }
+            if (isfinite(lo[k])) {
+                rows[m].a1 = k == 0 ? -1.0 : 0.0;
+                rows[m].a2 = k == 0 ? 0.0 : -1.0;
+                rows[m++].b = -lo[k];
+            }
+        }
+        if (!qp2(Xc, Yc, Q11, 0.0, Q22, rows, m, &X, &Y))
+            Py_RETURN_FALSE; /* the soft fallback: the reference's */
+    }
+    int active = !(X == Xc && Y == Yc && N == Nc);
+    double o[7] = {X, Y, N, active ? 1.0 : 0.0, 0.0, 0.0, isfinite(h_min) ? h_min : 0.0};
+    double f[3] = {X, Y, N};
+    if (write_n(args[5], 0, o, 7) || write_n(args[6], 0, f, 3))
+        return NULL;
+    Py_RETURN_TRUE;
+}
+
 /* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
 static PyObject *hypot_(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -848,6 +977,8 @@ static PyMethodDef methods[] = {
      "ParticleVS._evaluate (docs/equations.md §3a)"},
     {"synergistic_eval", (PyCFunction)(void (*)(void))synergistic_eval, METH_FASTCALL,
      "SynergisticVS._evaluate with an inline nominal (docs/equations.md §3b)"},
+    {"shipfilter_publish", (PyCFunction)(void (*)(void))shipfilter_publish, METH_FASTCALL,
+     "ShipFilter._publish (docs/equations.md §12)"},
     {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,
      "ModifiedObstacleVS._evaluate with an inline nominal (docs/equations.md §3c)"},
     {NULL, NULL, 0, NULL}};
