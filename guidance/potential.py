@@ -5,11 +5,11 @@ logic of the modified obstacle."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from cosim.errors import UserError
 from cosim.params import check
-from guidance import barriers
+from guidance import barriers, native
 from guidance.params import VS_DEFAULTS, VSParams, log_barrier_reach, modified_sigma
 from guidance.path import Path
 from guidance.qp import QPResult
@@ -67,7 +67,7 @@ class PotentialVS(VirtualVessel):
     def _init_state(self) -> None:
         self.q = list(self.start)
         self.l = [self.initial_logic for _ in self.obstacles]
-        self._qd = (0.0, 0.0)
+        self._qd = [0.0, 0.0]
         self._rates[:] = [0.0, 0.0, 0.0, 0.0]
 
     def _evaluate(self, h: float | None) -> None:
@@ -95,7 +95,7 @@ class PotentialVS(VirtualVessel):
             grad_y += gby
             Bs.append(B)
         qdx, qdy = -grad_x, -grad_y
-        self._qd = (qdx, qdy)
+        self._qd[:] = [qdx, qdy]
         Zx, Zy, qddx, qddy, omega = self._velocity_rates(qdx, qdy, h)
         active = any(B > 0.0 for B in Bs)
         res = QPResult((qdx, qdy), True, active)
@@ -109,3 +109,24 @@ class PotentialVS(VirtualVessel):
     def _flow(self, h: float) -> None:
         self.q[0] += self._qd[0] * h
         self.q[1] += self._qd[1] * h
+
+    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+        k = native.kernels()
+        if k is None or self.targets:
+            return None
+        p = self.path
+        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
+        prm = (*self.goal, *self.Np, self.beta_P)
+        obst = tuple(float(x) for i, o in enumerate(self.obstacles)
+                     for x in (o.x, o.y, o.r, self.sigmas[i], self.d_lims[i]))
+        y, kernel, reference = self.y, k.potential_eval, self._evaluate
+
+        def evaluate(h: float | None) -> None:
+            jumped = kernel(geom, prm, self.q, self._qd, self._rates, self.l, obst, self.jumps,
+                            y, h)
+            if jumped is None:  # a step the kernel leaves to the reference
+                reference(h)
+                return
+            for _ in range(jumped):
+                self._count_jump()
+        return evaluate

@@ -952,6 +952,109 @@ static PyObject *shipfilter_publish(PyObject *self, PyObject *const *args, Py_ss
     Py_RETURN_TRUE;
 }
 
+/* ------------------------------------------------------------------ potential VS (§3d) */
+/* potential_eval(path, params, q, qd, rates, l, obst, jumps, y, h)
+ *   -> None (the reference takes this step) or the number of logic jumps taken
+ * PotentialVS._evaluate: params = (goal x, goal y, N_p x, N_p y, beta_P); q = [x, y] (read);
+ * qd = [q_dot x, q_dot y] and rates (written); l the logic list of ints (written); obst a
+ * tuple of (x, y, r, sigma, d_lim) per obstacle, flattened. */
+static PyObject *potential_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError,
+                        "potential_eval(path, params, q, qd, rates, l, obst, jumps, y, h)");
+        return NULL;
+    }
+    PathC p;
+    double prm[5], q[2], rates[4], ob[5 * MAX_ROWS], Bs[MAX_ROWS];
+    long l[MAX_ROWS];
+    Py_ssize_t n5 = PyTuple_Check(args[6]) ? PyTuple_GET_SIZE(args[6]) : -1;
+    if (n5 < 0 || n5 % 5 || n5 > 5 * MAX_ROWS)
+        Py_RETURN_NONE;
+    int n = (int)(n5 / 5);
+    if (path_of(args[0], &p) || tuple_of(args[1], 5, "params") || unpack(args[1], prm, 5)
+        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "qd")
+        || list_of(args[4], 4, "rates") || read_n(args[4], rates, 4)
+        || long_list(args[5], n, "l", l) || unpack(args[6], ob, n5))
+        return NULL;
+    long jumps0 = PyLong_AsLong(args[7]);
+    if (jumps0 == -1 && PyErr_Occurred())
+        return NULL;
+    PyObject *y = args[8];
+    if (list_of(y, 24 + 3 * n, "y"))
+        return NULL;
+    int have_h = args[9] != Py_None;
+    double h = have_h ? PyFloat_AsDouble(args[9]) : 0.0;
+    if (h == -1.0 && PyErr_Occurred())
+        return NULL;
+    double gx = prm[0], gy = prm[1], Npx = prm[2], Npy = prm[3], beta_P = prm[4];
+    double qx = q[0], qy = q[1];
+    long jumped = 0;
+    for (int i = 0; i < n; i++) { /* barriers.potential_switch */
+        const double *o = ob + 5 * i;
+        double sl = (double)l[i] * o[3];
+        double pmx = o[0] + sl * Npx, pmy = o[1] + sl * Npy;
+        double mu_P = beta_P * o[3] / py_hypot(pmx - gx, pmy - gy);
+        double rx = qx - gx, ry = qy - gy;
+        double nq = py_hypot(rx, ry);
+        double npm = py_hypot(pmx - gx, pmy - gy);
+        double q2 = Npx * rx + Npy * ry;
+        if (nq > npm && (double)l[i] * q2 > mu_P * nq) {
+            l[i] = -l[i];
+            jumped++;
+        }
+    }
+    double grad_x = qx - gx, grad_y = qy - gy;
+    int active = 0;
+    for (int i = 0; i < n; i++) { /* barriers.barrier_gradient with the log barrier */
+        const double *o = ob + 5 * i;
+        double sl = (double)l[i] * o[3];
+        double pmx = o[0] + sl * Npx, pmy = o[1] + sl * Npy;
+        double r_m = o[2] + o[3], d_lim = o[4];
+        double dx = qx - pmx, dy = qy - pmy;
+        double rho = py_hypot(dx, dy);
+        double d = rho - r_m;
+        if (!(d > 0.0))
+            Py_RETURN_NONE; /* the reference raises its BarrierError */
+        double B = 0.0, dB = 0.0;
+        if (!(d > d_lim)) {
+            double lg = log(d_lim / d);
+            B = pow(d - d_lim, 2.0) * lg;
+            dB = (d - d_lim) / d * (d_lim - d + 2.0 * d * lg);
+        }
+        grad_x += dB * dx / rho;
+        grad_y += dB * dy / rho;
+        Bs[i] = B;
+        if (B > 0.0)
+            active = 1;
+    }
+    double qdx = -grad_x, qdy = -grad_y;
+    double Zx, Zy, qddx, qddy, omega, psi;
+    velocity_rates(&p, rates, have_h, h, qdx, qdy, &Zx, &Zy, &qddx, &qddy, &omega, &psi);
+    double clearance = INFINITY; /* over the original circles (VirtualVessel._clearance) */
+    for (int i = 0; i < n; i++) {
+        double cl = py_hypot(qx - ob[5 * i], qy - ob[5 * i + 1]) - ob[5 * i + 2];
+        if (cl < clearance)
+            clearance = cl;
+    }
+    double o[24];
+    common_out(&p, o, qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, qdx, qdy, gx - qx, gy - qy,
+               clearance, active, (double)(jumps0 + jumped));
+    double nqd[2] = {qdx, qdy}, nr[4] = {qdx, qdy, psi, 1.0};
+    if (write_n(y, 0, o, 24) || write_n(args[3], 0, nqd, 2) || write_n(args[4], 0, nr, 4))
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *li = PyLong_FromLong(l[i]);
+        if (li == NULL)
+            return NULL;
+        PyList_SetItem(args[5], i, li);
+        if (put(y, 24 + 3 * i, Bs[i]) || put(y, 26 + 3 * i, (double)l[i]))
+            return NULL;
+    }
+    return PyLong_FromLong(jumped);
+}
+
 /* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
 static PyObject *hypot_(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -979,6 +1082,8 @@ static PyMethodDef methods[] = {
      "SynergisticVS._evaluate with an inline nominal (docs/equations.md §3b)"},
     {"shipfilter_publish", (PyCFunction)(void (*)(void))shipfilter_publish, METH_FASTCALL,
      "ShipFilter._publish (docs/equations.md §12)"},
+    {"potential_eval", (PyCFunction)(void (*)(void))potential_eval, METH_FASTCALL,
+     "PotentialVS._evaluate (docs/equations.md §3d)"},
     {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,
      "ModifiedObstacleVS._evaluate with an inline nominal (docs/equations.md §3c)"},
     {NULL, NULL, 0, NULL}};
