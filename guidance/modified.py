@@ -11,15 +11,15 @@ from collections.abc import Callable, Sequence
 
 from cosim.errors import UserError
 from cosim.params import check
-from guidance import barriers, native
+from guidance import barriers
 from guidance.colreg import ColregTuning, classify
+from guidance.native import vessels as native_vs
 from guidance.params import VS_DEFAULTS, VSParams, modified_sigma
 from guidance.path import Path
 from guidance.plugin import CaseParams, Nominal
 from guidance.qp import CvxpyFilter, QPResult, solve_2d
 from guidance.targets import Target
 from guidance.vessels import (
-    VS_OUT,
     Obstacle,
     UnicycleVS,
 )
@@ -135,28 +135,7 @@ class ModifiedObstacleVS(UnicycleVS):
         return 0.0, float(self.l[i])
 
     def _native_evaluate(self) -> Callable[[float | None], None] | None:
-        k = native.kernels()
-        if (k is None or self._cvx is not None or self.plugin is not None or not self.filtered
-                or type(self)._evaluate is not UnicycleVS._evaluate):
-            return None
-        p = self.path
-        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
-        prm = (self.u_d, self.omega_sat, self.Delta, self.lam, self.gamma, self.t0,
-               0.0 if self.nominal == "los" else 1.0)
-        y, kernel, reference = self.y, k.modified_eval, self._evaluate
-        per = (self._c, self._v, self.radii, tuple(self.sigmas), tuple(self.deltas),
-               tuple(1.0 if f else 0.0 for f in self.fixed))
-        omega = VS_OUT.omega
-
-        def evaluate(h: float | None) -> None:
-            jumped = kernel(geom, prm, self.q, self.Z, self.l, *per, self.jumps, y)
-            if jumped is None:  # a step the kernel leaves to the reference
-                reference(h)
-                return
-            self.omega = y[omega]
-            for _ in range(jumped):
-                self._count_jump()
-        return evaluate
+        return native_vs.modified(self)
 
 
 # =============================================================================== 10

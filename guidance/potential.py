@@ -9,7 +9,8 @@ from collections.abc import Callable, Sequence
 
 from cosim.errors import UserError
 from cosim.params import check
-from guidance import barriers, native
+from guidance import barriers
+from guidance.native import vessels as native_vs
 from guidance.params import VS_DEFAULTS, VSParams, log_barrier_reach, modified_sigma
 from guidance.path import Path
 from guidance.qp import QPResult
@@ -111,22 +112,4 @@ class PotentialVS(VirtualVessel):
         self.q[1] += self._qd[1] * h
 
     def _native_evaluate(self) -> Callable[[float | None], None] | None:
-        k = native.kernels()
-        if k is None or self.targets:
-            return None
-        p = self.path
-        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
-        prm = (*self.goal, *self.Np, self.beta_P)
-        obst = tuple(float(x) for i, o in enumerate(self.obstacles)
-                     for x in (o.x, o.y, o.r, self.sigmas[i], self.d_lims[i]))
-        y, kernel, reference = self.y, k.potential_eval, self._evaluate
-
-        def evaluate(h: float | None) -> None:
-            jumped = kernel(geom, prm, self.q, self._qd, self._rates, self.l, obst, self.jumps,
-                            y, h)
-            if jumped is None:  # a step the kernel leaves to the reference
-                reference(h)
-                return
-            for _ in range(jumped):
-                self._count_jump()
-        return evaluate
+        return native_vs.potential(self)

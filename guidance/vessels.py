@@ -49,7 +49,8 @@ from cosim.errors import UserError
 from cosim.lazy import moved
 from cosim.params import check
 from cosim.slave import Ports, PythonSlave, Variable
-from guidance import barriers, native
+from guidance import barriers
+from guidance.native import vessels as native_vs
 from guidance.params import VS_DEFAULTS, VSParams
 from guidance.path import Path
 from guidance.plugin import (
@@ -259,26 +260,7 @@ class VirtualVessel(PythonSlave):
     def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
         """The compiled evaluation in the fast path when the kernels are on and this VS has
         one (docs/native.md); the Python methods otherwise."""
-        publish, step = super().hot_calls()
-        evaluate = self._native_evaluate()
-        if evaluate is None:
-            return publish, step
-        flow, reads = self._flow, self._reads
-
-        def do_step(t: float, h: float) -> None:
-            flow(h)
-            self._t = t + h
-            if reads:
-                self._h = h
-            else:
-                evaluate(h)
-
-        def publish_targets(t: float) -> None:
-            u, c, v = self.u, self._c, self._v
-            for i, k in self._moving:
-                c[i][0], c[i][1], v[i][0], v[i][1] = u[k], u[k + 1], u[k + 2], u[k + 3]
-            evaluate(self._h)
-        return (publish_targets if publish is not None else None), do_step
+        return native_vs.hot_calls(self, *super().hot_calls())
 
     def _native_evaluate(self) -> Callable[[float | None], None] | None:
         """``evaluate(h)`` through the compiled kernel, or ``None`` (no kernel for this VS)."""
@@ -361,19 +343,7 @@ class ParticleVS(VirtualVessel):
         self.xi[1] += self._U[1] * h
 
     def _native_evaluate(self) -> Callable[[float | None], None] | None:
-        k = native.kernels()
-        if k is None or self._cvx is not None:
-            return None
-        p = self.path
-        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
-        prm = (self.u_d, self.k, self.Q[0][0], self.Q[1][1], self.gamma)
-        args = (geom, prm, self.xi, self._U, self._rates, self._c, self._v, self.radii, self.y)
-        kernel, reference = k.particle_eval, self._evaluate
-
-        def evaluate(h: float | None) -> None:
-            if not kernel(*args, h):  # a step the kernel leaves to the reference
-                reference(h)
-        return evaluate
+        return native_vs.particle(self)
 
 
 # =============================================================================== unicycles
@@ -611,28 +581,7 @@ class SynergisticVS(UnicycleVS):
         return float(self.l[i][0]), float(self.l[i][1])
 
     def _native_evaluate(self) -> Callable[[float | None], None] | None:
-        k = native.kernels()
-        if (k is None or self._cvx is not None or self.plugin is not None or not self.filtered
-                or type(self)._evaluate is not UnicycleVS._evaluate):
-            return None
-        p = self.path
-        geom = (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
-        prm = (self.u_d, self.omega_sat, self.Delta, self.lam, self.gamma,
-               0.0 if self.nominal == "los" else 1.0)
-        cbf = tuple(x for c in self.cbfs for x in (c.t0, c.t1, c.k1, c.delta))
-        y, kernel, reference = self.y, k.synergistic_eval, self._evaluate
-        omega = VS_OUT.omega
-
-        def evaluate(h: float | None) -> None:
-            jumped = kernel(geom, prm, self.q, self.Z, self.l, self._c, self._v, self.radii,
-                            cbf, self.jumps, y)
-            if jumped is None:  # a step the kernel leaves to the reference
-                reference(h)
-                return
-            self.omega = y[omega]
-            for _ in range(jumped):
-                self._count_jump()
-        return evaluate
+        return native_vs.synergistic(self)
 
 
 

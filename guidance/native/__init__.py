@@ -26,7 +26,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
-from fmus.build import cache_dir, locked
+from fmus.build import BuildError, cache_dir, locked
 
 SOURCE = Path(__file__).with_name("kernels.c")
 NAME = "_shipcosim_kernels"
@@ -39,7 +39,7 @@ _switch: list[bool] = [os.environ.get("SHIPCOSIM_NATIVE", "1").strip() not in ("
                                                                                "no", "false")]
 
 
-class NativeBuildError(RuntimeError):
+class NativeBuildError(BuildError):
     """The kernels could not be compiled here (the message has the compiler's output)."""
 
 

@@ -1,0 +1,137 @@
+"""The virtual vessels' side of the compiled kernels (docs/native.md): which VS has a kernel,
+the arguments it is called with, and the fast path that calls it.
+
+Each factory returns ``evaluate(h)``, a drop-in for the VS's ``_evaluate`` in its loop, or
+``None`` when the kernels are off or this VS has none (the ``cvxpy`` solver, a plug-in
+nominal, ``barrier = none``, a subclass with its own evaluation).  A step the kernel declines
+(it returns without writing) runs the VS's own ``_evaluate``, the reference.  The VS classes
+are passed in, never imported: this module sits below them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from guidance import native
+
+Evaluate = Callable[[float | None], None]
+Hot = tuple[Callable[[float], None] | None, Callable[[float, float], None]]
+
+#: the index of ``omega`` among the outputs every VS has (guidance.vessels.VS_OUT)
+_OMEGA = 9
+
+
+def hot_calls(vs: Any, publish: Callable[[float], None] | None,
+              step: Callable[[float, float], None]) -> Hot:
+    """The VS's ``(publish, do_step)`` with its compiled evaluation, or as given."""
+    evaluate = vs._native_evaluate()
+    if evaluate is None:
+        return publish, step
+    flow, reads = vs._flow, vs._reads
+
+    def do_step(t: float, h: float) -> None:
+        flow(h)
+        vs._t = t + h
+        if reads:
+            vs._h = h  # evaluated in the next publish, with the targets at t + h
+        else:
+            evaluate(h)
+
+    def publish_targets(t: float) -> None:
+        u, c, v = vs.u, vs._c, vs._v
+        for i, k in vs._moving:
+            c[i][0], c[i][1], v[i][0], v[i][1] = u[k], u[k + 1], u[k + 2], u[k + 3]
+        evaluate(vs._h)
+    return (publish_targets if publish is not None else None), do_step
+
+
+def _geometry(vs: Any) -> tuple[float, ...]:
+    p = vs.path
+    return (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
+
+
+def _inline_unicycle(vs: Any) -> bool:
+    from guidance.vessels import UnicycleVS  # (run time: the layer above, already loaded)
+
+    return (vs._cvx is None and vs.plugin is None and vs.filtered
+            and type(vs)._evaluate is UnicycleVS._evaluate)
+
+
+def _with_jumps(vs: Any, call: Callable[[], int | None]) -> Evaluate:
+    """``evaluate(h)`` for a kernel that returns the jumps it took (``None``: declined)."""
+    y, reference = vs.y, vs._evaluate
+
+    def evaluate(h: float | None) -> None:
+        jumped = call()
+        if jumped is None:  # a step the kernel leaves to the reference
+            reference(h)
+            return
+        vs.omega = y[_OMEGA]
+        for _ in range(jumped):
+            vs._count_jump()
+    return evaluate
+
+
+def particle(vs: Any) -> Evaluate | None:
+    """The particle VS (docs/equations.md §3a)."""
+    k = native.kernels()
+    if k is None or vs._cvx is not None:
+        return None
+    prm = (vs.u_d, vs.k, vs.Q[0][0], vs.Q[1][1], vs.gamma)
+    args = (_geometry(vs), prm, vs.xi, vs._U, vs._rates, vs._c, vs._v, vs.radii, vs.y)
+    kernel, reference = k.particle_eval, vs._evaluate
+
+    def evaluate(h: float | None) -> None:
+        if not kernel(*args, h):  # a step the kernel leaves to the reference
+            reference(h)
+    return evaluate
+
+
+def synergistic(vs: Any) -> Evaluate | None:
+    """The unicycle with the synergistic CBF (docs/equations.md §3b)."""
+    k = native.kernels()
+    if k is None or not _inline_unicycle(vs):
+        return None
+    geom = _geometry(vs)
+    prm = (vs.u_d, vs.omega_sat, vs.Delta, vs.lam, vs.gamma,
+           0.0 if vs.nominal == "los" else 1.0)
+    cbf = tuple(x for c in vs.cbfs for x in (c.t0, c.t1, c.k1, c.delta))
+    kernel = k.synergistic_eval
+    return _with_jumps(vs, lambda: kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v, vs.radii,
+                                          cbf, vs.jumps, vs.y))
+
+
+def modified(vs: Any) -> Evaluate | None:
+    """The unicycle with the modified obstacle (docs/equations.md §3c, §9)."""
+    k = native.kernels()
+    if k is None or not _inline_unicycle(vs):
+        return None
+    geom = _geometry(vs)
+    prm = (vs.u_d, vs.omega_sat, vs.Delta, vs.lam, vs.gamma, vs.t0,
+           0.0 if vs.nominal == "los" else 1.0)
+    per = (vs._c, vs._v, vs.radii, tuple(vs.sigmas), tuple(vs.deltas),
+           tuple(1.0 if f else 0.0 for f in vs.fixed))
+    kernel = k.modified_eval
+    return _with_jumps(vs, lambda: kernel(geom, prm, vs.q, vs.Z, vs.l, *per, vs.jumps, vs.y))
+
+
+def potential(vs: Any) -> Evaluate | None:
+    """The potential-field VS (docs/equations.md §3d)."""
+    k = native.kernels()
+    if k is None or vs.targets:
+        return None
+    geom = _geometry(vs)
+    prm = (*vs.goal, *vs.Np, vs.beta_P)
+    obst = tuple(float(x) for i, o in enumerate(vs.obstacles)
+                 for x in (o.x, o.y, o.r, vs.sigmas[i], vs.d_lims[i]))
+    y, kernel, reference = vs.y, k.potential_eval, vs._evaluate
+
+    def evaluate(h: float | None) -> None:
+        jumped = kernel(geom, prm, vs.q, vs._qd, vs._rates, vs.l, obst, vs.jumps, y, h)
+        if jumped is None:  # a step the kernel leaves to the reference
+            reference(h)
+            return
+        for _ in range(jumped):
+            vs._count_jump()
+    return evaluate
