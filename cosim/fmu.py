@@ -416,6 +416,36 @@ class FMUSlave(Slave):
         for g in (*self._in_groups, *self._out_groups):
             g.get, g.set = f[f"{prefix}Get{g.kind}"], f[f"{prefix}Set{g.kind}"]
 
+    def fmi2_fast(self) -> tuple[int, ...] | None:
+        """For a compiled caller of this slave's inner loop (docs/native.md): the addresses of
+        the instance, of ``fmi2SetReal``, ``fmi2DoStep`` and ``fmi2GetReal`` (the functions
+        this slave calls, GIL held), of the preallocated value-reference and value arrays of
+        the inputs and of the outputs, with their lengths.  ``None`` unless the slave is set
+        up and is FMI 2.0 with Real inputs and outputs only (the other cases keep the
+        Python path).  The caller copies ``u`` into the input values before the set call and
+        the output values into ``y`` after the get call, as :meth:`_do_step` does, and reports
+        a status above ``fmi2Warning`` through :meth:`call_error`."""
+        if self.fmi_version != 2 or self._typed or self.state != "ready" or not self.inputs:
+            return None
+
+        def addr(f: Any) -> int:
+            return int(ctypes.cast(f, ctypes.c_void_p).value or 0)
+        comp = self._comp if isinstance(self._comp, int) else ctypes.cast(
+            self._comp, ctypes.c_void_p).value
+        return (int(comp or 0), addr(self._set_f), addr(self._step_f), addr(self._get_f),
+                ctypes.addressof(self._in_vr), ctypes.addressof(self._in_val), len(self.inputs),
+                ctypes.addressof(self._out_vr), ctypes.addressof(self._out_val),
+                len(self.outputs))
+
+    def call_error(self, call: str, status: int, n0: int, t: float, h: float) -> FMUError:
+        """The error :meth:`_do_step` raises when ``call`` (``"set"``, ``"step"`` or
+        ``"get"``) returned ``status``; ``n0`` the number of messages logged before the
+        step."""
+        what = {"set": f"{self._prefix}Set(inputs {self.u})",
+                "step": f"{self._prefix}DoStep(t={t:g}, h={h:g})",
+                "get": f"{self._prefix}Get(outputs)"}[call]
+        return self._fail(what, status, n0)
+
     def _kind(self, var: Any) -> tuple[str, Any]:
         kinds = _KINDS[self.fmi_version]
         if var.type not in kinds:

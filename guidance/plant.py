@@ -6,13 +6,15 @@ behaves like no ship."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from cosim.errors import UserError
 from cosim.fmu import FMUSlave, read_description
 from cosim.slave import Ports, Slave, Variable
+from guidance import native
 from guidance.adapters import body_to_ned, ned_to_body, velocity_from_pose
 from guidance.observer import PoseKalman
 from guidance.ports import (
@@ -232,6 +234,38 @@ class ShipPlant(Slave):
             self._guard(t + h, h, before)
         else:
             self._still = 0.0
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The compiled step when the kernels are on and the ship is the common kind: one
+        FMI 2.0 FMU with Real ports, body-frame forces and velocities, no allocation and no
+        feedthrough (docs/native.md); the Python methods otherwise."""
+        publish, step = super().hot_calls()
+        k = native.kernels()
+        fast = getattr(self.fmu, "fmi2_fast", None)
+        raw = fast() if k is not None and fast is not None else None
+        if (k is None or raw is None or self._alloc is not None or self._ned_forces
+                or self._ned_vel or self._vel is None or self._obs is not None
+                or self.needs_publish):
+            return publish, step
+        io = (MAX_SPEED, MAX_RATE, MAX_DISTANCE,
+              *(float(x) for f in (*self._fin_fast, *self._pose_fast, *self._vel_fast)
+                for x in f),
+              *(float(x) for pair in self._extra for x in pair))
+        fmu, kernel, prev = self.fmu, k.plant_step, list(self._prev)
+        fu, fy, u, y, messages = fmu.u, fmu.y, self.u, self.y, fmu.messages
+
+        def do_step(t: float, h: float) -> None:
+            n0 = len(messages)
+            code = kernel(raw, io, fu, fy, u, y, prev, t, h)
+            if code == 0:
+                self._still = 0.0
+            elif code >= 10:
+                raise fmu.call_error(("set", "step", "get")[code // 10 - 1], code % 10, n0,
+                                     t, h)
+            else:
+                self._prev = (prev[0], prev[1], prev[2])
+                self._guard(t + h, h, self._prev if code == 4 else (math.nan,) * 3)
+        return publish, do_step
 
     def _guard(self, t: float, h: float, before: tuple[float, float, float]) -> None:
         """Stop a plant that cannot be right (docs/ports.md, "Guards"): states beyond any

@@ -18,6 +18,7 @@ from cosim.execution import Execution
 from guidance import native
 from guidance.modified import ModifiedObstacleVS
 from guidance.path import Path as GPath
+from guidance.plant import ShipPlant
 from guidance.potential import PotentialVS
 from guidance.shipfilter import ShipFilter
 from guidance.stops import run_alone, stop_conditions
@@ -90,20 +91,20 @@ THESIS = [s for s in load(ROOT / "scenarios" / "thesis.csv")]
 def test_thesis_cases_are_bit_identical_and_compiled(sc, monkeypatch: pytest.MonkeyPatch
                                                      ) -> None:
     """Every thesis case (past its obstacle) gives the reference's time series bit for bit,
-    and with the kernels on, the reference methods of LOS, the controller, the ship filter and
-    the VS never run in the loop (the VS's once, at set-up)."""
+    and with the kernels on, the reference methods of LOS, the controller, the ship filter,
+    the plant adapter and the VS never run in the loop (the VS's once, at set-up)."""
     t_end = 80.0 if sc.dt < 0.05 else 650.0
     ref = _run(sc, False, t_end)
     counts = [_Count(monkeypatch, c, m) for c, m in (
         (LOSGuidance, "_publish"), (BacksteppingController, "_publish"),
-        (ShipFilter, "_publish"))]
+        (ShipFilter, "_publish"), (ShipPlant, "_do_step"))]
     owner = next(c for c in type(build(sc)[1]).__mro__ if "_evaluate" in c.__dict__)
     vs_count = _Count(monkeypatch, owner, "_evaluate")
     fast = _run(sc, True, t_end)
     assert list(fast.columns) == list(ref.columns)
     assert np.array_equal(fast.to_numpy(), ref.to_numpy(), equal_nan=True)
     assert len(ref) > 600
-    assert [c.n for c in counts] == [0, 0, 0]
+    assert [c.n for c in counts] == [0, 0, 0, 0]
     assert vs_count.n <= 1
 
 

@@ -1055,6 +1055,92 @@ static PyObject *potential_eval(PyObject *self, PyObject *const *args, Py_ssize_
     return PyLong_FromLong(jumped);
 }
 
+/* ------------------------------------------------------------------ the plant (§1, ports) */
+typedef int (*SetRealF)(void *, const unsigned int *, size_t, const double *);
+typedef int (*GetRealF)(void *, const unsigned int *, size_t, double *);
+typedef int (*DoStepF)(void *, double, double, int);
+
+/* plant_step(raw, io, fu, fy, u, y, prev, t, h) -> code
+ * ShipPlant._do_step for an FMI 2.0 FMU with Real ports, body-frame forces and velocities
+ * and no allocation (guidance/plant.py): the forces into the FMU's inputs (scale, offset),
+ * fmi2SetReal, fmi2DoStep, fmi2GetReal, the logical outputs from the FMU's.  raw = the
+ * addresses of FMUSlave.fmi2_fast(); io = (MAX_SPEED, MAX_RATE, MAX_DISTANCE, then index,
+ * scale, offset of X, Y, N, x, y, psi, u, v, r, then pairs (i, j) of the outputs passed
+ * through); fu, fy the FMU slave's input and output lists; u, y the plant's; prev = [x, y,
+ * psi] of the last step (written).  Code 0: done; 10 + status, 20 + status, 30 + status: the
+ * set, step or get call failed (nothing after it done); 4: the pose did not change, 5: the
+ * states left any ship's range (both done: the caller's guard decides). */
+static PyObject *plant_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 9 || !PyTuple_CheckExact(args[0]) || PyTuple_GET_SIZE(args[0]) != 10
+        || !PyTuple_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "plant_step(raw, io, fu, fy, u, y, prev, t, h)");
+        return NULL;
+    }
+    void *ptr[10];
+    for (int i = 0; i < 10; i++) {
+        ptr[i] = PyLong_AsVoidPtr(PyTuple_GET_ITEM(args[0], i));
+        if (PyErr_Occurred())
+            return NULL;
+    }
+    Py_ssize_t n_in = (Py_ssize_t)PyLong_AsSsize_t(PyTuple_GET_ITEM(args[0], 6));
+    Py_ssize_t n_out = (Py_ssize_t)PyLong_AsSsize_t(PyTuple_GET_ITEM(args[0], 9));
+    Py_ssize_t nio = PyTuple_GET_SIZE(args[1]);
+    double io[30 + 2 * 64];
+    if (nio < 30 || (nio - 30) % 2 || nio > 30 + 2 * 64 || unpack(args[1], io, nio))
+        return NULL;
+    PyObject *fu = args[2], *fy = args[3], *u = args[4], *y = args[5], *prev = args[6];
+    double pv[3], in[3];
+    if (list_of(fu, n_in, "fu") || list_of(fy, n_out, "fy") || list_of(u, 3, "u")
+        || list_of(y, 6, "y") || list_of(prev, 3, "prev") || read_n(prev, pv, 3)
+        || read_n(u, in, 3))
+        return NULL;
+    double t = PyFloat_AsDouble(args[7]), h = PyFloat_AsDouble(args[8]);
+    if (PyErr_Occurred())
+        return NULL;
+    for (int k = 0; k < 3; k++) { /* _forces_to_fmu: (F - offset) / scale */
+        const double *f = io + 3 + 3 * k;
+        if (put(fu, (Py_ssize_t)f[0], (in[k] - f[2]) / f[1]))
+            return NULL;
+    }
+    double *in_val = (double *)ptr[5], *out_val = (double *)ptr[8];
+    for (Py_ssize_t k = 0; k < n_in; k++)
+        if (get(fu, k, &in_val[k]))
+            return NULL;
+    void *comp = ptr[0];
+    int st = ((SetRealF)ptr[1])(comp, (const unsigned int *)ptr[4], (size_t)n_in, in_val);
+    if (st > 1)
+        return PyLong_FromLong(10 + st);
+    st = ((DoStepF)ptr[2])(comp, t, h, 1);
+    if (st > 1)
+        return PyLong_FromLong(20 + st);
+    if (n_out) {
+        st = ((GetRealF)ptr[3])(comp, (const unsigned int *)ptr[7], (size_t)n_out, out_val);
+        if (st > 1)
+            return PyLong_FromLong(30 + st);
+        if (write_n(fy, 0, out_val, n_out))
+            return NULL;
+    }
+    double o[6];
+    for (int k = 0; k < 6; k++) { /* _read("step"): value * scale + offset */
+        const double *m = io + 12 + 3 * k;
+        o[k] = out_val[(Py_ssize_t)m[0]] * m[1] + m[2];
+    }
+    int same = o[0] == pv[0] && o[1] == pv[1] && o[2] == pv[2];
+    if (write_n(prev, 0, o, 3) || write_n(y, 0, o, 6))
+        return NULL;
+    for (Py_ssize_t k = 30; k < nio; k += 2)
+        if (put(y, (Py_ssize_t)io[k], out_val[(Py_ssize_t)io[k + 1]]))
+            return NULL;
+    if (same)
+        return PyLong_FromLong(4);
+    if (!(fabs(o[3]) + fabs(o[4]) < io[0] && fabs(o[5]) < io[1]
+          && fabs(o[0]) + fabs(o[1]) < io[2]))
+        return PyLong_FromLong(5);
+    return PyLong_FromLong(0);
+}
+
 /* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
 static PyObject *hypot_(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -1084,6 +1170,8 @@ static PyMethodDef methods[] = {
      "ShipFilter._publish (docs/equations.md §12)"},
     {"potential_eval", (PyCFunction)(void (*)(void))potential_eval, METH_FASTCALL,
      "PotentialVS._evaluate (docs/equations.md §3d)"},
+    {"plant_step", (PyCFunction)(void (*)(void))plant_step, METH_FASTCALL,
+     "ShipPlant._do_step for an FMI 2.0 ship with Real ports (guidance/plant.py)"},
     {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,
      "ModifiedObstacleVS._evaluate with an inline nominal (docs/equations.md §3c)"},
     {NULL, NULL, 0, NULL}};
