@@ -2,12 +2,17 @@
  *
  * Each function here is the compiled twin of one method of the readable reference in Python,
  * written operation for operation in the same order so that the two agree to the last bit
- * wherever the C library's functions agree with Python's (docs/native.md, "Agreement"):
+ * wherever the C library's functions agree with Python's (docs/native.md, "Agreement"); the
+ * sections are those of docs/equations.md:
  *
- *   los_publish      guidance.tracking.LOSGuidance._publish       (docs/equations.md §4)
- *   ctrl_publish     guidance.tracking.BacksteppingController._publish     (§5)
- *   particle_eval    guidance.vessels.ParticleVS._evaluate         (§3a, the fast QP)
- *   modified_eval    guidance.modified.ModifiedObstacleVS._evaluate (§3c, §9, the 1-D QP)
+ *   los_publish         guidance.tracking.LOSGuidance._publish                 (§4)
+ *   ctrl_publish        guidance.tracking.BacksteppingController._publish      (§5)
+ *   particle_eval       guidance.vessels.ParticleVS._evaluate                  (§3a)
+ *   synergistic_eval    guidance.vessels.SynergisticVS (UnicycleVS._evaluate)  (§3b)
+ *   modified_eval       guidance.modified.ModifiedObstacleVS (the same)        (§3c, §9)
+ *   potential_eval      guidance.potential.PotentialVS._evaluate               (§3d)
+ *   shipfilter_publish  guidance.shipfilter.ShipFilter._publish                (§12, §11)
+ *   plant_step          guidance.plant.ShipPlant._do_step, FMI 2.0 Real ports  (docs/ports.md)
  *
  * The slaves keep their values in Python lists (inputs u, outputs y, state); a kernel reads
  * them, computes in locals and writes back only when it has handled the step.  A case it does

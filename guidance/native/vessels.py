@@ -103,7 +103,7 @@ def synergistic(vs: Any) -> Evaluate | None:
 
 
 def modified(vs: Any) -> Evaluate | None:
-    """The unicycle with the modified obstacle (docs/equations.md §3c, §9)."""
+    """The unicycle with the modified obstacle (docs/equations.md §3c, docs/equations.md §9)."""
     k = native.kernels()
     if k is None or not _inline_unicycle(vs):
         return None
