@@ -27,11 +27,9 @@ from pathlib import Path
 
 from _fmpy_raw import open_fmu2
 
-from cosim.execution import Execution
 from fmus.build import cached_fmu
 from guidance import native
-from guidance.stops import stop_conditions
-from scenarios.scenario import build, load, record_of, t_end_of
+from scenarios.scenario import load
 
 BAR = 20_000.0
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,12 +39,51 @@ IMAZU_CASE = "imazu_21"
 COLREG = ROOT / "scenarios" / "imazu_colreg.csv"
 COLREG_CASE = "imazu_colreg_21"
 
-_OLD = """
-import importlib.util, sys
-spec = importlib.util.spec_from_file_location("old_bench", sys.argv[1])
-m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)
-sc = [s for s in m.load(sys.argv[2]) if s.id == sys.argv[3]][0]
-print(m.rate(sc, int(sys.argv[4])))
+#: the loop's rate, timed by an observer from the first to the last observed step: the set-up
+#: (FMU instantiation, code generation) and the teardown are left out, which matters for the
+#: short cases (7.4 ends at its goal after some 800 steps).  Run as is by both trees.
+_TIMED = """
+import time
+from cosim.execution import Execution
+from cosim.observers import Observer
+from scenarios.scenario import build, record_of, t_end_of
+try:
+    from guidance.stops import stop_conditions
+except ImportError:  # older trees
+    from guidance.vessels import stop_conditions
+
+
+class _Clock(Observer):
+    def start(self, system, n_steps, t0, h):
+        self.first = self.last = None
+        self.n = 0
+        pc = time.perf_counter
+
+        def hook(k, t):
+            now = pc()
+            if self.first is None:
+                self.first = now
+            self.last = now
+            self.n = k
+            return None
+        return hook
+
+
+def loop_rate(sc):
+    system, vs = build(sc)
+    clock = _Clock()
+    ex = Execution(system, sc.dt, record=record_of(sc, system),
+                   stop=stop_conditions(vs, sc.dt), observers=[clock])
+    ex.run(t_end_of(sc))
+    return clock.n / (clock.last - clock.first)
+"""
+exec(_TIMED)
+
+_OLD = _TIMED + """
+import sys
+from scenarios.scenario import load
+sc = [s for s in load(sys.argv[1]) if s.id == sys.argv[2]][0]
+print(max(loop_rate(sc) for _ in range(int(sys.argv[3]))))
 """
 
 
@@ -58,10 +95,7 @@ def rate(sc, repeats: int = 3) -> float:
 
 
 def _once(sc) -> float:
-    system, vs = build(sc)
-    ex = Execution(system, sc.dt, record=record_of(sc, system), stop=stop_conditions(vs, sc.dt))
-    res = ex.run(t_end_of(sc))
-    return res.steps / res.wall_s
+    return loop_rate(sc)  # noqa: F821 - defined by exec(_TIMED) above
 
 
 def both_rates(sc, repeats: int = 3) -> tuple[float, float]:
@@ -79,9 +113,8 @@ def _old_rate(tree: Path, csv: Path, case: str, repeats: int, cache: Path) -> fl
     # the earlier tree's benchmark imports its helpers (_fmpy_raw) from its own folder
     path = os.pathsep.join([str(tree), str(tree / "benchmarks")])
     env = dict(os.environ, PYTHONPATH=path, SHIPCOSIM_CACHE=str(cache))
-    out = subprocess.run([sys.executable, "-c", _OLD, str(tree / "benchmarks" / "closed_loop.py"),
-                          str(csv), case, str(repeats)], env=env, cwd=tree, check=True,
-                         capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", _OLD, str(csv), case, str(repeats)], env=env,
+                         cwd=tree, check=True, capture_output=True, text=True)
     return float(out.stdout.split()[-1])
 
 

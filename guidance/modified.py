@@ -134,7 +134,7 @@ class ModifiedObstacleVS(UnicycleVS):
     def _logic_out(self, i: int) -> tuple[float, float]:
         return 0.0, float(self.l[i])
 
-    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+    def _native_evaluate(self) -> Callable[[float | None, bool], None] | None:
         return native_vs.modified(self)
 
 

@@ -111,5 +111,5 @@ class PotentialVS(VirtualVessel):
         self.q[0] += self._qd[0] * h
         self.q[1] += self._qd[1] * h
 
-    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+    def _native_evaluate(self) -> Callable[[float | None, bool], None] | None:
         return native_vs.potential(self)

@@ -262,8 +262,9 @@ class VirtualVessel(PythonSlave):
         one (docs/native.md); the Python methods otherwise."""
         return native_vs.hot_calls(self, *super().hot_calls())
 
-    def _native_evaluate(self) -> Callable[[float | None], None] | None:
-        """``evaluate(h)`` through the compiled kernel, or ``None`` (no kernel for this VS)."""
+    def _native_evaluate(self) -> Callable[[float | None, bool], None] | None:
+        """``evaluate(h, flow)`` through the compiled kernel (guidance/native/vessels.py), or
+        ``None`` (no kernel for this VS)."""
         return None
 
     def _init_state(self) -> None:
@@ -342,7 +343,7 @@ class ParticleVS(VirtualVessel):
         self.xi[0] += self._U[0] * h
         self.xi[1] += self._U[1] * h
 
-    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+    def _native_evaluate(self) -> Callable[[float | None, bool], None] | None:
         return native_vs.particle(self)
 
 
@@ -580,7 +581,7 @@ class SynergisticVS(UnicycleVS):
     def _logic_out(self, i: int) -> tuple[float, float]:
         return float(self.l[i][0]), float(self.l[i][1])
 
-    def _native_evaluate(self) -> Callable[[float | None], None] | None:
+    def _native_evaluate(self) -> Callable[[float | None, bool], None] | None:
         return native_vs.synergistic(self)
 
 

@@ -406,6 +406,31 @@ static void velocity_rates(const PathC *p, const double *prev, int have_h, doubl
     }
 }
 
+/* The optional last argument of the VS kernels: the step h of the flow to apply before the
+ * evaluation (the VS's _flow, committed at once: a declined evaluation then runs on the
+ * flowed state, as the reference's do_step does), or None for no flow. */
+static int flow_arg(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t at, double *h)
+{
+    if (nargs <= at || args[at] == Py_None)
+        return 0;
+    *h = PyFloat_AsDouble(args[at]);
+    return (*h == -1.0 && PyErr_Occurred()) ? -1 : 1;
+}
+
+/* UnicycleVS._advance: q += u Z h, Z += S Z omega h renormalized; q, Z written. */
+static int unicycle_flow(PyObject *qlist, PyObject *Zlist, double *q, double *Z, double u,
+                         double w, double h)
+{
+    double Zx = Z[0], Zy = Z[1];
+    q[0] += u * Zx * h;
+    q[1] += u * Zy * h;
+    double zx = Zx - Zy * w * h, zy = Zy + Zx * w * h;
+    double nz = py_hypot(zx, zy);
+    Z[0] = zx / nz;
+    Z[1] = zy / nz;
+    return (write_n(qlist, 0, q, 2) || write_n(Zlist, 0, Z, 2)) ? -1 : 0;
+}
+
 /* particle_eval(path, params, xi, U, rates, c, v, radii, y, h) -> bool
  * path = (L_p, T1, T2, N1, N2, d1x, d1y, d2x, d2y); params = (u_d, k, Q11, Q22, gamma);
  * xi = [xi1, xi2] (read), U = [U1, U2] and rates = [qdx, qdy, psi, have] (written);
@@ -413,9 +438,9 @@ static void velocity_rates(const PathC *p, const double *prev, int have_h, doubl
 static PyObject *particle_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 10) {
+    if (nargs != 10 && nargs != 11) {
         PyErr_SetString(PyExc_TypeError,
-                        "particle_eval(path, params, xi, U, rates, c, v, radii, y, h)");
+                        "particle_eval(path, params, xi, U, rates, c, v, radii, y, h[, flow])");
         return NULL;
     }
     PathC p;
@@ -438,6 +463,19 @@ static PyObject *particle_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     double h = have_h ? PyFloat_AsDouble(args[9]) : 0.0;
     if (h == -1.0 && PyErr_Occurred())
         return NULL;
+    double fh;
+    int flow = flow_arg(args, nargs, 10, &fh);
+    if (flow < 0)
+        return NULL;
+    if (flow) { /* ParticleVS._flow: xi += U h */
+        double U0[2];
+        if (read_n(args[3], U0, 2))
+            return NULL;
+        xi[0] += U0[0] * fh;
+        xi[1] += U0[1] * fh;
+        if (write_n(args[2], 0, xi, 2))
+            return NULL;
+    }
     double u_d = prm[0], k = prm[1], Q11 = prm[2], Q22 = prm[3], gamma = prm[4];
     double L = p.L, xi1 = xi[0], xi2 = xi[1];
     double qx = L * (xi1 * p.T1 + xi2 * p.N1) + p.d1x;
@@ -591,9 +629,9 @@ static int doubles_of(PyObject *o, Py_ssize_t n, const char *what, double *out)
 static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 13) {
+    if (nargs != 13 && nargs != 14) {
         PyErr_SetString(PyExc_TypeError, "modified_eval(path, params, q, Z, l, c, v, radii, "
-                                         "sigmas, deltas, fixed, jumps, y)");
+                                         "sigmas, deltas, fixed, jumps, y[, flow])");
         return NULL;
     }
     PathC p;
@@ -621,6 +659,11 @@ static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     double u_d = prm[0], ws = prm[1], Delta = prm[2], lam = prm[3], gamma = prm[4];
     double t0 = prm[5];
     int kind = (int)prm[6];
+    double fh, w0;
+    int flow = flow_arg(args, nargs, 13, &fh);
+    if (flow < 0 || (flow && (get(y, 9, &w0) || unicycle_flow(args[2], args[3], q, Z, u_d, w0,
+                                                                  fh))))
+        return NULL;
     double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
     long jumped = 0;
     for (int i = 0; i < n; i++) { /* ModifiedObstacleVS._jump */
@@ -732,9 +775,9 @@ static int slot(long l0, long l1) { return 2 * (int)(l0 != 0) + (l1 > 0 ? 1 : 0)
 static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 11) {
+    if (nargs != 11 && nargs != 12) {
         PyErr_SetString(PyExc_TypeError, "synergistic_eval(path, params, q, Z, l, c, v, radii, "
-                                         "cbf, jumps, y)");
+                                         "cbf, jumps, y[, flow])");
         return NULL;
     }
     PathC p;
@@ -767,6 +810,11 @@ static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssiz
         return NULL;
     double u_d = prm[0], ws = prm[1], Delta = prm[2], lam = prm[3], gamma = prm[4];
     int kind = (int)prm[5];
+    double fh, w0;
+    int flow = flow_arg(args, nargs, 11, &fh);
+    if (flow < 0 || (flow && (get(y, 9, &w0) || unicycle_flow(args[2], args[3], q, Z, u_d, w0,
+                                                                  fh))))
+        return NULL;
     double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
     long jumped = 0;
     int changed[MAX_ROWS];
@@ -966,9 +1014,9 @@ static PyObject *shipfilter_publish(PyObject *self, PyObject *const *args, Py_ss
 static PyObject *potential_eval(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 10) {
+    if (nargs != 10 && nargs != 11) {
         PyErr_SetString(PyExc_TypeError,
-                        "potential_eval(path, params, q, qd, rates, l, obst, jumps, y, h)");
+                        "potential_eval(path, params, q, qd, rates, l, obst, jumps, y, h[, flow])");
         return NULL;
     }
     PathC p;
@@ -993,6 +1041,19 @@ static PyObject *potential_eval(PyObject *self, PyObject *const *args, Py_ssize_
     double h = have_h ? PyFloat_AsDouble(args[9]) : 0.0;
     if (h == -1.0 && PyErr_Occurred())
         return NULL;
+    double fh;
+    int flow = flow_arg(args, nargs, 10, &fh);
+    if (flow < 0)
+        return NULL;
+    if (flow) { /* PotentialVS._flow: q += q_dot h */
+        double qd0[2];
+        if (read_n(args[3], qd0, 2))
+            return NULL;
+        q[0] += qd0[0] * fh;
+        q[1] += qd0[1] * fh;
+        if (write_n(args[2], 0, q, 2))
+            return NULL;
+    }
     double gx = prm[0], gy = prm[1], Npx = prm[2], Npy = prm[3], beta_P = prm[4];
     double qx = q[0], qy = q[1];
     long jumped = 0;
@@ -1146,6 +1207,25 @@ static PyObject *plant_step(PyObject *self, PyObject *const *args, Py_ssize_t na
     return PyLong_FromLong(0);
 }
 
+/* unicycle_advance(q, Z, y, u, h): UnicycleVS._advance with omega = y[9] (the VS's omega
+ * output, the heading rate it applies over the step). */
+static PyObject *unicycle_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double q[2], Z[2], w;
+    if (nargs != 5 || list_of(args[0], 2, "q") || list_of(args[1], 2, "Z")
+        || list_of(args[2], 10, "y")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "unicycle_advance(q, Z, y, u, h)");
+        return NULL;
+    }
+    double u = PyFloat_AsDouble(args[3]), h = PyFloat_AsDouble(args[4]);
+    if (PyErr_Occurred() || read_n(args[0], q, 2) || read_n(args[1], Z, 2) || get(args[2], 9, &w)
+        || unicycle_flow(args[0], args[1], q, Z, u, w, h))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 /* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
 static PyObject *hypot_(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -1175,6 +1255,8 @@ static PyMethodDef methods[] = {
      "ShipFilter._publish (docs/equations.md §12)"},
     {"potential_eval", (PyCFunction)(void (*)(void))potential_eval, METH_FASTCALL,
      "PotentialVS._evaluate (docs/equations.md §3d)"},
+    {"unicycle_advance", (PyCFunction)(void (*)(void))unicycle_advance, METH_FASTCALL,
+     "UnicycleVS._advance (docs/equations.md §3b)"},
     {"plant_step", (PyCFunction)(void (*)(void))plant_step, METH_FASTCALL,
      "ShipPlant._do_step for an FMI 2.0 ship with Real ports (guidance/plant.py)"},
     {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,

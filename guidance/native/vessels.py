@@ -1,11 +1,12 @@
 """The virtual vessels' side of the compiled kernels (docs/native.md): which VS has a kernel,
 the arguments it is called with, and the fast path that calls it.
 
-Each factory returns ``evaluate(h)``, a drop-in for the VS's ``_evaluate`` in its loop, or
+Each factory returns ``evaluate(h, flow)``: the VS's ``_evaluate(h)``, after its ``_flow(h)``
+when ``flow`` is true (one kernel call for the whole step of a VS that reads no inputs), or
 ``None`` when the kernels are off or this VS has none (the ``cvxpy`` solver, a plug-in
-nominal, ``barrier = none``, a subclass with its own evaluation).  A step the kernel declines
-(it returns without writing) runs the VS's own ``_evaluate``, the reference.  The VS classes
-are passed in, never imported: this module sits below them.
+nominal, ``barrier = none``, a subclass with its own evaluation or flow).  A step the kernel
+declines (it returns without writing, the flow aside) runs the VS's own ``_evaluate``, the
+reference.  The VS classes are passed in, never imported: this module sits below them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 
 from guidance import native
 
-Evaluate = Callable[[float | None], None]
+Evaluate = Callable[[float | None, bool], None]
 Hot = tuple[Callable[[float], None] | None, Callable[[float, float], None]]
 
 #: the index of ``omega`` among the outputs every VS has (guidance.vessels.VS_OUT)
@@ -28,22 +29,35 @@ def hot_calls(vs: Any, publish: Callable[[float], None] | None,
     evaluate = vs._native_evaluate()
     if evaluate is None:
         return publish, step
-    flow, reads = vs._flow, vs._reads
+    if not vs._reads:
+        def do_step(t: float, h: float) -> None:
+            vs._t = t + h
+            evaluate(h, True)
+        return publish, do_step
+    flow = _flow(vs)
 
-    def do_step(t: float, h: float) -> None:
+    def do_step_reading(t: float, h: float) -> None:
         flow(h)
         vs._t = t + h
-        if reads:
-            vs._h = h  # evaluated in the next publish, with the targets at t + h
-        else:
-            evaluate(h)
+        vs._h = h  # evaluated in the next publish, with the targets at t + h
 
     def publish_targets(t: float) -> None:
         u, c, v = vs.u, vs._c, vs._v
         for i, k in vs._moving:
             c[i][0], c[i][1], v[i][0], v[i][1] = u[k], u[k + 1], u[k + 2], u[k + 3]
-        evaluate(vs._h)
-    return (publish_targets if publish is not None else None), do_step
+        evaluate(vs._h, False)
+    return publish_targets, do_step_reading
+
+
+def _flow(vs: Any) -> Callable[[float], None]:
+    """The VS's flow: the unicycle's through its kernel, the others' own."""
+    from guidance.vessels import UnicycleVS
+
+    k = native.kernels()
+    if k is None or type(vs)._flow is not UnicycleVS._flow:
+        return vs._flow
+    advance, q, Z, y, u_d = k.unicycle_advance, vs.q, vs.Z, vs.y, vs.u_d
+    return lambda h: advance(q, Z, y, u_d, h)
 
 
 def _geometry(vs: Any) -> tuple[float, ...]:
@@ -55,15 +69,17 @@ def _inline_unicycle(vs: Any) -> bool:
     from guidance.vessels import UnicycleVS  # (run time: the layer above, already loaded)
 
     return (vs._cvx is None and vs.plugin is None and vs.filtered
-            and type(vs)._evaluate is UnicycleVS._evaluate)
+            and type(vs)._evaluate is UnicycleVS._evaluate
+            and type(vs)._flow is UnicycleVS._flow)
 
 
-def _with_jumps(vs: Any, call: Callable[[], int | None]) -> Evaluate:
-    """``evaluate(h)`` for a kernel that returns the jumps it took (``None``: declined)."""
+def _with_jumps(vs: Any, call: Callable[[float | None], int | None]) -> Evaluate:
+    """``evaluate(h, flow)`` for a kernel that returns the jumps it took (``None``:
+    declined); ``call(flow_h)``."""
     y, reference = vs.y, vs._evaluate
 
-    def evaluate(h: float | None) -> None:
-        jumped = call()
+    def evaluate(h: float | None, flow: bool) -> None:
+        jumped = call(h if flow else None)
         if jumped is None:  # a step the kernel leaves to the reference
             reference(h)
             return
@@ -82,8 +98,8 @@ def particle(vs: Any) -> Evaluate | None:
     args = (_geometry(vs), prm, vs.xi, vs._U, vs._rates, vs._c, vs._v, vs.radii, vs.y)
     kernel, reference = k.particle_eval, vs._evaluate
 
-    def evaluate(h: float | None) -> None:
-        if not kernel(*args, h):  # a step the kernel leaves to the reference
+    def evaluate(h: float | None, flow: bool) -> None:
+        if not kernel(*args, h, h if flow else None):  # a step left to the reference
             reference(h)
     return evaluate
 
@@ -98,8 +114,8 @@ def synergistic(vs: Any) -> Evaluate | None:
            0.0 if vs.nominal == "los" else 1.0)
     cbf = tuple(x for c in vs.cbfs for x in (c.t0, c.t1, c.k1, c.delta))
     kernel = k.synergistic_eval
-    return _with_jumps(vs, lambda: kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v, vs.radii,
-                                          cbf, vs.jumps, vs.y))
+    return _with_jumps(vs, lambda fh: kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v,
+                                             vs.radii, cbf, vs.jumps, vs.y, fh))
 
 
 def modified(vs: Any) -> Evaluate | None:
@@ -113,7 +129,8 @@ def modified(vs: Any) -> Evaluate | None:
     per = (vs._c, vs._v, vs.radii, tuple(vs.sigmas), tuple(vs.deltas),
            tuple(1.0 if f else 0.0 for f in vs.fixed))
     kernel = k.modified_eval
-    return _with_jumps(vs, lambda: kernel(geom, prm, vs.q, vs.Z, vs.l, *per, vs.jumps, vs.y))
+    return _with_jumps(vs, lambda fh: kernel(geom, prm, vs.q, vs.Z, vs.l, *per, vs.jumps, vs.y,
+                                             fh))
 
 
 def potential(vs: Any) -> Evaluate | None:
@@ -127,8 +144,9 @@ def potential(vs: Any) -> Evaluate | None:
                  for x in (o.x, o.y, o.r, vs.sigmas[i], vs.d_lims[i]))
     y, kernel, reference = vs.y, k.potential_eval, vs._evaluate
 
-    def evaluate(h: float | None) -> None:
-        jumped = kernel(geom, prm, vs.q, vs._qd, vs._rates, vs.l, obst, vs.jumps, y, h)
+    def evaluate(h: float | None, flow: bool) -> None:
+        jumped = kernel(geom, prm, vs.q, vs._qd, vs._rates, vs.l, obst, vs.jumps, y, h,
+                        h if flow else None)
         if jumped is None:  # a step the kernel leaves to the reference
             reference(h)
             return
