@@ -181,8 +181,8 @@ class ShipFilter(PythonSlave):
             return publish, step
         lim = self.limits
         fixed = (self.alpha, self.M11, self.M22, self.Q[0][0], self.Q[1][1])
-        bounds = tuple(lim[f"{f}_max"] for f in model.FORCE_NAMES) + tuple(
-            lim[f"{f}_rate_max"] for f in model.FORCE_NAMES)
+        bounds = tuple(float(lim.get(f"{f}_max", 0.0)) for f in model.FORCE_NAMES) + tuple(
+            float(lim.get(f"{f}_rate_max", 0.0)) for f in model.FORCE_NAMES)
         radii = (float(len(self.targets)), *(r for _, r in self.targets))
         P = tuple(float(self.params[v.name]) for v in model.PARAMETERS)
         static = tuple(float(x) for o in self.obstacles for x in o)

@@ -17,11 +17,14 @@ docs/equations.md §9) and takes the velocity constant over the step.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from cosim.slave import Ports, PythonSlave
 from cosim.system import System, SystemBuilder
+from guidance import native
 from guidance.loop import ship_loop
 from guidance.tracking import BacksteppingController, LOSGuidance
 
@@ -99,6 +102,16 @@ class KinematicTarget(PythonSlave):
 
     def _do_step(self, t: float, h: float) -> None:
         self._write(t + h)
+
+    def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
+        """The compiled step when the kernels are on (docs/native.md)."""
+        publish, step = super().hot_calls()
+        k = native.kernels()
+        if k is not None:
+            tg = self.target
+            cfg = (tg.x, tg.y, *self._v, tg.course, tg.speed, *self._Z, tg.t_start)
+            step = functools.partial(k.kinematic_step, tuple(float(x) for x in cfg), self.y)
+        return publish, step
 
 
 _TRACK_IN = Ports("input", ("ship_x", "m"), ("ship_y", "m"), ("ship_psi", "rad"),

@@ -107,13 +107,14 @@ class LOSGuidance(PythonSlave):
     def __init__(self, Delta: float = TrackingParams.os_lookahead, name: str = "los") -> None:
         self.Delta = check(TrackingParams, "os_lookahead", Delta)
         super().__init__(name, LOS_IN.variables() + LOS_OUT.variables())
-        self._prev: tuple[float, float] | None = None
+        #: ``[u, v, have]``: the OS velocity of the last step (``have`` 0 before the first)
+        self._prev = [0.0, 0.0, 0.0]
         #: ``[Delta, u_dot, v_dot]``: the look-ahead and the OS acceleration of the last step
         #: (the state the compiled kernel shares, docs/native.md)
         self._st = [self.Delta, 0.0, 0.0]
 
     def _setup(self, t0: float) -> None:
-        self._prev = None
+        self._prev[:] = [0.0, 0.0, 0.0]
         self._st[:] = [self.Delta, 0.0, 0.0]
 
     def hot_calls(self) -> tuple[Callable[[float], None] | None, Callable[[float, float], None]]:
@@ -122,6 +123,7 @@ class LOSGuidance(PythonSlave):
         k = native.kernels()
         if k is not None:
             publish = functools.partial(k.los_publish, self._st, self.u, self.y)
+            step = functools.partial(k.los_step, self._st, self._prev, self.u)
         return publish, step
 
     def _publish(self, t: float) -> None:
@@ -139,10 +141,10 @@ class LOSGuidance(PythonSlave):
     def _do_step(self, t: float, h: float) -> None:
         u = self.u
         su, sv = u[_OS_U], u[_OS_V]
-        if self._prev is not None:
+        if self._prev[2]:
             self._st[1] = (su - self._prev[0]) / h
             self._st[2] = (sv - self._prev[1]) / h
-        self._prev = (su, sv)
+        self._prev[:] = [su, sv, 1.0]
 
 
 # ================================================================================ controller
@@ -254,6 +256,7 @@ class BacksteppingController(PythonSlave):
             P = self.params
             gains = (*P.K1, *P.M, *P.D_l, *P.K2, *P.K_I)
             publish = functools.partial(k.ctrl_publish, gains, self.e_I, self.u, self.y)
+            step = functools.partial(k.ctrl_step, self.e_I, self.u, self.y)
         return publish, step
 
     def _publish(self, t: float) -> None:

@@ -160,10 +160,12 @@ def test_random_vessels_are_bit_identical(seed: int) -> None:
 
 
 # ------------------------------------------------------------------ steps left to the reference
-def test_an_infeasible_step_is_the_references(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_soft_1d_fallback_is_compiled_and_the_references(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """A unicycle started heading into a circle it cannot turn away from in time: the 1-D QP
-    is infeasible there, the kernel returns without writing and the reference takes the
-    step (the soft fallback, ``qp_feasible = 0``), the same as a reference run."""
+    is infeasible on some hundred steps; the kernel takes them through its copy of the soft
+    fallback (``qp_feasible = 0``, ``qp_slack`` its violation) and the time series is the
+    reference's bit for bit, the reference's evaluation running at most once (set-up)."""
     path = GPath((0.0, 0.0), (2500.0, 0.0))
 
     def make() -> UnicycleVS:
@@ -173,10 +175,31 @@ def test_an_infeasible_step_is_the_references(monkeypatch: pytest.MonkeyPatch) -
     with native.use_native(True):
         calls = _Count(monkeypatch, UnicycleVS, "_evaluate")
         fast = run_alone(make(), 0.1, t_end=300.0, record=list(VS_OUT.names)).df
-    assert (ref["qp_feasible"] == 0.0).any()
-    infeasible = int((ref["qp_feasible"] == 0.0).sum())
-    assert infeasible <= calls.n <= infeasible + 1 < len(ref) // 2
+    assert (ref["qp_feasible"] == 0.0).sum() > 100 and ref["qp_slack"].max() > 0.0
+    assert calls.n <= 1
     assert np.array_equal(fast.to_numpy(), ref.to_numpy(), equal_nan=True)
+
+
+def test_an_infeasible_ship_filter_step_is_the_references(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """The ship at speed 40 m off a circle, its forces limited to 1 N: the filter's rows
+    cannot hold, the kernel declines without writing and the reference's soft 2-D fallback
+    answers (``infeasible = 1``), the same outputs as the reference alone."""
+    outs = []
+    for on in (False, True):
+        f = ShipFilter(obstacles=[(60.0, 0.0, 20.0)], limits={"X_max": 1.0, "Y_max": 1.0})
+        f.setup(0.0)
+        for name, x in (("X_c", 1e5), ("Y_c", 0.0), ("u", 5.0)):
+            f.set(name, x)
+        with native.use_native(on):
+            calls = _Count(monkeypatch, ShipFilter, "_publish")
+            publish, _ = f.hot_calls()
+            assert publish is not None
+            publish(0.0)
+        outs.append((list(f.y), calls.n))
+        monkeypatch.undo()
+    assert outs[0][0][4] == 1.0  # infeasible
+    assert outs[1] == (outs[0][0], 1)  # the kernel declined: the reference ran once
 
 
 def test_a_kernel_that_declines_writes_nothing() -> None:

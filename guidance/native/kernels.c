@@ -25,6 +25,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <string.h>
 
 #define TWO_PI (2.0 * M_PI)
 #define TOL 1e-10
@@ -193,6 +194,33 @@ static PyObject *los_publish(PyObject *self, PyObject *const *args, Py_ssize_t n
     Py_RETURN_NONE;
 }
 
+/* los_step(state, prev, u, t, h): LOSGuidance._do_step, the OS acceleration as the backward
+ * difference of [u, v] over the step; prev = [u, v, have] (written). */
+static PyObject *los_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double pv[3], su, sv;
+    if (nargs != 5 || list_of(args[0], 3, "state") || list_of(args[1], 3, "prev")
+        || list_of(args[2], 15, "u")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "los_step(state, prev, u, t, h)");
+        return NULL;
+    }
+    double h = PyFloat_AsDouble(args[4]);
+    if ((h == -1.0 && PyErr_Occurred()) || read_n(args[1], pv, 3) || get(args[2], 12, &su)
+        || get(args[2], 13, &sv))
+        return NULL;
+    if (pv[2] != 0.0) {
+        double acc[2] = {(su - pv[0]) / h, (sv - pv[1]) / h};
+        if (write_n(args[0], 1, acc, 2))
+            return NULL;
+    }
+    double np[3] = {su, sv, 1.0};
+    if (write_n(args[1], 0, np, 3))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ controller (§5) */
 /* ctrl_publish(gains, eI, u, y[, t]): gains = (k1x, k1y, k1p, m1, m2, m3, d1, d2, d3, k21, k22,
  * k23, ki1, ki2, ki3); eI = [eI_x, eI_y, eI_psi]; u the 17 inputs of guidance.tracking.C_IN,
@@ -236,6 +264,55 @@ static PyObject *ctrl_publish(PyObject *self, PyObject *const *args, Py_ssize_t 
                + m3 * z2r * z2r),
         eI[0], eI[1], eI[2]};
     if (write_n(args[3], 0, out, 13))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* ctrl_step(eI, u, y, t, h): BacksteppingController._do_step, e_I += [x_e, y_e, z1_psi] h. */
+static PyObject *ctrl_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double eI[3], xe, ye, zp;
+    if (nargs != 5 || list_of(args[0], 3, "eI") || list_of(args[1], 17, "u")
+        || list_of(args[2], 13, "y")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "ctrl_step(eI, u, y, t, h)");
+        return NULL;
+    }
+    double h = PyFloat_AsDouble(args[4]);
+    if ((h == -1.0 && PyErr_Occurred()) || read_n(args[0], eI, 3) || get(args[1], 12, &xe)
+        || get(args[1], 13, &ye) || get(args[2], 5, &zp))
+        return NULL;
+    eI[0] += xe * h;
+    eI[1] += ye * h;
+    eI[2] += zp * h;
+    if (write_n(args[0], 0, eI, 3))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* kinematic_step(cfg, y, t, h): KinematicTarget._do_step, the target at t + h; cfg = (x, y,
+ * vx, vy, course, speed, Z1, Z2, t_start). */
+static PyObject *kinematic_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double c[9];
+    if (nargs != 4 || tuple_of(args[0], 9, "cfg") || unpack(args[0], c, 9)
+        || list_of(args[1], 8, "y"))
+        return NULL;
+    double t = PyFloat_AsDouble(args[2]), h = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred())
+        return NULL;
+    double tt = t + h, o[8];
+    if (tt >= c[8]) {
+        double dt = tt - c[8];
+        double v[8] = {c[0] + c[2] * dt, c[1] + c[3] * dt, c[2], c[3], c[4], c[5], c[6], c[7]};
+        memcpy(o, v, sizeof o);
+    } else {
+        double v[8] = {c[0], c[1], 0.0, 0.0, c[4], 0.0, c[6], c[7]};
+        memcpy(o, v, sizeof o);
+    }
+    if (write_n(args[1], 0, o, 8))
         return NULL;
     Py_RETURN_NONE;
 }
@@ -319,7 +396,7 @@ typedef struct {
 static void common_out(const PathC *p, double *o, double qx, double qy, double Zx, double Zy,
                        double qdx, double qdy, double qddx, double qddy, double omega,
                        double U1, double U2, double V1, double V2, double clearance,
-                       int active, double jumps)
+                       int active, double jumps, int feasible, double slack)
 {
     double ex = qx - p->d1x, ey = qy - p->d1y;
     o[0] = qx;
@@ -343,9 +420,9 @@ static void common_out(const PathC *p, double *o, double qx, double qy, double Z
     o[18] = V2;
     o[19] = clearance;
     o[20] = active ? 1.0 : 0.0;
-    o[21] = 1.0; /* qp_feasible: an infeasible QP is the reference's */
+    o[21] = feasible ? 1.0 : 0.0;
     o[22] = jumps;
-    o[23] = 0.0; /* qp_slack */
+    o[23] = slack;
 }
 
 static int path_of(PyObject *tup, PathC *p)
@@ -509,7 +586,7 @@ static PyObject *particle_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     velocity_rates(&p, rates, have_h, h, qdx, qdy, &Zx, &Zy, &qddx, &qddy, &omega, &psi);
     double o[24];
     common_out(&p, o, qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, U1, U2, V1, V2, clearance,
-               !(U1 == V1 && U2 == V2), 0.0);
+               !(U1 == V1 && U2 == V2), 0.0, 1, 0.0);
     double nU[2] = {U1, U2}, nr[4] = {qdx, qdy, psi, 1.0};
     if (write_n(y, 0, o, 24) || write_n(args[3], 0, nU, 2) || write_n(args[4], 0, nr, 4))
         return NULL;
@@ -544,6 +621,96 @@ static int qp1(double V, const double *a, const double *b, int n, double lo, dou
     if (hi < x) x = hi;
     *w = x;
     return 1;
+}
+
+/* guidance.qp._soft_1d: the soft fallback in 1-D, exactly as there: minimize
+ * 1/2 (w - V)^2 + rho/2 sum v_i^2 on [lo, hi] piece by piece between the rows' breakpoints
+ * (sums in the rows' order, as Python's sum adds them); *margin the largest normalized
+ * violation. */
+#define SOFT_WEIGHT 1e4
+static double soft1_cost(double w, double V, const double *aa, const double *bb, int m)
+{
+    double pen = 0.0;
+    for (int i = 0; i < m; i++) {
+        double x = aa[i] * w - bb[i];
+        pen += pow(x > 0.0 ? x : 0.0, 2.0);
+    }
+    return 0.5 * pow(w - V, 2.0) + 0.5 * SOFT_WEIGHT * pen;
+}
+
+static int cmp_double(const void *x, const void *y)
+{
+    double a = *(const double *)x, b = *(const double *)y;
+    return (a > b) - (a < b);
+}
+
+static void soft1(double V, const double *a, const double *b, int n, double lo, double hi,
+                  double *w_out, double *margin)
+{
+    double rho = SOFT_WEIGHT;
+    double aa[MAX_ROWS], bb[MAX_ROWS], pts[MAX_ROWS + 2];
+    int m = 0, np = 0;
+    for (int i = 0; i < n; i++)
+        if (a[i] != 0.0) {
+            aa[m] = a[i] / fabs(a[i]);
+            bb[m] = b[i] / fabs(a[i]);
+            m++;
+        }
+    /* {lo, hi, *(b/a for ... if lo < b/a < hi)}: a set (the first of equal values kept) */
+    double cand[MAX_ROWS + 2];
+    int nc = 0;
+    cand[nc++] = lo;
+    cand[nc++] = hi;
+    for (int i = 0; i < m; i++) {
+        double x = bb[i] / aa[i];
+        if (lo < x && x < hi)
+            cand[nc++] = x;
+    }
+    for (int i = 0; i < nc; i++) {
+        int seen = 0;
+        for (int j = 0; j < np; j++)
+            if (pts[j] == cand[i])
+                seen = 1;
+        if (!seen)
+            pts[np++] = cand[i];
+    }
+    qsort(pts, (size_t)np, sizeof(double), cmp_double);
+    int found = 0;
+    double best = 0.0, best_c = INFINITY;
+    for (int k = 0; k < np - 1; k++) {
+        double L = pts[k], H = pts[k + 1];
+        double mid = isfinite(L + H) ? 0.5 * (L + H)
+                     : (isfinite(H) ? H - 1.0 : (isfinite(L) ? L + 1.0 : 0.0));
+        double sab = 0.0, saa = 0.0;
+        for (int i = 0; i < m; i++)
+            if (aa[i] * mid - bb[i] > 0.0) {
+                sab += aa[i] * bb[i];
+                saa += aa[i] * aa[i];
+            }
+        double num = V + rho * sab, den = 1.0 + rho * saa;
+        double w = num / den;
+        if (L > w) w = L;
+        if (H < w) w = H;
+        double c = soft1_cost(w, V, aa, bb, m);
+        if (c < best_c) {
+            best = w;
+            best_c = c;
+            found = 1;
+        }
+    }
+    if (!found) {
+        best = V;
+        if (lo > best) best = lo;
+        if (hi < best) best = hi;
+    }
+    double mg = 0.0;
+    for (int i = 0; i < m; i++) {
+        double x = aa[i] * best - bb[i];
+        if (i == 0 || x > mg)
+            mg = x;
+    }
+    *w_out = best;
+    *margin = 0.0 > mg ? 0.0 : mg;
 }
 
 /* B0 of guidance.barriers.b0 on the circle (px, py, r): B, L_f B, L_g B; 0 at the centre. */
@@ -692,12 +859,14 @@ static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t
         if (cl < clearance)
             clearance = cl;
     }
-    double w;
-    if (!qp1(V1, a, b, (int)n, -ws, ws, &w))
-        Py_RETURN_NONE; /* the soft fallback: the reference's */
+    double w, slack = 0.0;
+    int feasible = qp1(V1, a, b, (int)n, -ws, ws, &w);
+    if (!feasible) /* solve_1d's soft fallback, as there */
+        soft1(V1, a, b, (int)n, -ws, ws, &w, &slack);
     double o[24];
     common_out(&p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
-               0.0, V1, 0.0, clearance, w != V1, (double)(jumps0 + jumped));
+               0.0, V1, 0.0, clearance, feasible ? w != V1 : 1, (double)(jumps0 + jumped),
+               feasible, slack);
     if (write_n(y, 0, o, 24))
         return NULL;
     for (int i = 0; i < n; i++) {
@@ -854,12 +1023,14 @@ static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssiz
         if (cl < clearance)
             clearance = cl;
     }
-    double w;
-    if (!qp1(V1, a, b, (int)n, -ws, ws, &w))
-        Py_RETURN_NONE; /* the soft fallback: the reference's */
+    double w, slack = 0.0;
+    int feasible = qp1(V1, a, b, (int)n, -ws, ws, &w);
+    if (!feasible) /* solve_1d's soft fallback, as there */
+        soft1(V1, a, b, (int)n, -ws, ws, &w, &slack);
     double o[24];
     common_out(&p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
-               0.0, V1, 0.0, clearance, w != V1, (double)(jumps0 + jumped));
+               0.0, V1, 0.0, clearance, feasible ? w != V1 : 1, (double)(jumps0 + jumped),
+               feasible, slack);
     if (write_n(y, 0, o, 24))
         return NULL;
     for (int i = 0; i < n; i++) {
@@ -1106,7 +1277,7 @@ static PyObject *potential_eval(PyObject *self, PyObject *const *args, Py_ssize_
     }
     double o[24];
     common_out(&p, o, qx, qy, Zx, Zy, qdx, qdy, qddx, qddy, omega, qdx, qdy, gx - qx, gy - qy,
-               clearance, active, (double)(jumps0 + jumped));
+               clearance, active, (double)(jumps0 + jumped), 1, 0.0);
     double nqd[2] = {qdx, qdy}, nr[4] = {qdx, qdy, psi, 1.0};
     if (write_n(y, 0, o, 24) || write_n(args[3], 0, nqd, 2) || write_n(args[4], 0, nr, 4))
         return NULL;
@@ -1257,6 +1428,12 @@ static PyMethodDef methods[] = {
      "PotentialVS._evaluate (docs/equations.md §3d)"},
     {"unicycle_advance", (PyCFunction)(void (*)(void))unicycle_advance, METH_FASTCALL,
      "UnicycleVS._advance (docs/equations.md §3b)"},
+    {"los_step", (PyCFunction)(void (*)(void))los_step, METH_FASTCALL,
+     "LOSGuidance._do_step (docs/equations.md §4)"},
+    {"ctrl_step", (PyCFunction)(void (*)(void))ctrl_step, METH_FASTCALL,
+     "BacksteppingController._do_step (docs/equations.md §5)"},
+    {"kinematic_step", (PyCFunction)(void (*)(void))kinematic_step, METH_FASTCALL,
+     "KinematicTarget._do_step (docs/equations.md §9)"},
     {"plant_step", (PyCFunction)(void (*)(void))plant_step, METH_FASTCALL,
      "ShipPlant._do_step for an FMI 2.0 ship with Real ports (guidance/plant.py)"},
     {"modified_eval", (PyCFunction)(void (*)(void))modified_eval, METH_FASTCALL,
