@@ -3,11 +3,13 @@ study's outputs and sweeps)."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import stat
 import tempfile
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from cosim.errors import ShipCosimError
@@ -113,3 +115,21 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], object]) 
     finally:
         tmp.unlink(missing_ok=True)
     return target
+
+
+def cache_dir() -> Path:
+    """Where built FMUs and compiled kernels are kept between runs: ``$SHIPCOSIM_CACHE`` or
+    ``~/.cache/shipcosim`` (docs/outputs.md, *The FMU cache*)."""
+    env = os.environ.get("SHIPCOSIM_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "shipcosim"
+
+
+@contextlib.contextmanager
+def locked(d: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``d/.lock``: one process builds, the others wait."""
+    with open(d / ".lock", "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)

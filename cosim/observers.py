@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from cosim import native
 from cosim.slave import SlaveError
 from cosim.system import System
 
@@ -40,6 +41,20 @@ class FiniteCheck(Observer):
     def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
         checks = [(s, s.y) for s in system.slaves.values() if s.y]
         inf = math.inf
+        eng = native.engine()
+        if eng is not None:  # the compiled check (docs/native.md), the message as below
+            lists, first = tuple(y for _, y in checks), eng.nonfinite
+
+            def fast(k: int, t: float) -> None:
+                j = first(lists)
+                if j >= 0:
+                    s, y = checks[j]
+                    bad = [i for i, x in enumerate(y) if not math.isfinite(x)]
+                    raise NonFiniteError(
+                        f"signal {s.name}.{s.outputs[bad[0]].name} = {y[bad[0]]} is not "
+                        f"finite at t = {t:g} s (slave {s.name!r})")
+                return None
+            return fast
 
         def hook(k: int, t: float) -> None:
             for s, y in checks:
@@ -90,6 +105,17 @@ class Recorder(Observer):
         self.cap = min(self._last, RECORD_CHUNK)
         # rows past self.rows are never read: np.empty costs no page faults until written
         self.arr = np.empty((self.cap, at))
+        self.addr = int(self.arr.ctypes.data)
+        eng = native.engine()
+        if eng is not None and at:  # the compiled row (docs/native.md): the lists copied in C
+            rec, width, ordered = eng.record, at, tuple(lists[key] for key in keys)
+
+            def fast(k: int, t: float) -> None:
+                if k >= self.cap:
+                    self.grow()
+                rec(self.addr, width, k, ordered)
+                self.rows = k + 1
+            return fast
         # one row = the lists concatenated, stored with one numpy assignment (generated code)
         env: dict[str, object] = {f"l{i}": lists[key] for i, key in enumerate(keys)}
         env["R"] = self
@@ -104,6 +130,7 @@ class Recorder(Observer):
         b = np.empty((self.cap, self.arr.shape[1]))
         b[: self.arr.shape[0]] = self.arr
         self.arr = b
+        self.addr = int(b.ctypes.data)
 
     def width(self, system: System) -> int:
         """Values kept per row for ``system`` (the u/y lists of every slave that holds a

@@ -6,8 +6,6 @@ library compiled from generated C that depends only on :mod:`fmus.model`.
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import functools
 import hashlib
 import os
@@ -15,11 +13,10 @@ import shutil
 import subprocess
 import tempfile
 import zipfile
-from collections.abc import Iterator
 from pathlib import Path
 
 from cosim.errors import UserError
-from cosim.files import atomic_write, writable_dir
+from cosim.files import atomic_write, cache_dir, locked, writable_dir
 from fmus import generate
 from fmus.fmi3 import header_dir
 
@@ -108,13 +105,6 @@ def _zip_into_place(files: list[tuple[str, Path]], out: Path, name: str) -> None
     atomic_write(out / name, write)
 
 
-def cache_dir() -> Path:
-    """Where built FMUs are kept between runs: ``$SHIPCOSIM_CACHE`` or
-    ``~/.cache/shipcosim``."""
-    env = os.environ.get("SHIPCOSIM_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "shipcosim"
-
-
 @functools.cache
 def _source_key(fmi_version: int) -> str:
     """Hash of the generated sources and the compiler flags (fixed within a process)."""
@@ -129,17 +119,6 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-@contextlib.contextmanager
-def locked(d: Path) -> Iterator[None]:
-    """An exclusive ``flock`` on ``d/.lock``: one process builds, the others wait."""
-    with open(d / ".lock", "a+") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _valid(fmu: Path, sums: Path) -> bool:

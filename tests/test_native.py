@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim import native as cosim_native
 from cosim.execution import Execution
 from guidance import native
 from guidance.modified import ModifiedObstacleVS
@@ -35,15 +36,17 @@ def test_the_kernels_build_here() -> None:
 
 
 def test_the_kernels_compile_without_a_warning(tmp_path: Path) -> None:
-    """``-Wall -Wextra -Werror`` over the source and its generated header (the runtime build
-    leaves ``-Werror`` out so that a newer compiler cannot cost a user the kernels)."""
+    """``-Wall -Wextra -Werror`` over both sources and the generated header (the runtime
+    build leaves ``-Werror`` out so that a newer compiler cannot cost a user the kernels)."""
     import sysconfig
 
     (tmp_path / "ship_rhs.h").write_text(native.ship_rhs_header())
-    proc = subprocess.run(["gcc", *native.CFLAGS, "-Werror", f"-I{tmp_path}",
-                           f"-I{sysconfig.get_paths()['include']}", str(native.SOURCE),
-                           "-o", str(tmp_path / "k.so"), "-lm"], capture_output=True, text=True)
-    assert proc.returncode == 0 and not proc.stderr, proc.stderr
+    for source in (native.SOURCE, cosim_native.ENGINE_SOURCE):
+        proc = subprocess.run(["gcc", *native.CFLAGS, "-Werror", f"-I{tmp_path}",
+                               f"-I{sysconfig.get_paths()['include']}", str(source),
+                               "-o", str(tmp_path / "k.so"), "-lm"], capture_output=True,
+                              text=True)
+        assert proc.returncode == 0 and not proc.stderr, proc.stderr
 
 
 def test_hypot_is_pythons() -> None:
@@ -217,8 +220,9 @@ def test_a_kernel_that_declines_writes_nothing() -> None:
 
 # ------------------------------------------------------------------ switched off, or not buildable
 def _probe(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    code = ("import warnings; from guidance import native; k = native.kernels(); "
-            "print('kernels' if k else 'reference')")
+    code = ("from cosim import native as e; from guidance import native; "
+            "k = native.kernels(), e.engine(); "
+            "print('kernels' if any(k) else 'reference')")
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=ROOT, env=os.environ | env, timeout=120)
 
@@ -233,5 +237,5 @@ def test_no_compiler_warns_once_and_runs_the_reference(tmp_path: Path) -> None:
     assert out.stdout.split() == ["reference"]
     lines = [ln for ln in out.stderr.splitlines() if "RuntimeWarning" in ln]
     assert len(lines) == 1
-    assert ("the compiled guidance kernels are not available (no C compiler 'no-such-cc'); "
+    assert ("shipcosim: the compiled kernels are not available (no C compiler 'no-such-cc'); "
             "running the Python reference (docs/native.md)") in lines[0]
