@@ -73,13 +73,14 @@ def _inline_unicycle(vs: Any) -> bool:
             and type(vs)._flow is UnicycleVS._flow)
 
 
-def _with_jumps(vs: Any, call: Callable[[float | None], int | None]) -> Evaluate:
-    """``evaluate(h, flow)`` for a kernel that returns the jumps it took (``None``:
-    declined); ``call(flow_h)``."""
+def _with_jumps(vs: Any, kernel: Callable[..., int | None], head: tuple[Any, ...]
+                ) -> Evaluate:
+    """``evaluate(h, flow)`` for a unicycle kernel called ``kernel(*head, jumps, y, flow_h)``
+    that returns the jumps it took (``None``: declined, the reference takes the step)."""
     y, reference = vs.y, vs._evaluate
 
     def evaluate(h: float | None, flow: bool) -> None:
-        jumped = call(h if flow else None)
+        jumped = kernel(*head, vs.jumps, y, h if flow else None)
         if jumped is None:  # a step the kernel leaves to the reference
             reference(h)
             return
@@ -113,9 +114,8 @@ def synergistic(vs: Any) -> Evaluate | None:
     prm = (vs.u_d, vs.omega_sat, vs.Delta, vs.lam, vs.gamma,
            0.0 if vs.nominal == "los" else 1.0)
     cbf = tuple(x for c in vs.cbfs for x in (c.t0, c.t1, c.k1, c.delta))
-    kernel = k.synergistic_eval
-    return _with_jumps(vs, lambda fh: kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v,
-                                             vs.radii, cbf, vs.jumps, vs.y, fh))
+    return _with_jumps(vs, k.synergistic_eval,
+                       (geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v, vs.radii, cbf))
 
 
 def modified(vs: Any) -> Evaluate | None:
@@ -128,9 +128,7 @@ def modified(vs: Any) -> Evaluate | None:
            0.0 if vs.nominal == "los" else 1.0)
     per = (vs._c, vs._v, vs.radii, tuple(vs.sigmas), tuple(vs.deltas),
            tuple(1.0 if f else 0.0 for f in vs.fixed))
-    kernel = k.modified_eval
-    return _with_jumps(vs, lambda fh: kernel(geom, prm, vs.q, vs.Z, vs.l, *per, vs.jumps, vs.y,
-                                             fh))
+    return _with_jumps(vs, k.modified_eval, (geom, prm, vs.q, vs.Z, vs.l, *per))
 
 
 def potential(vs: Any) -> Evaluate | None:
