@@ -1378,6 +1378,49 @@ static PyObject *plant_step(PyObject *self, PyObject *const *args, Py_ssize_t na
     return PyLong_FromLong(0);
 }
 
+/* targets_in(u, c, v, moving): VirtualVessel._publish's copy of the targets' inputs, for each
+ * pair (i, k) of the flattened tuple moving: c[i] = [u[k], u[k+1]], v[i] = [u[k+2], u[k+3]]. */
+static PyObject *targets_in(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4 || !PyList_CheckExact(args[0]) || !PyList_CheckExact(args[1])
+        || !PyList_CheckExact(args[2]) || !PyTuple_CheckExact(args[3])
+        || PyTuple_GET_SIZE(args[3]) % 2) {
+        PyErr_SetString(PyExc_TypeError, "targets_in(u, c, v, moving)");
+        return NULL;
+    }
+    PyObject *u = args[0], *c = args[1], *v = args[2];
+    Py_ssize_t n = PyTuple_GET_SIZE(args[3]);
+    for (Py_ssize_t j = 0; j < n; j += 2) {
+        Py_ssize_t i = PyLong_AsSsize_t(PyTuple_GET_ITEM(args[3], j));
+        Py_ssize_t k = PyLong_AsSsize_t(PyTuple_GET_ITEM(args[3], j + 1));
+        if (PyErr_Occurred())
+            return NULL;
+        if (i < 0 || i >= PyList_GET_SIZE(c) || i >= PyList_GET_SIZE(v) || k < 0
+            || k + 4 > PyList_GET_SIZE(u)) {
+            PyErr_SetString(PyExc_IndexError, "targets_in: an index out of range");
+            return NULL;
+        }
+        PyObject *ci = PyList_GET_ITEM(c, i), *vi = PyList_GET_ITEM(v, i);
+        if (list_of(ci, 2, "centre") || list_of(vi, 2, "velocity"))
+            return NULL;
+        PyObject *items[4];
+        for (int m = 0; m < 4; m++) {
+            items[m] = PyList_GET_ITEM(u, k + m);
+            Py_INCREF(items[m]);
+        }
+        PyObject *old[4] = {PyList_GET_ITEM(ci, 0), PyList_GET_ITEM(ci, 1),
+                            PyList_GET_ITEM(vi, 0), PyList_GET_ITEM(vi, 1)};
+        PyList_SET_ITEM(ci, 0, items[0]);
+        PyList_SET_ITEM(ci, 1, items[1]);
+        PyList_SET_ITEM(vi, 0, items[2]);
+        PyList_SET_ITEM(vi, 1, items[3]);
+        for (int m = 0; m < 4; m++)
+            Py_DECREF(old[m]);
+    }
+    Py_RETURN_NONE;
+}
+
 /* unicycle_advance(q, Z, y, u, h): UnicycleVS._advance with omega = y[9] (the VS's omega
  * output, the heading rate it applies over the step). */
 static PyObject *unicycle_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1426,6 +1469,8 @@ static PyMethodDef methods[] = {
      "ShipFilter._publish (docs/equations.md §12)"},
     {"potential_eval", (PyCFunction)(void (*)(void))potential_eval, METH_FASTCALL,
      "PotentialVS._evaluate (docs/equations.md §3d)"},
+    {"targets_in", (PyCFunction)(void (*)(void))targets_in, METH_FASTCALL,
+     "VirtualVessel._publish's copy of the targets' inputs (docs/equations.md §9)"},
     {"unicycle_advance", (PyCFunction)(void (*)(void))unicycle_advance, METH_FASTCALL,
      "UnicycleVS._advance (docs/equations.md §3b)"},
     {"los_step", (PyCFunction)(void (*)(void))los_step, METH_FASTCALL,

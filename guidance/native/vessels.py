@@ -41,10 +41,11 @@ def hot_calls(vs: Any, publish: Callable[[float], None] | None,
         vs._t = t + h
         vs._h = h  # evaluated in the next publish, with the targets at t + h
 
+    copy, u, c, v = native.kernels().targets_in, vs.u, vs._c, vs._v  # type: ignore[union-attr]
+    moving = tuple(x for pair in vs._moving for x in pair)
+
     def publish_targets(t: float) -> None:
-        u, c, v = vs.u, vs._c, vs._v
-        for i, k in vs._moving:
-            c[i][0], c[i][1], v[i][0], v[i][1] = u[k], u[k + 1], u[k + 2], u[k + 3]
+        copy(u, c, v, moving)  # the targets' inputs at t (VirtualVessel._publish)
         evaluate(vs._h, False)
     return publish_targets, do_step_reading
 
