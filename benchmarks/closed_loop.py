@@ -47,10 +47,9 @@ import time
 from cosim.execution import Execution
 from cosim.observers import Observer
 from scenarios.scenario import build, record_of, t_end_of
-try:
-    from guidance.stops import stop_conditions
-except ImportError:  # older trees
-    from guidance.vessels import stop_conditions
+# (older trees have it here; newer ones still answer here: importing guidance.stops from an
+# older tree would find this tree's through the editable install)
+from guidance.vessels import stop_conditions
 
 
 class _Clock(Observer):
