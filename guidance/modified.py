@@ -207,11 +207,18 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
         qx, qy = self.q
         Zx, Zy = self.Z
         q, Z = (qx, qy), (Zx, Zy)
-        u = self.speed
         for i in range(len(self._c)):
             self._jump(i, q, Z)
         self._u_star = self.u_d
-        V1 = self._nominal(qx, qy, Zx, Zy)
+        self._filter(h, self._nominal(qx, qy, Zx, Zy))
+
+    def _filter(self, h: float | None, V1: float) -> None:
+        """The rest of :meth:`_evaluate` once the jumps are taken and the nominal heading
+        rate ``V1`` is known: the nominal speed rate, the rows, the QP and the outputs."""
+        qx, qy = self.q
+        Zx, Zy = self.Z
+        q, Z = (qx, qy), (Zx, Zy)
+        u = self.speed
         am = self.a_max
         V2 = min(max((self._u_star - u) / self.T_u, -am), am)
         rows = []
@@ -254,3 +261,6 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
         u = self.speed
         self._advance(h, u)
         self.speed = min(max(u + self.a * h, self.u_min), self.u_d)
+
+    def _native_evaluate(self) -> Callable[[float | None, bool], None] | None:
+        return native_vs.speed(self)

@@ -1378,6 +1378,127 @@ static PyObject *plant_step(PyObject *self, PyObject *const *args, Py_ssize_t na
     return PyLong_FromLong(0);
 }
 
+/* ------------------------------------------------------------------ variable speed (§10) */
+/* speed_filter(path, params, q, Z, l, c, v, radii, sigmas, jumps, y, speed, u_star, V1, h)
+ *   -> bool
+ * SpeedUnicycleVS._filter: after the jumps and the nominal heading rate V1 (Python: the
+ * nominal may be a plug-in), the nominal speed rate, B0 of docs/equations.md §10 on each
+ * shifted circle, the speed bounds over the step and the 2-D QP in (omega, a) with its
+ * bounds; False (nothing written) when the QP needs the soft fallback or the VS is at a
+ * centre.  params = (u_d, u_min, a_max, T_u, omega_sat, gamma, t0, Q11, Q22, filtered). */
+static PyObject *speed_filter(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 15) {
+        PyErr_SetString(PyExc_TypeError, "speed_filter(path, params, q, Z, l, c, v, radii, "
+                                         "sigmas, jumps, y, speed, u_star, V1, h)");
+        return NULL;
+    }
+    PathC p;
+    double prm[10], q[2], Z[2];
+    if (path_of(args[0], &p) || tuple_of(args[1], 10, "params") || unpack(args[1], prm, 10)
+        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
+        || read_n(args[3], Z, 2))
+        return NULL;
+    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
+    if (n < 0 || n > MAX_ROWS - 4)
+        Py_RETURN_FALSE;
+    double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    double sig[MAX_ROWS], Bs[MAX_ROWS];
+    long l[MAX_ROWS];
+    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad)
+        || long_list(args[4], n, "l", l) || doubles_of(args[8], n, "sigmas", sig))
+        return NULL;
+    long jumps = PyLong_AsLong(args[9]);
+    PyObject *y = args[10];
+    double u = PyFloat_AsDouble(args[11]), u_star = PyFloat_AsDouble(args[12]);
+    double V1 = PyFloat_AsDouble(args[13]);
+    int have_h = args[14] != Py_None;
+    double h = have_h ? PyFloat_AsDouble(args[14]) : 0.0;
+    if (PyErr_Occurred() || list_of(y, 24 + 3 * n, "y"))
+        return NULL;
+    double u_d = prm[0], u_min = prm[1], am = prm[2], T_u = prm[3], ws = prm[4];
+    double gamma = prm[5], t0 = prm[6], Q11 = prm[7], Q22 = prm[8];
+    int filtered = prm[9] != 0.0;
+    double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
+    double V2 = (u_star - u) / T_u;
+    if (-am > V2) V2 = -am; /* min(max(V2, -am), am) */
+    if (am < V2) V2 = am;
+    Row2 rows[MAX_ROWS];
+    double clearance = INFINITY;
+    for (int i = 0; i < n; i++) { /* barriers.b0_speed */
+        double sl = sig[i] * (double)l[i];
+        double px = cx[i] + sl * p.N1, py = cy[i] + sl * p.N2, r = rad[i] + sig[i];
+        double dx = qx - px, dy = qy - py;
+        double rho = py_hypot(dx, dy);
+        if (rho == 0.0)
+            Py_RETURN_FALSE; /* the reference raises its BarrierError */
+        double nx = dx / rho, ny = dy / rho;
+        double a = nx * Zx + ny * Zy;
+        double b = -nx * Zy + ny * Zx;
+        double wx = u * Zx - vx[i], wy = u * Zy - vy[i];
+        double nw = nx * wx + ny * wy;
+        double B = r - rho - t0 * nw;
+        double LfB = -nw - t0 * (wx * wx + wy * wy - nw * nw) / rho;
+        Bs[i] = B;
+        rows[i].a1 = -t0 * u * b;
+        rows[i].a2 = -t0 * a;
+        rows[i].b = -gamma * B - LfB;
+        double cl = py_hypot(qx - cx[i], qy - cy[i]) - rad[i];
+        if (cl < clearance)
+            clearance = cl;
+    }
+    double lo_a, hi_a;
+    if (!have_h) {
+        lo_a = u <= u_min ? 0.0 : -am;
+        hi_a = u >= u_d ? 0.0 : am;
+    } else {
+        double x = (u_min - u) / h, z = (u_d - u) / h;
+        lo_a = x > -am ? x : -am; /* max(-am, x) */
+        hi_a = z < am ? z : am;   /* min(am, z) */
+    }
+    if (lo_a > V2) V2 = lo_a; /* min(max(V2, lo_a), hi_a) */
+    if (hi_a < V2) V2 = hi_a;
+    double w = V1, acc = V2;
+    int active = 0;
+    if (filtered) {
+        int admissible = -ws <= V1 && V1 <= ws;
+        for (int i = 0; admissible && i < n; i++)
+            if (!(rows[i].a1 * V1 + rows[i].a2 * V2 <= rows[i].b))
+                admissible = 0;
+        if (!admissible) { /* solve_2d with the bounds as rows, in its order */
+            int m = (int)n;
+            double lo[2] = {-ws, lo_a}, hi[2] = {ws, hi_a};
+            for (int k = 0; k < 2; k++) {
+                if (isfinite(hi[k])) {
+                    rows[m].a1 = k == 0 ? 1.0 : 0.0;
+                    rows[m].a2 = k == 0 ? 0.0 : 1.0;
+                    rows[m++].b = hi[k];
+                }
+                if (isfinite(lo[k])) {
+                    rows[m].a1 = k == 0 ? -1.0 : 0.0;
+                    rows[m].a2 = k == 0 ? 0.0 : -1.0;
+                    rows[m++].b = -lo[k];
+                }
+            }
+            if (!qp2(V1, V2, Q11, 0.0, Q22, rows, m, &w, &acc))
+                Py_RETURN_FALSE; /* the soft fallback: the reference's */
+            active = !(w == V1 && acc == V2);
+        }
+    }
+    double o[24];
+    common_out(&p, o, qx, qy, Zx, Zy, u * Zx, u * Zy, acc * Zx - u * Zy * w,
+               acc * Zy + u * Zx * w, w, w, acc, V1, V2, clearance, active, (double)jumps, 1,
+               0.0);
+    if (write_n(y, 0, o, 24))
+        return NULL;
+    for (int i = 0; i < n; i++)
+        if (put(y, 24 + 3 * i, Bs[i]) || put(y, 25 + 3 * i, 0.0)
+            || put(y, 26 + 3 * i, (double)l[i]))
+            return NULL;
+    Py_RETURN_TRUE;
+}
+
 /* targets_in(u, c, v, moving): VirtualVessel._publish's copy of the targets' inputs, for each
  * pair (i, k) of the flattened tuple moving: c[i] = [u[k], u[k+1]], v[i] = [u[k+2], u[k+3]]. */
 static PyObject *targets_in(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1469,6 +1590,8 @@ static PyMethodDef methods[] = {
      "ShipFilter._publish (docs/equations.md §12)"},
     {"potential_eval", (PyCFunction)(void (*)(void))potential_eval, METH_FASTCALL,
      "PotentialVS._evaluate (docs/equations.md §3d)"},
+    {"speed_filter", (PyCFunction)(void (*)(void))speed_filter, METH_FASTCALL,
+     "SpeedUnicycleVS._filter (docs/equations.md §10)"},
     {"targets_in", (PyCFunction)(void (*)(void))targets_in, METH_FASTCALL,
      "VirtualVessel._publish's copy of the targets' inputs (docs/equations.md §9)"},
     {"unicycle_advance", (PyCFunction)(void (*)(void))unicycle_advance, METH_FASTCALL,

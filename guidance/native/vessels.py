@@ -19,8 +19,8 @@ from guidance import native
 Evaluate = Callable[[float | None, bool], None]
 Hot = tuple[Callable[[float], None] | None, Callable[[float, float], None]]
 
-#: the index of ``omega`` among the outputs every VS has (guidance.vessels.VS_OUT)
-_OMEGA = 9
+#: the indices of ``omega`` and ``U2`` among the outputs every VS has (guidance.vessels.VS_OUT)
+_OMEGA, _U2 = 9, 16
 
 
 def hot_calls(vs: Any, publish: Callable[[float], None] | None,
@@ -151,4 +151,38 @@ def potential(vs: Any) -> Evaluate | None:
             return
         for _ in range(jumped):
             vs._count_jump()
+    return evaluate
+
+
+def speed(vs: Any) -> Evaluate | None:
+    """The variable-speed unicycle (docs/equations.md §10): the jumps and the nominal (maybe
+    a plug-in) in Python, the filter, its QP and the outputs through the kernel
+    (``SpeedUnicycleVS._filter`` when it declines)."""
+    from guidance.modified import SpeedUnicycleVS
+
+    k = native.kernels()
+    if (k is None or vs._cvx2 is not None or type(vs)._filter is not SpeedUnicycleVS._filter
+            or type(vs)._evaluate is not SpeedUnicycleVS._evaluate):
+        return None
+    geom = _geometry(vs)
+    prm = (vs.u_d, vs.u_min, vs.a_max, vs.T_u, vs.omega_sat, vs.gamma, vs.t0, vs.Q[0][0],
+           vs.Q[1][1], 1.0 if vs.filtered else 0.0)
+    sig, y, kernel, reference = tuple(vs.sigmas), vs.y, k.speed_filter, vs._filter
+    jump, nominal, n = vs._jump, vs._nominal, len(vs._c)
+
+    def evaluate(h: float | None, flow: bool) -> None:
+        if flow:
+            vs._flow(h)
+        qx, qy = vs.q
+        Zx, Zy = vs.Z
+        q, Z = (qx, qy), (Zx, Zy)
+        for i in range(n):
+            jump(i, q, Z)
+        vs._u_star = vs.u_d
+        V1 = nominal(qx, qy, Zx, Zy)
+        if kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v, vs.radii, sig, vs.jumps, y,
+                  vs.speed, vs._u_star, V1, h):
+            vs.omega, vs.a = y[_OMEGA], y[_U2]
+        else:  # a step the kernel leaves to the reference
+            reference(h, V1)
     return evaluate
