@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from guidance import native
+
 #: the encounter classes, in the order they are tried; ``static`` is a target at rest
 CLASSES = ("overtaken", "overtaking", "head_on", "crossing_give_way", "crossing_stand_on")
 ENCOUNTERS = (*CLASSES, "static")
@@ -135,8 +137,20 @@ class ColregNominal:
         """The worst clearance score of the candidates ``idx`` over the ``near`` circles:
         the least distance of the straight-line relative motion over the horizon minus the
         circle's radius and the margin; ``-1`` at most for a head-on or give-way target
-        that would pass on our starboard side while closing."""
+        that would pass on our starboard side while closing.  Through the compiled kernel
+        when the kernels are on (docs/native.md), element by element the same."""
         tu = self.t
+        k = native.kernels()
+        if k is not None and 0 < len(near) <= 64:
+            idx = np.ascontiguousarray(idx, dtype=np.intp)
+            out = np.empty(idx.size)
+            circles = tuple((float(cr[0]), float(cr[1]), float(cr[2]), float(cr[3]),
+                             float(cr[4]), 1.0 if cr[5] in PASS_PORT else 0.0) for cr in near)
+            k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, self.U.ctypes.data,
+                            self._cos.ctypes.data, self._sin.ctypes.data, float(q[0]),
+                            float(q[1]), float(psi_los), circles, float(tu.horizon),
+                            float(tu.margin))
+            return out
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
         vx = U * (c * co - s * si)

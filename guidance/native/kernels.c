@@ -1499,6 +1499,76 @@ static PyObject *speed_filter(PyObject *self, PyObject *const *args, Py_ssize_t 
     Py_RETURN_TRUE;
 }
 
+/* ------------------------------------------------------------------ COLREG candidates (§10b) */
+/* colreg_scores(out, idx, n, U, cos, sin, q0, q1, psi_los, near, horizon, margin)
+ * ColregNominal._scores: for the n candidates idx (addresses of float64 out[n], intp idx[n],
+ * float64 U, cos, sin over every candidate), the worst clearance score over the near circles
+ * (a tuple of (x, y, r, vx, vy, pass_port) tuples): the least distance of the straight-line
+ * relative motion over the horizon minus radius and margin, at most -1 for a pass-port target
+ * passing on the wrong side while closing.  Element by element as numpy computes it there. */
+static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 12 || !PyTuple_CheckExact(args[9])) {
+        PyErr_SetString(PyExc_TypeError, "colreg_scores(out, idx, n, U, cos, sin, q0, q1, "
+                                         "psi_los, near, horizon, margin)");
+        return NULL;
+    }
+    double *out = (double *)PyLong_AsVoidPtr(args[0]);
+    const Py_ssize_t *idx = (const Py_ssize_t *)PyLong_AsVoidPtr(args[1]);
+    Py_ssize_t n = PyLong_AsSsize_t(args[2]);
+    const double *U = (const double *)PyLong_AsVoidPtr(args[3]);
+    const double *co = (const double *)PyLong_AsVoidPtr(args[4]);
+    const double *si = (const double *)PyLong_AsVoidPtr(args[5]);
+    double q0 = PyFloat_AsDouble(args[6]), q1 = PyFloat_AsDouble(args[7]);
+    double psi = PyFloat_AsDouble(args[8]);
+    double horizon = PyFloat_AsDouble(args[10]), margin = PyFloat_AsDouble(args[11]);
+    if (PyErr_Occurred())
+        return NULL;
+    Py_ssize_t m = PyTuple_GET_SIZE(args[9]);
+    if (m < 1 || m > MAX_ROWS) {
+        PyErr_SetString(PyExc_ValueError, "colreg_scores: 1 to 64 near circles");
+        return NULL;
+    }
+    double ex[MAX_ROWS], ey[MAX_ROWS], tvx[MAX_ROWS], tvy[MAX_ROWS], rm[MAX_ROWS];
+    int port[MAX_ROWS];
+    for (Py_ssize_t j = 0; j < m; j++) {
+        PyObject *cr = PyTuple_GET_ITEM(args[9], j);
+        double v[6];
+        if (tuple_of(cr, 6, "near circle") || unpack(cr, v, 6))
+            return NULL;
+        ex[j] = q0 - v[0];
+        ey[j] = q1 - v[1];
+        rm[j] = v[2] + margin;
+        tvx[j] = v[3];
+        tvy[j] = v[4];
+        port[j] = v[5] != 0.0;
+    }
+    double c = cos(psi), s = sin(psi);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Py_ssize_t k = idx[i];
+        double vx = U[k] * (c * co[k] - s * si[k]);
+        double vy = U[k] * (s * co[k] + c * si[k]);
+        double worst = 0.0;
+        for (Py_ssize_t j = 0; j < m; j++) {
+            double wx = vx - tvx[j], wy = vy - tvy[j];
+            double ew = ex[j] * wx + ey[j] * wy;
+            double ww = wx * wx + wy * wy + 1e-12;
+            double ts = -ew / ww;
+            if (ts < 0.0) ts = 0.0; /* np.clip(ts, 0, horizon) */
+            if (ts > horizon) ts = horizon;
+            double d2 = (ex[j] * ex[j] + ey[j] * ey[j]) + ts * (2.0 * ew + ts * ww);
+            double sc = sqrt(d2 > 0.0 ? d2 : 0.0) - rm[j];
+            if (port[j] && ew < 0.0 && ey[j] * wx - ex[j] * wy <= 0.0 && sc > -1.0)
+                sc = -1.0;
+            if (j == 0 || sc < worst)
+                worst = sc;
+        }
+        out[i] = worst;
+    }
+    Py_RETURN_NONE;
+}
+
 /* targets_in(u, c, v, moving): VirtualVessel._publish's copy of the targets' inputs, for each
  * pair (i, k) of the flattened tuple moving: c[i] = [u[k], u[k+1]], v[i] = [u[k+2], u[k+3]]. */
 static PyObject *targets_in(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1592,6 +1662,8 @@ static PyMethodDef methods[] = {
      "PotentialVS._evaluate (docs/equations.md §3d)"},
     {"speed_filter", (PyCFunction)(void (*)(void))speed_filter, METH_FASTCALL,
      "SpeedUnicycleVS._filter (docs/equations.md §10)"},
+    {"colreg_scores", (PyCFunction)(void (*)(void))colreg_scores, METH_FASTCALL,
+     "ColregNominal._scores (docs/equations.md §10b)"},
     {"targets_in", (PyCFunction)(void (*)(void))targets_in, METH_FASTCALL,
      "VirtualVessel._publish's copy of the targets' inputs (docs/equations.md §9)"},
     {"unicycle_advance", (PyCFunction)(void (*)(void))unicycle_advance, METH_FASTCALL,
