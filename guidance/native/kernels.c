@@ -1569,6 +1569,52 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
     Py_RETURN_NONE;
 }
 
+/* modified_jumps(path, q, l, c, sigmas, deltas, fixed) -> jumps taken
+ * ModifiedObstacleVS._jump for every circle (the variable-speed VS's, whose nominal then runs
+ * in Python): l (a list of ints) written. */
+static PyObject *modified_jumps(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "modified_jumps(path, q, l, c, sigmas, deltas, fixed)");
+        return NULL;
+    }
+    PathC p;
+    double q[2];
+    if (path_of(args[0], &p) || list_of(args[1], 2, "q") || read_n(args[1], q, 2))
+        return NULL;
+    Py_ssize_t n = PyList_Check(args[3]) ? PyList_GET_SIZE(args[3]) : -1;
+    if (n < 0 || n > MAX_ROWS) {
+        PyErr_SetString(PyExc_ValueError, "modified_jumps: 0 to 64 circles");
+        return NULL;
+    }
+    long l[MAX_ROWS];
+    double sig[MAX_ROWS], del[MAX_ROWS], fix[MAX_ROWS];
+    if (long_list(args[2], n, "l", l) || doubles_of(args[4], n, "sigmas", sig)
+        || doubles_of(args[5], n, "deltas", del) || doubles_of(args[6], n, "fixed", fix))
+        return NULL;
+    long jumped = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (fix[i] != 0.0)
+            continue;
+        PyObject *ci = PyList_GET_ITEM(args[3], i);
+        double cx, cy;
+        if (list_of(ci, 2, "centre") || get(ci, 0, &cx) || get(ci, 1, &cy))
+            return NULL;
+        double sl = (double)l[i] * sig[i], sm = (double)(-l[i]) * sig[i];
+        double da = py_hypot(q[0] - (cx + sl * p.N1), q[1] - (cy + sl * p.N2));
+        double db = py_hypot(q[0] - (cx + sm * p.N1), q[1] - (cy + sm * p.N2));
+        if (da - db <= -del[i]) {
+            PyObject *li = PyLong_FromLong(-l[i]);
+            if (li == NULL)
+                return NULL;
+            PyList_SetItem(args[2], i, li);
+            jumped++;
+        }
+    }
+    return PyLong_FromLong(jumped);
+}
+
 /* targets_in(u, c, v, moving): VirtualVessel._publish's copy of the targets' inputs, for each
  * pair (i, k) of the flattened tuple moving: c[i] = [u[k], u[k+1]], v[i] = [u[k+2], u[k+3]]. */
 static PyObject *targets_in(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1664,6 +1710,8 @@ static PyMethodDef methods[] = {
      "SpeedUnicycleVS._filter (docs/equations.md §10)"},
     {"colreg_scores", (PyCFunction)(void (*)(void))colreg_scores, METH_FASTCALL,
      "ColregNominal._scores (docs/equations.md §10b)"},
+    {"modified_jumps", (PyCFunction)(void (*)(void))modified_jumps, METH_FASTCALL,
+     "ModifiedObstacleVS._jump over every circle (docs/equations.md §3c)"},
     {"targets_in", (PyCFunction)(void (*)(void))targets_in, METH_FASTCALL,
      "VirtualVessel._publish's copy of the targets' inputs (docs/equations.md §9)"},
     {"unicycle_advance", (PyCFunction)(void (*)(void))unicycle_advance, METH_FASTCALL,

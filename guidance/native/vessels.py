@@ -168,16 +168,16 @@ def speed(vs: Any) -> Evaluate | None:
     prm = (vs.u_d, vs.u_min, vs.a_max, vs.T_u, vs.omega_sat, vs.gamma, vs.t0, vs.Q[0][0],
            vs.Q[1][1], 1.0 if vs.filtered else 0.0)
     sig, y, kernel, reference = tuple(vs.sigmas), vs.y, k.speed_filter, vs._filter
-    jump, nominal, n = vs._jump, vs._nominal, len(vs._c)
+    jumps, nominal = k.modified_jumps, vs._nominal
+    per = (tuple(vs.sigmas), tuple(vs.deltas), tuple(1.0 if f else 0.0 for f in vs.fixed))
 
     def evaluate(h: float | None, flow: bool) -> None:
         if flow:
             vs._flow(h)
         qx, qy = vs.q
         Zx, Zy = vs.Z
-        q, Z = (qx, qy), (Zx, Zy)
-        for i in range(n):
-            jump(i, q, Z)
+        for _ in range(jumps(geom, vs.q, vs.l, vs._c, *per)):  # ModifiedObstacleVS._jump
+            vs._count_jump()
         vs._u_star = vs.u_d
         V1 = nominal(qx, qy, Zx, Zy)
         if kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v, vs.radii, sig, vs.jumps, y,
