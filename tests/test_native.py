@@ -17,7 +17,7 @@ import pytest
 from cosim import native as cosim_native
 from cosim.execution import Execution
 from guidance import native
-from guidance.modified import ModifiedObstacleVS
+from guidance.modified import ModifiedObstacleVS, SpeedUnicycleVS
 from guidance.path import Path as GPath
 from guidance.plant import ShipPlant
 from guidance.potential import PotentialVS
@@ -119,6 +119,43 @@ def test_imazu_targets_are_bit_identical(case: str) -> None:
     ref, fast = _run(sc, False, 900.0), _run(sc, True, 900.0)
     assert np.array_equal(fast.to_numpy(), ref.to_numpy(), equal_nan=True)
     assert ref["vs_qp_active"].sum() > 0 or ref["vs_jumps"].max() > 0
+
+
+@pytest.mark.parametrize("csv, case", [("imazu_colreg.csv", "imazu_colreg_21"),
+                                       ("imazu_sbmpc.csv", "imazu_sbmpc_21")])
+def test_the_variable_speed_designs_are_bit_identical(csv: str, case: str,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """The COLREG and SB-MPC designs (the variable-speed VS, a plug-in nominal): the filter's
+    kernel and, for COLREG, the candidates' scores give the reference's time series bit for
+    bit, and the reference filter never runs in their loop."""
+    sc = next(s for s in load(ROOT / "scenarios" / csv) if s.id == case)
+    ref = _run(sc, False, 1500.0)
+    calls = _Count(monkeypatch, SpeedUnicycleVS, "_filter")
+    fast = _run(sc, True, 1500.0)
+    assert np.array_equal(fast.to_numpy(), ref.to_numpy(), equal_nan=True)
+    # the speed changes (COLREG slows down) and the logic jumps; SB-MPC's QP acts too
+    assert (ref["vs_U2"] != 0.0).sum() > 1000 and ref["vs_jumps"].max() > 0
+    assert calls.n <= 1
+
+
+def test_the_colreg_scores_are_numpys() -> None:
+    """The candidates' scores of the COLREG nominal through the kernel equal numpy's, bit for
+    bit, on random encounters (pass-port targets and static circles)."""
+    from guidance.colreg import ColregNominal
+
+    chooser = ColregNominal(2.28, 0.5)
+    rnd = random.Random(3)
+    for _ in range(200):
+        near = [(rnd.uniform(-2000, 2000), rnd.uniform(-2000, 2000), rnd.uniform(50, 400),
+                 rnd.uniform(-4, 4), rnd.uniform(-4, 4),
+                 rnd.choice(["head_on", "crossing_give_way", "static", "overtaking"]),
+                 rnd.uniform(0, 3000)) for _ in range(rnd.randint(1, 4))]
+        idx = np.array(sorted(rnd.sample(range(chooser.U.size), 50)), dtype=np.intp)
+        q, psi = (rnd.uniform(-500, 500), rnd.uniform(-500, 500)), rnd.uniform(-3.2, 3.2)
+        with native.use_native(False):
+            ref = chooser._scores(idx, q, psi, near)
+        fast = chooser._scores(idx, q, psi, near)
+        assert np.array_equal(fast, ref)
 
 
 def _random_vs(seed: int):
