@@ -1569,6 +1569,27 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
     Py_RETURN_NONE;
 }
 
+/* held_nominal(psi, Zx, Zy, omega_sat, lam) -> V1: UnicycleVS._nominal between a plug-in's
+ * calls, its held course psi turned into the heading-rate nominal of method 1. */
+static PyObject *held_nominal(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "held_nominal(psi, Zx, Zy, omega_sat, lam)");
+        return NULL;
+    }
+    double v[5];
+    for (int i = 0; i < 5; i++) {
+        v[i] = PyFloat_AsDouble(args[i]);
+        if (v[i] == -1.0 && PyErr_Occurred())
+            return NULL;
+    }
+    double Zdx = cos(v[0]), Zdy = sin(v[0]), Zx = v[1], Zy = v[2], ws = v[3], lam = v[4];
+    double zt1 = Zdx * Zx + Zdy * Zy;
+    double zt2 = -Zdy * Zx + Zdx * Zy;
+    return PyFloat_FromDouble(-ws * zt2 / sqrt(1.0 - lam * lam * zt1 * zt1));
+}
+
 /* modified_jumps(path, q, l, c, sigmas, deltas, fixed) -> jumps taken
  * ModifiedObstacleVS._jump for every circle (the variable-speed VS's, whose nominal then runs
  * in Python): l (a list of ints) written. */
@@ -1710,6 +1731,8 @@ static PyMethodDef methods[] = {
      "SpeedUnicycleVS._filter (docs/equations.md §10)"},
     {"colreg_scores", (PyCFunction)(void (*)(void))colreg_scores, METH_FASTCALL,
      "ColregNominal._scores (docs/equations.md §10b)"},
+    {"held_nominal", (PyCFunction)(void (*)(void))held_nominal, METH_FASTCALL,
+     "UnicycleVS._nominal with a plug-in's held course (docs/plugins.md)"},
     {"modified_jumps", (PyCFunction)(void (*)(void))modified_jumps, METH_FASTCALL,
      "ModifiedObstacleVS._jump over every circle (docs/equations.md §3c)"},
     {"targets_in", (PyCFunction)(void (*)(void))targets_in, METH_FASTCALL,

@@ -51,14 +51,25 @@ def hot_calls(vs: Any, publish: Callable[[float], None] | None,
 
 
 def _flow(vs: Any) -> Callable[[float], None]:
-    """The VS's flow: the unicycle's through its kernel, the others' own."""
+    """The VS's flow: the unicycles' through the kernel of ``_advance``, the others' own."""
+    from guidance.modified import SpeedUnicycleVS
     from guidance.vessels import UnicycleVS
 
     k = native.kernels()
-    if k is None or type(vs)._flow is not UnicycleVS._flow:
+    if k is None:
         return vs._flow
     advance, q, Z, y, u_d = k.unicycle_advance, vs.q, vs.Z, vs.y, vs.u_d
-    return lambda h: advance(q, Z, y, u_d, h)
+    if type(vs)._flow is UnicycleVS._flow:
+        return lambda h: advance(q, Z, y, u_d, h)
+    if type(vs)._flow is SpeedUnicycleVS._flow:
+        u_min = vs.u_min
+
+        def speed_flow(h: float) -> None:  # SpeedUnicycleVS._flow
+            u = vs.speed
+            advance(q, Z, y, u, h)
+            vs.speed = min(max(u + vs.a * h, u_min), u_d)
+        return speed_flow
+    return vs._flow
 
 
 def _geometry(vs: Any) -> tuple[float, ...]:
@@ -171,6 +182,8 @@ def speed(vs: Any) -> Evaluate | None:
     jumps, nominal = k.modified_jumps, vs._nominal
     per = (tuple(vs.sigmas), tuple(vs.deltas), tuple(1.0 if f else 0.0 for f in vs.fixed))
 
+    held, ws, lam = k.held_nominal, vs.omega_sat, vs.lam
+
     def evaluate(h: float | None, flow: bool) -> None:
         if flow:
             vs._flow(h)
@@ -179,7 +192,12 @@ def speed(vs: Any) -> Evaluate | None:
         for _ in range(jumps(geom, vs.q, vs.l, vs._c, *per)):  # ModifiedObstacleVS._jump
             vs._count_jump()
         vs._u_star = vs.u_d
-        V1 = nominal(qx, qy, Zx, Zy)
+        if vs.plugin is not None and vs._held is not None and vs._t < vs._next_call:
+            # between the plug-in's calls: its held course and speed (UnicycleVS._command)
+            vs._u_star = vs._held[1]
+            V1 = held(vs._held[0], Zx, Zy, ws, lam)
+        else:
+            V1 = nominal(qx, qy, Zx, Zy)
         if kernel(geom, prm, vs.q, vs.Z, vs.l, vs._c, vs._v, vs.radii, sig, vs.jumps, y,
                   vs.speed, vs._u_star, V1, h):
             vs.omega, vs.a = y[_OMEGA], y[_U2]
