@@ -126,6 +126,15 @@ class ColregNominal:
         self._overtake_order = np.argsort(self._overtake_cost, kind="stable")
         n = self.U.size
         self._chunks = [(0, min(n, 160)), (min(n, 160), min(n, 640)), (min(n, 640), n)]
+        self._chunk_tuple = tuple(self._chunks)
+        for arr in (self.U, self.dpsi, self.cost, self._cos, self._sin, self._order,
+                    self._overtake_cost, self._overtake_order):
+            arr.flags.writeable = False  # the kernels hold their addresses (docs/native.md)
+        #: the addresses the kernel reads: (order, cost) plain and overtaking; U, cos, sin
+        self._addr = ((self._order.ctypes.data, self.cost.ctypes.data),
+                      (self._overtake_order.ctypes.data, self._overtake_cost.ctypes.data),
+                      (self.U.ctypes.data, self._cos.ctypes.data, self._sin.ctypes.data))
+        self._speed_list = [float(v) for v in sp]
         self.choice: int | None = None
         self.next_t = -math.inf
         self.escort_until = -math.inf
@@ -173,6 +182,39 @@ class ColregNominal:
             score = np.where(wrong, np.minimum(score, -1.0), score)
         return score.min(axis=0)
 
+    def _pick(self, overtaking: bool, held: int | None, q: tuple[float, float],
+              psi_los: float, near: list[tuple[float, float, float, float, float, str, float]]
+              ) -> int:
+        """The cheapest candidate (by the overtaking costs when ``overtaking``) whose worst
+        score is not negative, tried in order of cost a chunk at a time with the held
+        candidate (its cost less the hysteresis); if none clears everything, the cheapest of
+        those that violate least (docs/equations.md §10b).  Through the compiled kernel when
+        the kernels are on (docs/native.md), the same choice."""
+        tu = self.t
+        kern = native.kernels()
+        if kern is not None and len(near) <= 64:
+            circles = tuple((float(cr[0]), float(cr[1]), float(cr[2]), float(cr[3]),
+                             float(cr[4]), 1.0 if cr[5] in PASS_PORT else 0.0) for cr in near)
+            order_at, cost_at = self._addr[1 if overtaking else 0]
+            return int(kern.colreg_pick(
+                order_at, self._chunk_tuple, -1 if held is None else held, tu.hysteresis,
+                cost_at, self.U.size, *self._addr[2], q[0], q[1], psi_los, circles,
+                tu.horizon, tu.margin))
+        every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
+                             (self.cost, self._order))
+        for a, b in self._chunks:
+            idx = order[a:b] if held is None else np.append(order[a:b], held)
+            worst = self._scores(idx, q, psi_los, near)
+            cost = every_cost[idx]
+            if held is not None:
+                cost[-1] -= tu.hysteresis
+            ok = worst >= 0.0
+            if ok.any():
+                return int(idx[int(np.argmin(np.where(ok, cost, np.inf)))])
+        idx = np.arange(self.U.size)
+        worst = self._scores(idx, q, psi_los, near)
+        return int(np.argmin(np.where(worst >= worst.max() - 1e-9, every_cost, np.inf)))
+
     def _escorting(self, t: float, q: tuple[float, float], qd: tuple[float, float],
                    near: list[tuple[float, float, float, float, float, str, float]]) -> bool:
         """Whether the VS runs alongside a target (a circle within ``escort_distance``, the
@@ -206,27 +248,11 @@ class ColregNominal:
         if self.choice is not None:  # the candidate nearest the held heading and speed
             off = math.remainder(self.held[0] - psi_los, 2.0 * math.pi)
             j = int(round((off + math.pi) / self._step)) % self._n
-            held = int(np.argmin(np.abs(self._speeds - self.held[1]))) * self._n + j
-        k = None
-        every_cost, order = self.cost, self._order
-        if near and all(cr[5] in ("overtaking", "static") for cr in near):
-            every_cost, order = self._overtake_cost, self._overtake_order
-        if not near:  # nothing to keep clear of: the path's LOS course at full speed
-            k = int(self._order[0])
-        for a, b in self._chunks if near else ():
-            idx = order[a:b] if held is None else np.append(order[a:b], held)
-            worst = self._scores(idx, q, psi_los, near)
-            cost = every_cost[idx]
-            if held is not None:
-                cost[-1] -= tu.hysteresis
-            ok = worst >= 0.0
-            if ok.any():
-                k = int(idx[int(np.argmin(np.where(ok, cost, np.inf)))])
-                break
-        if k is None:  # no candidate clears everything: the one that violates least
-            idx = np.arange(self.U.size)
-            worst = self._scores(idx, q, psi_los, near)
-            k = int(np.argmin(np.where(worst >= worst.max() - 1e-9, every_cost, np.inf)))
+            dev = [abs(v - self.held[1]) for v in self._speed_list]
+            held = dev.index(min(dev)) * self._n + j  # np.argmin: the first least
+        overtaking = bool(near) and all(cr[5] in ("overtaking", "static") for cr in near)
+        # nothing to keep clear of: the path's LOS course at full speed
+        k = self._pick(overtaking, held, q, psi_los, near) if near else int(self._order[0])
         self.choice = k
         speed = float(self.U[k])
         qd = velocity if velocity is not None else (u * Z[0], u * Z[1])

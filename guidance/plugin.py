@@ -425,40 +425,52 @@ def call(nominal: Nominal, s: Situation) -> Command:
     :class:`Command` of finite numbers, or a call slower than ``nominal.budget`` (in the
     main thread it is interrupted when the budget runs out; elsewhere it is measured) is a
     :class:`PluginError` naming the nominal and ``t``."""
-    name, budget = type(nominal).name, float(nominal.budget)
-    where = f"nominal {name!r} ({_origin(nominal)}) at t = {s.t:.6g} s"
-    timed = threading.current_thread() is threading.main_thread() and hasattr(signal,
-                                                                               "setitimer")
+    budget = float(nominal.budget)
+    timed = threading.main_thread() is threading.current_thread() and _TIMER
     old = None
     t0 = time.perf_counter()
     try:
         if timed:
-            old = signal.signal(signal.SIGALRM, _alarm)
+            old = _set_handler(signal.SIGALRM, _alarm)
             signal.setitimer(signal.ITIMER_REAL, budget)
         out = nominal.command(s)
     except _OverBudget:
-        raise PluginError(f"{where}: a call took longer than its budget of {budget:g} s "
-                          "(stopped)") from None
+        raise PluginError(f"{_where(nominal, s)}: a call took longer than its budget of "
+                          f"{budget:g} s (stopped)") from None
     except Exception as e:
-        raise PluginError(f"{where}: raised {type(e).__name__}: {e}") from None
+        raise PluginError(f"{_where(nominal, s)}: raised {type(e).__name__}: {e}") from None
     finally:
         if timed:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
-            signal.signal(signal.SIGALRM, old if old is not None else signal.SIG_DFL)
+            _set_handler(signal.SIGALRM, old if old is not None else signal.SIG_DFL)
     took = time.perf_counter() - t0
     if took > budget:
-        raise PluginError(f"{where}: a call took {took:.3g} s, over its budget of "
-                          f"{budget:g} s")
+        raise PluginError(f"{_where(nominal, s)}: a call took {took:.3g} s, over its budget "
+                          f"of {budget:g} s")
     if not isinstance(out, Command):
-        raise PluginError(f"{where}: returned {type(out).__name__}, not a Command")
+        raise PluginError(f"{_where(nominal, s)}: returned {type(out).__name__}, not a Command")
     try:
         finite = math.isfinite(out.course) and math.isfinite(out.speed)
     except TypeError:
         finite = False
     if not finite:
-        raise PluginError(f"{where}: returned a command that is not finite "
+        raise PluginError(f"{_where(nominal, s)}: returned a command that is not finite "
                           f"(course {out.course}, speed {out.speed})")
     return out
+
+
+#: whether a call can be interrupted when its budget runs out (an interval timer)
+_TIMER = hasattr(signal, "setitimer")
+try:  # signal.signal looks every handler it returns up among its enums (an exception per
+    # call for a function: some 20 µs, a plug-in call's worth); the C function under it
+    # sets and returns the same handlers without that
+    from _signal import signal as _set_handler
+except ImportError:  # not CPython
+    _set_handler = signal.signal
+
+
+def _where(nominal: Nominal, s: Situation) -> str:
+    return f"nominal {type(nominal).name!r} ({_origin(nominal)}) at t = {s.t:.6g} s"
 
 
 def _origin(nominal: Nominal) -> str:

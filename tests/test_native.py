@@ -158,6 +158,30 @@ def test_the_colreg_scores_are_numpys() -> None:
         assert np.array_equal(fast, ref)
 
 
+def test_the_colreg_choice_is_numpys() -> None:
+    """The COLREG nominal's choice through the kernel (the chunks, the held candidate with its
+    hysteresis, and the least violation when nothing clears) is the numpy reference's, on
+    random encounters; some of them leave no admissible candidate."""
+    from guidance.colreg import ColregNominal
+
+    chooser = ColregNominal(2.28, 0.5)
+    rnd = random.Random(5)
+    fallbacks = 0
+    for trial in range(300):
+        near = [(rnd.uniform(-1500, 1500), rnd.uniform(-1500, 1500), rnd.uniform(50, 900),
+                 rnd.uniform(-4, 4), rnd.uniform(-4, 4),
+                 rnd.choice(["head_on", "crossing_give_way", "static", "overtaking"]),
+                 rnd.uniform(0, 3000)) for _ in range(rnd.randint(1, 5))]
+        q, psi = (rnd.uniform(-300, 300), rnd.uniform(-300, 300)), rnd.uniform(-3.2, 3.2)
+        held = None if trial % 3 == 0 else rnd.randrange(chooser.U.size)
+        with native.use_native(False):
+            ref = chooser._pick(trial % 2 == 0, held, q, psi, near)
+            fallbacks += bool((chooser._scores(np.arange(chooser.U.size), q, psi, near)
+                               < 0.0).all())
+        assert chooser._pick(trial % 2 == 0, held, q, psi, near) == ref
+    assert 10 < fallbacks < 290
+
+
 def _random_vs(seed: int):
     """A random VS of the kind ``seed`` picks (every kind the kernels serve, both inline
     nominals over eight seeds): one to three circles near a straight path, a start off it."""

@@ -26,7 +26,13 @@ def kernels() -> ModuleType | None:
     """The kernel module when native kernels are on and can be built, else ``None``."""
     if not enabled():
         return None
-    return extension(NAME, SOURCE, {"ship_rhs.h": ship_rhs_header()})
+    if not _built:  # looked up once per process: it is asked for in the hot loop
+        _built.append(extension(NAME, SOURCE, {"ship_rhs.h": ship_rhs_header()}))
+    return _built[0]
+
+
+#: the kernel module (or ``None`` when it could not be built), once looked up
+_built: list[ModuleType | None] = []
 
 
 @functools.cache

@@ -1506,10 +1506,78 @@ static PyObject *speed_filter(PyObject *self, PyObject *const *args, Py_ssize_t 
  * (a tuple of (x, y, r, vx, vy, pass_port) tuples): the least distance of the straight-line
  * relative motion over the horizon minus radius and margin, at most -1 for a pass-port target
  * passing on the wrong side while closing.  Element by element as numpy computes it there. */
+/* The near circles of the COLREG nominal prepared for scoring (ColregNominal._scores). */
+typedef struct {
+    Py_ssize_t m;
+    double ex[MAX_ROWS], ey[MAX_ROWS], tvx[MAX_ROWS], tvy[MAX_ROWS], rm[MAX_ROWS];
+    int port[MAX_ROWS];
+    double c, s, horizon;
+    const double *U, *co, *si;
+} Near;
+
+static int near_of(Near *nr, PyObject *near, double q0, double q1, double psi, double horizon,
+                   double margin)
+{
+    if (!PyTuple_CheckExact(near)) {
+        PyErr_SetString(PyExc_TypeError, "colreg: near must be a tuple");
+        return -1;
+    }
+    Py_ssize_t m = PyTuple_GET_SIZE(near);
+    if (m < 1 || m > MAX_ROWS) {
+        PyErr_SetString(PyExc_ValueError, "colreg_scores: 1 to 64 near circles");
+        return -1;
+    }
+    nr->m = m;
+    for (Py_ssize_t j = 0; j < m; j++) {
+        PyObject *cr = PyTuple_GET_ITEM(near, j);
+        double v[6];
+        if (tuple_of(cr, 6, "near circle") || unpack(cr, v, 6))
+            return -1;
+        nr->ex[j] = q0 - v[0];
+        nr->ey[j] = q1 - v[1];
+        nr->rm[j] = v[2] + margin;
+        nr->tvx[j] = v[3];
+        nr->tvy[j] = v[4];
+        nr->port[j] = v[5] != 0.0;
+    }
+    nr->c = cos(psi);
+    nr->s = sin(psi);
+    nr->horizon = horizon;
+    return 0;
+}
+
+/* The worst score of candidate k over the near circles, as numpy computes it in _scores. */
+static double near_score(const Near *nr, Py_ssize_t k)
+{
+    const double *U = nr->U, *co = nr->co, *si = nr->si;
+    double c = nr->c, s = nr->s;
+    double vx = U[k] * (c * co[k] - s * si[k]);
+    double vy = U[k] * (s * co[k] + c * si[k]);
+    double worst = 0.0;
+    for (Py_ssize_t j = 0; j < nr->m; j++) {
+        double ex = nr->ex[j], ey = nr->ey[j];
+        double wx = vx - nr->tvx[j], wy = vy - nr->tvy[j];
+        double ew = ex * wx + ey * wy;
+        double ww = wx * wx + wy * wy + 1e-12;
+        double ts = -ew / ww;
+        if (ts < 0.0) ts = 0.0; /* np.clip(ts, 0, horizon) */
+        if (ts > nr->horizon) ts = nr->horizon;
+        double d2 = (ex * ex + ey * ey) + ts * (2.0 * ew + ts * ww);
+        double sc = sqrt(d2 > 0.0 || isnan(d2) ? d2 : 0.0) - nr->rm[j]; /* np.maximum */
+        if (nr->port[j] && ew < 0.0 && ey * wx - ex * wy <= 0.0 && sc > -1.0)
+            sc = -1.0;
+        if (j == 0 || sc < worst || isnan(sc)) /* score.min(axis=0): a NaN is kept */
+            worst = sc;
+    }
+    return worst;
+}
+
+/* colreg_scores(out, idx, n, U, cos, sin, q0, q1, psi_los, near, horizon, margin):
+ * ColregNominal._scores, out[i] the worst score of candidate idx[i]. */
 static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 12 || !PyTuple_CheckExact(args[9])) {
+    if (nargs != 12) {
         PyErr_SetString(PyExc_TypeError, "colreg_scores(out, idx, n, U, cos, sin, q0, q1, "
                                          "psi_los, near, horizon, margin)");
         return NULL;
@@ -1517,56 +1585,110 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
     double *out = (double *)PyLong_AsVoidPtr(args[0]);
     const Py_ssize_t *idx = (const Py_ssize_t *)PyLong_AsVoidPtr(args[1]);
     Py_ssize_t n = PyLong_AsSsize_t(args[2]);
-    const double *U = (const double *)PyLong_AsVoidPtr(args[3]);
-    const double *co = (const double *)PyLong_AsVoidPtr(args[4]);
-    const double *si = (const double *)PyLong_AsVoidPtr(args[5]);
+    Near nr;
+    nr.U = (const double *)PyLong_AsVoidPtr(args[3]);
+    nr.co = (const double *)PyLong_AsVoidPtr(args[4]);
+    nr.si = (const double *)PyLong_AsVoidPtr(args[5]);
     double q0 = PyFloat_AsDouble(args[6]), q1 = PyFloat_AsDouble(args[7]);
     double psi = PyFloat_AsDouble(args[8]);
     double horizon = PyFloat_AsDouble(args[10]), margin = PyFloat_AsDouble(args[11]);
-    if (PyErr_Occurred())
+    if (PyErr_Occurred() || near_of(&nr, args[9], q0, q1, psi, horizon, margin))
         return NULL;
-    Py_ssize_t m = PyTuple_GET_SIZE(args[9]);
-    if (m < 1 || m > MAX_ROWS) {
-        PyErr_SetString(PyExc_ValueError, "colreg_scores: 1 to 64 near circles");
-        return NULL;
-    }
-    double ex[MAX_ROWS], ey[MAX_ROWS], tvx[MAX_ROWS], tvy[MAX_ROWS], rm[MAX_ROWS];
-    int port[MAX_ROWS];
-    for (Py_ssize_t j = 0; j < m; j++) {
-        PyObject *cr = PyTuple_GET_ITEM(args[9], j);
-        double v[6];
-        if (tuple_of(cr, 6, "near circle") || unpack(cr, v, 6))
-            return NULL;
-        ex[j] = q0 - v[0];
-        ey[j] = q1 - v[1];
-        rm[j] = v[2] + margin;
-        tvx[j] = v[3];
-        tvy[j] = v[4];
-        port[j] = v[5] != 0.0;
-    }
-    double c = cos(psi), s = sin(psi);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        Py_ssize_t k = idx[i];
-        double vx = U[k] * (c * co[k] - s * si[k]);
-        double vy = U[k] * (s * co[k] + c * si[k]);
-        double worst = 0.0;
-        for (Py_ssize_t j = 0; j < m; j++) {
-            double wx = vx - tvx[j], wy = vy - tvy[j];
-            double ew = ex[j] * wx + ey[j] * wy;
-            double ww = wx * wx + wy * wy + 1e-12;
-            double ts = -ew / ww;
-            if (ts < 0.0) ts = 0.0; /* np.clip(ts, 0, horizon) */
-            if (ts > horizon) ts = horizon;
-            double d2 = (ex[j] * ex[j] + ey[j] * ey[j]) + ts * (2.0 * ew + ts * ww);
-            double sc = sqrt(d2 > 0.0 ? d2 : 0.0) - rm[j];
-            if (port[j] && ew < 0.0 && ey[j] * wx - ex[j] * wy <= 0.0 && sc > -1.0)
-                sc = -1.0;
-            if (j == 0 || sc < worst)
-                worst = sc;
-        }
-        out[i] = worst;
-    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        out[i] = near_score(&nr, idx[i]);
     Py_RETURN_NONE;
+}
+
+/* colreg_pick(order, chunks, held, hysteresis, cost, n_all, U, cos, sin, q0, q1, psi_los,
+ * near, horizon, margin) -> k: ColregNominal._pick, the cheapest admissible candidate of the
+ * first chunk of `order` that has one (the held candidate, -1 for none, tried with every
+ * chunk at its cost less the hysteresis), else the cheapest of those that violate least. */
+static PyObject *colreg_pick(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 15 || !PyTuple_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "colreg_pick(order, chunks, held, hysteresis, cost, "
+                                         "n_all, U, cos, sin, q0, q1, psi_los, near, horizon, "
+                                         "margin)");
+        return NULL;
+    }
+    const Py_ssize_t *order = (const Py_ssize_t *)PyLong_AsVoidPtr(args[0]);
+    Py_ssize_t held = PyLong_AsSsize_t(args[2]);
+    double hyst = PyFloat_AsDouble(args[3]);
+    const double *cost = (const double *)PyLong_AsVoidPtr(args[4]);
+    Py_ssize_t n_all = PyLong_AsSsize_t(args[5]);
+    Near nr;
+    nr.U = (const double *)PyLong_AsVoidPtr(args[6]);
+    nr.co = (const double *)PyLong_AsVoidPtr(args[7]);
+    nr.si = (const double *)PyLong_AsVoidPtr(args[8]);
+    double q0 = PyFloat_AsDouble(args[9]), q1 = PyFloat_AsDouble(args[10]);
+    double psi = PyFloat_AsDouble(args[11]);
+    double horizon = PyFloat_AsDouble(args[13]), margin = PyFloat_AsDouble(args[14]);
+    if (PyErr_Occurred() || near_of(&nr, args[12], q0, q1, psi, horizon, margin))
+        return NULL;
+    if (held < -1 || held >= n_all) {
+        PyErr_SetString(PyExc_ValueError, "colreg_pick: held out of range");
+        return NULL;
+    }
+    Py_ssize_t nch = PyTuple_GET_SIZE(args[1]);
+    for (Py_ssize_t c = 0; c < nch; c++) {
+        PyObject *ab = PyTuple_GET_ITEM(args[1], c);
+        if (!PyTuple_CheckExact(ab) || PyTuple_GET_SIZE(ab) != 2) {
+            PyErr_SetString(PyExc_TypeError, "colreg_pick: chunks are (a, b) pairs");
+            return NULL;
+        }
+        Py_ssize_t a = PyLong_AsSsize_t(PyTuple_GET_ITEM(ab, 0));
+        Py_ssize_t b = PyLong_AsSsize_t(PyTuple_GET_ITEM(ab, 1));
+        if (PyErr_Occurred())
+            return NULL;
+        if (a < 0 || b > n_all || a > b) {
+            PyErr_SetString(PyExc_ValueError, "colreg_pick: chunk out of range");
+            return NULL;
+        }
+        /* argmin(where(worst >= 0, cost, inf)) over order[a:b] (+ held): the first least */
+        Py_ssize_t best = -1;
+        double best_cost = INFINITY;
+        Py_ssize_t len = b - a + (held >= 0 ? 1 : 0);
+        for (Py_ssize_t i = 0; i < len; i++) {
+            int is_held = i == b - a;
+            Py_ssize_t k = is_held ? held : order[a + i];
+            if (!(near_score(&nr, k) >= 0.0))
+                continue;
+            double ck = is_held ? cost[k] - hyst : cost[k];
+            if (best < 0 || ck < best_cost) {
+                best = k;
+                best_cost = ck;
+            }
+        }
+        if (best >= 0)
+            return PyLong_FromSsize_t(best);
+    }
+    /* none clears everything: argmin(where(worst >= worst.max() - 1e-9, cost, inf)) over
+     * every candidate in its own order */
+    double *worst = PyMem_Malloc((size_t)(n_all > 0 ? n_all : 1) * sizeof(double));
+    if (worst == NULL)
+        return PyErr_NoMemory();
+    double top = -INFINITY;
+    int nan = 0;
+    for (Py_ssize_t k = 0; k < n_all; k++) {
+        worst[k] = near_score(&nr, k);
+        if (isnan(worst[k]))
+            nan = 1;
+        else if (worst[k] > top)
+            top = worst[k];
+    }
+    Py_ssize_t best = 0;
+    double best_cost = INFINITY;
+    if (!nan) {  /* numpy's max of an array with a NaN is NaN: nothing compares, index 0 */
+        for (Py_ssize_t k = 0; k < n_all; k++) {
+            if (worst[k] >= top - 1e-9 && cost[k] < best_cost) {
+                best = k;
+                best_cost = cost[k];
+            }
+        }
+    }
+    PyMem_Free(worst);
+    return PyLong_FromSsize_t(best);
 }
 
 /* held_nominal(psi, Zx, Zy, omega_sat, lam) -> V1: UnicycleVS._nominal between a plug-in's
@@ -1679,23 +1801,32 @@ static PyObject *targets_in(PyObject *self, PyObject *const *args, Py_ssize_t na
     Py_RETURN_NONE;
 }
 
-/* unicycle_advance(q, Z, y, u, h): UnicycleVS._advance with omega = y[9] (the VS's omega
- * output, the heading rate it applies over the step). */
+/* unicycle_advance(q, Z, y, u, h[, a, u_min, u_d]): UnicycleVS._advance with omega = y[9]
+ * (the VS's omega output, the heading rate it applies over the step); with the speed's rate
+ * and bounds, SpeedUnicycleVS._flow: returns the new speed min(max(u + a h, u_min), u_d). */
 static PyObject *unicycle_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
     double q[2], Z[2], w;
-    if (nargs != 5 || list_of(args[0], 2, "q") || list_of(args[1], 2, "Z")
+    if ((nargs != 5 && nargs != 8) || list_of(args[0], 2, "q") || list_of(args[1], 2, "Z")
         || list_of(args[2], 10, "y")) {
         if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "unicycle_advance(q, Z, y, u, h)");
+            PyErr_SetString(PyExc_TypeError, "unicycle_advance(q, Z, y, u, h[, a, u_min, u_d])");
         return NULL;
     }
     double u = PyFloat_AsDouble(args[3]), h = PyFloat_AsDouble(args[4]);
     if (PyErr_Occurred() || read_n(args[0], q, 2) || read_n(args[1], Z, 2) || get(args[2], 9, &w)
         || unicycle_flow(args[0], args[1], q, Z, u, w, h))
         return NULL;
-    Py_RETURN_NONE;
+    if (nargs == 5)
+        Py_RETURN_NONE;
+    double a = PyFloat_AsDouble(args[5]), lo = PyFloat_AsDouble(args[6]);
+    double hi = PyFloat_AsDouble(args[7]);
+    if (PyErr_Occurred())
+        return NULL;
+    double x = u + a * h;
+    double m = lo > x ? lo : x; /* Python's max(x, lo): x unless lo is greater */
+    return PyFloat_FromDouble(hi < m ? hi : m); /* min(m, hi) */
 }
 
 /* hypot(x, y): the kernels' math.hypot, exposed so that the tests can hold it to Python's. */
@@ -1731,6 +1862,8 @@ static PyMethodDef methods[] = {
      "SpeedUnicycleVS._filter (docs/equations.md §10)"},
     {"colreg_scores", (PyCFunction)(void (*)(void))colreg_scores, METH_FASTCALL,
      "ColregNominal._scores (docs/equations.md §10b)"},
+    {"colreg_pick", (PyCFunction)(void (*)(void))colreg_pick, METH_FASTCALL,
+     "ColregNominal._pick (docs/equations.md §10b)"},
     {"held_nominal", (PyCFunction)(void (*)(void))held_nominal, METH_FASTCALL,
      "UnicycleVS._nominal with a plug-in's held course (docs/plugins.md)"},
     {"modified_jumps", (PyCFunction)(void (*)(void))modified_jumps, METH_FASTCALL,

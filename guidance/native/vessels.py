@@ -65,9 +65,7 @@ def _flow(vs: Any) -> Callable[[float], None]:
         u_min = vs.u_min
 
         def speed_flow(h: float) -> None:  # SpeedUnicycleVS._flow
-            u = vs.speed
-            advance(q, Z, y, u, h)
-            vs.speed = min(max(u + vs.a * h, u_min), u_d)
+            vs.speed = advance(q, Z, y, vs.speed, h, vs.a, u_min, u_d)
         return speed_flow
     return vs._flow
 
@@ -184,13 +182,17 @@ def speed(vs: Any) -> Evaluate | None:
 
     held, ws, lam = k.held_nominal, vs.omega_sat, vs.lam
 
+    advance = _flow(vs)
+
     def evaluate(h: float | None, flow: bool) -> None:
         if flow:
-            vs._flow(h)
+            advance(h)  # type: ignore[arg-type]
         qx, qy = vs.q
         Zx, Zy = vs.Z
-        for _ in range(jumps(geom, vs.q, vs.l, vs._c, *per)):  # ModifiedObstacleVS._jump
+        n = jumps(geom, vs.q, vs.l, vs._c, *per)  # ModifiedObstacleVS._jump
+        while n:
             vs._count_jump()
+            n -= 1
         vs._u_star = vs.u_d
         if vs.plugin is not None and vs._held is not None and vs._t < vs._next_call:
             # between the plug-in's calls: its held course and speed (UnicycleVS._command)
