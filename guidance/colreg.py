@@ -130,10 +130,11 @@ class ColregNominal:
         for arr in (self.U, self.dpsi, self.cost, self._cos, self._sin, self._order,
                     self._overtake_cost, self._overtake_order):
             arr.flags.writeable = False  # the kernels hold their addresses (docs/native.md)
-        #: the addresses the kernel reads: (order, cost) plain and overtaking; U, cos, sin
-        self._addr = ((self._order.ctypes.data, self.cost.ctypes.data),
-                      (self._overtake_order.ctypes.data, self._overtake_cost.ctypes.data),
-                      (self.U.ctypes.data, self._cos.ctypes.data, self._sin.ctypes.data))
+        #: the addresses the kernel reads: (order, cost), plain and overtaking; U, cos, sin
+        self._ranked: dict[bool, tuple[int, int]] = {
+            False: (self._order.ctypes.data, self.cost.ctypes.data),
+            True: (self._overtake_order.ctypes.data, self._overtake_cost.ctypes.data)}
+        self._uvw = (self.U.ctypes.data, self._cos.ctypes.data, self._sin.ctypes.data)
         self._speed_list = [float(v) for v in sp]
         self.choice: int | None = None
         self.next_t = -math.inf
@@ -195,10 +196,10 @@ class ColregNominal:
         if kern is not None and len(near) <= 64:
             circles = tuple((float(cr[0]), float(cr[1]), float(cr[2]), float(cr[3]),
                              float(cr[4]), 1.0 if cr[5] in PASS_PORT else 0.0) for cr in near)
-            order_at, cost_at = self._addr[1 if overtaking else 0]
+            order_at, cost_at = self._ranked[overtaking]
             return int(kern.colreg_pick(
                 order_at, self._chunk_tuple, -1 if held is None else held, tu.hysteresis,
-                cost_at, self.U.size, *self._addr[2], q[0], q[1], psi_los, circles,
+                cost_at, self.U.size, *self._uvw, q[0], q[1], psi_los, circles,
                 tu.horizon, tu.margin))
         every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
                              (self.cost, self._order))
