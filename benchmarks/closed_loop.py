@@ -7,7 +7,8 @@ FMPy (the FMU's ``doStep`` called by FMPy's own wrapper, nothing else).
 Prints communication steps per second of the loop (set-up excluded) for each case with the
 compiled kernels (docs/native.md) and with the Python reference (``SHIPCOSIM_NATIVE=0``),
 measured in turns in this one process, their ratio, and how many times the bare plant loop's
-time a step takes (``x plant``: bare FMPy steps/s over the loop's).  ``--against REV`` also
+time a step takes (``x plant``: bare FMPy steps/s over the loop's; the bare loop is measured
+before and after the cases, and the better of the two counts).  ``--against REV`` also
 measures the code of an earlier commit (exported with ``git archive`` into a temporary folder,
 its own FMU cache), interleaved case by case with this tree on the same machine, and prints the
 two side by side with their ratio.
@@ -145,11 +146,12 @@ def main() -> None:
         sys.exit("the compiled kernels are not available here (docs/native.md)")
     bare = bare_fmpy_rate(repeats=args.repeats)
     if not args.against:
+        rows = [(sc.id, *both_rates(sc, args.repeats)) for sc in _cases()]
+        bare = max(bare, bare_fmpy_rate(repeats=args.repeats))  # the best of before and after
         print(f"{'case':16s} {'kernels':>10s} {'reference':>10s} {'ratio':>7s} {'x plant':>8s} "
               f"{'x bar':>7s}")
-        for sc in _cases():
-            fast, ref = both_rates(sc, args.repeats)
-            print(f"{sc.id:16s} {fast:10.0f} {ref:10.0f} {fast / ref:7.2f} {bare / fast:8.1f} "
+        for case, fast, ref in rows:
+            print(f"{case:16s} {fast:10.0f} {ref:10.0f} {fast / ref:7.2f} {bare / fast:8.1f} "
                   f"{fast / BAR:7.2f}")
         print(f"{'bare FMPy':16s} {bare:10.0f} {'':10s} {'':7s} {1.0:8.1f} {bare / BAR:7.2f}"
               "   (plant doStep alone)")
@@ -160,14 +162,17 @@ def main() -> None:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
-        print(f"{'case':16s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} "
-              f"{'x plant':>8s} {'x bar':>7s}")
+        rows = []
         for sc in _cases():
             old = _old_rate(tree, Path(sc.source), sc.id, args.repeats, Path(tmp) / "cache")
-            new = rate(sc, args.repeats)
-            print(f"{sc.id:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {bare / new:8.1f} "
-                  f"{new / BAR:7.2f}")
-        print(f"{'bare FMPy':16s} {bare:10.0f}   (plant doStep alone)")
+            rows.append((sc.id, rate(sc, args.repeats), old))
+    bare = max(bare, bare_fmpy_rate(repeats=args.repeats))  # the best of before and after
+    print(f"{'case':16s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} "
+          f"{'x plant':>8s} {'x bar':>7s}")
+    for case, new, old in rows:
+        print(f"{case:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {bare / new:8.1f} "
+              f"{new / BAR:7.2f}")
+    print(f"{'bare FMPy':16s} {bare:10.0f}   (plant doStep alone)")
 
 
 if __name__ == "__main__":
