@@ -2,7 +2,10 @@
 time split into simulation (the cases' ``wall_s`` in ``summary.csv``: building and running
 each case) and the rest (start-up, writing the folders, figures, comparison and report), and
 the ratio to the simulation time (bar: under 2).  ``--against REV`` also runs an earlier
-commit's tree (``git archive``) the same way, interleaved, in the same process.
+commit's tree (``git archive``) the same way, interleaved, in the same process.  Each tree's
+first run starts from an empty cache (``SHIPCOSIM_CACHE``): the first run of a fresh clone,
+the plant FMU's build and the kernels' compilation included (``cold``); the best of the
+``--repeats`` runs after it is ``warm``.
 
 Run: ``python benchmarks/main_job.py [--against REV] [--repeats N]``.
 """
@@ -49,7 +52,7 @@ def run(tree: Path, cache: Path | None = None) -> tuple[float, float, int]:
 
 
 def _line(name: str, wall: float, sim: float, n: int) -> str:
-    return (f"{name:12s} {n:5d} {wall:8.2f} {sim:8.2f} {wall - sim:8.2f} {wall / sim:7.2f}")
+    return (f"{name:17s} {n:5d} {wall:8.2f} {sim:8.2f} {wall - sim:8.2f} {wall / sim:7.2f}")
 
 
 def main() -> None:
@@ -57,28 +60,34 @@ def main() -> None:
     ap.add_argument("--against", metavar="REV", help="also run this git revision")
     ap.add_argument("--repeats", type=int, default=2, help="best of N runs")
     args = ap.parse_args()
-    print(f"{'tree':12s} {'cases':>5s} {'wall s':>8s} {'sim s':>8s} {'rest s':>8s} "
+    print(f"{'tree':17s} {'cases':>5s} {'wall s':>8s} {'sim s':>8s} {'rest s':>8s} "
           f"{'x sim':>7s}   (bar: x sim < {BAR:g})")
     with tempfile.TemporaryDirectory() as tmp:
-        old = None
+        trees = {"this": ROOT}
         if args.against:
             old = Path(tmp) / "old"
             old.mkdir()
             arc = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
                                  check=True, capture_output=True).stdout
             subprocess.run(["tar", "-x", "-C", str(old)], input=arc, check=True)
-            run(old, Path(tmp) / "cache")  # builds its FMU once
-        run(ROOT)  # warm: the FMU cache, the file system
+            trees[args.against[:12]] = old
+        # the first run of a fresh clone: an empty cache, so the plant FMU and (where the tree
+        # has them) the compiled kernels are built inside the measured time
+        cold = {name: run(tree, Path(tmp) / f"cache-{i}") for i, (name, tree)
+                in enumerate(trees.items())}
         best: dict[str, tuple[float, float, int]] = {}
         for _ in range(args.repeats):
-            for name, tree in (("this", ROOT), (args.against or "", old)):
-                if tree is None:
-                    continue
-                r = run(tree, Path(tmp) / "cache" if tree is old else None)
+            for i, (name, tree) in enumerate(trees.items()):
+                r = run(tree, Path(tmp) / f"cache-{i}")
                 if name not in best or r[0] < best[name][0]:
                     best[name] = r
-        for name, r in best.items():
-            print(_line(name[:12], *r))
+        for name in trees:
+            print(_line(f"{name} cold", *cold[name]))
+            print(_line(f"{name} warm", *best[name]))
+        if args.against:
+            a, b = trees
+            print(f"wall ratio ({b} over this): cold {cold[b][0] / cold[a][0]:.2f}, "
+                  f"warm {best[b][0] / best[a][0]:.2f}")
 
 
 if __name__ == "__main__":
