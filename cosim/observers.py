@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from cosim import native
-from cosim.slave import SlaveError
+from cosim.slave import Slave, SlaveError
 from cosim.system import System
 
 Hook = Callable[[int, float], "str | None"]
@@ -88,6 +88,8 @@ class Recorder(Observer):
     def __init__(self, record: Mapping[str, str] | Sequence[str]) -> None:
         self.record = dict(record) if isinstance(record, Mapping) else {s: s for s in record}
         self.rows = 0
+        self._resolved: dict[str, tuple[Slave, str, int]] = {}  # until start: nothing recorded
+        self._t0 = self._h = 0.0
 
     def start(self, system: System, n_steps: int, t0: float, h: float) -> Hook:
         self._resolved = {col: system.signal(sig) for col, sig in self.record.items()}
@@ -149,6 +151,8 @@ class Recorder(Observer):
             data[col] = self.arr[: self.rows, self._offset[(s.name, kind)] + i].copy()
             var = s.inputs[i] if kind == "u" else s.outputs[i]
             units[col] = var.unit
+        if not self._resolved:  # the run failed before it started recording: no rows
+            data = {col: np.empty(0) for col in self.record}
         t = self._t0 + np.arange(self.rows) * self._h
         df = pd.DataFrame(data, index=pd.Index(t, name="t"))
         df.attrs["units"] = Units(units | {"t": "s"})

@@ -344,6 +344,25 @@ def test_non_finite_signal_stops_with_error_and_keeps_partial_results() -> None:
     assert list(part.df["a.y"]) == [2.0, 2.0, 2.0, 2.0]
 
 
+class Unplanned(Src):
+    """A slave whose fast path cannot be set up: the run fails before its first step."""
+
+    def hot_calls(self):  # type: ignore[no-untyped-def]
+        raise RuntimeError("no fast path for unplanned")
+
+
+def test_a_run_that_fails_before_recording_reports_its_own_error() -> None:
+    """The error of the set-up is the one reported (not the recorder's, which has nothing),
+    with the recorded columns and no rows."""
+    sys_ = _build(("unplanned.y", "a.u"), slaves=[Unplanned("unplanned"), Gain("a")])
+    with pytest.raises(SimulationError) as e:
+        Execution(sys_, H, record={"ay": "a.y", "uy": "unplanned.y"}).run(10.0)
+    assert "no fast path for unplanned" in str(e.value)
+    part = e.value.result
+    assert part.stop_reason == "error" and list(part.df.columns) == ["ay", "uy"]
+    assert len(part.df) == 0
+
+
 def test_fmu_error_status_becomes_an_exception_naming_fmu_call_and_message(fmu2: Path) -> None:
     s = FMUSlave(fmu2, "ship", start={"m": -1.0})
     with pytest.raises(FMUError) as e:

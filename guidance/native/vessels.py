@@ -58,10 +58,13 @@ def _flow(vs: Any) -> Callable[[float], None]:
     k = native.kernels()
     if k is None:
         return vs._flow
+    own = type(vs)._flow
+    if own is not UnicycleVS._flow and own is not SpeedUnicycleVS._flow:
+        return vs._flow
     advance, q, Z, y, u_d = k.unicycle_advance, vs.q, vs.Z, vs.y, vs.u_d
-    if type(vs)._flow is UnicycleVS._flow:
+    if own is UnicycleVS._flow:
         return lambda h: advance(q, Z, y, u_d, h)
-    if type(vs)._flow is SpeedUnicycleVS._flow:
+    if own is SpeedUnicycleVS._flow:
         u_min = vs.u_min
 
         def speed_flow(h: float) -> None:  # SpeedUnicycleVS._flow
