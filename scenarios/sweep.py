@@ -190,12 +190,17 @@ def run_task(run: Run, spec: ShipSpec, blobs: Mapping[str, bytes],
             res.df.to_parquet(buf, index=True, use_dictionary=False)  # 3 x faster for floats
             data = buf.getvalue()
     except Exception as e:
-        row = {c: math.nan for c in SUMMARY_ALL}
-        row |= {"id": run.scenario.id, "stop_reason": "error", "steps": 0,
-                "error": f"{type(e).__name__}: {' '.join(str(e).split())}",
-                "wall_s": time.perf_counter() - t0, "vs_safe": False}
-        data, enc = None, []
+        return failed(run, f"{type(e).__name__}: {e}", time.perf_counter() - t0)
     return {"row": row, "timeseries": data, "encounters": enc}
+
+
+def failed(run: Run, error: str, wall: float = 0.0) -> dict[str, Any]:
+    """The result of a run that did not run through: every summary column NaN, the error on
+    one line (docs/sweeps.md)."""
+    row: dict[str, Any] = {c: math.nan for c in SUMMARY_ALL}
+    row |= {"id": run.scenario.id, "stop_reason": "error", "steps": 0,
+            "error": " ".join(error.split()), "wall_s": wall, "vs_safe": False}
+    return {"row": row, "timeseries": None, "encounters": []}
 
 
 def ship_spec(ship: str | Path, ports: str | Path | None, flag: str = "--ship",
@@ -474,41 +479,94 @@ def _compute(cl: Cluster, todo: list[Run], specs: dict[str, ShipSpec],
              blobs: dict[str, bytes], root: Path, done: dict[str, dict[str, Any]],
              timeseries: bool, progress: bool,
              plugins: tuple[tuple[str, str | None], ...] = ()) -> None:
-    """Submit the runs, write each one as it arrives; Ctrl-C cancels the rest."""
+    """Submit the runs, write each one as it arrives; Ctrl-C cancels the rest.  A run the
+    cluster loses (a killed worker held its inputs: Dask cancels it as forgotten) is sent again
+    with its inputs, up to :data:`RESUBMITS` times; one that kills the workers it runs on
+    (Dask's ``KilledWorker``) is a failed row, as is one lost every time (docs/sweeps.md)."""
     from dask.distributed import as_completed
 
     from cosim.interrupt import check
 
     bar = None
+    sub = _Submitter(cl, specs, blobs, timeseries, plugins)
     try:
-        needed = {h for x in todo for h in specs[x.run_id].blobs}
-        remote = {h: cl.client.scatter(blobs[h], broadcast=True) for h in sorted(needed)}
-        futs = {}
         for x in todo:
-            sp = specs[x.run_id]
-            futs[cl.client.submit(run_task, x, sp, {h: remote[h] for h in sp.blobs},
-                                  timeseries, plugins, pure=False)] = x
-        if progress:
-            import sys
-
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(futs), desc="sweep", unit="run", file=sys.stderr)
-        ac = as_completed(futs)
+            sub.submit(x)
+        bar = _bar(len(sub.futs)) if progress else None
+        ac = as_completed(list(sub.futs))
+        sent: dict[str, int] = {}
         while not ac.is_empty():
             # blocks until a run is back: a first SIGINT/SIGTERM only records itself and is
             # acted on here, at the latest one run later (cosim.interrupt)
             for f in ac.next_batch(block=True):
-                x, result = futs[f], f.result()
+                x = sub.futs.pop(f)
+                result = _outcome(f, x, sent)
+                if result is None:  # lost by the cluster: its inputs again, and the run
+                    ac.add(sub.submit(x))
+                    continue
                 write_run(root, x, result)
                 done[x.run_id] = result["row"]
                 if bar is not None:
                     bar.update(1)
             check()
     except KeyboardInterrupt:
-        for f in list(futs):
+        for f in list(sub.futs):
             f.cancel()
         raise
     finally:
         if bar is not None:
             bar.close()
+
+
+def _bar(total: int) -> Any:
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="sweep", unit="run", file=sys.stderr)
+
+
+class _Submitter:
+    """Sends runs to the cluster with the ship's files, scattered once to every worker (and
+    again when a run that needs them was lost)."""
+
+    def __init__(self, cl: Cluster, specs: dict[str, ShipSpec], blobs: dict[str, bytes],
+                 timeseries: bool, plugins: tuple[tuple[str, str | None], ...]) -> None:
+        self.cl, self.specs, self.blobs = cl, specs, blobs
+        self.timeseries, self.plugins = timeseries, plugins
+        self.remote: dict[str, Any] = {}
+        self.futs: dict[Any, Run] = {}
+
+    def submit(self, x: Run) -> Any:
+        sp = self.specs[x.run_id]
+        for h in sp.blobs:
+            if h not in self.remote:
+                self.remote[h] = self.cl.client.scatter(self.blobs[h], broadcast=True)
+            elif self.remote[h].status != "finished":  # lost: again, under a new key
+                self.remote[h] = self.cl.client.scatter(self.blobs[h], broadcast=True,
+                                                        hash=False)
+        f = self.cl.client.submit(run_task, x, sp, {h: self.remote[h] for h in sp.blobs},
+                                  self.timeseries, self.plugins, pure=False)
+        self.futs[f] = x
+        return f
+
+
+#: how many times a run the cluster lost is sent again before it counts as failed
+RESUBMITS = 3
+
+
+def _outcome(f: Any, x: Run, sent: dict[str, int]) -> dict[str, Any] | None:
+    """The run's result; ``None`` to send it again (the cluster lost it)."""
+    from concurrent.futures import CancelledError
+
+    from distributed import KilledWorker
+
+    try:
+        return dict(f.result())
+    except CancelledError as e:
+        sent[x.run_id] = sent.get(x.run_id, 0) + 1
+        if sent[x.run_id] <= RESUBMITS:
+            return None
+        return failed(x, f"lost by the cluster {sent[x.run_id]} times ({e})")
+    except KilledWorker as e:
+        return failed(x, f"KilledWorker: {e}")

@@ -175,6 +175,32 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
     _assert_equal_to_serial(out, _serial(grid))
 
 
+def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """The ship's files of the first run are dropped from the cluster while it waits (as when
+    the worker holding them is killed): Dask cancels the run as forgotten, and the sweep sends
+    the files and the run again instead of ending on an internal error."""
+    import scenarios.sweep as sw
+
+    real, sent = sw._Submitter.submit, []
+
+    def submit(self: sw._Submitter, x: sw.Run) -> object:
+        f = real(self, x)
+        sent.append(x.run_id)
+        if len(sent) == 1:
+            self.cl.client.cancel(list(self.remote.values()), force=True)
+        return f
+
+    monkeypatch.setattr(sw._Submitter, "submit", submit)
+    out = tmp_path / "sw"
+    assert main(["sweep", str(THESIS), "--case", "7.3.1", "--grid", "T_B=30,60", "--grid",
+                 "t_end=20", "--out", str(out), "--scheduler", cluster["address"],
+                 "--no-progress"]) == 0
+    table = pd.read_parquet(out / "sweep.parquet")
+    assert len(table) == 2 and (table["stop_reason"] != "error").all()
+    assert sent.count(sent[0]) >= 2 and set(sent) == set(table["run_id"])
+
+
 def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path, cluster: dict) -> None:
     out = tmp_path / "sw"
     cmd = [sys.executable, "-m", "scenarios.cli", "sweep", str(THESIS), "--case", "7.6.1",
