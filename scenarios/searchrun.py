@@ -17,6 +17,7 @@ import pandas as pd
 from cosim.files import atomic_write, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
+from scenarios.resend import Submitter
 from scenarios.search import (
     Pending,
     Search,
@@ -102,7 +103,7 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
     centre = _centre(s)
     specs, blobs = ship_specs([centre], None, None)
     spec = specs[centre.run_id]
-    remote = {h: cl.client.scatter(b, broadcast=True) for h, b in blobs.items()}
+    sub = Submitter(cl.client, blobs, run_task, False, s.plugins)
     try:
         while True:
             done, running = finished(study)
@@ -113,13 +114,16 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
                          study.get_trials(deepcopy=False)] + [-1]) + 1
             trials = ask(s, study, meth, n, client, batch)
             runs = [run_point(s, t) for t in trials]
-            futs = {cl.client.submit(run_task, r, spec, {h: remote[h] for h in spec.blobs},
-                                     False, s.plugins, pure=False): (t, r, time.perf_counter())
-                    for r, t in zip(runs, trials)}
+            ac = as_completed([sub.submit((t, r, time.perf_counter()), r, spec)
+                               for r, t in zip(runs, trials)])
             values = {}
-            for f in as_completed(futs):
-                t, r, t0 = futs[f]
-                values[id(t)] = record(s, study, t, _result(f, r), time.perf_counter() - t0)
+            for f in ac:
+                t, r, t0 = sub.futs.pop(f)
+                result = _result(sub, f, r)
+                if result is None:  # lost by the cluster: sent again (scenarios.resend)
+                    ac.add(sub.submit((t, r, t0), r, spec))
+                    continue
+                values[id(t)] = record(s, study, t, result, time.perf_counter() - t0)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix_str(_best(study))
@@ -135,14 +139,17 @@ def _centre(s: Search) -> Any:
     return run_point(s, Pending({p.name: 0.5 * (p.lo + p.hi) for p in s.params}, {}))
 
 
-def _result(fut: Any, run: Any) -> dict[str, Any]:
-    """A run's result, or a failed row when the cluster lost it (a worker gone for good)."""
+def _result(sub: Submitter, fut: Any, run: Any) -> dict[str, Any] | None:
+    """A run's result, ``None`` to send it again (the cluster lost it), or a failed row when
+    it failed for good (lost every time, a worker it killed, an error of the cluster)."""
     try:
-        return dict(fut.result())
+        out = sub.outcome(fut, id(run))
     except Exception as e:
-        return {"row": {"id": run.scenario.id, "stop_reason": "error",
-                        "error": f"{type(e).__name__}: {' '.join(str(e).split())}"},
-                "encounters": []}
+        out = f"{type(e).__name__}: {e}"
+    if out is None or isinstance(out, dict):
+        return out
+    return {"row": {"id": run.scenario.id, "stop_reason": "error", "error": " ".join(
+        out.split())}, "encounters": []}
 
 
 def _bar(s: Search, study: Any) -> Any:

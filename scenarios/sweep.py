@@ -35,6 +35,7 @@ from cosim.errors import BudgetError
 from cosim.files import atomic_write, read_regular, writable_dir
 from cosim.units import osp_sidecar
 from scenarios import version
+from scenarios.resend import Submitter
 from scenarios.scenario import (
     SUMMARY_ALL,
     load,
@@ -480,30 +481,30 @@ def _compute(cl: Cluster, todo: list[Run], specs: dict[str, ShipSpec],
              timeseries: bool, progress: bool,
              plugins: tuple[tuple[str, str | None], ...] = ()) -> None:
     """Submit the runs, write each one as it arrives; Ctrl-C cancels the rest.  A run the
-    cluster loses (a killed worker held its inputs: Dask cancels it as forgotten) is sent again
-    with its inputs, up to :data:`RESUBMITS` times; one that kills the workers it runs on
-    (Dask's ``KilledWorker``) is a failed row, as is one lost every time (docs/sweeps.md)."""
+    cluster loses is sent again; one lost every time, or one that kills the workers it runs
+    on, is a failed row (:mod:`scenarios.resend`, docs/sweeps.md)."""
     from dask.distributed import as_completed
 
     from cosim.interrupt import check
 
     bar = None
-    sub = _Submitter(cl, specs, blobs, timeseries, plugins)
+    sub = Submitter(cl.client, blobs, run_task, timeseries, plugins)
     try:
         for x in todo:
-            sub.submit(x)
+            sub.submit(x, x, specs[x.run_id])
         bar = _bar(len(sub.futs)) if progress else None
         ac = as_completed(list(sub.futs))
-        sent: dict[str, int] = {}
         while not ac.is_empty():
             # blocks until a run is back: a first SIGINT/SIGTERM only records itself and is
             # acted on here, at the latest one run later (cosim.interrupt)
             for f in ac.next_batch(block=True):
                 x = sub.futs.pop(f)
-                result = _outcome(f, x, sent)
+                result = sub.outcome(f, x.run_id)
                 if result is None:  # lost by the cluster: its inputs again, and the run
-                    ac.add(sub.submit(x))
+                    ac.add(sub.submit(x, x, specs[x.run_id]))
                     continue
+                if isinstance(result, str):
+                    result = failed(x, result)
                 write_run(root, x, result)
                 done[x.run_id] = result["row"]
                 if bar is not None:
@@ -524,49 +525,3 @@ def _bar(total: int) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, desc="sweep", unit="run", file=sys.stderr)
-
-
-class _Submitter:
-    """Sends runs to the cluster with the ship's files, scattered once to every worker (and
-    again when a run that needs them was lost)."""
-
-    def __init__(self, cl: Cluster, specs: dict[str, ShipSpec], blobs: dict[str, bytes],
-                 timeseries: bool, plugins: tuple[tuple[str, str | None], ...]) -> None:
-        self.cl, self.specs, self.blobs = cl, specs, blobs
-        self.timeseries, self.plugins = timeseries, plugins
-        self.remote: dict[str, Any] = {}
-        self.futs: dict[Any, Run] = {}
-
-    def submit(self, x: Run) -> Any:
-        sp = self.specs[x.run_id]
-        for h in sp.blobs:
-            if h not in self.remote:
-                self.remote[h] = self.cl.client.scatter(self.blobs[h], broadcast=True)
-            elif self.remote[h].status != "finished":  # lost: again, under a new key
-                self.remote[h] = self.cl.client.scatter(self.blobs[h], broadcast=True,
-                                                        hash=False)
-        f = self.cl.client.submit(run_task, x, sp, {h: self.remote[h] for h in sp.blobs},
-                                  self.timeseries, self.plugins, pure=False)
-        self.futs[f] = x
-        return f
-
-
-#: how many times a run the cluster lost is sent again before it counts as failed
-RESUBMITS = 3
-
-
-def _outcome(f: Any, x: Run, sent: dict[str, int]) -> dict[str, Any] | None:
-    """The run's result; ``None`` to send it again (the cluster lost it)."""
-    from concurrent.futures import CancelledError
-
-    from distributed import KilledWorker
-
-    try:
-        return dict(f.result())
-    except CancelledError as e:
-        sent[x.run_id] = sent.get(x.run_id, 0) + 1
-        if sent[x.run_id] <= RESUBMITS:
-            return None
-        return failed(x, f"lost by the cluster {sent[x.run_id]} times ({e})")
-    except KilledWorker as e:
-        return failed(x, f"KilledWorker: {e}")

@@ -187,6 +187,26 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
     assert f"8 runs in {out}/search.parquet" in text
 
 
+def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,  # noqa: F811
+                                              monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture) -> None:
+    """The ship's files dropped from the cluster after the first run is sent: the run is sent
+    again and every run of the budget finishes (none is recorded as failed)."""
+    from tests.test_sweep import drop_first_files
+
+    sent = drop_first_files(monkeypatch)
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "search", str(_case(tmp_path, 200.0)), "--case", "cross",
+                           *PARAMS, "--budget", "3", "--batch", "3", "--method", "random",
+                           "--keep", "0", "--scheduler", cluster["address"], "--out",
+                           str(out), "--no-progress")
+    assert code == 0, err
+    t = pd.read_parquet(out / "search.parquet")
+    assert len(t) == 3 and (t["stop_reason"] != "error").all()
+    assert len(sent) >= 4 and sent.count(sent[0]) >= 2
+    assert _count(out / "search.db") == {"COMPLETE": 3}
+
+
 def _count(db: Path) -> dict[str, int]:
     con = sqlite3.connect(db)
     try:

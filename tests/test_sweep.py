@@ -175,30 +175,38 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
     _assert_equal_to_serial(out, _serial(grid))
 
 
-def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,
-                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    """The ship's files of the first run are dropped from the cluster while it waits (as when
-    the worker holding them is killed): Dask cancels the run as forgotten, and the sweep sends
-    the files and the run again instead of ending on an internal error."""
-    import scenarios.sweep as sw
+def drop_first_files(monkeypatch: pytest.MonkeyPatch) -> list:
+    """After the first run is sent, the ship's files it needs are dropped from the cluster
+    (as when the worker holding them is killed): Dask cancels that run as having lost its
+    dependencies.  Returns the list of the runs sent, in order."""
+    from scenarios.resend import Submitter
 
-    real, sent = sw._Submitter.submit, []
+    real, sent = Submitter.submit, []
 
-    def submit(self: sw._Submitter, x: sw.Run) -> object:
-        f = real(self, x)
-        sent.append(x.run_id)
+    def submit(self: Submitter, key: object, run: object, spec: object) -> object:
+        f = real(self, key, run, spec)
+        sent.append(run)
         if len(sent) == 1:
-            self.cl.client.cancel(list(self.remote.values()), force=True)
+            self.client.cancel(list(self.remote.values()), force=True)
         return f
 
-    monkeypatch.setattr(sw._Submitter, "submit", submit)
+    monkeypatch.setattr(Submitter, "submit", submit)
+    return sent
+
+
+def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """The sweep sends the files and the lost run again instead of ending on an internal
+    error (``scenarios.resend``)."""
+    sent = drop_first_files(monkeypatch)
     out = tmp_path / "sw"
     assert main(["sweep", str(THESIS), "--case", "7.3.1", "--grid", "T_B=30,60", "--grid",
                  "t_end=20", "--out", str(out), "--scheduler", cluster["address"],
                  "--no-progress"]) == 0
     table = pd.read_parquet(out / "sweep.parquet")
     assert len(table) == 2 and (table["stop_reason"] != "error").all()
-    assert sent.count(sent[0]) >= 2 and set(sent) == set(table["run_id"])
+    ids = [r.run_id for r in sent]
+    assert ids.count(ids[0]) >= 2 and set(ids) == set(table["run_id"])
 
 
 def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path, cluster: dict) -> None:
