@@ -165,7 +165,7 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
     out = tmp_path / "o"
     code, text, err = run_cli(capsys, "search", str(_case(tmp_path)), "--case", "cross",
                               *PARAMS, "--budget", "8", "--batch", "4", "--method", "cem",
-                              "--keep", "3", "--scheduler", cluster["address"], "--out",
+                              "--keep", "2", "--scheduler", cluster["address"], "--out",
                               str(out), "--no-progress")
     assert code == 0, err
     t = pd.read_parquet(out / "search.parquet")
@@ -180,7 +180,8 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
     assert main(["run", str(out / "worst.csv"), "--out", str(again), "--outputs", "csv",
                  "--no-progress"]) == 0
     w = pd.read_csv(again / "summary.csv")
-    best = t.sort_values("objective", kind="stable").head(3)
+    best = t.sort_values("objective", kind="stable").head(2)
+    assert len(w) == 2 and w["id"].is_unique
     for (_, a), (_, b) in zip(best.iterrows(), w.iterrows()):
         assert abs(a["min_clearance_os"] - b["min_clearance_os"]) <= 1e-9
         assert a["steps"] == b["steps"]
