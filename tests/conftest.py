@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import functools
 import os
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -160,3 +164,57 @@ def _clarabel(n: int, m: int, Q: tuple, lo: tuple | None, hi: tuple | None):  # 
     from guidance.qp import CvxpyFilter
 
     return CvxpyFilter(n, m, np.reshape(Q, (n, n)), lo, hi)
+
+
+#: the ``dask`` command of this environment (the scheduler and workers are started with it)
+DASK = str(Path(sys.executable).with_name("dask"))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for_workers(address: str, n: int, timeout: float = 60.0) -> None:
+    from dask.distributed import Client
+
+    with Client(address, timeout="20s") as c:
+        c.wait_for_workers(n, timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
+    """``dask scheduler`` and two ``dask worker`` processes (no nanny: a killed worker stays
+    dead) on loopback, each worker with its own FMU cache, as on other machines: one cluster
+    per test process for the sweep's and the search's tests (none of them kills a worker of
+    it: those that kill one start their own, ``tests.test_sweep.own_cluster``)."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path_factory.mktemp("dask")
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=open(logs / "s.log", "w"),
+                              stderr=subprocess.STDOUT)]
+    workers = []
+    for i in range(2):
+        env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"),
+                   DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
+        w = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
+                              "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
+                             env=env, stdout=open(logs / f"w{i}.log", "w"),
+                             stderr=subprocess.STDOUT)
+        workers.append(w)
+    procs += workers
+    try:
+        wait_for_workers(address, 2)
+        yield {"address": address, "workers": workers, "logs": logs}
+    finally:
+        # the workers first: a worker whose scheduler is gone waits to reconnect
+        for group in (workers, procs[:1]):
+            for p in group:
+                p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()

@@ -35,7 +35,6 @@ from scenarios.search import (
 from scenarios.searchmethods import method
 from scenarios.searchspace import cpa_of, place
 from tests.test_hardening import one_error_line, run_cli, tree
-from tests.test_sweep import cluster  # noqa: F401  (the real scheduler and workers)
 
 HEAD = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,obstacle_r,dt"
 PARAMS = ["--param", "T1.tcpa=200:500", "--param", "T1.dcpa=-300:300"]
@@ -160,7 +159,7 @@ def test_a_bad_search_is_one_line_and_writes_nothing(tmp_path: Path,
 
 
 # ================================================================ end to end on a cluster
-def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dict,  # noqa: F811
+def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dict,
                                                     capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "o"
     code, text, err = run_cli(capsys, "search", str(_case(tmp_path)), "--case", "cross",
@@ -188,7 +187,7 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
     assert f"8 runs in {out}/search.parquet" in text
 
 
-def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,  # noqa: F811
+def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,
                                               monkeypatch: pytest.MonkeyPatch,
                                               capsys: pytest.CaptureFixture) -> None:
     """The ship's files dropped from the cluster after the first run is sent: the run is sent
@@ -242,7 +241,7 @@ def _start(argv: list[str], db: Path, complete: int, poll: float = 0.2) -> subpr
 
 
 def test_a_killed_search_resumes_losing_at_most_its_batch(tmp_path: Path,
-                                                          cluster: dict) -> None:  # noqa: F811
+                                                          cluster: dict) -> None:
     out = tmp_path / "o"
     argv = _cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS, "--budget",
                 "24", "--batch", "4", "--method", "random", "--scheduler", cluster["address"],
@@ -265,7 +264,7 @@ def test_a_killed_search_resumes_losing_at_most_its_batch(tmp_path: Path,
 
 
 def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
-                                               cluster: dict) -> None:  # noqa: F811
+                                               cluster: dict) -> None:
     """Two clients on one study in one SQLite file, at the same time: the budget is the
     study's, every trial finished once, the database intact."""
     db = tmp_path / "shared.db"
@@ -311,7 +310,7 @@ def test_fail_stale_fails_only_this_folders_previous_client(tmp_path: Path) -> N
 
 
 def test_ctrl_c_leaves_a_consistent_database_and_table(tmp_path: Path,
-                                                       cluster: dict) -> None:  # noqa: F811
+                                                       cluster: dict) -> None:
     """SIGINT during a search: exit 130 with one line saying what is kept, no trial left
     running in the database, search.parquet listing exactly the finished ones."""
     out = tmp_path / "o"
@@ -354,7 +353,7 @@ def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
 
 
 def test_compare_random_runs_the_baseline_on_the_same_budget(
-        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:  # noqa: F811
+        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "o"
     code, _, err = run_cli(capsys, "search", str(_case(tmp_path, 300.0)), "--case", "cross",
                            *PARAMS, "--budget", "4", "--batch", "4", "--method", "tpe",

@@ -6,9 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,63 +19,15 @@ import pytest
 from scenarios.cli import main
 from scenarios.scenario import load, run_scenario, select
 from scenarios.sweep import parse_grid, parse_random, plan, run_id
+from tests.conftest import DASK, free_port, wait_for_workers
 from tests.test_plant_system import HEADER as PLANT_HEADER
 from tests.test_plant_system import ROW as PLANT_ROW
 from tests.test_plant_system import plant  # noqa: F401  (the two-FMU plant fixture)
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = ROOT / "scenarios" / "thesis.csv"
-DASK = str(Path(sys.executable).with_name("dask"))
 GRID = ["T_B=30,60,120", "current_speed=0,0.5,1,1.5", "t_end=60"]  # 12 short runs
 TIMING = {"wall_s", "steps_per_s"}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait_for_workers(address: str, n: int, timeout: float = 60.0) -> None:
-    from dask.distributed import Client
-
-    with Client(address, timeout="20s") as c:
-        c.wait_for_workers(n, timeout=timeout)
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
-    """``dask scheduler`` and two ``dask worker`` processes (no nanny: a killed worker stays
-    dead) on loopback, each worker with its own FMU cache, as on other machines."""
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    logs = tmp_path_factory.mktemp("dask")
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard"], stdout=open(logs / "s.log", "w"),
-                              stderr=subprocess.STDOUT)]
-    workers = []
-    for i in range(2):
-        env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"),
-                   DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
-        w = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
-                              "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
-                             env=env, stdout=open(logs / f"w{i}.log", "w"),
-                             stderr=subprocess.STDOUT)
-        workers.append(w)
-    procs += workers
-    try:
-        _wait_for_workers(address, 2)
-        yield {"address": address, "workers": workers, "logs": logs}
-    finally:
-        # the workers first: a worker whose scheduler is gone waits to reconnect
-        for group in (workers, procs[:1]):
-            for p in group:
-                p.terminate()
-            for p in group:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
 
 
 def _serial(grid: list[str]) -> dict[str, tuple[pd.DataFrame, dict]]:
@@ -136,7 +86,7 @@ def test_a_sweep_on_a_real_cluster_equals_the_serial_run(cluster: dict, serial: 
 def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
     """A scheduler and two workers (no nanny: a killed worker stays dead) of one test's own,
     for a test that kills one (it would spoil the shared one); all killed at the end."""
-    port = _free_port()
+    port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], stdout=subprocess.DEVNULL,
@@ -146,7 +96,7 @@ def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
           for _ in range(2)]
     try:
-        _wait_for_workers(address, 2)
+        wait_for_workers(address, 2)
         yield address, ws
     finally:
         for q in (*ws, sched):
