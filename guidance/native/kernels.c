@@ -494,6 +494,35 @@ static int flow_arg(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t at, doub
     return (*h == -1.0 && PyErr_Occurred()) ? -1 : 1;
 }
 
+/* The trailing arguments of the particle and potential kernels: the outputs y (24 + 3 n),
+ * the step h (None before the first: *have_h 0) and the optional flow step; with a flow,
+ * the Euler step pos += vel fh (the particle's xi and U, the potential's q and q_dot), pos
+ * written back to its list. */
+static int point_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t n, PyObject *pos_list,
+                      PyObject *vel_list, double *pos, int *have_h, double *h)
+{
+    if (list_of(args[8], 24 + 3 * n, "y"))
+        return -1;
+    *have_h = args[9] != Py_None;
+    *h = *have_h ? PyFloat_AsDouble(args[9]) : 0.0;
+    if (*h == -1.0 && PyErr_Occurred())
+        return -1;
+    double fh;
+    int flow = flow_arg(args, nargs, 10, &fh);
+    if (flow < 0)
+        return -1;
+    if (flow) {
+        double v[2];
+        if (read_n(vel_list, v, 2))
+            return -1;
+        pos[0] += v[0] * fh;
+        pos[1] += v[1] * fh;
+        if (write_n(pos_list, 0, pos, 2))
+            return -1;
+    }
+    return 0;
+}
+
 /* UnicycleVS._advance: q += u Z h, Z += S Z omega h renormalized; q, Z written. */
 static int unicycle_flow(PyObject *qlist, PyObject *Zlist, double *q, double *Z, double u,
                          double w, double h)
@@ -534,25 +563,10 @@ static PyObject *particle_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad))
         return NULL;
     PyObject *y = args[8];
-    if (list_of(y, 24 + 3 * n, "y"))
+    int have_h;
+    double h;
+    if (point_args(args, nargs, n, args[2], args[3], xi, &have_h, &h)) /* ParticleVS._flow */
         return NULL;
-    int have_h = args[9] != Py_None;
-    double h = have_h ? PyFloat_AsDouble(args[9]) : 0.0;
-    if (h == -1.0 && PyErr_Occurred())
-        return NULL;
-    double fh;
-    int flow = flow_arg(args, nargs, 10, &fh);
-    if (flow < 0)
-        return NULL;
-    if (flow) { /* ParticleVS._flow: xi += U h */
-        double U0[2];
-        if (read_n(args[3], U0, 2))
-            return NULL;
-        xi[0] += U0[0] * fh;
-        xi[1] += U0[1] * fh;
-        if (write_n(args[2], 0, xi, 2))
-            return NULL;
-    }
     double u_d = prm[0], k = prm[1], Q11 = prm[2], Q22 = prm[3], gamma = prm[4];
     double L = p.L, xi1 = xi[0], xi2 = xi[1];
     double qx = L * (xi1 * p.T1 + xi2 * p.N1) + p.d1x;
@@ -1206,25 +1220,10 @@ static PyObject *potential_eval(PyObject *self, PyObject *const *args, Py_ssize_
     if (jumps0 == -1 && PyErr_Occurred())
         return NULL;
     PyObject *y = args[8];
-    if (list_of(y, 24 + 3 * n, "y"))
+    int have_h;
+    double h;
+    if (point_args(args, nargs, n, args[2], args[3], q, &have_h, &h)) /* PotentialVS._flow */
         return NULL;
-    int have_h = args[9] != Py_None;
-    double h = have_h ? PyFloat_AsDouble(args[9]) : 0.0;
-    if (h == -1.0 && PyErr_Occurred())
-        return NULL;
-    double fh;
-    int flow = flow_arg(args, nargs, 10, &fh);
-    if (flow < 0)
-        return NULL;
-    if (flow) { /* PotentialVS._flow: q += q_dot h */
-        double qd0[2];
-        if (read_n(args[3], qd0, 2))
-            return NULL;
-        q[0] += qd0[0] * fh;
-        q[1] += qd0[1] * fh;
-        if (write_n(args[2], 0, q, 2))
-            return NULL;
-    }
     double gx = prm[0], gy = prm[1], Npx = prm[2], Npy = prm[3], beta_P = prm[4];
     double qx = q[0], qy = q[1];
     long jumped = 0;
