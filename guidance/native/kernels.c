@@ -801,6 +801,23 @@ static int doubles_of(PyObject *o, Py_ssize_t n, const char *what, double *out)
     return 0;
 }
 
+/* The head the unicycle kernels' arguments share: the path, params (k numbers), q and Z
+ * (lists of 2, read) and the circles (args 5 to 7: centres, velocities, radii; *n of them).
+ * Returns -1 on an error (set), 1 when the kernel declines (more than max circles), else 0. */
+static int unicycle_head(PyObject *const *args, int k, Py_ssize_t max, PathC *p, double *prm,
+                         double *q, double *Z, Py_ssize_t *n, double *cx, double *cy,
+                         double *vx, double *vy, double *rad)
+{
+    if (path_of(args[0], p) || tuple_of(args[1], k, "params") || unpack(args[1], prm, k)
+        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
+        || read_n(args[3], Z, 2))
+        return -1;
+    *n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
+    if (*n < 0 || *n > max)
+        return 1;
+    return circles(args[5], args[6], args[7], (int)*n, cx, cy, vx, vy, rad) ? -1 : 0;
+}
+
 /* modified_eval(path, params, q, Z, l, c, v, radii, sigmas, deltas, fixed, jumps, y)
  *   -> None (the reference takes this step) or the number of logic jumps taken
  * ModifiedObstacleVS._evaluate with an inline nominal: the jumps, the nominal, B0 on each
@@ -817,18 +834,14 @@ static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     PathC p;
     double prm[7], q[2], Z[2];
-    if (path_of(args[0], &p) || tuple_of(args[1], 7, "params") || unpack(args[1], prm, 7)
-        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
-        || read_n(args[3], Z, 2))
-        return NULL;
-    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
-    if (n < 0 || n > MAX_ROWS)
-        Py_RETURN_NONE;
+    Py_ssize_t n;
     double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    int head = unicycle_head(args, 7, MAX_ROWS, &p, prm, q, Z, &n, cx, cy, vx, vy, rad);
+    if (head)
+        return head < 0 ? NULL : Py_NewRef(Py_None);
     double sig[MAX_ROWS], del[MAX_ROWS], fix[MAX_ROWS], Bs[MAX_ROWS], a[MAX_ROWS], b[MAX_ROWS];
     long l[MAX_ROWS];
-    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad)
-        || long_list(args[4], n, "l", l) || doubles_of(args[8], n, "sigmas", sig)
+    if (long_list(args[4], n, "l", l) || doubles_of(args[8], n, "sigmas", sig)
         || doubles_of(args[9], n, "deltas", del) || doubles_of(args[10], n, "fixed", fix))
         return NULL;
     long jumps0 = PyLong_AsLong(args[11]);
@@ -965,18 +978,14 @@ static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssiz
     }
     PathC p;
     double prm[6], q[2], Z[2];
-    if (path_of(args[0], &p) || tuple_of(args[1], 6, "params") || unpack(args[1], prm, 6)
-        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
-        || read_n(args[3], Z, 2))
-        return NULL;
-    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
-    if (n < 0 || n > MAX_ROWS)
-        Py_RETURN_NONE;
+    Py_ssize_t n;
     double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    int head = unicycle_head(args, 6, MAX_ROWS, &p, prm, q, Z, &n, cx, cy, vx, vy, rad);
+    if (head)
+        return head < 0 ? NULL : Py_NewRef(Py_None);
     double cb[4 * MAX_ROWS], Bs[MAX_ROWS], a[MAX_ROWS], b[MAX_ROWS];
     long l0[MAX_ROWS], l1[MAX_ROWS];
-    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad)
-        || doubles_of(args[8], 4 * n, "cbf", cb) || list_of(args[4], n, "l"))
+    if (doubles_of(args[8], 4 * n, "cbf", cb) || list_of(args[4], n, "l"))
         return NULL;
     for (Py_ssize_t i = 0; i < n; i++) {
         long pair[2];
@@ -1395,18 +1404,14 @@ static PyObject *speed_filter(PyObject *self, PyObject *const *args, Py_ssize_t 
     }
     PathC p;
     double prm[10], q[2], Z[2];
-    if (path_of(args[0], &p) || tuple_of(args[1], 10, "params") || unpack(args[1], prm, 10)
-        || list_of(args[2], 2, "q") || read_n(args[2], q, 2) || list_of(args[3], 2, "Z")
-        || read_n(args[3], Z, 2))
-        return NULL;
-    Py_ssize_t n = PyTuple_Check(args[7]) ? PyTuple_GET_SIZE(args[7]) : -1;
-    if (n < 0 || n > MAX_ROWS - 4)
-        Py_RETURN_FALSE;
+    Py_ssize_t n;
     double cx[MAX_ROWS], cy[MAX_ROWS], vx[MAX_ROWS], vy[MAX_ROWS], rad[MAX_ROWS];
+    int head = unicycle_head(args, 10, MAX_ROWS - 4, &p, prm, q, Z, &n, cx, cy, vx, vy, rad);
+    if (head)
+        return head < 0 ? NULL : Py_NewRef(Py_False);
     double sig[MAX_ROWS], Bs[MAX_ROWS];
     long l[MAX_ROWS];
-    if (circles(args[5], args[6], args[7], (int)n, cx, cy, vx, vy, rad)
-        || long_list(args[4], n, "l", l) || doubles_of(args[8], n, "sigmas", sig))
+    if (long_list(args[4], n, "l", l) || doubles_of(args[8], n, "sigmas", sig))
         return NULL;
     long jumps = PyLong_AsLong(args[9]);
     PyObject *y = args[10];
