@@ -21,11 +21,11 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, fields
 from pathlib import Path as FsPath
 from types import ModuleType
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 from cosim.errors import RunError, UnknownNameError, UserError
 
@@ -133,6 +133,29 @@ class Command:
 
     course: float
     speed: float
+
+
+_D = TypeVar("_D")
+
+
+def maker(cls: type[_D]) -> Callable[..., _D]:
+    """``cls(*values)`` for one of this module's frozen, slotted dataclasses, without its
+    generated ``__init__``: that sets each field through ``object.__setattr__`` (about
+    0.25 µs a field, and a situation has some sixty), where the slots' own setters give the
+    same instance, equal and as immutable, in a third of the time (docs/native.md).  Every
+    field is given, in declaration order."""
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    env: dict[str, Any] = {"new": object.__new__, "cls": cls}
+    env |= {f"s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)}
+    body = "".join(f"    s{i}(o, {n})\n" for i, n in enumerate(names))
+    exec(f"def make({', '.join(names)}):\n    o = new(cls)\n{body}    return o\n", env)
+    return env["make"]
+
+
+#: what the virtual vessel builds a situation with (:func:`maker`)
+make_ship, make_vessel, make_path, make_target, make_static, make_situation = (
+    maker(ShipState), maker(VesselState), maker(PathState), maker(TargetState),
+    maker(StaticObstacle), maker(Situation))
 
 
 class CaseParams(Mapping[str, Any]):

@@ -45,6 +45,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import guidance.plugin as protocol
 from cosim.errors import UserError
 from cosim.lazy import moved
 from cosim.params import check
@@ -53,16 +54,7 @@ from guidance import barriers
 from guidance.native import vessels as native_vs
 from guidance.params import VS_DEFAULTS, VSParams
 from guidance.path import Path
-from guidance.plugin import (
-    Nominal,
-    PathState,
-    ShipState,
-    Situation,
-    StaticObstacle,
-    TargetState,
-    VesselState,
-    call,
-)
+from guidance.plugin import Nominal, ShipState, Situation, VesselState, call
 from guidance.qp import CvxpyFilter, QPResult, solve_1d, solve_2d
 from guidance.targets import Target
 from guidance.tracking import los_vectors
@@ -429,20 +421,21 @@ class UnicycleVS(VirtualVessel):
                    psi_los: float) -> Situation:
         """What the plug-in sees now (docs/plugins.md)."""
         p, u, no = self.path, self._speed(), len(self.obstacles)
-        vs = VesselState(qx, qy, math.atan2(Zy, Zx), u, u * Zx, u * Zy)
+        vs = protocol.make_vessel(qx, qy, math.atan2(Zy, Zx), u, u * Zx, u * Zy)
         along = p.T[0] * (qx - p.d1[0]) + p.T[1] * (qy - p.d1[1])
-        path = PathState(p.d1, p.d2, self.heading, along, e2, psi_los)
-        static = tuple(StaticObstacle(o.x, o.y, self.radii[i], self._keep_out(i))
+        path = protocol.make_path(p.d1, p.d2, self.heading, along, e2, psi_los)
+        static = tuple(protocol.make_static(o.x, o.y, self.radii[i], self._keep_out(i))
                        for i, o in enumerate(self.obstacles))
         cls = self.classes if len(self.classes) == len(self._c) else ("unknown",) * len(self._c)
         tgts = []
         for j, t in enumerate(self.targets):
             i = no + j
             (cx, cy), (vx, vy) = self._c[i], self._v[i]
-            tgts.append(TargetState(t.name, cx, cy, math.atan2(vy, vx), math.hypot(vx, vy),
-                                    vx, vy, self.radii[i], cls[i], self._keep_out(i)))
-        return Situation(self._t, self.u_d, self._own_state(vs), vs, path, tuple(tgts),
-                         static)
+            tgts.append(protocol.make_target(t.name, cx, cy, math.atan2(vy, vx),
+                                             math.hypot(vx, vy), vx, vy, self.radii[i], cls[i],
+                                             self._keep_out(i)))
+        return protocol.make_situation(self._t, self.u_d, self._own_state(vs), vs, path,
+                                       tuple(tgts), static)
 
     def _keep_out(self, i: int) -> tuple[float, float, float]:
         if self.filtered:
@@ -454,10 +447,10 @@ class UnicycleVS(VirtualVessel):
         """The own ship from the inputs, or (a VS run alone) the VS itself."""
         k = self._own_at
         if k is None:
-            return ShipState(vs.x, vs.y, vs.course, vs.speed, 0.0, self.omega, vs.course,
+            return protocol.make_ship(vs.x, vs.y, vs.course, vs.speed, 0.0, self.omega, vs.course,
                              vs.speed)
         x, y, psi, u, v, r = self.u[k:k + 6]
-        return ShipState(x, y, psi, u, v, r, psi + math.atan2(v, u), math.hypot(u, v))
+        return protocol.make_ship(x, y, psi, u, v, r, psi + math.atan2(v, u), math.hypot(u, v))
 
     def _init_state(self) -> None:
         self.q = list(self.start)

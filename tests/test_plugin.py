@@ -294,3 +294,33 @@ def test_the_example_plugin_is_a_registered_nominal() -> None:
     assert names == ["straight"]
     cls = registered()["straight"].cls
     assert issubclass(cls, Nominal) and cls.period == 1.0
+
+
+def test_the_fast_makers_give_the_protocols_own_immutable_instances() -> None:
+    """``guidance.plugin.maker``: what the VS builds a situation with equals, hashes and
+    pickles as the dataclass's own constructor does, and is as immutable."""
+    import dataclasses
+    import pickle
+
+    from guidance import plugin as p
+
+    ship = (1.0, 2.0, 0.5, 3.0, 0.1, 0.01, 0.6, 3.1)
+    vessel = (1.0, 2.0, 0.5, 3.0, 2.6, 1.4)
+    path = ((0.0, 0.0), (100.0, 0.0), 0.0, 10.0, -2.0, 0.1)
+    target = ("T1", 5.0, 6.0, 1.0, 2.0, 1.1, 1.7, 150.0, "head_on", (5.0, 6.0, 200.0))
+    static = (7.0, 8.0, 50.0, (7.0, 8.0, 60.0))
+    for cls, make, values in ((p.ShipState, p.make_ship, ship),
+                              (p.VesselState, p.make_vessel, vessel),
+                              (p.PathState, p.make_path, path),
+                              (p.TargetState, p.make_target, target),
+                              (p.StaticObstacle, p.make_static, static)):
+        fast, own = make(*values), cls(*values)
+        assert type(fast) is cls and fast == own and hash(fast) == hash(own)
+        assert repr(fast) == repr(own) and pickle.loads(pickle.dumps(fast)) == own
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(fast, dataclasses.fields(cls)[1].name, 0.0)
+    parts = (0.5, 3.0, p.make_ship(*ship), p.make_vessel(*vessel), p.make_path(*path),
+             (p.make_target(*target),), (p.make_static(*static),))
+    own = Situation(0.5, 3.0, p.ShipState(*ship), p.VesselState(*vessel), p.PathState(*path),
+                    (p.TargetState(*target),), (p.StaticObstacle(*static),))
+    assert p.make_situation(*parts) == own and type(p.make_situation(*parts)) is Situation
