@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -183,6 +184,17 @@ def wait_for_workers(address: str, n: int, timeout: float = 60.0) -> None:
         c.wait_for_workers(n, timeout=timeout)
 
 
+def compiled_kernels() -> list[Path]:
+    """The folders of this process's compiled kernels in its cache (docs/native.md), built
+    here first if need be."""
+    from cosim import native as engine
+    from guidance import native
+
+    return [engine.built("_shipcosim_engine", engine.ENGINE_SOURCE, {}).parent,
+            engine.built(native.NAME, native.SOURCE,
+                         {"ship_rhs.h": native.ship_rhs_header()}).parent]
+
+
 @pytest.fixture(scope="session")
 def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     """``dask scheduler`` and two ``dask worker`` processes (no nanny: a killed worker stays
@@ -196,7 +208,10 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
                                "--no-dashboard"], stdout=open(logs / "s.log", "w"),
                               stderr=subprocess.STDOUT)]
     workers = []
+    kernels = compiled_kernels()
     for i in range(2):
+        for d in kernels:  # the worker's machine has built them before (tests/test_native.py
+            shutil.copytree(d, logs / f"cache{i}" / d.name)  # builds them from nothing)
         env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"),
                    DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
         w = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
