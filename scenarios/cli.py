@@ -115,6 +115,13 @@ def _report_run(args: argparse.Namespace, outs: tuple[str, ...], results: list[A
             print(f"shipcosim: warning: case {r.scenario.id}: the VS went "
                   f"{-clear:.3g} m inside {what}{why} (vs_safe = False in summary.csv)",
                   file=sys.stderr)
+    for r in results:
+        if r.metrics.get("faster_collisions"):
+            names = str(r.metrics["faster_collisions"]).replace(";", ", ")
+            print(f"shipcosim: warning: case {r.scenario.id}: the own ship collided with "
+                  f"{names}, faster than the vessel's u_d = {r.scenario.config.vs.u_d:g} m/s: "
+                  "a target that holds a higher speed cannot be outrun (faster_collisions in "
+                  "summary.csv)", file=sys.stderr)
     return EXIT_CASE_ERROR if any(r.error for r in results) else EXIT_OK
 
 

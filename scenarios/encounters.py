@@ -10,7 +10,7 @@ north.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import pandas as pd
@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 #: columns of encounters.csv, in order
 ENCOUNTER_COLUMNS = ("id", "target", "encounter", "cpa_os", "tcpa_os", "cpa_vs", "tcpa_vs",
                      "side", "crossed_ahead", "ahead_at_cpa", "colreg_ok",
-                     "expected_encounter")
+                     "expected_encounter", "faster")
 ESCORT_DISTANCE = 20.0  #: m: within this of a circle ...
 ESCORT_SPEED = 0.1  #: ... with relative speed below this fraction of u_d: running alongside
 STAND_ON_HEADING = math.radians(5.0)  #: a stand-on VS keeps its heading within this ...
@@ -85,6 +85,9 @@ def case_metrics(sc: Scenario, df: pd.DataFrame,
         "t_first_infeasible": round(float(t[first]), 9) if first is not None else math.nan,
         "min_clearance_vs_certified": float(certified.min()) if len(certified) else math.nan,
         "colreg_violations": sum(1 for e in encounters if not e["colreg_ok"]),
+        # the own ship ran down by a target it cannot outrun: said, not left to be guessed
+        "faster_collisions": ";".join(str(e["target"]) for e in encounters
+                                      if e.get("faster") and cast(float, e["cpa_os"]) < 0.0),
         "escort_s": _escort(sc, df),
         "max_offset": float(np.abs(offset).max()) if len(offset) else math.nan,
         "final_offset": float(offset[-1]) if len(offset) else math.nan,
@@ -151,8 +154,10 @@ def encounter_rows(sc: Scenario, df: pd.DataFrame, classes: list[str]
     for tg, cls in zip(sc.targets, classes[k:]):
         n = tg.name
         cx, cy = df[f"tgt_{n}_x"].to_numpy(), df[f"tgt_{n}_y"].to_numpy()
+        top = float(np.nanmax(df[f"tgt_{n}_speed"].to_numpy()))
         rows.append(_row(sc, df, t, n, cls, cx, cy, tg.r, df[f"tgt_{n}_course"].to_numpy())
-                    | {"expected_encounter": tg.expected or ""})
+                    | {"expected_encounter": tg.expected or "",
+                       "faster": bool(top > sc.config.vs.u_d)})
     return rows
 
 
@@ -178,7 +183,7 @@ def _row(sc: Scenario, df: pd.DataFrame, t: np.ndarray, name: str, cls: str, cx:
             "tcpa_os": round(float(t[k_os]), 9), "cpa_vs": cpa_vs,
             "tcpa_vs": round(float(t[k_vs]), 9),
             "side": side, "crossed_ahead": crossed_ahead, "ahead_at_cpa": ahead_at_cpa,
-            "colreg_ok": bool(ok), "expected_encounter": ""}
+            "colreg_ok": bool(ok), "expected_encounter": "", "faster": False}
 
 
 def _colreg(sc: Scenario, df: pd.DataFrame, cls: str, side: str, crossed_ahead: bool,

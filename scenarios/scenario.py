@@ -119,7 +119,7 @@ SUMMARY_EXTRA = ("max_abs_u_err", "stagnation_x", "stagnation_y", "error", "vs_s
                  "min_clearance_vs_certified", "colreg_violations", "escort_s", "max_offset",
                  "final_offset", "ship_filter_active_steps", "ship_filter_infeasible_steps",
                  "saturated_steps", "os_margin", "os_margin_premise", "fmu_messages",
-                 "design", "time_lost")
+                 "design", "time_lost", "faster_collisions")
 #: every column of summary.csv, in order
 SUMMARY_ALL = SUMMARY_COLUMNS + SUMMARY_EXTRA
 

@@ -592,3 +592,30 @@ def test_an_fmu_target_of_another_ship_starts_where_its_port_map_puts_it(
         f"shipcosim: error: {tmp_path / 's.targets.csv'}: row 2 (id c, target ship): column "
         f"model: an 'fmu' target of the ship {other_fmu.name} needs the initial pose: add "
         f"[initial] with x, y, psi (and u) to its port map {no_initial} (docs/ports.md)")
+
+
+def test_a_collision_with_a_target_faster_than_the_vessel_is_said_so(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Unfiltered own ships on a northbound path: one run down from astern by a target at
+    4 m/s (the vessel's u_d is 2.28 m/s), one run into by a slower head-on target.  Only the
+    first collision is a faster target's: ``faster`` in encounters.csv, ``faster_collisions``
+    in summary.csv and one warning name it."""
+    csv = tmp_path / "s.csv"
+    row = ",variable_speed_unicycle,none,los,0,0,3000,0,,,,0.2,600\n"
+    csv.write_text(HEADER + ",t_end\n" + "astern" + row + "ahead" + row)
+    (tmp_path / "s.targets.csv").write_text(THEAD + "\nastern,T1,-600,0,0,4.0,50\n"
+                                            f"ahead,T1,2000,0,{math.pi!r},1.0,50\n")
+    out = tmp_path / "o"
+    assert main(["run", str(csv), "--out", str(out), "--no-progress",
+                 "--outputs", "csv"]) == 0
+    err = capsys.readouterr().err
+    s = pd.read_csv(out / "summary.csv", keep_default_na=False).set_index("id")
+    enc = pd.read_csv(out / "encounters.csv").set_index("id")
+    assert s.loc["astern", "min_clearance_os"] < 0 and s.loc["ahead", "min_clearance_os"] < 0
+    assert s.loc["astern", "faster_collisions"] == "T1"
+    assert s.loc["ahead", "faster_collisions"] == ""
+    assert bool(enc.loc["astern", "faster"]) and not bool(enc.loc["ahead", "faster"])
+    warned = [ln for ln in err.splitlines() if "faster than the vessel" in ln]
+    assert warned == ["shipcosim: warning: case astern: the own ship collided with T1, faster "
+                      "than the vessel's u_d = 2.27913 m/s: a target that holds a higher speed "
+                      "cannot be outrun (faster_collisions in summary.csv)"]
