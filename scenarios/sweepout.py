@@ -286,9 +286,10 @@ def write_heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.5))
     for ax, col, label in ((axs[0], "min_clearance_os", "min ship clearance [m]"),
                            (axs[1], "max_abs_tau_N", "max |tau_N| [N·m]")):
-        piv = df.pivot_table(index=b, columns=a, values=col, aggfunc="first")
+        piv = df.pivot_table(index=b, columns=a, values=col, aggfunc="first", dropna=False)
         im = ax.imshow(piv.to_numpy(dtype=float), origin="lower", aspect="auto",
-                       cmap="RdYlGn" if col.startswith("min") else "viridis")
+                       cmap="RdYlGn" if col.startswith("min") else "viridis",
+                       **_colour_range(piv.to_numpy(dtype=float)))
         ax.set_xticks(range(len(piv.columns)), [f"{v:g}" for v in piv.columns])
         ax.set_yticks(range(len(piv.index)), [f"{v:g}" for v in piv.index])
         ax.set_xlabel(a)
@@ -300,3 +301,18 @@ def write_heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:
     fig.tight_layout()
     atomic_write(root / "heatmap.png", lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)
+
+
+def _colour_range(values: np.ndarray) -> dict[str, float]:
+    """``vmin``/``vmax`` for a heat map with no finite value (every run failed) or whose
+    finite values are all one number (a metric the swept parameters do not change): a range
+    around it, where matplotlib would warn of a singular one; otherwise matplotlib's own
+    (nothing given)."""
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return {"vmin": 0.0, "vmax": 1.0}
+    if finite.min() != finite.max():
+        return {}
+    v = float(finite[0])
+    half = max(abs(v) * 1e-3, 1e-9)
+    return {"vmin": v - half, "vmax": v + half}

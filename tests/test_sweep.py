@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -365,3 +366,22 @@ def test_a_plugin_file_travels_to_the_workers(tmp_path: Path, cluster: dict,
     a = pd.read_parquet(tmp_path / "sw" / "runs" / t.loc[60.0, "run_id"] / "timeseries.parquet")
     b = pd.read_parquet(tmp_path / "ran" / "sw" / "timeseries.parquet")
     assert a.equals(b) and b["vs_psi"].iloc[-1] == pytest.approx(0.1, abs=1e-3)
+
+
+def test_a_heat_map_of_a_metric_the_grid_does_not_change_draws_without_a_warning(
+        tmp_path: Path) -> None:
+    """Two grid points whose runs both failed (no value to colour), and two with the same
+    least clearance and yaw moment (a run too short for the swept time constant to matter):
+    each map is drawn, and matplotlib has no singular colour range to warn about."""
+    import warnings
+
+    from scenarios.sweepout import write_heatmap
+
+    for clear, tau in ((math.nan, math.nan), (5.0, 0.0)):
+        table = pd.DataFrame({"case": ["7.3.1", "7.3.1"], "T_B": [30.0, 60.0],
+                              "t_end": [20.0, 20.0], "min_clearance_os": [clear, clear],
+                              "max_abs_tau_N": [tau, tau]})
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            write_heatmap(table, ["T_B", "t_end"], tmp_path)
+        assert (tmp_path / "heatmap.png").stat().st_size > 1000
