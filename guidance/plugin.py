@@ -145,10 +145,11 @@ def maker(cls: type[_D]) -> Callable[..., _D]:
     same instance, equal and as immutable, in a third of the time (docs/native.md).  Every
     field is given, in declaration order."""
     names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    env: dict[str, Any] = {"new": object.__new__, "cls": cls}
-    env |= {f"s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)}
-    body = "".join(f"    s{i}(o, {n})\n" for i, n in enumerate(names))
-    exec(f"def make({', '.join(names)}):\n    o = new(cls)\n{body}    return o\n", env)
+    # the generated names start with "_": no field's name (the parameters) can shadow them
+    env: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    env |= {f"_s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)}
+    body = "".join(f"    _s{i}(_o, {n})\n" for i, n in enumerate(names))
+    exec(f"def make({', '.join(names)}):\n    _o = _new(_cls)\n{body}    return _o\n", env)
     return env["make"]
 
 
