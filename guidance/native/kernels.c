@@ -801,6 +801,38 @@ static int doubles_of(PyObject *o, Py_ssize_t n, const char *what, double *out)
     return 0;
 }
 
+/* The unicycle kernels' optional trailing flow argument (at): UnicycleVS._flow before the
+ * evaluation, the Euler step at u_d with the omega of the last outputs y[9]; -1 on an error.
+ * This and the next are inlined into both kernels: one body, no call in their step. */
+static inline __attribute__((always_inline)) int
+unicycle_flow_arg(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t at, PyObject *y,
+                  double *q, double *Z, double u_d)
+{
+    double fh, w0;
+    int flow = flow_arg(args, nargs, at, &fh);
+    if (flow < 0 || (flow && (get(y, 9, &w0) || unicycle_flow(args[2], args[3], q, Z, u_d, w0,
+                                                                  fh))))
+        return -1;
+    return 0;
+}
+
+/* The unicycles' 1-D QP on omega over the rows (a, b) with solve_1d's soft fallback, as
+ * there, and the 24 common outputs written to y; -1 on an error. */
+static inline __attribute__((always_inline)) int
+unicycle_solve_out(const PathC *p, PyObject *y, double qx, double qy, double Zx, double Zy,
+                   double u_d, double ws, double V1, const double *a, const double *b, int n,
+                   double clearance, double jumps)
+{
+    double w, slack = 0.0;
+    int feasible = qp1(V1, a, b, n, -ws, ws, &w);
+    if (!feasible)
+        soft1(V1, a, b, n, -ws, ws, &w, &slack);
+    double o[24];
+    common_out(p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
+               0.0, V1, 0.0, clearance, feasible ? w != V1 : 1, jumps, feasible, slack);
+    return write_n(y, 0, o, 24) ? -1 : 0;
+}
+
 /* The head the unicycle kernels' arguments share: the path, params (k numbers), q and Z
  * (lists of 2, read) and the circles (args 5 to 7: centres, velocities, radii; *n of them).
  * Returns -1 on an error (set), 1 when the kernel declines (more than max circles), else 0. */
@@ -853,10 +885,7 @@ static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t
     double u_d = prm[0], ws = prm[1], Delta = prm[2], lam = prm[3], gamma = prm[4];
     double t0 = prm[5];
     int kind = (int)prm[6];
-    double fh, w0;
-    int flow = flow_arg(args, nargs, 13, &fh);
-    if (flow < 0 || (flow && (get(y, 9, &w0) || unicycle_flow(args[2], args[3], q, Z, u_d, w0,
-                                                                  fh))))
+    if (unicycle_flow_arg(args, nargs, 13, y, q, Z, u_d))
         return NULL;
     double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
     long jumped = 0;
@@ -886,15 +915,8 @@ static PyObject *modified_eval(PyObject *self, PyObject *const *args, Py_ssize_t
         if (cl < clearance)
             clearance = cl;
     }
-    double w, slack = 0.0;
-    int feasible = qp1(V1, a, b, (int)n, -ws, ws, &w);
-    if (!feasible) /* solve_1d's soft fallback, as there */
-        soft1(V1, a, b, (int)n, -ws, ws, &w, &slack);
-    double o[24];
-    common_out(&p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
-               0.0, V1, 0.0, clearance, feasible ? w != V1 : 1, (double)(jumps0 + jumped),
-               feasible, slack);
-    if (write_n(y, 0, o, 24))
+    if (unicycle_solve_out(&p, y, qx, qy, Zx, Zy, u_d, ws, V1, a, b, (int)n, clearance,
+                           (double)(jumps0 + jumped)))
         return NULL;
     for (int i = 0; i < n; i++) {
         PyObject *li = PyLong_FromLong(l[i]);
@@ -1002,10 +1024,7 @@ static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssiz
         return NULL;
     double u_d = prm[0], ws = prm[1], Delta = prm[2], lam = prm[3], gamma = prm[4];
     int kind = (int)prm[5];
-    double fh, w0;
-    int flow = flow_arg(args, nargs, 11, &fh);
-    if (flow < 0 || (flow && (get(y, 9, &w0) || unicycle_flow(args[2], args[3], q, Z, u_d, w0,
-                                                                  fh))))
+    if (unicycle_flow_arg(args, nargs, 11, y, q, Z, u_d))
         return NULL;
     double qx = q[0], qy = q[1], Zx = Z[0], Zy = Z[1];
     long jumped = 0;
@@ -1046,15 +1065,8 @@ static PyObject *synergistic_eval(PyObject *self, PyObject *const *args, Py_ssiz
         if (cl < clearance)
             clearance = cl;
     }
-    double w, slack = 0.0;
-    int feasible = qp1(V1, a, b, (int)n, -ws, ws, &w);
-    if (!feasible) /* solve_1d's soft fallback, as there */
-        soft1(V1, a, b, (int)n, -ws, ws, &w, &slack);
-    double o[24];
-    common_out(&p, o, qx, qy, Zx, Zy, u_d * Zx, u_d * Zy, -u_d * Zy * w, u_d * Zx * w, w, w,
-               0.0, V1, 0.0, clearance, feasible ? w != V1 : 1, (double)(jumps0 + jumped),
-               feasible, slack);
-    if (write_n(y, 0, o, 24))
+    if (unicycle_solve_out(&p, y, qx, qy, Zx, Zy, u_d, ws, V1, a, b, (int)n, clearance,
+                           (double)(jumps0 + jumped)))
         return NULL;
     for (int i = 0; i < n; i++) {
         if (changed[i]) {
