@@ -116,7 +116,9 @@ class ColregNominal:
         sp = np.array(sorted({max(f * u_d, u_min) for f in tuning.speeds}, reverse=True))
         dpsi, U = np.meshgrid(np.radians(k), sp)  # rows: speeds, columns: headings
         self.dpsi, self.U = dpsi.ravel(), U.ravel()
-        self._speeds, self._n, self._step = sp, k.size, math.radians(tuning.heading_step)
+        #: the candidate speeds, fastest first
+        self._speeds = [float(v) for v in sp]
+        self._n, self._step = k.size, math.radians(tuning.heading_step)
         turn = np.abs(np.degrees(self.dpsi)) * np.where(self.dpsi < 0.0, tuning.port_factor, 1.0)
         self.cost = turn + tuning.speed_cost * (1.0 - self.U / u_d)
         self._cos, self._sin = np.cos(self.dpsi), np.sin(self.dpsi)
@@ -125,8 +127,7 @@ class ColregNominal:
         self._overtake_cost = turn + tuning.overtake_speed_cost * (1.0 - self.U / u_d)
         self._overtake_order = np.argsort(self._overtake_cost, kind="stable")
         n = self.U.size
-        self._chunks = [(0, min(n, 160)), (min(n, 160), min(n, 640)), (min(n, 640), n)]
-        self._chunk_tuple = tuple(self._chunks)
+        self._chunks = ((0, min(n, 160)), (min(n, 160), min(n, 640)), (min(n, 640), n))
         for arr in (self.U, self.dpsi, self.cost, self._cos, self._sin, self._order,
                     self._overtake_cost, self._overtake_order):
             arr.flags.writeable = False  # the kernels hold their addresses (docs/native.md)
@@ -135,7 +136,6 @@ class ColregNominal:
             False: (self._order.ctypes.data, self.cost.ctypes.data),
             True: (self._overtake_order.ctypes.data, self._overtake_cost.ctypes.data)}
         self._uvw = (self.U.ctypes.data, self._cos.ctypes.data, self._sin.ctypes.data)
-        self._speed_list = [float(v) for v in sp]
         self.choice: int | None = None
         self.next_t = -math.inf
         self.escort_until = -math.inf
@@ -154,12 +154,9 @@ class ColregNominal:
         if k is not None and 0 < len(near) <= 64:
             idx = np.ascontiguousarray(idx, dtype=np.intp)
             out = np.empty(idx.size)
-            circles = tuple((float(cr[0]), float(cr[1]), float(cr[2]), float(cr[3]),
-                             float(cr[4]), 1.0 if cr[5] in PASS_PORT else 0.0) for cr in near)
-            k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, self.U.ctypes.data,
-                            self._cos.ctypes.data, self._sin.ctypes.data, float(q[0]),
-                            float(q[1]), float(psi_los), circles, float(tu.horizon),
-                            float(tu.margin))
+            k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, *self._uvw,
+                            float(q[0]), float(q[1]), float(psi_los), _kernel_circles(near),
+                            float(tu.horizon), float(tu.margin))
             return out
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
@@ -194,12 +191,10 @@ class ColregNominal:
         tu = self.t
         kern = native.kernels()
         if kern is not None and len(near) <= 64:
-            circles = tuple((float(cr[0]), float(cr[1]), float(cr[2]), float(cr[3]),
-                             float(cr[4]), 1.0 if cr[5] in PASS_PORT else 0.0) for cr in near)
             order_at, cost_at = self._ranked[overtaking]
             return int(kern.colreg_pick(
-                order_at, self._chunk_tuple, -1 if held is None else held, tu.hysteresis,
-                cost_at, self.U.size, *self._uvw, q[0], q[1], psi_los, circles,
+                order_at, self._chunks, -1 if held is None else held, tu.hysteresis,
+                cost_at, self.U.size, *self._uvw, q[0], q[1], psi_los, _kernel_circles(near),
                 tu.horizon, tu.margin))
         every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
                              (self.cost, self._order))
@@ -249,7 +244,7 @@ class ColregNominal:
         if self.choice is not None:  # the candidate nearest the held heading and speed
             off = math.remainder(self.held[0] - psi_los, 2.0 * math.pi)
             j = int(round((off + math.pi) / self._step)) % self._n
-            dev = [abs(v - self.held[1]) for v in self._speed_list]
+            dev = [abs(v - self.held[1]) for v in self._speeds]
             held = dev.index(min(dev)) * self._n + j  # np.argmin: the first least
         overtaking = bool(near) and all(cr[5] in ("overtaking", "static") for cr in near)
         # nothing to keep clear of: the path's LOS course at full speed
@@ -262,3 +257,11 @@ class ColregNominal:
         #: the choice held until the next update: absolute heading [rad] and speed [m/s]
         self.held = (psi_los + float(self.dpsi[k]), speed)
         return self.held
+
+
+def _kernel_circles(near: list[tuple[float, float, float, float, float, str, float]]
+                    ) -> tuple[tuple[float, ...], ...]:
+    """The near circles as the COLREG kernels read them: centre, radius, velocity and 1.0
+    for a class passed on the own ship's port side (:data:`PASS_PORT`), else 0.0."""
+    return tuple((float(cr[0]), float(cr[1]), float(cr[2]), float(cr[3]), float(cr[4]),
+                  1.0 if cr[5] in PASS_PORT else 0.0) for cr in near)

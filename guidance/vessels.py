@@ -447,8 +447,8 @@ class UnicycleVS(VirtualVessel):
         """The own ship from the inputs, or (a VS run alone) the VS itself."""
         k = self._own_at
         if k is None:
-            return protocol.make_ship(vs.x, vs.y, vs.course, vs.speed, 0.0, self.omega, vs.course,
-                             vs.speed)
+            return protocol.make_ship(vs.x, vs.y, vs.course, vs.speed, 0.0, self.omega,
+                                      vs.course, vs.speed)
         x, y, psi, u, v, r = self.u[k:k + 6]
         return protocol.make_ship(x, y, psi, u, v, r, psi + math.atan2(v, u), math.hypot(u, v))
 

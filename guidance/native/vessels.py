@@ -64,18 +64,23 @@ def _flow(vs: Any) -> Callable[[float], None]:
     advance, q, Z, y, u_d = k.unicycle_advance, vs.q, vs.Z, vs.y, vs.u_d
     if own is UnicycleVS._flow:
         return lambda h: advance(q, Z, y, u_d, h)
-    if own is SpeedUnicycleVS._flow:
-        u_min = vs.u_min
+    u_min = vs.u_min
 
-        def speed_flow(h: float) -> None:  # SpeedUnicycleVS._flow
-            vs.speed = advance(q, Z, y, vs.speed, h, vs.a, u_min, u_d)
-        return speed_flow
-    return vs._flow
+    def speed_flow(h: float) -> None:  # SpeedUnicycleVS._flow
+        vs.speed = advance(q, Z, y, vs.speed, h, vs.a, u_min, u_d)
+    return speed_flow
 
 
 def _geometry(vs: Any) -> tuple[float, ...]:
     p = vs.path
     return (p.L_p, *p.T, *p.N, *p.d1, *p.d2)
+
+
+def _count_jumps(vs: Any, n: int) -> None:
+    """The ``n`` logic jumps a kernel took, counted as the VS's own ``_jump`` counts them
+    (called only when there are some: most steps take none)."""
+    for _ in range(n):
+        vs._count_jump()
 
 
 def _inline_unicycle(vs: Any) -> bool:
@@ -98,8 +103,8 @@ def _with_jumps(vs: Any, kernel: Callable[..., int | None], head: tuple[Any, ...
             reference(h)
             return
         vs.omega = y[_OMEGA]
-        for _ in range(jumped):
-            vs._count_jump()
+        if jumped:
+            _count_jumps(vs, jumped)
     return evaluate
 
 
@@ -161,8 +166,8 @@ def potential(vs: Any) -> Evaluate | None:
         if jumped is None:  # a step the kernel leaves to the reference
             reference(h)
             return
-        for _ in range(jumped):
-            vs._count_jump()
+        if jumped:
+            _count_jumps(vs, jumped)
     return evaluate
 
 
@@ -179,12 +184,11 @@ def speed(vs: Any) -> Evaluate | None:
     geom = _geometry(vs)
     prm = (vs.u_d, vs.u_min, vs.a_max, vs.T_u, vs.omega_sat, vs.gamma, vs.t0, vs.Q[0][0],
            vs.Q[1][1], 1.0 if vs.filtered else 0.0)
-    sig, y, kernel, reference = tuple(vs.sigmas), vs.y, k.speed_filter, vs._filter
+    y, kernel, reference = vs.y, k.speed_filter, vs._filter
     jumps, nominal = k.modified_jumps, vs._nominal
     per = (tuple(vs.sigmas), tuple(vs.deltas), tuple(1.0 if f else 0.0 for f in vs.fixed))
-
+    sig = per[0]
     held, ws, lam = k.held_nominal, vs.omega_sat, vs.lam
-
     advance = _flow(vs)
 
     def evaluate(h: float | None, flow: bool) -> None:
@@ -192,10 +196,9 @@ def speed(vs: Any) -> Evaluate | None:
             advance(h)  # type: ignore[arg-type]
         qx, qy = vs.q
         Zx, Zy = vs.Z
-        n = jumps(geom, vs.q, vs.l, vs._c, *per)  # ModifiedObstacleVS._jump
-        while n:
-            vs._count_jump()
-            n -= 1
+        jumped = jumps(geom, vs.q, vs.l, vs._c, *per)  # ModifiedObstacleVS._jump
+        if jumped:
+            _count_jumps(vs, jumped)
         vs._u_star = vs.u_d
         if vs.plugin is not None and vs._held is not None and vs._t < vs._next_call:
             # between the plug-in's calls: its held course and speed (UnicycleVS._command)
