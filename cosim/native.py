@@ -73,9 +73,15 @@ def extension(name: str, source: Path, headers: Mapping[str, str] | None = None
     return _loaded(name, source, tuple(sorted((headers or {}).items())))
 
 
+def engine_spec() -> tuple[str, Path, dict[str, str]]:
+    """The engine's kernels as :func:`extension` and :func:`built` take them: name, source
+    and (no) headers."""
+    return "_shipcosim_engine", ENGINE_SOURCE, {}
+
+
 def engine() -> ModuleType | None:
     """The engine's kernels (``engine.c``): the recorder's row and the finite check."""
-    return extension("_shipcosim_engine", ENGINE_SOURCE)
+    return extension(*engine_spec())
 
 
 @functools.cache

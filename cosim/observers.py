@@ -42,17 +42,14 @@ class FiniteCheck(Observer):
         checks = [(s, s.y) for s in system.slaves.values() if s.y]
         inf = math.inf
         eng = native.engine()
-        if eng is not None:  # the compiled check (docs/native.md), the message as below
+        if eng is not None:  # the compiled check (docs/native.md), the same message
             lists, first = tuple(y for _, y in checks), eng.nonfinite
 
             def fast(k: int, t: float) -> None:
                 j = first(lists)
                 if j >= 0:
                     s, y = checks[j]
-                    bad = [i for i, x in enumerate(y) if not math.isfinite(x)]
-                    raise NonFiniteError(
-                        f"signal {s.name}.{s.outputs[bad[0]].name} = {y[bad[0]]} is not "
-                        f"finite at t = {t:g} s (slave {s.name!r})")
+                    _check_finite(s, y, t)
                 return None
             return fast
 
@@ -60,14 +57,18 @@ class FiniteCheck(Observer):
             for s, y in checks:
                 tot = sum(y)
                 if tot != tot or tot == inf or tot == -inf:
-                    bad = [i for i, x in enumerate(y) if not math.isfinite(x)]
-                    if bad:
-                        raise NonFiniteError(
-                            f"signal {s.name}.{s.outputs[bad[0]].name} = {y[bad[0]]} is not "
-                            f"finite at t = {t:g} s (slave {s.name!r})")
+                    _check_finite(s, y, t)
             return None
 
         return hook
+
+
+def _check_finite(s: Slave, y: list[float], t: float) -> None:
+    """:class:`NonFiniteError` naming the first output of ``s`` that is not finite at ``t``."""
+    bad = [i for i, x in enumerate(y) if not math.isfinite(x)]
+    if bad:
+        raise NonFiniteError(f"signal {s.name}.{s.outputs[bad[0]].name} = {y[bad[0]]} is not "
+                             f"finite at t = {t:g} s (slave {s.name!r})")
 
 
 class Units(dict[str, str]):

@@ -190,9 +190,7 @@ def compiled_kernels() -> list[Path]:
     from cosim import native as engine
     from guidance import native
 
-    return [engine.built("_shipcosim_engine", engine.ENGINE_SOURCE, {}).parent,
-            engine.built(native.NAME, native.SOURCE,
-                         {"ship_rhs.h": native.ship_rhs_header()}).parent]
+    return [engine.built(*engine.engine_spec()).parent, engine.built(*native.spec()).parent]
 
 
 @pytest.fixture(scope="session")

@@ -16,7 +16,7 @@ from types import ModuleType
 from cosim.native import CFLAGS, NativeBuildError, enabled, extension, use_native
 
 __all__ = ["CFLAGS", "SOURCE", "NativeBuildError", "enabled", "kernels", "ship_rhs_header",
-           "use_native"]
+           "spec", "use_native"]
 
 SOURCE = Path(__file__).with_name("kernels.c")
 NAME = "_shipcosim_kernels"
@@ -27,8 +27,14 @@ def kernels() -> ModuleType | None:
     if not enabled():
         return None
     if not _built:  # looked up once per process: it is asked for in the hot loop
-        _built.append(extension(NAME, SOURCE, {"ship_rhs.h": ship_rhs_header()}))
+        _built.append(extension(*spec()))
     return _built[0]
+
+
+def spec() -> tuple[str, Path, dict[str, str]]:
+    """The kernels as :func:`cosim.native.extension` and :func:`cosim.native.built` take
+    them: name, source and the generated header."""
+    return NAME, SOURCE, {"ship_rhs.h": ship_rhs_header()}
 
 
 #: the kernel module (or ``None`` when it could not be built), once looked up
