@@ -147,14 +147,7 @@ def main() -> None:
     bare = bare_fmpy_rate(repeats=args.repeats)
     if not args.against:
         rows = [(sc.id, *both_rates(sc, args.repeats)) for sc in _cases()]
-        bare = max(bare, bare_fmpy_rate(repeats=args.repeats))  # the best of before and after
-        print(f"{'case':16s} {'kernels':>10s} {'reference':>10s} {'ratio':>7s} {'x plant':>8s} "
-              f"{'x bar':>7s}")
-        for case, fast, ref in rows:
-            print(f"{case:16s} {fast:10.0f} {ref:10.0f} {fast / ref:7.2f} {bare / fast:8.1f} "
-                  f"{fast / BAR:7.2f}")
-        print(f"{'bare FMPy':16s} {bare:10.0f} {'':10s} {'':7s} {1.0:8.1f} {bare / BAR:7.2f}"
-              "   (plant doStep alone)")
+        _table(rows, ("kernels", "reference"), bare, args.repeats)
         return
     with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
         tree = Path(tmp) / "tree"
@@ -166,13 +159,20 @@ def main() -> None:
         for sc in _cases():
             old = _old_rate(tree, Path(sc.source), sc.id, args.repeats, Path(tmp) / "cache")
             rows.append((sc.id, rate(sc, args.repeats), old))
-    bare = max(bare, bare_fmpy_rate(repeats=args.repeats))  # the best of before and after
-    print(f"{'case':16s} {'this':>10s} {args.against[:10]:>10s} {'ratio':>7s} "
-          f"{'x plant':>8s} {'x bar':>7s}")
+    _table(rows, ("this", args.against[:10]), bare, args.repeats)
+
+
+def _table(rows: list, heads: tuple[str, str], bare: float, repeats: int) -> None:
+    """Each case's two rates, their ratio, ``x plant`` and ``x bar``; the bare plant loop is
+    measured again now and the better of before and after counts."""
+    bare = max(bare, bare_fmpy_rate(repeats=repeats))
+    print(f"{'case':16s} {heads[0]:>10s} {heads[1]:>10s} {'ratio':>7s} {'x plant':>8s} "
+          f"{'x bar':>7s}")
     for case, new, old in rows:
         print(f"{case:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {bare / new:8.1f} "
               f"{new / BAR:7.2f}")
-    print(f"{'bare FMPy':16s} {bare:10.0f}   (plant doStep alone)")
+    print(f"{'bare FMPy':16s} {bare:10.0f} {'':10s} {'':7s} {1.0:8.1f} {bare / BAR:7.2f}"
+          "   (plant doStep alone)")
 
 
 if __name__ == "__main__":

@@ -287,14 +287,15 @@ def write_heatmap(table: pd.DataFrame, axes: list[str], root: Path) -> None:
     for ax, col, label in ((axs[0], "min_clearance_os", "min ship clearance [m]"),
                            (axs[1], "max_abs_tau_N", "max |tau_N| [N·m]")):
         piv = df.pivot_table(index=b, columns=a, values=col, aggfunc="first", dropna=False)
-        im = ax.imshow(piv.to_numpy(dtype=float), origin="lower", aspect="auto",
+        vals = piv.to_numpy(dtype=float)
+        im = ax.imshow(vals, origin="lower", aspect="auto",
                        cmap="RdYlGn" if col.startswith("min") else "viridis",
-                       **_colour_range(piv.to_numpy(dtype=float)))
+                       **_colour_range(vals))
         ax.set_xticks(range(len(piv.columns)), [f"{v:g}" for v in piv.columns])
         ax.set_yticks(range(len(piv.index)), [f"{v:g}" for v in piv.index])
         ax.set_xlabel(a)
         ax.set_ylabel(b)
-        for (i, j), v in np.ndenumerate(piv.to_numpy(dtype=float)):
+        for (i, j), v in np.ndenumerate(vals):
             ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7)
         fig.colorbar(im, ax=ax, label=label)
         ax.set_title(f"case {df['case'].iloc[0]}: {label}")
