@@ -7,8 +7,8 @@ FMPy (the FMU's ``doStep`` called by FMPy's own wrapper, nothing else).
 Prints communication steps per second of the loop (set-up excluded) for each case with the
 compiled kernels (docs/native.md) and with the Python reference (``SHIPCOSIM_NATIVE=0``),
 measured in turns in this one process, their ratio, and how many times the bare plant loop's
-time a step takes (``x plant``: bare FMPy steps/s over the loop's; the bare loop is measured
-before and after the cases, and the better of the two counts).  ``--against REV`` also
+time a step takes (``x plant``: bare FMPy steps/s over the loop's, the bare loop run in turns
+with each case so that a slow stretch of this noisy machine falls on both).  ``--against REV`` also
 measures the code of an earlier commit (exported with ``git archive`` into a temporary folder,
 its own FMU cache), interleaved case by case with this tree on the same machine, and prints the
 two side by side with their ratio.
@@ -87,26 +87,32 @@ print(max(loop_rate(sc) for _ in range(int(sys.argv[3]))))
 """
 
 
-def rate(sc, repeats: int = 3) -> float:
-    best = 0.0
+def rate(sc, repeats: int = 3) -> tuple[float, float]:
+    """Best steps/s of the case and of the bare plant loop, one of each in turn: the two
+    rates of ``x plant`` taken side by side, so that a slow stretch of the machine falls on
+    both."""
+    best = bare = 0.0
     for _ in range(repeats):
+        bare = max(bare, bare_fmpy_rate(repeats=1))
         best = max(best, _once(sc))
-    return best
+    return best, bare
 
 
 def _once(sc) -> float:
     return loop_rate(sc)  # noqa: F821 - defined by exec(_TIMED) above
 
 
-def both_rates(sc, repeats: int = 3) -> tuple[float, float]:
-    """Best steps/s with the kernels and with the Python reference, measured in turns."""
-    fast = ref = 0.0
+def both_rates(sc, repeats: int = 3) -> tuple[float, float, float]:
+    """Best steps/s with the kernels, with the Python reference and of the bare plant loop,
+    measured in turns."""
+    fast = ref = bare = 0.0
     for _ in range(repeats):
+        bare = max(bare, bare_fmpy_rate(repeats=1))
         with native.use_native(True):
             fast = max(fast, _once(sc))
         with native.use_native(False):
             ref = max(ref, _once(sc))
-    return fast, ref
+    return fast, ref, bare
 
 
 def _old_rate(tree: Path, csv: Path, case: str, repeats: int, cache: Path) -> float:
@@ -144,10 +150,9 @@ def main() -> None:
     args = ap.parse_args()
     if native.kernels() is None:
         sys.exit("the compiled kernels are not available here (docs/native.md)")
-    bare = bare_fmpy_rate(repeats=args.repeats)
     if not args.against:
-        rows = [(sc.id, *both_rates(sc, args.repeats)) for sc in _cases()]
-        _table(rows, ("kernels", "reference"), bare, args.repeats)
+        _table([(sc.id, *both_rates(sc, args.repeats)) for sc in _cases()],
+               ("kernels", "reference"))
         return
     with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
         tree = Path(tmp) / "tree"
@@ -158,21 +163,22 @@ def main() -> None:
         rows = []
         for sc in _cases():
             old = _old_rate(tree, Path(sc.source), sc.id, args.repeats, Path(tmp) / "cache")
-            rows.append((sc.id, rate(sc, args.repeats), old))
-    _table(rows, ("this", args.against[:10]), bare, args.repeats)
+            new, bare = rate(sc, args.repeats)
+            rows.append((sc.id, new, old, bare))
+    _table(rows, ("this", args.against[:10]))
 
 
-def _table(rows: list, heads: tuple[str, str], bare: float, repeats: int) -> None:
-    """Each case's two rates, their ratio, ``x plant`` and ``x bar``; the bare plant loop is
-    measured again now and the better of before and after counts."""
-    bare = max(bare, bare_fmpy_rate(repeats=repeats))
+def _table(rows: list, heads: tuple[str, str]) -> None:
+    """Each case's two rates, their ratio, ``x plant`` (against the bare loop measured in
+    turns with the case) and ``x bar``; last, the best bare loop of the run."""
     print(f"{'case':16s} {heads[0]:>10s} {heads[1]:>10s} {'ratio':>7s} {'x plant':>8s} "
           f"{'x bar':>7s}")
-    for case, new, old in rows:
+    for case, new, old, bare in rows:
         print(f"{case:16s} {new:10.0f} {old:10.0f} {new / old:7.3f} {bare / new:8.1f} "
               f"{new / BAR:7.2f}")
+    bare = max(r[3] for r in rows)
     print(f"{'bare FMPy':16s} {bare:10.0f} {'':10s} {'':7s} {1.0:8.1f} {bare / BAR:7.2f}"
-          "   (plant doStep alone)")
+          "   (plant doStep alone, the best of the run)")
 
 
 if __name__ == "__main__":
