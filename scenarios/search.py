@@ -144,6 +144,8 @@ def open_study(s: Search) -> Any:
     for attempt in range(6 if storage is None else 0):
         try:
             storage = optuna.storages.RDBStorage(s.storage, **kw)
+            if s.storage.startswith("sqlite"):
+                _write_ahead(storage.engine)
             break
         except Exception as e:
             racing = any(w in f"{type(e).__name__} {e}" for w in (
@@ -167,18 +169,40 @@ def open_study(s: Search) -> Any:
     return study
 
 
+def _write_ahead(engine: Any) -> None:
+    """SQLite in write-ahead-log mode, synced at checkpoints (docs/search.md): a committed
+    trial survives a killed client (an operating-system crash or a power cut may lose the last
+    few), each commit no longer waits for the disk, and readers do not block the writer."""
+    from sqlalchemy import event
+
+    def pragmas(conn: Any, _record: Any) -> None:
+        cur = conn.cursor()
+        cur.execute("PRAGMA journal_mode=WAL")
+        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.close()
+
+    event.listen(engine, "connect", pragmas)
+    engine.dispose()  # the connections made before the listener (the schema's) are closed
+
+
 def distributions(s: Search) -> dict[str, Any]:
     import optuna
 
     return {p.name: optuna.distributions.FloatDistribution(p.lo, p.hi) for p in s.params}
 
 
-def history(s: Search, study: Any) -> list[tuple[int, np.ndarray, float]]:
-    """Every finished trial as ``(batch, point, value)`` in the order they were made."""
+def history(s: Search, study: Any, trials: Sequence[Any] | None = None
+            ) -> list[tuple[int, np.ndarray, float]]:
+    """Every finished trial as ``(batch, point, value)`` in the order they were made (of
+    ``trials`` when the caller has just read them from the study)."""
     from optuna.trial import TrialState
 
     out = []
-    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL)):
+    if trials is None:
+        trials = study.get_trials(deepcopy=False)
+    for t in trials:
+        if t.state not in (TrialState.COMPLETE, TrialState.FAIL):
+            continue
         if set(t.params) != {p.name for p in s.params}:
             continue
         v = t.value if t.state == TrialState.COMPLETE and t.value is not None else math.nan
@@ -215,9 +239,10 @@ class Pending:
 
 
 def ask(s: Search, study: Any, meth: Method | None, n: int, client: str,
-        batch: int) -> list[Pending]:
+        batch: int, trials: Sequence[Any] | None = None, offset: int = 0) -> list[Pending]:
     """``n`` new candidates: the method's points, or Optuna's own (``tpe``, asked of the
-    study)."""
+    study); ``trials``, the study's trials if just read, and ``offset`` the candidates this
+    client has in flight outside the study (their numbers are taken)."""
     m = {"client": client, "batch": batch, "method": s.method}
     if meth is None:
         out = []
@@ -226,9 +251,11 @@ def ask(s: Search, study: Any, meth: Method | None, n: int, client: str,
             t.set_user_attr("meta", m)
             out.append(Pending({k: float(v) for k, v in t.params.items()}, m, t))
         return out
-    base = len(study.get_trials(deepcopy=False))
+    if trials is None:
+        trials = study.get_trials(deepcopy=False)
+    base = len(trials) + offset
     return [Pending(s.values(np.clip(x, 0.0, 1.0)), m)
-            for x in meth.ask(list(range(base, base + n)), history(s, study))]
+            for x in meth.ask(list(range(base, base + n)), history(s, study, trials))]
 
 
 def tell(s: Search, study: Any, p: Pending, value: float,
@@ -264,11 +291,11 @@ def new_client() -> str:
     return uuid.uuid4().hex
 
 
-def finished(study: Any) -> tuple[int, int]:
+def finished(study: Any, trials: Sequence[Any] | None = None) -> tuple[int, int]:
     """How many trials are finished, and how many run (any client)."""
     from optuna.trial import TrialState
 
-    ts = study.get_trials(deepcopy=False)
+    ts = study.get_trials(deepcopy=False) if trials is None else trials
     done = sum(t.state in (TrialState.COMPLETE, TrialState.FAIL) for t in ts)
     return done, sum(t.state == TrialState.RUNNING for t in ts)
 

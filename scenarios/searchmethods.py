@@ -31,7 +31,11 @@ EXPLORE = 0.1
 
 class Method:
     """Points in the unit box (:meth:`ask`), results back (:meth:`tell`); ``history`` is every
-    finished run so far, in order, as ``(batch, point, value)``."""
+    finished run so far, in order, as ``(batch, point, value)``.  A method whose points do
+    not depend on the results so far (:attr:`streams`) is asked for more while a batch is
+    still running; the others are asked for a whole batch once the last has finished."""
+
+    streams = False
 
     def __init__(self, dim: int, seed: int, batch: int) -> None:
         self.dim, self.seed, self.batch = dim, seed, batch
@@ -49,6 +53,8 @@ class Method:
 
 
 class Random(Method):
+    streams = True
+
     def ask(self, numbers: Sequence[int],
             history: Sequence[tuple[int, NDArray[np.float64], float]]) -> list[NDArray[np.float64]]:
         return [np.random.default_rng([self.seed, n]).uniform(size=self.dim) for n in numbers]

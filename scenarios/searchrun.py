@@ -89,50 +89,86 @@ def _fail_mine(study: Any, client: str) -> None:
 
 
 def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
-    """Batches until the study holds ``budget`` finished runs."""
+    """Candidates until the study holds ``budget`` finished runs (docs/search.md): ``cem``
+    and ``cmaes`` a whole batch at a time, each learning from the last; ``random`` and
+    ``tpe`` keep the cluster fed, asked for more while half a batch is still in flight (a
+    barrier at each batch's end left the workers idle while the last results were written)."""
     from dask.distributed import as_completed
 
     from cosim.interrupt import check
     from scenarios.sweep import run_task, ship_specs
 
-    meth = None if s.method == "tpe" else method(s.method, len(s.params), s.seed, s.batch)
-    if meth is not None:
-        meth.replay(history(s, study))
+    feed = _Feed(s, study, client)
     bar = _bar(s, study) if progress else None
     # the ship's files go to the workers once, and stay there for the whole search
     centre = _centre(s)
     specs, blobs = ship_specs([centre], None, None)
     spec = specs[centre.run_id]
     sub = Submitter(cl.client, blobs, run_task, False, s.plugins)
+    ac = as_completed()
     try:
         while True:
-            done, running = finished(study)
-            n = min(s.batch, s.budget - done - running)
-            if n <= 0:
-                break
-            batch = max([int(meta(t).get("batch", -1)) for t in
-                         study.get_trials(deepcopy=False)] + [-1]) + 1
-            trials = ask(s, study, meth, n, client, batch)
-            runs = [run_point(s, t) for t in trials]
-            ac = as_completed([sub.submit((t, r, time.perf_counter()), r, spec)
-                               for r, t in zip(runs, trials)])
-            values = {}
-            for f in ac:
-                t, r, t0 = sub.futs.pop(f)
-                result = _result(sub, f, r)
-                if result is None:  # lost by the cluster: sent again (scenarios.resend)
-                    ac.add(sub.submit((t, r, t0), r, spec))
-                    continue
-                values[id(t)] = record(s, study, t, result, time.perf_counter() - t0)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix_str(_best(study))
-                check()
-            if meth is not None:
-                meth.tell([s.point(t.params) for t in trials], [values[id(t)] for t in trials])
+            if not sub.futs or (feed.streams and len(sub.futs) <= s.batch // 2):
+                for t in feed.more(len(sub.futs)):
+                    r = run_point(s, t)
+                    ac.add(sub.submit((t, r, time.perf_counter()), r, spec))
+                if not sub.futs:
+                    break
+            f = next(ac)
+            t, r, t0 = sub.futs.pop(f)
+            result = _result(sub, f, r)
+            if result is None:  # lost by the cluster: sent again (scenarios.resend)
+                ac.add(sub.submit((t, r, t0), r, spec))
+                continue
+            feed.done(t, record(s, study, t, result, time.perf_counter() - t0))
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(_best(study))
+            check()
     finally:
         if bar is not None:
             bar.close()
+
+
+class _Feed:
+    """The candidates of a search's method: :meth:`more` asks for the next ones, given how
+    many of this client's are in flight; a method that learns from results (``cem``,
+    ``cmaes``) is told the last batch's values first."""
+
+    def __init__(self, s: Search, study: Any, client: str) -> None:
+        self.s, self.study, self.client = s, study, client
+        self.meth = None if s.method == "tpe" else method(s.method, len(s.params), s.seed,
+                                                          s.batch)
+        trials = study.get_trials(deepcopy=False)
+        if self.meth is not None:
+            self.meth.replay(history(s, study, trials))
+        self.streams = self.meth is None or self.meth.streams
+        self.batch = max([int(meta(t).get("batch", -1)) for t in trials] + [-1]) + 1
+        self.asked: list[Pending] = []
+        self.values: dict[int, float] = {}
+
+    def done(self, t: Pending, value: float) -> None:
+        if not self.streams:
+            self.values[id(t)] = value
+
+    def more(self, in_flight: int) -> list[Pending]:
+        """The next candidates (none when the budget is reached, counting every client's
+        finished and running trials and this client's in flight)."""
+        s, meth = self.s, self.meth
+        if meth is not None and not self.streams and self.asked:
+            meth.tell([s.point(t.params) for t in self.asked],
+                      [self.values[id(t)] for t in self.asked])
+        self.asked, self.values = [], {}
+        trials = self.study.get_trials(deepcopy=False)
+        done, running = finished(self.study, trials)
+        # tpe's candidates in flight are running trials of the study; the others' are not
+        outside = 0 if meth is None else in_flight
+        n = min(s.batch - in_flight, s.budget - done - running - outside)
+        if n <= 0:
+            return []
+        self.asked = ask(s, self.study, meth, n, self.client, self.batch, trials, outside)
+        self.batch += 1
+        return self.asked
 
 
 def _centre(s: Search) -> Any:

@@ -187,6 +187,28 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
     assert f"8 runs in {out}/search.parquet" in text
 
 
+def test_a_random_search_asks_for_more_before_its_batch_ends(
+        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
+    """``random`` keeps the cluster fed: half a batch in flight, half a batch more is asked
+    for (batches of 4, 2, 2, 2 for a budget of 10), and still every seeded point is run once:
+    the ``n``-th uniform draw of ``(seed, n)`` for n = 0..9, none twice, none skipped; the
+    database is in write-ahead-log mode."""
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "search", str(_case(tmp_path, 200.0)), "--case", "cross",
+                           *PARAMS, "--budget", "10", "--batch", "4", "--method", "random",
+                           "--seed", "3", "--keep", "0", "--scheduler", cluster["address"],
+                           "--out", str(out), "--no-progress")
+    assert code == 0, err
+    t = pd.read_parquet(out / "search.parquet")
+    assert t.groupby("batch").size().to_dict() == {0: 4, 1: 2, 2: 2, 3: 2}
+    want = {(round(200.0 + 300.0 * x[0], 9), round(-300.0 + 600.0 * x[1], 9)) for x in (
+        np.random.default_rng([3, n]).uniform(size=2) for n in range(10))}
+    got = {(round(a, 9), round(b, 9)) for a, b in zip(t["T1.tcpa"], t["T1.dcpa"])}
+    assert got == want
+    with sqlite3.connect(out / "search.db") as db:
+        assert db.execute("PRAGMA journal_mode").fetchone() == ("wal",)
+
+
 def test_a_run_the_cluster_loses_is_sent_again(tmp_path: Path, cluster: dict,
                                               monkeypatch: pytest.MonkeyPatch,
                                               capsys: pytest.CaptureFixture) -> None:
