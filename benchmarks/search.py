@@ -11,9 +11,12 @@ median). A method that finds none within the budget counts as budget + 1.
 embedded cluster with two workers against the same ``N`` cases run by two plain processes
 (a ``multiprocessing`` pool, each process starting itself and its imports), side by side: both
 wall times, their ratio (the target: the search reaches at least 0.95 of the plain processes),
-and the scheduling overhead per run against the mean run (target below 5 %).
+and the scheduling overhead per run against the mean run (target below 5 %), and the client's
+own CPU time per run (the study's database and the Dask client: on two cores it is taken from
+the workers).  ``--dt STEP`` runs the case at another time step (0.5 s by default; the thesis
+cases step at 0.1 s, five times the steps per run).
 
-Run: ``python benchmarks/search.py [--seeds 5] [--budget 150] [--workers 2] [--overhead 400]``.
+Run: ``python benchmarks/search.py [--seeds 5] [--budget 150] [--workers 2] [--overhead 400 [--dt 0.1]]``.
 """
 
 from __future__ import annotations
@@ -65,9 +68,9 @@ def overhead(n: int, workers: int, tmp: Path) -> None:
 
     s = check_search(tmp / "cross.csv", "cross", PARAMS, "min_clearance_os", n, "random",
                      tmp / "overhead", seed=7, batch=16, keep=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     t = run_search(s, workers=workers)
-    w_search = time.perf_counter() - t0
+    w_search, client = time.perf_counter() - t0, time.process_time() - c0
     scs = [apply(s.scenario, s.params, {p.name: float(r[p.name]) for p in s.params})
            for _, r in t.iterrows()]
     t0 = time.perf_counter()
@@ -80,6 +83,8 @@ def overhead(n: int, workers: int, tmp: Path) -> None:
           f"{w_plain:.1f} s, plain / search = {w_plain / w_search:.3f} (target >= 0.95)")
     print(f"mean run {mean * 1e3:.0f} ms; the search's cost per run beyond it {per * 1e3:.0f} ms "
           f"= {per / mean:.1%} of a run (target < 5 %)")
+    print(f"a run on a worker {t['wall_s'].mean() * 1e3:.0f} ms; the "
+          f"client's CPU {client / n * 1e3:.0f} ms per run (its database and Dask client)")
 
 
 def main() -> None:
@@ -90,10 +95,11 @@ def main() -> None:
     ap.add_argument("--methods", default="cem,random", help="which to run (default both)")
     ap.add_argument("--overhead", type=int, metavar="N", help="measure the search's overhead "
                     "on N runs instead")
+    ap.add_argument("--dt", type=float, default=0.5, help="the case's time step [s]")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        (tmp / "cross.csv").write_text(CASE)
+        (tmp / "cross.csv").write_text(CASE.replace(",0.5,1600", f",{args.dt!r},1600"))
         (tmp / "cross.targets.csv").write_text(TARGETS)
         if args.overhead:
             overhead(args.overhead, args.workers, tmp)
