@@ -30,26 +30,9 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
 from cosim.errors import FMULoadError, RunError, UnknownNameError
+from cosim.fmiversions import of as fmi_of
 from cosim.interrupt import deferred, remove_tree
 from cosim.slave import Slave, Variable
-
-_REAL_TYPES = ("Real", "Float64", "Float32")
-#: the numeric variable types a slave signal can carry, and per FMI version the get/set call
-#: (its name's suffix) and the C type of its values: the master's signals are doubles; an
-#: integer input is rounded, a Boolean is ``value != 0``
-_FMI3_KINDS: dict[str, tuple[str, Any]] = {
-    "Float64": ("Float64", ctypes.c_double), "Float32": ("Float32", ctypes.c_float),
-    "Int8": ("Int8", ctypes.c_int8), "UInt8": ("UInt8", ctypes.c_uint8),
-    "Int16": ("Int16", ctypes.c_int16), "UInt16": ("UInt16", ctypes.c_uint16),
-    "Int32": ("Int32", ctypes.c_int32), "UInt32": ("UInt32", ctypes.c_uint32),
-    "Int64": ("Int64", ctypes.c_int64), "UInt64": ("UInt64", ctypes.c_uint64),
-    "Enumeration": ("Int64", ctypes.c_int64), "Boolean": ("Boolean", ctypes.c_bool)}
-_FMI2_KINDS: dict[str, tuple[str, Any]] = {
-    "Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
-    "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_int)}
-_FMI1_KINDS: dict[str, tuple[str, Any]] = {
-    "Real": ("Real", ctypes.c_double), "Integer": ("Integer", ctypes.c_int),
-    "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_char)}
 
 
 def _gil_held(fmu: Any) -> dict[str, Any]:
@@ -82,9 +65,6 @@ def settable(var: Any) -> bool:
     return var.causality in ("parameter", "input", None) or (
         var.causality == "internal" and getattr(var, "variability", None) == "parameter")
 
-#: the kinds of each FMI version
-_KINDS = {3: _FMI3_KINDS, 2: _FMI2_KINDS, 1: _FMI1_KINDS}
-
 
 class _Group:
     """The variables of one FMI type among a slave's inputs or outputs: their value
@@ -101,8 +81,7 @@ class _Group:
         self.set: Any = None
 
 
-def _groups(fmi_version: int, variables: list[Any]) -> list[_Group]:
-    kinds = _KINDS[fmi_version]
+def _groups(kinds: dict[str, tuple[str, Any]], variables: list[Any]) -> list[_Group]:
     by: dict[str, tuple[Any, list[int], list[int]]] = {}
     for i, v in enumerate(variables):
         kind, ctype = kinds[v.type]
@@ -110,10 +89,8 @@ def _groups(fmi_version: int, variables: list[Any]) -> list[_Group]:
         g[1].append(v.valueReference)
         g[2].append(i)
     return [_Group(k, c, vrs, idx) for k, (c, vrs, idx) in by.items()]
-_FMI1_STATUS_FUNCTIONS = ("fmi1InitializeSlave", "fmi1DoStep", "fmi1CancelStep",
-                          "fmi1GetStatus", "fmi1GetRealStatus", "fmi1GetIntegerStatus",
-                          "fmi1GetBooleanStatus", "fmi1GetStringStatus",
-                          "fmi1SetRealInputDerivatives", "fmi1GetRealOutputDerivatives")
+
+
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
@@ -173,8 +150,7 @@ def _declare(v: Any, causality: str) -> Variable:
 def _check_binary(p: Path, md: Any, names: list[str]) -> None:
     import fmpy
 
-    v1 = md.fmiVersion.startswith(("1", "2"))
-    plat = fmpy.platform if v1 else fmpy.platform_tuple
+    plat = fmi_of(md.fmiVersion).platform()
     mi = md.coSimulation.modelIdentifier
     want = f"binaries/{plat}/{mi}{fmpy.sharedLibraryExtension}"
     if want not in names:
@@ -208,11 +184,13 @@ class FMUSlave(Slave):
                  model_description: Any = None) -> None:
         self.path = Path(path)
         self.md = model_description or read_description(self.path)
-        self.fmi_version = int(self.md.fmiVersion.split(".")[0])
+        #: the FMI version's calls (:mod:`cosim.fmiversions`)
+        self.fmi = fmi_of(self.md.fmiVersion)
+        self.fmi_version = self.fmi.version
         self.by_name = {v.name: v for v in self.md.modelVariables}
         self.start: dict[str, float] = {}
         self._add_start(start or {})
-        kinds = _KINDS[self.fmi_version]
+        kinds = self.fmi.kinds
         in_vars = [v for v in self.md.modelVariables
                    if v.causality == "input" and v.type in kinds]
         out_vars = [v for v in self.md.modelVariables
@@ -253,8 +231,8 @@ class FMUSlave(Slave):
         one array of doubles when every input and output is Float64 (FMI 2.0 Real), else a
         group per FMI type, each read and written with its own call (:class:`_Group`)."""
         double = ("Float64", "Real")
-        self._in_groups = _groups(self.fmi_version, in_vars)
-        self._out_groups = _groups(self.fmi_version, out_vars)
+        self._in_groups = _groups(self.fmi.kinds, in_vars)
+        self._out_groups = _groups(self.fmi.kinds, out_vars)
         self._typed = any(g.kind not in double for g in (*self._in_groups, *self._out_groups))
         if self._typed:
             in_vars = [v for v in in_vars if v.type in double]
@@ -279,7 +257,7 @@ class FMUSlave(Slave):
     # ------------------------------------------------------------------ structure
     def _read_feedthrough(self, in_vars: list[Any], out_vars: list[Any]
                           ) -> tuple[frozenset[str], frozenset[str]]:
-        if self._ft_override is False or self.fmi_version == 1:
+        if self._ft_override is False or not self.fmi.declares_feedthrough:
             return frozenset(), frozenset()
         ins = {v.name for v in in_vars}
         deps: dict[str, set[str]] = {v.name: set(ins) for v in out_vars}
@@ -334,8 +312,8 @@ class FMUSlave(Slave):
         kw = {"guid": self.md.guid, "unzipDirectory": self._dir,
               "modelIdentifier": self.md.coSimulation.modelIdentifier,
               "instanceName": self.name}
-        {1: self._initialize1, 2: self._initialize2, 3: self._initialize3}[self.fmi_version](
-            kw, t0)
+        self.fmi.initialize(self, kw, t0)
+        self._prefix = self.fmi.prefix
         self._bind_hot_functions()
         # inputs start at their start values (or what the FMU holds); outputs at t0
         for i, var in enumerate(self.inputs):
@@ -345,76 +323,28 @@ class FMUSlave(Slave):
                 self.u[i] = self._get_one(var.name)
         self._read_outputs()
 
-    def _initialize1(self, kw: dict[str, Any], t0: float) -> None:
-        from fmpy.fmi1 import FMU1Slave, fmi1CallbackFunctions, fmi1CallbackLoggerTYPE
-        from fmpy.fmi1 import defaultCallbacks as defaults1  # noqa: N813
-
-        self._fmu = FMU1Slave(**kw)
-        # FMPy 0.3.x declares these fmiStatus functions as returning a string: an error
-        # status would then be read as a pointer (a crash) and hidden; the standard's
-        # return type is fmiStatus, an int
-        for fn in _FMI1_STATUS_FUNCTIONS:
-            self._fmu._functions[fn].restype = ctypes.c_int
-        cb = fmi1CallbackFunctions()
-        self._logger_ref = fmi1CallbackLoggerTYPE(self._log)
-        cb.logger = self._logger_ref
-        cb.allocateMemory, cb.freeMemory = defaults1.allocateMemory, defaults1.freeMemory
-        cb.stepFinished = None
-        self._checked("fmiInstantiateSlave", self._fmu.instantiate,
-                      "application/x-fmu-sharedlibrary", 0, 0, 0, cb)
-        if not self._fmu.component:
-            raise self._fail("fmiInstantiateSlave", None, 0)
-        self._set_start(self.start)
-        self._checked("fmiInitializeSlave", self._fmu.initialize, t0)
-        self._prefix = "fmi1"
-
-    def _initialize2(self, kw: dict[str, Any], t0: float) -> None:
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-        from fmpy.fmi2 import defaultCallbacks as defaults2  # noqa: N813
-
-        self._fmu = FMU2Slave(**kw)
-        cb = fmi2CallbackFunctions()
-        self._logger_ref = fmi2CallbackLoggerTYPE(self._log)
-        cb.logger = self._logger_ref
-        cb.allocateMemory, cb.freeMemory = defaults2.allocateMemory, defaults2.freeMemory
-        self._cb = cb
-        self._checked("fmi2Instantiate", self._fmu.instantiate, False, cb, True)
-        self._checked("fmi2SetupExperiment", self._fmu.setupExperiment, None, t0)
-        self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
-        self._set_start(self.start)
-        self._checked("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
-        self._prefix = "fmi2"
-
-    def _initialize3(self, kw: dict[str, Any], t0: float) -> None:
-        from fmpy.fmi3 import FMU3Slave
-
-        self._fmu = FMU3Slave(**kw)
-        self._checked("fmi3InstantiateCoSimulation", self._fmu.instantiate, False, True,
-                      False, False, self._log)
-        self._checked("fmi3EnterInitializationMode", self._fmu.enterInitializationMode,
-                      None, t0)
-        self._set_start(self.start)
-        self._checked("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
-        self._prefix = "fmi3"
-
     def _bind_hot_functions(self) -> None:
-        """The C functions of the inner loop and their preallocated arguments.  They are
-        called holding the GIL (:func:`_gil_held`): a call that releases it lets any other
-        Python thread in (a Dask worker's event loop), which made each run 5-17 % slower."""
-        f, prefix = _gil_held(self._fmu), self._prefix
-        self._comp = self._fmu.component
-        if self.fmi_version == 3:
-            self._get_f, self._set_f = f["fmi3GetFloat64"], f["fmi3SetFloat64"]
-            self._step_f = f["fmi3DoStep"]
-            self._b1, self._b2, self._b3 = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
-            self._last = ctypes.c_double()
-            self._step_args = (ctypes.byref(self._b1), ctypes.byref(self._b2),
-                               ctypes.byref(self._b3), ctypes.byref(self._last))
-        else:
-            self._get_f, self._set_f = f[prefix + "GetReal"], f[prefix + "SetReal"]
-            self._step_f = f[prefix + "DoStep"]
+        """The C functions of the inner loop, bound to the instance in the shape of the
+        version's calls.  They are called holding the GIL (:func:`_gil_held`): a call that
+        releases it lets any other Python thread in (a Dask worker's event loop), which made
+        each run 5-17 % slower."""
+        f, fmi, prefix = _gil_held(self._fmu), self.fmi, self.fmi.prefix
+        self._comp = comp = self._fmu.component
+        self._get_f, self._set_f = f[f"{prefix}Get{fmi.real}"], f[f"{prefix}Set{fmi.real}"]
+        self._step_f = f[f"{prefix}DoStep"]
+        self._get, self._set = fmi.array(self._get_f, comp), fmi.array(self._set_f, comp)
+        self._step = fmi.step(self._step_f, comp)
         for g in (*self._in_groups, *self._out_groups):
-            g.get, g.set = f[f"{prefix}Get{g.kind}"], f[f"{prefix}Set{g.kind}"]
+            g.get = fmi.array(f[f"{prefix}Get{g.kind}"], comp)
+            g.set = fmi.array(f[f"{prefix}Set{g.kind}"], comp)
+
+    def _call(self, what: str, fn: Callable[..., int], *args: Any) -> None:
+        """One FMI call of the inner loop: a status above ``Warning`` is an
+        :class:`FMUError` naming the call (``what``) and what the FMU logged during it."""
+        n0 = len(self.messages)
+        st = fn(*args)
+        if st > 1:
+            raise self._fail(what, st, n0)
 
     def fmi2_fast(self) -> tuple[int, ...] | None:
         """For a compiled caller of this slave's inner loop (docs/native.md): the addresses of
@@ -425,7 +355,7 @@ class FMUSlave(Slave):
         Python path).  The caller copies ``u`` into the input values before the set call and
         the output values into ``y`` after the get call, as :meth:`_do_step` does, and reports
         a status above ``fmi2Warning`` through :meth:`call_error`."""
-        if self.fmi_version != 2 or self._typed or self.state != "ready" or not self.inputs:
+        if self.fmi.version != 2 or self._typed or self.state != "ready" or not self.inputs:
             return None
 
         def addr(f: Any) -> int:
@@ -447,7 +377,7 @@ class FMUSlave(Slave):
         return self._fail(what, status, n0)
 
     def _kind(self, var: Any) -> tuple[str, Any]:
-        kinds = _KINDS[self.fmi_version]
+        kinds = self.fmi.kinds
         if var.type not in kinds:
             raise FMUError(f"FMU {self.path.name}: variable {var.name} has type {var.type}, "
                            "which is not a number")
@@ -459,11 +389,8 @@ class FMUSlave(Slave):
         kind, ctype = self._kind(var)
         vr = (ctypes.c_uint * 1)(var.valueReference)
         val = (ctype * 1)()
-        fn = self._fmu._functions[f"{self._prefix}Get{kind}"]
-        n0 = len(self.messages)
-        st = fn(self._comp, vr, 1, val, 1) if self.fmi_version == 3 else fn(self._comp, vr, 1, val)
-        if st > 1:
-            raise self._fail(f"{self._prefix}Get{kind} {name}", st, n0)
+        fn = self.fmi.array(self._fmu._functions[f"{self._prefix}Get{kind}"], self._comp)
+        self._call(f"{self._prefix}Get{kind} {name}", fn, vr, 1, val)
         x = val[0]
         return float(ord(x) if isinstance(x, bytes) else x)
 
@@ -482,33 +409,21 @@ class FMUSlave(Slave):
             fn = getattr(f, f"set{kind}")
             self._checked(f"set {k} = {x!r}", fn, [var.valueReference], [arg])
 
-    def _call_get(self, vr: Any, n: int, val: Any, what: str) -> None:
-        n0 = len(self.messages)
-        if self.fmi_version == 3:
-            st = self._get_f(self._comp, vr, n, val, n)
-        else:
-            st = self._get_f(self._comp, vr, n, val)
-        if st > 1:
-            raise self._fail(what, st, n0)
-
     def _read_outputs(self) -> None:
         if self._typed:
             self._read_typed()
             return
         n = len(self.outputs)
         if n:
-            self._call_get(self._out_vr, n, self._out_val, f"{self._prefix}Get(outputs)")
+            self._call(f"{self._prefix}Get(outputs)", self._get, self._out_vr, n,
+                       self._out_val)
             self.y[:] = self._out_val[:n]
 
     def _read_typed(self) -> None:
         """Every output group through its own call (Float32, integers, Booleans)."""
-        y, v3 = self.y, self.fmi_version == 3
+        y = self.y
         for g in self._out_groups:
-            n0 = len(self.messages)
-            st = (g.get(self._comp, g.vr, g.n, g.val, g.n) if v3 else
-                  g.get(self._comp, g.vr, g.n, g.val))
-            if st > 1:
-                raise self._fail(f"{self._prefix}Get{g.kind}(outputs)", st, n0)
+            self._call(f"{self._prefix}Get{g.kind}(outputs)", g.get, g.vr, g.n, g.val)
             val = g.val
             for j, i in enumerate(g.idx):
                 x = val[j]
@@ -517,7 +432,7 @@ class FMUSlave(Slave):
     def _write_typed(self) -> None:
         """Every input group through its own call: a Float32 rounded to single precision by
         C, an integer to the nearest one, a Boolean true where the signal is not 0."""
-        u, v3 = self.u, self.fmi_version == 3
+        u = self.u
         for g in self._in_groups:
             val = g.val
             for j, i in enumerate(g.idx):
@@ -528,11 +443,7 @@ class FMUSlave(Slave):
                     val[j] = round(x)
                 else:
                     val[j] = x
-            n0 = len(self.messages)
-            st = (g.set(self._comp, g.vr, g.n, g.val, g.n) if v3 else
-                  g.set(self._comp, g.vr, g.n, g.val))
-            if st > 1:
-                raise self._fail(f"{self._prefix}Set{g.kind}(inputs)", st, n0)
+            self._call(f"{self._prefix}Set{g.kind}(inputs)", g.set, g.vr, g.n, g.val)
 
     def _write_inputs(self) -> None:
         if self._typed:
@@ -543,11 +454,8 @@ class FMUSlave(Slave):
             return
         self._in_val[:n] = self.u  # type: ignore[assignment]  # a ctypes double array
         n0 = len(self.messages)
-        if self.fmi_version == 3:
-            st = self._set_f(self._comp, self._in_vr, n, self._in_val, n)
-        else:
-            st = self._set_f(self._comp, self._in_vr, n, self._in_val)
-        if st > 1:
+        st = self._set(self._in_vr, n, self._in_val)
+        if st > 1:  # checked here: the message names the inputs, written only on failure
             raise self._fail(f"{self._prefix}Set(inputs {self.u})", st, n0)
 
     # ------------------------------------------------------------------ the loop
@@ -559,13 +467,8 @@ class FMUSlave(Slave):
             return
         nft = len(self._ft_idx)
         if nft:
-            n0 = len(self.messages)
-            if self.fmi_version == 3:
-                st = self._get_f(self._comp, self._ft_vr, nft, self._ft_val, nft)
-            else:
-                st = self._get_f(self._comp, self._ft_vr, nft, self._ft_val)
-            if st > 1:
-                raise self._fail(f"{self._prefix}Get(outputs)", st, n0)
+            self._call(f"{self._prefix}Get(outputs)", self._get, self._ft_vr, nft,
+                       self._ft_val)
             y, val = self.y, self._ft_val
             for j, i in enumerate(self._ft_idx):
                 y[i] = val[j]
@@ -573,11 +476,8 @@ class FMUSlave(Slave):
     def _do_step(self, t: float, h: float) -> None:
         self._write_inputs()
         n0 = len(self.messages)
-        if self.fmi_version == 3:
-            st = self._step_f(self._comp, t, h, True, *self._step_args)
-        else:
-            st = self._step_f(self._comp, t, h, 1)
-        if st > 1:
+        st = self._step(t, h)
+        if st > 1:  # checked here: the message names t and h, written only on failure
             raise self._fail(f"{self._prefix}DoStep(t={t:g}, h={h:g})", st, n0)
         self._read_outputs()
 
