@@ -16,7 +16,8 @@ own CPU time per run (the study's database and the Dask client: on two cores it 
 the workers).  ``--dt STEP`` runs the case at another time step (0.5 s by default; the thesis
 cases step at 0.1 s, five times the steps per run).
 
-Run: ``python benchmarks/search.py [--seeds 5] [--budget 150] [--workers 2] [--overhead 400 [--dt 0.1]]``.
+Run: ``python benchmarks/search.py [--seeds 5] [--budget 150] [--workers 2]`` or
+``python benchmarks/search.py --overhead 400 [--dt 0.1]``.
 """
 
 from __future__ import annotations

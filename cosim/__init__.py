@@ -29,6 +29,7 @@ __all__, __getattr__, __dir__ = public(__name__, {
     "Connection": "cosim.system",
     "WiringError": "cosim.system",
     "AlgebraicLoopError": "cosim.system",
+    "Block": "cosim.block",
     "Algorithm": "cosim.algorithms",
     "GaussSeidel": "cosim.algorithms",
     "Jacobi": "cosim.algorithms",
@@ -49,6 +50,7 @@ if TYPE_CHECKING:
     from cosim.algorithms import Algorithm as Algorithm
     from cosim.algorithms import GaussSeidel as GaussSeidel
     from cosim.algorithms import Jacobi as Jacobi
+    from cosim.block import Block as Block
     from cosim.errors import RunError as RunError
     from cosim.errors import ShipCosimError as ShipCosimError
     from cosim.errors import UnknownNameError as UnknownNameError

@@ -204,7 +204,8 @@ class FMUSlave(Slave):
         super().__init__(name, [_declare(v, c) for c, vs in (
             ("input", in_vars), ("output", out_vars), ("parameter", params)) for v in vs])
         self._ft_override = feedthrough
-        self._ft_in, self._ft_out = self._read_feedthrough(in_vars, out_vars)
+        self._ft_pairs = self._read_feedthrough(in_vars, out_vars)
+        self._ft_out = frozenset(o for _, o in self._ft_pairs)
         self._buffers(in_vars, out_vars)
         self.messages: list[str] = []
         self.dropped = 0
@@ -256,9 +257,11 @@ class FMUSlave(Slave):
 
     # ------------------------------------------------------------------ structure
     def _read_feedthrough(self, in_vars: list[Any], out_vars: list[Any]
-                          ) -> tuple[frozenset[str], frozenset[str]]:
+                          ) -> frozenset[tuple[str, str]]:
+        """The ``(input, output)`` pairs of ``ModelStructure``: an output depends on the
+        inputs among its ``dependencies``, on every input when it declares none."""
         if self._ft_override is False or not self.fmi.declares_feedthrough:
-            return frozenset(), frozenset()
+            return frozenset()
         ins = {v.name for v in in_vars}
         deps: dict[str, set[str]] = {v.name: set(ins) for v in out_vars}
         for u in self.md.outputs:
@@ -266,17 +269,11 @@ class FMUSlave(Slave):
                 continue
             if u.dependencies is not None:
                 deps[u.variable.name] = {d.name for d in u.dependencies} & ins
-        ft_out = frozenset(k for k, d in deps.items() if d)
-        ft_in = frozenset(set().union(*deps.values()) if deps else set())
-        return ft_in, ft_out
+        return frozenset((i, o) for o, d in deps.items() for i in d)
 
     @property
-    def feedthrough_inputs(self) -> frozenset[str]:
-        return self._ft_in
-
-    @property
-    def feedthrough_outputs(self) -> frozenset[str]:
-        return self._ft_out
+    def feedthrough_pairs(self) -> frozenset[tuple[str, str]]:
+        return self._ft_pairs
 
     # ------------------------------------------------------------------ FMI plumbing
     def _fail(self, call: str, status: int | None, n0: int, extra: str = "") -> FMUError:

@@ -1,12 +1,12 @@
 """A plant of several FMUs as one slave (``docs/ports.md``, "A plant of several FMUs"): the
-instances of a :class:`~cosim.plant_system.Structure`.
+instances of a :class:`~cosim.plant_system.Structure` as a :class:`~cosim.system.System` of
+FMU slaves, run as a :class:`~cosim.block.Block` (stepped by the master's own algorithms).
 
 Its variables are ``instance.variable``: the inputs no connection feeds, and every output.
-Within a communication step the instances are visited in the order of their connections
-(sources first): each takes its connected inputs from its sources' outputs and, where it has
-direct feedthrough, publishes; then every instance steps from ``t`` to ``t + h``.  That is
-the master's own scheme (Gauss–Seidel at ``t``, all states advanced with the inputs held),
-inside the plant.
+Within a communication step the instances publish in the order of their connections
+(sources first, Gauss–Seidel: each takes its connected inputs from its sources' outputs just
+before), then every instance steps from ``t`` to ``t + h``.  The structure is checked as any
+system is (``SystemBuilder``): an error names the structure file.
 """
 
 
@@ -15,13 +15,14 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from cosim.block import Block
 from cosim.errors import UserError
 from cosim.fmu import FMUSlave, read_description
 from cosim.plant_system import Instance, Structure, StructureError, discard
-from cosim.slave import Slave, Variable
+from cosim.system import System, SystemBuilder, WiringError
 
 
-class FMUSystem(Slave):
+class FMUSystem(Block):
     """The instances of a :class:`Structure` as one slave (module docstring).
 
     ``start`` adds start values by ``instance.variable``; ``feedthrough = False`` says the
@@ -40,28 +41,32 @@ class FMUSystem(Slave):
                                      "and without '.'")
         self.descriptions: dict[str, Any] = {}
         self.members = [self._member(inst) for inst in structure.instances]
-        self._links: list[tuple[int, int, int, int]] = []  # (from member, out, to member, in)
         fed: set[tuple[str, str]] = set()
-        for conn in structure.connections:
-            self._links.append(self._link(conn, fed))
-        self._order = self._visit_order()
-        #: per member in visiting order: its index and its connected inputs (input index,
-        #: source member's outputs, output index), resolved once for the inner loop
-        self._into = [(k, [(bi, self.members[a].y, oi) for a, oi, b, bi in self._links
-                           if b == k]) for k in self._order]
-        self._free = [(k, m.input_index[v.name]) for k, m in enumerate(self.members)
-                      for v in m.inputs if (m.name, v.name) not in fed]
-        ins = [Variable(f"{self.members[k].name}.{self.members[k].inputs[i].name}", "input",
-                        self.members[k].inputs[i].unit, self.members[k].inputs[i].start)
-               for k, i in self._free]
-        outs = [Variable(f"{m.name}.{v.name}", "output", v.unit, v.start)
-                for m in self.members for v in m.outputs]
-        super().__init__(name, ins + outs)
-        self._outs = [(k, i) for k, m in enumerate(self.members) for i in range(len(m.outputs))]
-        self._ft_override = feedthrough
-        self._ft_in, self._ft_out = self._feedthrough()
+        self._links = [self._link(conn, fed) for conn in structure.connections]
+        super().__init__(self._system(fed), name, feedthrough=feedthrough)
         self._scratch = structure.scratch
         self.add_start(start or {})
+
+    def _system(self, fed: set[tuple[str, str]]) -> System:
+        """The instances as a system: the connections, the inputs no connection feeds and
+        every output exported as ``instance.variable``."""
+        b = SystemBuilder()
+        for m in self.members:
+            b.add(m)
+        for a, oi, k, bi in self._links:
+            ma, mb = self.members[a], self.members[k]
+            b.connect(f"{ma.name}.{ma.outputs[oi].name}", f"{mb.name}.{mb.inputs[bi].name}")
+        for m in self.members:
+            for v in m.inputs:
+                if (m.name, v.name) not in fed:
+                    b.export_input(f"{m.name}.{v.name}", f"{m.name}.{v.name}")
+        for m in self.members:
+            for v in m.outputs:
+                b.export_output(f"{m.name}.{v.name}", f"{m.name}.{v.name}")
+        try:
+            return b.build()
+        except WiringError as e:
+            raise StructureError(f"{self.structure.source}: {e}") from None
 
     # -------------------------------------------------------------------- structure
     def _member(self, inst: Instance) -> FMUSlave:
@@ -124,62 +129,6 @@ class FMUSystem(Slave):
         return (self.members.index(ma), ma.output_index[av], self.members.index(mb),
                 mb.input_index[bv])
 
-    def _visit_order(self) -> list[int]:
-        """Sources before the instances they feed (file order among equals; a cycle keeps
-        file order, each instance then reads what its sources held)."""
-        n = len(self.members)
-        after: dict[int, set[int]] = {k: set() for k in range(n)}
-        for a, _, b, _ in self._links:
-            if a != b:
-                after[b].add(a)
-        order: list[int] = []
-        done: set[int] = set()
-        while len(order) < n:
-            ready = [k for k in range(n) if k not in done and after[k] <= done]
-            k = ready[0] if ready else min(k for k in range(n) if k not in done)
-            order.append(k)
-            done.add(k)
-        return order
-
-    def _feedthrough(self) -> tuple[frozenset[str], frozenset[str]]:
-        """The plant's inputs that reach one of its outputs within the instant (through the
-        instances' declared feedthrough and the connections), and those outputs."""
-        if self._ft_override is False:
-            return frozenset(), frozenset()
-        reach_in: set[str] = set()
-        reach_out: set[str] = set()
-        for k, i in self._free:
-            m = self.members[k]
-            name = m.inputs[i].name
-            if name not in m.feedthrough_inputs:
-                continue
-            stack, seen = [k], {k}
-            while stack:
-                j = stack.pop()
-                mj = self.members[j]
-                for o in mj.feedthrough_outputs:
-                    reach_out.add(f"{mj.name}.{o}")
-                for a, oi, b, bi in self._links:
-                    if (a == j and mj.outputs[oi].name in mj.feedthrough_outputs
-                            and self.members[b].inputs[bi].name
-                            in self.members[b].feedthrough_inputs and b not in seen):
-                        seen.add(b)
-                        stack.append(b)
-            reach_in.add(f"{m.name}.{name}")
-        return frozenset(reach_in), frozenset(reach_out) if reach_in else frozenset()
-
-    @property
-    def feedthrough_inputs(self) -> frozenset[str]:
-        return self._ft_in
-
-    @property
-    def feedthrough_outputs(self) -> frozenset[str]:
-        return self._ft_out
-
-    @property
-    def needs_publish(self) -> bool:
-        return bool(self._ft_out)
-
     def description(self) -> Any:
         """A model description of the plant as one FMU would have it: its variables named
         ``instance.variable`` (inputs no connection feeds, outputs, parameters), for the port
@@ -209,47 +158,9 @@ class FMUSystem(Slave):
         return out
 
     # -------------------------------------------------------------------- lifecycle
-    def _setup(self, t0: float) -> None:
-        for m in self.members:
-            m.setup(t0)
-        self._calls = [m.hot_calls() for m in self.members]
-        for j, (k, i) in enumerate(self._free):  # the free inputs start where the FMUs do
-            if self.u[j] != self.u[j]:
-                self.u[j] = self.members[k].u[i]
-        self._propagate(t0, publish=False)
-        self._gather()
-
-    def _propagate(self, t: float, publish: bool = True) -> None:
-        mem, u = self.members, self.u
-        for j, (k, i) in enumerate(self._free):
-            mem[k].u[i] = u[j]
-        for k, into in self._into:
-            uk = mem[k].u
-            for bi, ya, oi in into:
-                uk[bi] = ya[oi]
-            pub = self._calls[k][0]
-            if publish and pub is not None:
-                pub(t)
-
-    def _gather(self) -> None:
-        y, mem = self.y, self.members
-        for j, (k, i) in enumerate(self._outs):
-            y[j] = mem[k].y[i]
-
-    def _publish(self, t: float) -> None:
-        self._propagate(t)
-        self._gather()
-
-    def _do_step(self, t: float, h: float) -> None:
-        self._propagate(t)
-        for k in self._order:
-            self._calls[k][1](t, h)
-        self._gather()
-
     def _terminate(self) -> None:
         try:
-            for m in self.members:
-                m.terminate()
+            super()._terminate()
         finally:
             if self._scratch:
                 discard(self.structure)

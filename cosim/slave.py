@@ -22,6 +22,7 @@ import operator
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from itertools import product
 from typing import TYPE_CHECKING, Literal
 
 from cosim.errors import RunError, UnknownNameError, UsageError, UserError
@@ -144,15 +145,29 @@ class Slave(ABC):
 
     # --- declared structure ---------------------------------------------------------------
     @property
+    def feedthrough_pairs(self) -> frozenset[tuple[str, str]]:
+        """The ``(input, output)`` pairs with direct feedthrough: the output depends on the
+        input within the same instant (default: every pair; a slave that still declares
+        :attr:`feedthrough_inputs` or :attr:`feedthrough_outputs` instead gets the pairs of
+        what it declares)."""
+        cls = type(self)
+        ins: Iterable[str] = (self.feedthrough_inputs
+                              if cls.feedthrough_inputs is not Slave.feedthrough_inputs
+                              else self.input_index)
+        outs: Iterable[str] = (self.feedthrough_outputs
+                               if cls.feedthrough_outputs is not Slave.feedthrough_outputs
+                               else self.output_index)
+        return frozenset(product(ins, outs))
+
+    @property
     def feedthrough_inputs(self) -> frozenset[str]:
-        """Inputs that act on an output within the same instant (default: all)."""
-        return frozenset(self.input_index)
+        """Inputs that act on an output within the same instant (of the pairs)."""
+        return frozenset(i for i, _ in self.feedthrough_pairs)
 
     @property
     def feedthrough_outputs(self) -> frozenset[str]:
-        """Outputs that depend on an input within the same instant (default: all, if any
-        input feeds through)."""
-        return frozenset(self.output_index) if self.feedthrough_inputs else frozenset()
+        """Outputs that depend on an input within the same instant (of the pairs)."""
+        return frozenset(o for _, o in self.feedthrough_pairs)
 
     @property
     def needs_publish(self) -> bool:
@@ -268,8 +283,8 @@ class PythonSlave(Slave):
     feedthrough: bool = True
 
     @property
-    def feedthrough_inputs(self) -> frozenset[str]:
-        return frozenset(self.input_index) if self.feedthrough else frozenset()
+    def feedthrough_pairs(self) -> frozenset[tuple[str, str]]:
+        return super().feedthrough_pairs if self.feedthrough else frozenset()
 
     def _setup(self, t0: float) -> None:
         """Default: nothing to initialize."""

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from cosim.errors import UnknownNameError, UserError
 from cosim.slave import Slave
+
+if TYPE_CHECKING:
+    from cosim.algorithms import Algorithm
 
 
 class WiringError(UserError):
@@ -134,10 +138,11 @@ class SystemBuilder:
         for c in self._connections:
             self._check_connection(c, driven)
             driven[(c.dst_slave, c.dst)] = c
+        exported = set(self._exports["input"].values())  # driven from outside, as a block
         for s in self._slaves.values():
             for i, v in enumerate(s.inputs):
-                if (s.name, v.name) not in driven and v.start is None \
-                        and math.isnan(s.u[i]):
+                if (s.name, v.name) not in driven and (s.name, v.name) not in exported \
+                        and v.start is None and math.isnan(s.u[i]):
                     raise WiringError(f"input {s.name}.{v.name} is not connected and has "
                                           "no start value")
         self._check_exports()
@@ -234,6 +239,13 @@ class System:
         default_factory=lambda: {"input": {}, "output": {}})
     #: ``"block.port"`` of the subsystems it holds -> ``(slave, variable)``
     aliases: dict[str, tuple[str, str]] = field(default_factory=dict)
+
+    def as_slave(self, name: str, stepping: str | Algorithm = "gauss-seidel") -> Slave:
+        """This system as one slave ``name`` (a :class:`~cosim.block.Block`): its exported
+        ports are the slave's variables, stepped by ``stepping`` inside (docs/master.md)."""
+        from cosim.block import Block
+
+        return Block(self, name, stepping)
 
     def signal(self, signal: str) -> tuple[Slave, str, int]:
         """Resolve ``"slave.variable"`` (or ``"port"``, an exported port) to

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -151,17 +152,15 @@ class ShipPlant(Slave):
             self._ft_out |= frozenset(VELOCITY)
 
     @property
-    def feedthrough_inputs(self) -> frozenset[str]:
-        return self._ft_in
+    def feedthrough_pairs(self) -> frozenset[tuple[str, str]]:
+        """Every logical force that reaches the FMU's feedthrough inputs, to every logical
+        output read from its feedthrough outputs (the allocation and the frames mix them)."""
+        return frozenset(product(self._ft_in, self._ft_out)) if self._ft_in else frozenset()
 
     @property
     def needs_publish(self) -> bool:
         """Only when a logical output has feedthrough (the forces are written in the step)."""
         return bool(self._ft_out)
-
-    @property
-    def feedthrough_outputs(self) -> frozenset[str]:
-        return self._ft_out
 
     def _forces_to_fmu(self) -> None:
         X, Y, N = self.u[_IN.X], self.u[_IN.Y], self.u[_IN.N]

@@ -453,6 +453,64 @@ def test_a_system_is_a_block_with_exported_ports(fmu2: Path) -> None:
     np.testing.assert_allclose(res.df["d"], np.hypot(flat.df["x"], flat.df["y"]), rtol=1e-15)
 
 
+def test_a_system_as_one_slave_steps_as_the_flat_loop(fmu2: Path) -> None:
+    """The plant + controller loop as one slave (``System.as_slave``), read by a slave with
+    feedthrough outside it: the pose and the controller's force bit for bit those of the flat
+    loop, and the reader gets the force of the same instant (the block publishes first)."""
+    flat = closed_loop(ShipPlant(fmu2), t_end=30.0)
+    ship = _loop_block(fmu2).as_slave("ship")
+    assert ship.feedthrough_pairs == frozenset()  # no block input
+    assert ship.feedthrough_outputs == frozenset({"surge_force"})  # ctrl computes it at t
+    outer = SystemBuilder()
+    outer.add(Gain("twice", unit="N"))
+    outer.add(ship)
+    outer.connect("ship.surge_force", "twice.u")
+    res = Execution(outer.build(), H, record={"x": "ship.north", "X": "ship.surge_force",
+                                              "2X": "twice.y"}).run(30.0)
+    assert np.array_equal(res.df["x"].to_numpy(), flat.df["x"].to_numpy())
+    assert np.array_equal(res.df["X"].to_numpy(), flat.df["X"].to_numpy())
+    assert np.array_equal(res.df["2X"].to_numpy(), 2.0 * flat.df["X"].to_numpy())
+
+
+def test_a_blocks_feedthrough_is_the_pairs_joined_inside() -> None:
+    """Two gains side by side and a third behind the first: the block's pairs are ua -> ya,
+    ua -> yc (through the connection) and ub -> yb, not every input to every output."""
+    b = SystemBuilder()
+    for n in ("a", "b", "c"):
+        b.add(Gain(n))
+    b.connect("a.y", "c.u")
+    b.export_input("ua", "a.u")
+    b.export_input("ub", "b.u")
+    for n in ("a", "b", "c"):
+        b.export_output(f"y{n}", f"{n}.y")
+    blk = b.build().as_slave("blk")
+    assert blk.feedthrough_pairs == {("ua", "ya"), ("ua", "yc"), ("ub", "yb")}
+    blk.setup(0.0)
+    blk.u[:] = [1.5, -2.0]
+    blk.publish(0.0)
+    assert blk.y == [3.0, -4.0, 6.0]
+    blk.terminate()
+
+
+class OldStyle(Gain):
+    """A slave that declares its feedthrough as a set of inputs (before pairs)."""
+
+    def __init__(self) -> None:
+        PythonSlave.__init__(self, "old", [Variable("u", "input", "m", 0.0),
+                                           Variable("w", "input", "m", 0.0),
+                                           Variable("y", "output", "m", 0.0)])
+
+    @property
+    def feedthrough_inputs(self) -> frozenset[str]:
+        return frozenset({"u"})
+
+
+def test_a_slave_declaring_feedthrough_inputs_gets_their_pairs() -> None:
+    s = OldStyle()
+    assert s.feedthrough_pairs == {("u", "y")}
+    assert (s.feedthrough_inputs, s.feedthrough_outputs) == ({"u"}, {"y"})
+
+
 def test_block_errors_name_the_port(fmu2: Path) -> None:
     outer = SystemBuilder()
     outer.add(_loop_block(fmu2), "ship")

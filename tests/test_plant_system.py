@@ -189,6 +189,14 @@ def test_the_structure_formats_and_the_plant_section_build_the_same_plant(
     (("<Real value=\"45.0\"/>", "<Real value=\"forty\"/>"),
      "OspSystemStructure.xml: <Simulator name='alloc'> <InitialValue 'l_bow'>: Real value "
      "'forty' is not a number"),
+    # the ship's heading fed back into the allocator: both FMUs declare direct feedthrough
+    # (PythonFMU writes no dependencies), so the links form an algebraic loop
+    (("</Connections>", '<VariableConnection><Variable simulator="ship" name="psi"/>'
+      '<Variable simulator="alloc" name="N"/></VariableConnection></Connections>'),
+     "OspSystemStructure.xml: algebraic loop: alloc.T[1] -> ship.T[1] -> ship.psi -> "
+     "alloc.N (every link has direct feedthrough; break it with a slave without "
+     "feedthrough, or declare an FMU's outputs free of feedthrough with feedthrough=False "
+     "if it has none)"),
 ])
 def test_a_broken_structure_is_one_line_naming_it(
         plant: Path, tmp_path: Path, capsys: pytest.CaptureFixture, change: tuple[str, str],
