@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -107,11 +108,15 @@ class ColregNominal:
     """Chooses the heading and speed closest to the path's LOS course whose straight-line
     relative motion keeps every relevant target clear over the horizon and passes head-on and
     give-way targets on the required side (docs/equations.md §10b).  ``u_min`` is the least
-    speed the VS can take (``speeds`` below it are raised to it)."""
+    speed the VS can take (``speeds`` below it are raised to it), ``a_max`` the largest rate
+    at which it changes its speed: a candidate's speed is reached only after
+    ``|U - u| / a_max`` seconds, which its scores count (``inf``: at once)."""
 
-    def __init__(self, u_d: float, u_min: float, tuning: ColregTuning = ColregTuning()) -> None:
+    def __init__(self, u_d: float, u_min: float, tuning: ColregTuning = ColregTuning(),
+                 a_max: float = math.inf) -> None:
         self.t = tuning
         self.u_d = u_d
+        self.a_max = float(a_max)
         k = np.arange(-180.0, 180.0, tuning.heading_step)
         sp = np.array(sorted({max(f * u_d, u_min) for f in tuning.speeds}, reverse=True))
         dpsi, U = np.meshgrid(np.radians(k), sp)  # rows: speeds, columns: headings
@@ -142,13 +147,15 @@ class ColregNominal:
         self.held = (0.0, u_d)
 
     def _scores(self, idx: NDArray[np.intp], q: tuple[float, float], psi_los: float,
-                near: list[tuple[float, float, float, float, float, str, float]]
-                ) -> NDArray[np.float64]:
+                near: list[tuple[float, float, float, float, float, str, float]],
+                u: float | None = None) -> NDArray[np.float64]:
         """The worst clearance score of the candidates ``idx`` over the ``near`` circles:
-        the least distance of the straight-line relative motion over the horizon minus the
-        circle's radius and the margin; ``-1`` at most for a head-on or give-way target
-        that would pass on our starboard side while closing.  Through the compiled kernel
-        when the kernels are on (docs/native.md), element by element the same."""
+        the least distance of the relative motion over the horizon minus the circle's radius
+        and the margin, the VS at its speed ``u`` (``None``: at each candidate's own) turned to
+        the candidate's heading and reaching the candidate's speed at ``a_max`` (two straight
+        legs, docs/equations.md §10b); ``-1`` at most for a head-on or give-way target that
+        would pass on our starboard side while closing.  Through the compiled kernel when the
+        kernels are on (docs/native.md), element by element the same."""
         tu = self.t
         k = native.kernels()
         if k is not None and 0 < len(near) <= 64:
@@ -156,33 +163,43 @@ class ColregNominal:
             out = np.empty(idx.size)
             k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, *self._uvw,
                             float(q[0]), float(q[1]), float(psi_los), _kernel_circles(near),
-                            float(tu.horizon), float(tu.margin))
+                            float(tu.horizon), float(tu.margin),
+                            math.nan if u is None else float(u), self.a_max)
             return out
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
-        vx = U * (c * co - s * si)
-        vy = U * (s * co + c * si)
+        dx, dy = c * co - s * si, s * co + c * si
+        u0 = U if u is None else float(u)
+        # the first leg: until the candidate's speed is reached, at the mean of the two
+        tau = np.minimum(np.abs(u0 - U) / self.a_max, tu.horizon)[None, :]
+        v1 = 0.5 * (u0 + U)
         # every near circle at once: rows are circles, columns candidates
         arr = np.array([cr[:5] for cr in near])
         ex = (q[0] - arr[:, 0])[:, None]
         ey = (q[1] - arr[:, 1])[:, None]
-        wx = vx[None, :] - arr[:, 3][:, None]
-        wy = vy[None, :] - arr[:, 4][:, None]
+        tvx, tvy = arr[:, 3][:, None], arr[:, 4][:, None]
+        wx, wy = v1 * dx - tvx, v1 * dy - tvy
         ew = ex * wx + ey * wy
-        ww = wx * wx + wy * wy + 1e-12
-        ts = np.clip(-ew / ww, 0.0, tu.horizon)
-        # the least squared distance over the horizon, |e + w t*|^2
-        d2 = (ex * ex + ey * ey) + ts * (2.0 * ew + ts * ww)
-        score = np.sqrt(np.maximum(d2, 0.0)) - (arr[:, 2] + tu.margin)[:, None]
+        d1 = _least(ex, ey, wx, wy, ew, tau)
+        # the second: from where the first ends, at the candidate's speed to the horizon
+        fx, fy = ex + wx * tau, ey + wy * tau
+        gx, gy = U * dx - tvx, U * dy - tvy
+        fg = fx * gx + fy * gy
+        d2 = _least(fx, fy, gx, gy, fg, tu.horizon - tau)
+        d = np.minimum(d1, d2)
+        score = np.sqrt(np.maximum(d, 0.0)) - (arr[:, 2] + tu.margin)[:, None]
         port = np.array([cr[5] in PASS_PORT for cr in near])
-        if port.any():  # closing: the target must pass on our port side, (S w)^T e > 0
-            wrong = port[:, None] & (ew < 0.0) & (ey * wx - ex * wy <= 0.0)
+        if port.any():  # closing: the target must pass on our port side, (S w)^T e > 0,
+            # on the first leg that lasts (the second when the speed is the candidate's)
+            first = tau > 0.0
+            px, py, pe = np.where(first, wx, gx), np.where(first, wy, gy), np.where(first, ew, fg)
+            wrong = port[:, None] & (pe < 0.0) & (ey * px - ex * py <= 0.0)
             score = np.where(wrong, np.minimum(score, -1.0), score)
         return score.min(axis=0)
 
     def _pick(self, overtaking: bool, held: int | None, q: tuple[float, float],
-              psi_los: float, near: list[tuple[float, float, float, float, float, str, float]]
-              ) -> int:
+              psi_los: float, near: list[tuple[float, float, float, float, float, str, float]],
+              u: float | None = None) -> int:
         """The cheapest candidate (by the overtaking costs when ``overtaking``) whose worst
         score is not negative, tried in order of cost a chunk at a time with the held
         candidate (its cost less the hysteresis); if none clears everything, the cheapest of
@@ -195,12 +212,12 @@ class ColregNominal:
             return int(kern.colreg_pick(
                 order_at, self._chunks, -1 if held is None else held, tu.hysteresis,
                 cost_at, self.U.size, *self._uvw, q[0], q[1], psi_los, _kernel_circles(near),
-                tu.horizon, tu.margin))
+                tu.horizon, tu.margin, math.nan if u is None else float(u), self.a_max))
         every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
                              (self.cost, self._order))
         for a, b in self._chunks:
             idx = order[a:b] if held is None else np.append(order[a:b], held)
-            worst = self._scores(idx, q, psi_los, near)
+            worst = self._scores(idx, q, psi_los, near, u)
             cost = every_cost[idx]
             if held is not None:
                 cost[-1] -= tu.hysteresis
@@ -208,7 +225,7 @@ class ColregNominal:
             if ok.any():
                 return int(idx[int(np.argmin(np.where(ok, cost, np.inf)))])
         idx = np.arange(self.U.size)
-        worst = self._scores(idx, q, psi_los, near)
+        worst = self._scores(idx, q, psi_los, near, u)
         return int(np.argmin(np.where(worst >= worst.max() - 1e-9, every_cost, np.inf)))
 
     def _escorting(self, t: float, q: tuple[float, float], qd: tuple[float, float],
@@ -248,7 +265,7 @@ class ColregNominal:
             held = dev.index(min(dev)) * self._n + j  # np.argmin: the first least
         overtaking = bool(near) and all(cr[5] in ("overtaking", "static") for cr in near)
         # nothing to keep clear of: the path's LOS course at full speed
-        k = self._pick(overtaking, held, q, psi_los, near) if near else int(self._order[0])
+        k = self._pick(overtaking, held, q, psi_los, near, u) if near else int(self._order[0])
         self.choice = k
         speed = float(self.U[k])
         qd = velocity if velocity is not None else (u * Z[0], u * Z[1])
@@ -257,6 +274,14 @@ class ColregNominal:
         #: the choice held until the next update: absolute heading [rad] and speed [m/s]
         self.held = (psi_los + float(self.dpsi[k]), speed)
         return self.held
+
+
+def _least(ex: NDArray[np.float64], ey: NDArray[np.float64], wx: NDArray[np.float64],
+           wy: NDArray[np.float64], ew: NDArray[np.float64], span: Any) -> NDArray[np.float64]:
+    """The least squared distance ``|e + w t|^2`` over ``0 <= t <= span`` (``ew = e . w``)."""
+    ww = wx * wx + wy * wy + 1e-12
+    ts = np.clip(-ew / ww, 0.0, span)
+    return (ex * ex + ey * ey) + ts * (2.0 * ew + ts * ww)
 
 
 def _kernel_circles(near: list[tuple[float, float, float, float, float, str, float]]

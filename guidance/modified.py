@@ -27,14 +27,16 @@ from guidance.vessels import (
 _VS = VS_DEFAULTS
 
 
-def builtin_colreg(u_d: float, u_min: float, tuning: ColregTuning) -> Nominal:
+def builtin_colreg(u_d: float, u_min: float, tuning: ColregTuning,
+                   a_max: float = _VS.a_max) -> Nominal:
     """The built-in ``colreg`` nominal (:class:`guidance.nominals.Colreg`) for a VS built
-    from the Python API with ``nominal = "colreg"``."""
+    from the Python API with ``nominal = "colreg"`` (``a_max``: the VS's largest speed
+    rate)."""
     from guidance.nominals import Colreg  # the layer above the VS classes
 
     nom = Colreg(CaseParams({"u_d": u_d, "u_least": u_min, "colreg_range": tuning.range,
                              "colreg_horizon": tuning.horizon, "colreg_margin": tuning.margin,
-                             "stand_on_range": tuning.stand_on_range}))
+                             "stand_on_range": tuning.stand_on_range, "a_max": a_max}))
     nom.period = tuning.update
     return nom
 
@@ -183,6 +185,8 @@ class SpeedUnicycleVS(ModifiedObstacleVS):
         if not self.u_min <= u_d:
             raise UserError(f"u_min = {self.u_min:g} m/s must not exceed u_d = {u_d:g} m/s")
         self.a_max = check(VSParams, "a_max", a_max)
+        if plugin is None and nominal == "colreg":  # the built-in, at this VS's speed rate
+            plugin = builtin_colreg(u_d, self.u_min, colreg or ColregTuning(), self.a_max)
         super().__init__(path, obstacles, start, nominal=nominal, u_d=u_d, T_B=T_B,
                          omega_sat=omega_sat, Delta=Delta, lam=lam, sigma=sigma,
                          d_beta=d_beta, initial_logic=initial_logic, psi0=psi0, name=name,

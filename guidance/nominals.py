@@ -50,7 +50,10 @@ class Colreg(Nominal):
         super().__init__(case)
         tuning = ColregTuning(range=case.colreg_range, horizon=case.colreg_horizon,
                               margin=case.colreg_margin, stand_on_range=case.stand_on_range)
-        self.chooser = ColregNominal(case.u_d, case.u_least, tuning)
+        # the VS's largest speed rate: a slower candidate is reached only so fast (a plug-in
+        # built from a case without it scores as if it were reached at once)
+        self.chooser = ColregNominal(case.u_d, case.u_least, tuning,
+                                     case.get("a_max", math.inf))
 
     def reset(self) -> None:
         c = self.chooser

@@ -164,6 +164,37 @@ def test_the_nominal_passes_a_head_on_target_port_to_port_and_keeps_the_path_whe
     assert nom.choose(20.0, (0.0, 0.0), U_D, (1.0, 0.0), 0.0, stand) == (0.0, U_D)
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), u=st.floats(0.2 * U_D, U_D),
+       a_max=st.sampled_from([0.005, 0.01, 0.05, math.inf]))
+def test_the_scores_count_the_speed_change_the_vs_can_make(seed: int, u: float,
+                                                            a_max: float) -> None:
+    """Each candidate's score is the least clearance of the motion the VS can make: from its
+    speed ``u`` to the candidate's at ``a_max`` on the mean of the two, then at the
+    candidate's to the horizon, sampled every 0.05 s by hand (docs/equations.md §10b); with
+    ``a_max = inf`` every candidate runs at its own speed from the start."""
+    rnd = np.random.default_rng(seed)
+    nom = ColregNominal(U_D, 0.2 * U_D, a_max=a_max)
+    idx = np.sort(rnd.choice(nom.U.size, 12, replace=False))
+    near = [(*rnd.uniform(-2000, 2000, 2), rnd.uniform(50, 300), *rnd.uniform(-4, 4, 2),
+             "static", 0.0) for _ in range(2)]
+    q, psi = tuple(rnd.uniform(-200, 200, 2)), float(rnd.uniform(-math.pi, math.pi))
+    got = nom._scores(idx, q, psi, near, u)
+    H = nom.t.horizon
+    t = np.linspace(0.0, H, int(H / 0.05) + 1)
+    for k, score in zip(idx, got):
+        U, heading = nom.U[k], psi + nom.dpsi[k]
+        tau = min(abs(u - U) / a_max, H)
+        # distance along the heading: the mean speed until tau, the candidate's after
+        s = np.where(t <= tau, 0.5 * (u + U) * t, 0.5 * (u + U) * tau + U * (t - tau))
+        worst = math.inf
+        for x, y, r, vx, vy, _, _ in near:
+            dx = q[0] + s * math.cos(heading) - (x + vx * t)
+            dy = q[1] + s * math.sin(heading) - (y + vy * t)
+            worst = min(worst, float(np.hypot(dx, dy).min()) - r - nom.t.margin)
+        assert score == pytest.approx(worst, abs=0.5)
+
+
 def test_the_overtaking_weight_applies_only_when_every_ship_near_is_overtaken() -> None:
     """With a head-on ship near as well, the choice is the ordinary weights' whatever the
     overtaking weight (the give-way action may be to slow down); the overtaking weight's own

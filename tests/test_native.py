@@ -140,10 +140,11 @@ def test_the_variable_speed_designs_are_bit_identical(csv: str, case: str,
 
 def test_the_colreg_scores_are_numpys() -> None:
     """The candidates' scores of the COLREG nominal through the kernel equal numpy's, bit for
-    bit, on random encounters (pass-port targets and static circles)."""
+    bit, on random encounters (pass-port targets and static circles), the VS at its own speed
+    (reaching each candidate's at a_max) or at each candidate's."""
     from guidance.colreg import ColregNominal
 
-    chooser = ColregNominal(2.28, 0.5)
+    chooser = ColregNominal(2.28, 0.5, a_max=0.01)
     rnd = random.Random(3)
     for _ in range(200):
         near = [(rnd.uniform(-2000, 2000), rnd.uniform(-2000, 2000), rnd.uniform(50, 400),
@@ -152,9 +153,10 @@ def test_the_colreg_scores_are_numpys() -> None:
                  rnd.uniform(0, 3000)) for _ in range(rnd.randint(1, 4))]
         idx = np.array(sorted(rnd.sample(range(chooser.U.size), 50)), dtype=np.intp)
         q, psi = (rnd.uniform(-500, 500), rnd.uniform(-500, 500)), rnd.uniform(-3.2, 3.2)
+        u = rnd.choice([None, 2.28, 0.5, rnd.uniform(0.5, 2.28)])
         with native.use_native(False):
-            ref = chooser._scores(idx, q, psi, near)
-        fast = chooser._scores(idx, q, psi, near)
+            ref = chooser._scores(idx, q, psi, near, u)
+        fast = chooser._scores(idx, q, psi, near, u)
         assert np.array_equal(fast, ref)
 
 
@@ -164,7 +166,7 @@ def test_the_colreg_choice_is_numpys() -> None:
     random encounters; some of them leave no admissible candidate."""
     from guidance.colreg import ColregNominal
 
-    chooser = ColregNominal(2.28, 0.5)
+    chooser = ColregNominal(2.28, 0.5, a_max=0.01)
     rnd = random.Random(5)
     fallbacks = 0
     for trial in range(300):
@@ -174,11 +176,12 @@ def test_the_colreg_choice_is_numpys() -> None:
                  rnd.uniform(0, 3000)) for _ in range(rnd.randint(1, 5))]
         q, psi = (rnd.uniform(-300, 300), rnd.uniform(-300, 300)), rnd.uniform(-3.2, 3.2)
         held = None if trial % 3 == 0 else rnd.randrange(chooser.U.size)
+        u = None if trial % 4 == 0 else rnd.uniform(0.5, 2.28)
         with native.use_native(False):
-            ref = chooser._pick(trial % 2 == 0, held, q, psi, near)
-            fallbacks += bool((chooser._scores(np.arange(chooser.U.size), q, psi, near)
+            ref = chooser._pick(trial % 2 == 0, held, q, psi, near, u)
+            fallbacks += bool((chooser._scores(np.arange(chooser.U.size), q, psi, near, u)
                                < 0.0).all())
-        assert chooser._pick(trial % 2 == 0, held, q, psi, near) == ref
+        assert chooser._pick(trial % 2 == 0, held, q, psi, near, u) == ref
     assert 10 < fallbacks < 290
 
 

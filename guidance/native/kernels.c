@@ -1516,23 +1516,25 @@ static PyObject *speed_filter(PyObject *self, PyObject *const *args, Py_ssize_t 
 }
 
 /* ------------------------------------------------------------------ COLREG candidates (§10b) */
-/* colreg_scores(out, idx, n, U, cos, sin, q0, q1, psi_los, near, horizon, margin)
+/* colreg_scores(out, idx, n, U, cos, sin, q0, q1, psi_los, near, horizon, margin, u, a_max)
  * ColregNominal._scores: for the n candidates idx (addresses of float64 out[n], intp idx[n],
  * float64 U, cos, sin over every candidate), the worst clearance score over the near circles
- * (a tuple of (x, y, r, vx, vy, pass_port) tuples): the least distance of the straight-line
- * relative motion over the horizon minus radius and margin, at most -1 for a pass-port target
- * passing on the wrong side while closing.  Element by element as numpy computes it there. */
+ * (a tuple of (x, y, r, vx, vy, pass_port) tuples): the least distance of the relative motion
+ * over the horizon (two straight legs: the VS at the mean of its speed u and the candidate's
+ * until a_max has reached it, then at the candidate's; u NaN: at the candidate's from the
+ * start) minus radius and margin, at most -1 for a pass-port target passing on the wrong side
+ * while closing.  Element by element as numpy computes it there. */
 /* The near circles of the COLREG nominal prepared for scoring (ColregNominal._scores). */
 typedef struct {
     Py_ssize_t m;
     double ex[MAX_ROWS], ey[MAX_ROWS], tvx[MAX_ROWS], tvy[MAX_ROWS], rm[MAX_ROWS];
     int port[MAX_ROWS];
-    double c, s, horizon;
+    double c, s, horizon, u, a_max;
     const double *U, *co, *si;
 } Near;
 
 static int near_of(Near *nr, PyObject *near, double q0, double q1, double psi, double horizon,
-                   double margin)
+                   double margin, double u, double a_max)
 {
     if (!PyTuple_CheckExact(near)) {
         PyErr_SetString(PyExc_TypeError, "colreg: near must be a tuple");
@@ -1559,28 +1561,48 @@ static int near_of(Near *nr, PyObject *near, double q0, double q1, double psi, d
     nr->c = cos(psi);
     nr->s = sin(psi);
     nr->horizon = horizon;
+    nr->u = u;
+    nr->a_max = a_max;
     return 0;
+}
+
+/* _least: the least squared distance |e + w t|^2 over 0 <= t <= span (ew = e . w). */
+static inline double least_d2(double ex, double ey, double wx, double wy, double ew,
+                              double span)
+{
+    double ww = wx * wx + wy * wy + 1e-12;
+    double ts = -ew / ww;
+    if (ts < 0.0) ts = 0.0; /* np.clip(ts, 0, span) */
+    if (ts > span) ts = span;
+    return (ex * ex + ey * ey) + ts * (2.0 * ew + ts * ww);
 }
 
 /* The worst score of candidate k over the near circles, as numpy computes it in _scores. */
 static double near_score(const Near *nr, Py_ssize_t k)
 {
     const double *U = nr->U, *co = nr->co, *si = nr->si;
-    double c = nr->c, s = nr->s;
-    double vx = U[k] * (c * co[k] - s * si[k]);
-    double vy = U[k] * (s * co[k] + c * si[k]);
+    double c = nr->c, s = nr->s, Uk = U[k];
+    double dx = c * co[k] - s * si[k], dy = s * co[k] + c * si[k];
+    double u0 = isnan(nr->u) ? Uk : nr->u;
+    double tau = fabs(u0 - Uk) / nr->a_max; /* np.minimum(|u0 - U| / a_max, horizon) */
+    if (!(tau <= nr->horizon) && !isnan(tau)) tau = nr->horizon;
+    double v1 = 0.5 * (u0 + Uk);
     double worst = 0.0;
     for (Py_ssize_t j = 0; j < nr->m; j++) {
         double ex = nr->ex[j], ey = nr->ey[j];
-        double wx = vx - nr->tvx[j], wy = vy - nr->tvy[j];
+        double wx = v1 * dx - nr->tvx[j], wy = v1 * dy - nr->tvy[j];
         double ew = ex * wx + ey * wy;
-        double ww = wx * wx + wy * wy + 1e-12;
-        double ts = -ew / ww;
-        if (ts < 0.0) ts = 0.0; /* np.clip(ts, 0, horizon) */
-        if (ts > nr->horizon) ts = nr->horizon;
-        double d2 = (ex * ex + ey * ey) + ts * (2.0 * ew + ts * ww);
-        double sc = sqrt(d2 > 0.0 || isnan(d2) ? d2 : 0.0) - nr->rm[j]; /* np.maximum */
-        if (nr->port[j] && ew < 0.0 && ey * wx - ex * wy <= 0.0 && sc > -1.0)
+        double d1 = least_d2(ex, ey, wx, wy, ew, tau);
+        double fx = ex + wx * tau, fy = ey + wy * tau;
+        double gx = Uk * dx - nr->tvx[j], gy = Uk * dy - nr->tvy[j];
+        double fg = fx * gx + fy * gy;
+        double d2 = least_d2(fx, fy, gx, gy, fg, nr->horizon - tau);
+        double d = isnan(d1) ? d1 : (isnan(d2) ? d2 : (d2 < d1 ? d2 : d1)); /* np.minimum */
+        double sc = sqrt(d > 0.0 || isnan(d) ? d : 0.0) - nr->rm[j]; /* np.maximum */
+        /* the side on the first leg that lasts (the second when tau is 0) */
+        int first = tau > 0.0;
+        double px = first ? wx : gx, py = first ? wy : gy, pe = first ? ew : fg;
+        if (nr->port[j] && pe < 0.0 && ey * px - ex * py <= 0.0 && sc > -1.0)
             sc = -1.0;
         if (j == 0 || sc < worst || isnan(sc)) /* score.min(axis=0): a NaN is kept */
             worst = sc;
@@ -1593,9 +1615,9 @@ static double near_score(const Near *nr, Py_ssize_t k)
 static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 12) {
+    if (nargs != 14) {
         PyErr_SetString(PyExc_TypeError, "colreg_scores(out, idx, n, U, cos, sin, q0, q1, "
-                                         "psi_los, near, horizon, margin)");
+                                         "psi_los, near, horizon, margin, u, a_max)");
         return NULL;
     }
     double *out = (double *)PyLong_AsVoidPtr(args[0]);
@@ -1608,7 +1630,8 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
     double q0 = PyFloat_AsDouble(args[6]), q1 = PyFloat_AsDouble(args[7]);
     double psi = PyFloat_AsDouble(args[8]);
     double horizon = PyFloat_AsDouble(args[10]), margin = PyFloat_AsDouble(args[11]);
-    if (PyErr_Occurred() || near_of(&nr, args[9], q0, q1, psi, horizon, margin))
+    double u = PyFloat_AsDouble(args[12]), a_max = PyFloat_AsDouble(args[13]);
+    if (PyErr_Occurred() || near_of(&nr, args[9], q0, q1, psi, horizon, margin, u, a_max))
         return NULL;
     for (Py_ssize_t i = 0; i < n; i++)
         out[i] = near_score(&nr, idx[i]);
@@ -1616,16 +1639,16 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
 }
 
 /* colreg_pick(order, chunks, held, hysteresis, cost, n_all, U, cos, sin, q0, q1, psi_los,
- * near, horizon, margin) -> k: ColregNominal._pick, the cheapest admissible candidate of the
+ * near, horizon, margin, u, a_max) -> k: ColregNominal._pick, the cheapest admissible candidate of the
  * first chunk of `order` that has one (the held candidate, -1 for none, tried with every
  * chunk at its cost less the hysteresis), else the cheapest of those that violate least. */
 static PyObject *colreg_pick(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 15 || !PyTuple_CheckExact(args[1])) {
+    if (nargs != 17 || !PyTuple_CheckExact(args[1])) {
         PyErr_SetString(PyExc_TypeError, "colreg_pick(order, chunks, held, hysteresis, cost, "
                                          "n_all, U, cos, sin, q0, q1, psi_los, near, horizon, "
-                                         "margin)");
+                                         "margin, u, a_max)");
         return NULL;
     }
     const Py_ssize_t *order = (const Py_ssize_t *)PyLong_AsVoidPtr(args[0]);
@@ -1640,7 +1663,8 @@ static PyObject *colreg_pick(PyObject *self, PyObject *const *args, Py_ssize_t n
     double q0 = PyFloat_AsDouble(args[9]), q1 = PyFloat_AsDouble(args[10]);
     double psi = PyFloat_AsDouble(args[11]);
     double horizon = PyFloat_AsDouble(args[13]), margin = PyFloat_AsDouble(args[14]);
-    if (PyErr_Occurred() || near_of(&nr, args[12], q0, q1, psi, horizon, margin))
+    double u = PyFloat_AsDouble(args[15]), a_max = PyFloat_AsDouble(args[16]);
+    if (PyErr_Occurred() || near_of(&nr, args[12], q0, q1, psi, horizon, margin, u, a_max))
         return NULL;
     if (held < -1 || held >= n_all) {
         PyErr_SetString(PyExc_ValueError, "colreg_pick: held out of range");
