@@ -148,14 +148,17 @@ class ColregNominal:
 
     def _scores(self, idx: NDArray[np.intp], q: tuple[float, float], psi_los: float,
                 near: list[tuple[float, float, float, float, float, str, float]],
-                u: float | None = None) -> NDArray[np.float64]:
+                u: float | None = None, port_of: tuple[float, float] | None = None
+                ) -> NDArray[np.float64]:
         """The worst clearance score of the candidates ``idx`` over the ``near`` circles:
         the least distance of the relative motion over the horizon minus the circle's radius
         and the margin, the VS at its speed ``u`` (``None``: at each candidate's own) turned to
         the candidate's heading and reaching the candidate's speed at ``a_max`` (two straight
         legs, docs/equations.md §10b); ``-1`` at most for a head-on or give-way target that
-        would pass on our starboard side while closing.  Through the compiled kernel when the
-        kernels are on (docs/native.md), element by element the same."""
+        would pass on our starboard side while closing, and for a heading to port of the
+        course ``port_of`` (when a give-way ship closes from starboard, :func:`no_port_of`).
+        Through the compiled kernel when the kernels are on (docs/native.md), element by
+        element the same."""
         tu = self.t
         k = native.kernels()
         if k is not None and 0 < len(near) <= 64:
@@ -164,7 +167,8 @@ class ColregNominal:
             k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, *self._uvw,
                             float(q[0]), float(q[1]), float(psi_los), _kernel_circles(near),
                             float(tu.horizon), float(tu.margin),
-                            math.nan if u is None else float(u), self.a_max)
+                            math.nan if u is None else float(u), self.a_max,
+                            *(port_of or (math.nan, math.nan)))
             return out
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
@@ -195,11 +199,15 @@ class ColregNominal:
             px, py, pe = np.where(first, wx, gx), np.where(first, wy, gy), np.where(first, ew, fg)
             wrong = port[:, None] & (pe < 0.0) & (ey * px - ex * py <= 0.0)
             score = np.where(wrong, np.minimum(score, -1.0), score)
-        return score.min(axis=0)
+        worst = score.min(axis=0)
+        if port_of is not None:  # no heading to port of the course port_of
+            to_port = dx * port_of[1] - dy * port_of[0] > 0.0
+            worst = np.where(to_port, np.minimum(worst, -1.0), worst)
+        return worst
 
     def _pick(self, overtaking: bool, held: int | None, q: tuple[float, float],
               psi_los: float, near: list[tuple[float, float, float, float, float, str, float]],
-              u: float | None = None) -> int:
+              u: float | None = None, port_of: tuple[float, float] | None = None) -> int:
         """The cheapest candidate (by the overtaking costs when ``overtaking``) whose worst
         score is not negative, tried in order of cost a chunk at a time with the held
         candidate (its cost less the hysteresis); if none clears everything, the cheapest of
@@ -212,12 +220,13 @@ class ColregNominal:
             return int(kern.colreg_pick(
                 order_at, self._chunks, -1 if held is None else held, tu.hysteresis,
                 cost_at, self.U.size, *self._uvw, q[0], q[1], psi_los, _kernel_circles(near),
-                tu.horizon, tu.margin, math.nan if u is None else float(u), self.a_max))
+                tu.horizon, tu.margin, math.nan if u is None else float(u), self.a_max,
+                *(port_of or (math.nan, math.nan))))
         every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
                              (self.cost, self._order))
         for a, b in self._chunks:
             idx = order[a:b] if held is None else np.append(order[a:b], held)
-            worst = self._scores(idx, q, psi_los, near, u)
+            worst = self._scores(idx, q, psi_los, near, u, port_of)
             cost = every_cost[idx]
             if held is not None:
                 cost[-1] -= tu.hysteresis
@@ -225,7 +234,7 @@ class ColregNominal:
             if ok.any():
                 return int(idx[int(np.argmin(np.where(ok, cost, np.inf)))])
         idx = np.arange(self.U.size)
-        worst = self._scores(idx, q, psi_los, near, u)
+        worst = self._scores(idx, q, psi_los, near, u, port_of)
         return int(np.argmin(np.where(worst >= worst.max() - 1e-9, every_cost, np.inf)))
 
     def _escorting(self, t: float, q: tuple[float, float], qd: tuple[float, float],
@@ -264,16 +273,34 @@ class ColregNominal:
             dev = [abs(v - self.held[1]) for v in self._speeds]
             held = dev.index(min(dev)) * self._n + j  # np.argmin: the first least
         overtaking = bool(near) and all(cr[5] in ("overtaking", "static") for cr in near)
+        qd = velocity if velocity is not None else (u * Z[0], u * Z[1])
+        port_of = no_port_of(q, qd, Z, near)
         # nothing to keep clear of: the path's LOS course at full speed
-        k = self._pick(overtaking, held, q, psi_los, near, u) if near else int(self._order[0])
+        k = (self._pick(overtaking, held, q, psi_los, near, u, port_of) if near
+             else int(self._order[0]))
         self.choice = k
         speed = float(self.U[k])
-        qd = velocity if velocity is not None else (u * Z[0], u * Z[1])
         if self._escorting(t, q, qd, near):  # slow down and let it go
             speed = float(self.U.min())
         #: the choice held until the next update: absolute heading [rad] and speed [m/s]
         self.held = (psi_los + float(self.dpsi[k]), speed)
         return self.held
+
+
+def no_port_of(q: tuple[float, float], qd: tuple[float, float], Z: tuple[float, float],
+               near: list[tuple[float, float, float, float, float, str, float]]
+               ) -> tuple[float, float] | None:
+    """The VS's course ``Z`` when a crossing give-way ship among ``near`` is on its
+    starboard side and closing (``(p - q) . (v - qd) < 0``): no candidate may then head to
+    port of it (rule 15: the give-way ship avoids crossing ahead of the other, which a turn
+    to port towards a ship on the starboard side leads to; docs/equations.md §10b); else
+    ``None``."""
+    for px, py, _, vx, vy, cls, _ in near:
+        rx, ry = px - q[0], py - q[1]
+        if (cls == "crossing_give_way" and ry * Z[0] - rx * Z[1] > 0.0
+                and rx * (vx - qd[0]) + ry * (vy - qd[1]) < 0.0):
+            return (float(Z[0]), float(Z[1]))
+    return None
 
 
 def _least(ex: NDArray[np.float64], ey: NDArray[np.float64], wx: NDArray[np.float64],

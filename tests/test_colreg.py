@@ -195,6 +195,32 @@ def test_the_scores_count_the_speed_change_the_vs_can_make(seed: int, u: float,
         assert score == pytest.approx(worst, abs=0.5)
 
 
+def test_a_give_way_ship_closing_from_starboard_forbids_a_turn_to_port() -> None:
+    """The VS heads north at full speed, its path's LOS course 34° to port (it is starboard
+    of its path); a ship crosses from the starboard bow heading west.  Free of the rule, the
+    cheapest admissible candidate is the LOS course at a fifth of the speed (the VS cannot
+    slow that fast, and the ship is passed ahead); with it, no heading to port of north is
+    admissible and the VS turns to starboard at full speed.  Once the ship is on the port
+    side, or opening, the rule is off."""
+    from guidance.colreg import no_port_of
+
+    nom = ColregNominal(U_D, 0.2 * U_D, a_max=0.01)
+    c = math.radians(270.0)
+    gw = (1200.0, 1400.0, 280.0, U_D * math.cos(c), U_D * math.sin(c), "crossing_give_way",
+          math.hypot(1200.0, 1400.0))
+    q, Z, qd = (0.0, 0.0), (1.0, 0.0), (U_D, 0.0)
+    assert no_port_of(q, qd, Z, [gw]) == Z
+    free = nom._pick(False, None, q, -0.6, [gw], U_D, None)
+    ruled = nom._pick(False, None, q, -0.6, [gw], U_D, Z)
+    assert nom.dpsi[free] == 0.0 and nom.U[free] < 0.5 * U_D  # the LOS course, slowly
+    assert -0.6 + nom.dpsi[ruled] > 0.0 and nom.U[ruled] == U_D  # to starboard
+    port = np.nonzero(np.sin(-0.6 + nom.dpsi) < -1e-12)[0]  # headings west of north
+    assert (nom._scores(port, q, -0.6, [gw], U_D, Z) <= -1.0).all()
+    # the same ship on the port side, or moving away: no restriction
+    assert no_port_of(q, qd, Z, [(1200.0, -1400.0, *gw[2:])]) is None
+    assert no_port_of(q, qd, Z, [(1200.0, 1400.0, 280.0, 0.0, U_D, *gw[5:])]) is None
+
+
 def test_the_overtaking_weight_applies_only_when_every_ship_near_is_overtaken() -> None:
     """With a head-on ship near as well, the choice is the ordinary weights' whatever the
     overtaking weight (the give-way action may be to slow down); the overtaking weight's own

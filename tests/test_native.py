@@ -154,9 +154,11 @@ def test_the_colreg_scores_are_numpys() -> None:
         idx = np.array(sorted(rnd.sample(range(chooser.U.size), 50)), dtype=np.intp)
         q, psi = (rnd.uniform(-500, 500), rnd.uniform(-500, 500)), rnd.uniform(-3.2, 3.2)
         u = rnd.choice([None, 2.28, 0.5, rnd.uniform(0.5, 2.28)])
+        z = rnd.uniform(-3.2, 3.2)
+        port_of = rnd.choice([None, (math.cos(z), math.sin(z))])
         with native.use_native(False):
-            ref = chooser._scores(idx, q, psi, near, u)
-        fast = chooser._scores(idx, q, psi, near, u)
+            ref = chooser._scores(idx, q, psi, near, u, port_of)
+        fast = chooser._scores(idx, q, psi, near, u, port_of)
         assert np.array_equal(fast, ref)
 
 
@@ -177,11 +179,12 @@ def test_the_colreg_choice_is_numpys() -> None:
         q, psi = (rnd.uniform(-300, 300), rnd.uniform(-300, 300)), rnd.uniform(-3.2, 3.2)
         held = None if trial % 3 == 0 else rnd.randrange(chooser.U.size)
         u = None if trial % 4 == 0 else rnd.uniform(0.5, 2.28)
+        port_of = None if trial % 5 < 2 else (math.cos(psi + 0.3), math.sin(psi + 0.3))
         with native.use_native(False):
-            ref = chooser._pick(trial % 2 == 0, held, q, psi, near, u)
-            fallbacks += bool((chooser._scores(np.arange(chooser.U.size), q, psi, near, u)
-                               < 0.0).all())
-        assert chooser._pick(trial % 2 == 0, held, q, psi, near, u) == ref
+            ref = chooser._pick(trial % 2 == 0, held, q, psi, near, u, port_of)
+            fallbacks += bool((chooser._scores(np.arange(chooser.U.size), q, psi, near, u,
+                                               port_of) < 0.0).all())
+        assert chooser._pick(trial % 2 == 0, held, q, psi, near, u, port_of) == ref
     assert 10 < fallbacks < 290
 
 

@@ -1516,25 +1516,27 @@ static PyObject *speed_filter(PyObject *self, PyObject *const *args, Py_ssize_t 
 }
 
 /* ------------------------------------------------------------------ COLREG candidates (§10b) */
-/* colreg_scores(out, idx, n, U, cos, sin, q0, q1, psi_los, near, horizon, margin, u, a_max)
+/* colreg_scores(out, idx, n, U, cos, sin, q0, q1, psi_los, near, horizon, margin, u, a_max,
+ * zx, zy)
  * ColregNominal._scores: for the n candidates idx (addresses of float64 out[n], intp idx[n],
  * float64 U, cos, sin over every candidate), the worst clearance score over the near circles
  * (a tuple of (x, y, r, vx, vy, pass_port) tuples): the least distance of the relative motion
  * over the horizon (two straight legs: the VS at the mean of its speed u and the candidate's
  * until a_max has reached it, then at the candidate's; u NaN: at the candidate's from the
  * start) minus radius and margin, at most -1 for a pass-port target passing on the wrong side
- * while closing.  Element by element as numpy computes it there. */
+ * while closing and for a heading to port of the course (zx, zy) (NaN: no such course).
+ * Element by element as numpy computes it there. */
 /* The near circles of the COLREG nominal prepared for scoring (ColregNominal._scores). */
 typedef struct {
     Py_ssize_t m;
     double ex[MAX_ROWS], ey[MAX_ROWS], tvx[MAX_ROWS], tvy[MAX_ROWS], rm[MAX_ROWS];
     int port[MAX_ROWS];
-    double c, s, horizon, u, a_max;
+    double c, s, horizon, u, a_max, zx, zy;
     const double *U, *co, *si;
 } Near;
 
 static int near_of(Near *nr, PyObject *near, double q0, double q1, double psi, double horizon,
-                   double margin, double u, double a_max)
+                   double margin, double u, double a_max, double zx, double zy)
 {
     if (!PyTuple_CheckExact(near)) {
         PyErr_SetString(PyExc_TypeError, "colreg: near must be a tuple");
@@ -1563,6 +1565,8 @@ static int near_of(Near *nr, PyObject *near, double q0, double q1, double psi, d
     nr->horizon = horizon;
     nr->u = u;
     nr->a_max = a_max;
+    nr->zx = zx;
+    nr->zy = zy;
     return 0;
 }
 
@@ -1607,6 +1611,9 @@ static double near_score(const Near *nr, Py_ssize_t k)
         if (j == 0 || sc < worst || isnan(sc)) /* score.min(axis=0): a NaN is kept */
             worst = sc;
     }
+    /* port_of (zx, zy; NaN: none): no heading to port of that course */
+    if (!isnan(nr->zx) && dx * nr->zy - dy * nr->zx > 0.0 && worst > -1.0)
+        worst = -1.0;
     return worst;
 }
 
@@ -1615,9 +1622,9 @@ static double near_score(const Near *nr, Py_ssize_t k)
 static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 14) {
+    if (nargs != 16) {
         PyErr_SetString(PyExc_TypeError, "colreg_scores(out, idx, n, U, cos, sin, q0, q1, "
-                                         "psi_los, near, horizon, margin, u, a_max)");
+                                         "psi_los, near, horizon, margin, u, a_max, zx, zy)");
         return NULL;
     }
     double *out = (double *)PyLong_AsVoidPtr(args[0]);
@@ -1631,7 +1638,9 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
     double psi = PyFloat_AsDouble(args[8]);
     double horizon = PyFloat_AsDouble(args[10]), margin = PyFloat_AsDouble(args[11]);
     double u = PyFloat_AsDouble(args[12]), a_max = PyFloat_AsDouble(args[13]);
-    if (PyErr_Occurred() || near_of(&nr, args[9], q0, q1, psi, horizon, margin, u, a_max))
+    double zx = PyFloat_AsDouble(args[14]), zy = PyFloat_AsDouble(args[15]);
+    if (PyErr_Occurred()
+        || near_of(&nr, args[9], q0, q1, psi, horizon, margin, u, a_max, zx, zy))
         return NULL;
     for (Py_ssize_t i = 0; i < n; i++)
         out[i] = near_score(&nr, idx[i]);
@@ -1639,16 +1648,16 @@ static PyObject *colreg_scores(PyObject *self, PyObject *const *args, Py_ssize_t
 }
 
 /* colreg_pick(order, chunks, held, hysteresis, cost, n_all, U, cos, sin, q0, q1, psi_los,
- * near, horizon, margin, u, a_max) -> k: ColregNominal._pick, the cheapest admissible candidate of the
+ * near, horizon, margin, u, a_max, zx, zy) -> k: ColregNominal._pick, the cheapest admissible candidate of the
  * first chunk of `order` that has one (the held candidate, -1 for none, tried with every
  * chunk at its cost less the hysteresis), else the cheapest of those that violate least. */
 static PyObject *colreg_pick(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 17 || !PyTuple_CheckExact(args[1])) {
+    if (nargs != 19 || !PyTuple_CheckExact(args[1])) {
         PyErr_SetString(PyExc_TypeError, "colreg_pick(order, chunks, held, hysteresis, cost, "
                                          "n_all, U, cos, sin, q0, q1, psi_los, near, horizon, "
-                                         "margin, u, a_max)");
+                                         "margin, u, a_max, zx, zy)");
         return NULL;
     }
     const Py_ssize_t *order = (const Py_ssize_t *)PyLong_AsVoidPtr(args[0]);
@@ -1664,7 +1673,9 @@ static PyObject *colreg_pick(PyObject *self, PyObject *const *args, Py_ssize_t n
     double psi = PyFloat_AsDouble(args[11]);
     double horizon = PyFloat_AsDouble(args[13]), margin = PyFloat_AsDouble(args[14]);
     double u = PyFloat_AsDouble(args[15]), a_max = PyFloat_AsDouble(args[16]);
-    if (PyErr_Occurred() || near_of(&nr, args[12], q0, q1, psi, horizon, margin, u, a_max))
+    double zx = PyFloat_AsDouble(args[17]), zy = PyFloat_AsDouble(args[18]);
+    if (PyErr_Occurred()
+        || near_of(&nr, args[12], q0, q1, psi, horizon, margin, u, a_max, zx, zy))
         return NULL;
     if (held < -1 || held >= n_all) {
         PyErr_SetString(PyExc_ValueError, "colreg_pick: held out of range");
