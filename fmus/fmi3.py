@@ -13,7 +13,7 @@ import re
 from pathlib import Path
 
 from cosim.errors import UsageError
-from fmus.fmistate import state_api
+from fmus.fmistate import lifecycle_api, state_api
 
 FMI3_API = r"""
 /* ------------------------------------------------------------------------------------------
@@ -35,28 +35,9 @@ static fmi3Status fail3(Instance3 *in, const char *msg)
     return fmi3Error;
 }
 
-static fmi3Status wrong_mode3(Instance3 *in, const char *fn)
-{
-    snprintf(in->msg, sizeof(in->msg), "%s may not be called in %s", fn, MODE_NAME[in->mode]);
-    return fail3(in, in->msg);
-}
-
-#define MODES3(...) do { const int ok_[] = {__VA_ARGS__}; int ok = 0; \
-    for (size_t i_ = 0; i_ < sizeof(ok_) / sizeof(ok_[0]); i_++) ok |= ok_[i_] == in->mode; \
-    if (!ok) return wrong_mode3(in, __func__); } while (0)
+@LIFE_API@
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
-
-fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn,
-                               size_t nCategories, const fmi3String categories[])
-{
-    Instance3 *in = (Instance3 *)instance;
-    (void)nCategories;
-    (void)categories;
-    if (!live_has(in)) return fmi3Error;
-    in->logging = loggingOn;
-    return fmi3OK;
-}
 
 fmi3Instance fmi3InstantiateCoSimulation(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
@@ -79,26 +60,11 @@ fmi3Instance fmi3InstantiateCoSimulation(
                                    "wrong instantiationToken");
         return NULL;
     }
-    Instance3 *in = (Instance3 *)calloc(1, sizeof(Instance3));
+    Instance3 *in = new_instance3(instanceName, loggingOn);
     if (!in) return NULL;
-    in->name = (char *)malloc(strlen(instanceName) + 1);
-    if (!in->name) { free(in); return NULL; }
-    strcpy(in->name, instanceName);
     in->env = instanceEnvironment;
     in->logger = logMessage;
-    in->logging = loggingOn;
-    in->mode = MODE_INSTANTIATED;
-    core_reset(&in->d);
-    if (!live_add(in)) { free(in->name); free(in); return NULL; }
     return in;
-}
-
-void fmi3FreeInstance(fmi3Instance instance)
-{
-    Instance3 *in = (Instance3 *)instance;
-    if (!live_remove(in)) return;  /* NULL, freed before, or not ours */
-    free(in->name);
-    free(in);
 }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
@@ -116,43 +82,11 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     return fmi3OK;
 }
 
-fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
-{
-    Instance3 *in = (Instance3 *)instance;
-    if (!live_has(in)) return fmi3Error;
-    MODES3(MODE_INIT);
-    if (!core_check_parameters(in->d.v, in->msg, sizeof(in->msg))) {
-        in->mode = MODE_ERROR;
-        return fail3(in, in->msg);
-    }
-    core_states_from_parameters(&in->d);
-    in->mode = MODE_STEP;
-    return fmi3OK;
-}
-
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 {
     Instance3 *in = (Instance3 *)instance;
     if (!live_has(in)) return fmi3Error;
     MODES3(MODE_STEP);
-    return fmi3OK;
-}
-
-fmi3Status fmi3Terminate(fmi3Instance instance)
-{
-    Instance3 *in = (Instance3 *)instance;
-    if (!live_has(in)) return fmi3Error;
-    MODES3(MODE_STEP, MODE_INIT, MODE_ERROR);
-    in->mode = MODE_TERMINATED;
-    return fmi3OK;
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance)
-{
-    Instance3 *in = (Instance3 *)instance;
-    if (!live_has(in)) return fmi3Error;
-    core_reset(&in->d);
-    in->mode = MODE_INSTANTIATED;
     return fmi3OK;
 }
 
@@ -247,7 +181,8 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 """
 
 #: functions written above; every other one in the header becomes a stub
-FMI3_API = FMI3_API.replace("@STATE_API@", state_api(3))
+FMI3_API = FMI3_API.replace("@STATE_API@", state_api(3)).replace("@LIFE_API@",
+                                                                 lifecycle_api(3))
 IMPLEMENTED = frozenset(re.findall(r"^\S.*?\b(fmi3\w+)\(", FMI3_API, flags=re.M))
 
 

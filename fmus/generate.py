@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmus import model
-from fmus.fmistate import state_api
+from fmus.fmistate import lifecycle_api, state_api
 from fmus.model import ModelError
 
 MODEL_NAME = "ShipPlant"
@@ -842,15 +842,7 @@ static fmi2Status fail2(Instance2 *in, const char *msg)
     return fmi2Error;
 }
 
-static fmi2Status wrong_mode2(Instance2 *in, const char *fn)
-{
-    snprintf(in->msg, sizeof(in->msg), "%s may not be called in %s", fn, MODE_NAME[in->mode]);
-    return fail2(in, in->msg);
-}
-
-#define MODES(...) do { const int ok_[] = {__VA_ARGS__}; int ok = 0; \
-    for (size_t i_ = 0; i_ < sizeof(ok_) / sizeof(ok_[0]); i_++) ok |= ok_[i_] == in->mode; \
-    if (!ok) return wrong_mode2(in, __func__); } while (0)
+@LIFE_API@
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
@@ -877,36 +869,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               "logStatusError", "wrong GUID, expected " GUID);
         return NULL;
     }
-    Instance2 *in = (Instance2 *)calloc(1, sizeof(Instance2));
+    Instance2 *in = new_instance2(instanceName, loggingOn);
     if (!in) return NULL;
-    in->name = (char *)malloc(strlen(instanceName) + 1);
-    if (!in->name) { free(in); return NULL; }
-    strcpy(in->name, instanceName);
     in->cb = *functions;
-    in->logging = loggingOn;
-    in->mode = MODE_INSTANTIATED;
-    core_reset(&in->d);
-    if (!live_add(in)) { free(in->name); free(in); return NULL; }
     return in;
-}
-
-void fmi2FreeInstance(fmi2Component c)
-{
-    Instance2 *in = (Instance2 *)c;
-    if (!live_remove(in)) return;  /* NULL, freed before, or not ours */
-    free(in->name);
-    free(in);
-}
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[])
-{
-    Instance2 *in = (Instance2 *)c;
-    (void)nCategories;
-    (void)categories;
-    if (!live_has(in)) return fmi2Error;
-    in->logging = loggingOn;
-    return fmi2OK;
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
@@ -932,38 +898,6 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     MODES(MODE_INSTANTIATED);
     in->mode = MODE_INIT;
     core_states_from_parameters(&in->d);
-    return fmi2OK;
-}
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{
-    Instance2 *in = (Instance2 *)c;
-    if (!live_has(in)) return fmi2Error;
-    MODES(MODE_INIT);
-    if (!core_check_parameters(in->d.v, in->msg, sizeof(in->msg))) {
-        in->mode = MODE_ERROR;
-        return fail2(in, in->msg);
-    }
-    core_states_from_parameters(&in->d);
-    in->mode = MODE_STEP;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Terminate(fmi2Component c)
-{
-    Instance2 *in = (Instance2 *)c;
-    if (!live_has(in)) return fmi2Error;
-    MODES(MODE_STEP, MODE_INIT, MODE_ERROR);
-    in->mode = MODE_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c)
-{
-    Instance2 *in = (Instance2 *)c;
-    if (!live_has(in)) return fmi2Error;
-    core_reset(&in->d);
-    in->mode = MODE_INSTANTIATED;
     return fmi2OK;
 }
 
@@ -1161,7 +1095,8 @@ def c_source(fmi_version: int) -> str:
 
         parts.append(FMI1_API)
     elif fmi_version == 2:
-        parts.append(_FMI2_API.replace("@STATE_API@", state_api(2)))
+        parts.append(_FMI2_API.replace("@STATE_API@", state_api(2))
+                     .replace("@LIFE_API@", lifecycle_api(2)))
     else:
         from fmus.fmi3 import FMI3_API, fmi3_stubs
 
