@@ -169,6 +169,13 @@ def _clarabel(n: int, m: int, Q: tuple, lo: tuple | None, hi: tuple | None):  # 
 
 #: the ``dask`` command of this environment (the scheduler and workers are started with it)
 DASK = str(Path(sys.executable).with_name("dask"))
+#: the environment of the scheduler and workers the tests start: the workers' profiler off, as
+#: docs/sweeps.md recommends, and the event loop's health check every second, not every 20 ms
+#: (it only times how late the loop runs, for a warning): an idle scheduler and two workers
+#: took 8.8 % of a core with the default, 3.0 % so, and a test process keeps its cluster the
+#: whole run
+DASK_ENV = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False",
+                DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL="1s")
 
 
 def free_port() -> int:
@@ -204,14 +211,13 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     logs = tmp_path_factory.mktemp("dask")
     procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard"], stdout=open(logs / "s.log", "w"),
-                              stderr=subprocess.STDOUT)]
+                              stderr=subprocess.STDOUT, env=DASK_ENV)]
     workers = []
     kernels = compiled_kernels()
     for i in range(2):
         for d in kernels:  # the worker's machine has built them before (tests/test_native.py
             shutil.copytree(d, logs / f"cache{i}" / d.name)  # builds them from nothing)
-        env = dict(os.environ, SHIPCOSIM_CACHE=str(logs / f"cache{i}"),
-                   DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
+        env = dict(DASK_ENV, SHIPCOSIM_CACHE=str(logs / f"cache{i}"))
         w = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
                               "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
                              env=env, stdout=open(logs / f"w{i}.log", "w"),

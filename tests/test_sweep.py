@@ -20,7 +20,7 @@ import pytest
 from scenarios.cli import main
 from scenarios.scenario import load, run_scenario, select
 from scenarios.sweep import parse_grid, parse_random, plan, run_id
-from tests.conftest import DASK, free_port, wait_for_workers
+from tests.conftest import DASK, DASK_ENV, free_port, wait_for_workers
 from tests.test_plant_system import HEADER as PLANT_HEADER
 from tests.test_plant_system import ROW as PLANT_ROW
 from tests.test_plant_system import plant  # noqa: F401  (the two-FMU plant fixture)
@@ -91,10 +91,10 @@ def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
     address = f"tcp://127.0.0.1:{port}"
     sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
+                             stderr=subprocess.DEVNULL, env=DASK_ENV)
     ws = [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
                             "--no-dashboard", "--host", "127.0.0.1"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=DASK_ENV)
           for _ in range(2)]
     try:
         wait_for_workers(address, 2)
