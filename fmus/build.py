@@ -38,20 +38,22 @@ def _platform_dir(fmi_version: int) -> str:
 
 
 def build_fmu(out_dir: str | os.PathLike[str], fmi_version: int = 2,
-              cc: str | None = None) -> Path:
+              cc: str | None = None, label: str = "out_dir") -> Path:
     """Generate, compile and package the plant FMU; return the path of the ``.fmu``.
 
     ``fmi_version`` is 1, 2 or 3; the file is ``ShipPlant.fmu`` (FMI 2.0),
     ``ShipPlant-fmi3.fmu`` (FMI 3.0) or ``ShipPlant-fmi1.fmu`` (FMI 1.0 Co-Simulation) in
     ``out_dir``.  The archive is written next to its final
-    name and renamed into place, so a failed build leaves no half-written FMU.
+    name and renamed into place, so a failed build leaves no half-written FMU.  An
+    ``out_dir`` that cannot be written is a :class:`BuildError` naming it as ``label`` (the
+    command line passes its flag; docs/outputs.md).
     """
     if fmi_version not in (1, 2, 3):
         raise BuildError(f"fmi_version must be 1, 2 or 3, not {fmi_version!r}")
     cc = cc or os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found on PATH (set CC or install gcc)")
-    out = writable_dir(out_dir, "--out", BuildError)
+    out = writable_dir(out_dir, label, BuildError)
     name = _NAMES[fmi_version]
     target = out / name
     with tempfile.TemporaryDirectory(prefix="shipfmu-") as tmp:

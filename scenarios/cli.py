@@ -43,7 +43,7 @@ def _err(msg: str) -> None:
 def _build_fmu(args: argparse.Namespace) -> int:
     from fmus.build import build_fmu
 
-    path = build_fmu(args.out, fmi_version=args.fmi_version)
+    path = build_fmu(args.out, fmi_version=args.fmi_version, label="--out")
     print(path)
     return EXIT_OK
 

@@ -160,6 +160,60 @@ def test_imports_point_down_only(package: str) -> None:
     assert bad == []
 
 
+def _cli_flags() -> set[str]:
+    import argparse
+
+    from scenarios.cli import parser
+
+    def walk(p: argparse.ArgumentParser) -> set[str]:
+        out = {o for a in p._actions for o in a.option_strings if o.startswith("--")}
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sp in a.choices.values():
+                    out |= walk(sp)
+        return out
+    return walk(parser()) - {"--help"}
+
+
+def _code_strings(path: Path) -> list[tuple[int, str]]:
+    """The string literals of a module that are not docstrings, with their lines."""
+    tree = ast.parse(path.read_text())
+    docs = set()
+    for n in ast.walk(tree):
+        if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            b = n.body
+            if b and isinstance(b[0], ast.Expr) and isinstance(b[0].value, ast.Constant):
+                docs.add(id(b[0].value))
+    return [(n.lineno, n.value) for n in ast.walk(tree) if isinstance(n, ast.Constant)
+            and isinstance(n.value, str) and id(n) not in docs]
+
+
+def test_the_engine_and_the_plant_name_no_flag_or_column_of_the_study() -> None:
+    """No upward tie by name either (the house issue): the code of ``cosim`` and ``fmus``
+    (their docstrings aside) names no flag of the command line and no column of
+    ``summary.csv`` or ``encounters.csv``, which the study layer defines; the engine's own
+    result fields (``RunResult``) are its names, which the study takes."""
+    import dataclasses
+    import re
+
+    from cosim.execution import RunResult
+    from scenarios.encounters import ENCOUNTER_COLUMNS
+    from scenarios.scenario import SUMMARY_ALL
+
+    flags = _cli_flags()
+    assert {"--out", "--ship", "--ports", "--scheduler"} <= flags
+    ours = {f.name for f in dataclasses.fields(RunResult)}
+    columns = {c for c in (*SUMMARY_ALL, *ENCOUNTER_COLUMNS) if "_" in c} - ours
+    bad = []
+    for package in ("cosim", "fmus"):
+        for f in sorted((ROOT / package).rglob("*.py")):
+            for line, text in _code_strings(f):
+                named = {m for m in re.findall(r"--[a-z][a-z0-9-]*", text) if m in flags}
+                if named or text in columns:
+                    bad.append(f"{f.relative_to(ROOT)}:{line} {text[:50]!r}")
+    assert bad == []
+
+
 def test_the_engine_imports_alone() -> None:
     import subprocess
 
