@@ -177,13 +177,10 @@ def _cli_flags() -> set[str]:
 
 def _code_strings(path: Path) -> list[tuple[int, str]]:
     """The string literals of a module that are not docstrings, with their lines."""
+    from tests.test_public import docstring_ids
+
     tree = ast.parse(path.read_text())
-    docs = set()
-    for n in ast.walk(tree):
-        if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
-            b = n.body
-            if b and isinstance(b[0], ast.Expr) and isinstance(b[0].value, ast.Constant):
-                docs.add(id(b[0].value))
+    docs = docstring_ids(tree)
     return [(n.lineno, n.value) for n in ast.walk(tree) if isinstance(n, ast.Constant)
             and isinstance(n.value, str) and id(n) not in docs]
 

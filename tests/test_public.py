@@ -92,7 +92,8 @@ def test_a_class_that_moved_module_is_still_importable_from_where_it_was() -> No
         _ = old.X
 
 
-def _docstrings(tree: ast.AST) -> set[int]:
+def docstring_ids(tree: ast.AST) -> set[int]:
+    """The ids of a module's docstring constants (module, classes, functions)."""
     ids = set()
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
@@ -110,7 +111,7 @@ def test_no_module_over_600_lines_and_no_function_over_60() -> None:
         for p in sorted((ROOT / pkg).rglob("*.py")):
             text = p.read_text(encoding="utf-8")
             tree = ast.parse(text)
-            docs = _docstrings(tree)
+            docs = docstring_ids(tree)
             literal = set()
             for node in ast.walk(tree):
                 if (isinstance(node, ast.Constant) and isinstance(node.value, str)
