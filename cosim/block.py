@@ -36,6 +36,7 @@ class Block(Slave):
         ex = system.exports
         ins = [(p, system.slaves[s], v) for p, (s, v) in ex["input"].items()]
         outs = [(p, system.slaves[s], v) for p, (s, v) in ex["output"].items()]
+
         def declared(port: str, sl: Slave, v: str, c: Causality) -> Variable:
             d = sl.variable(v)
             return Variable(port, c, d.unit, d.start, d.description)
@@ -43,7 +44,12 @@ class Block(Slave):
         super().__init__(name, [declared(p, sl, v, "input") for p, sl, v in ins]
                          + [declared(p, sl, v, "output") for p, sl, v in outs])
         self._into = [(sl.u, sl.input_index[v]) for _, sl, v in ins]
-        self._from = [(sl.y, sl.output_index[v]) for _, sl, v in outs]
+        # the block's inputs to the slaves inside and their outputs back, as straight-line
+        # transfers (the algorithms' own, no loop per call)
+        self._scatter = compile_transfers([(u, i, self.u, j)
+                                           for j, (u, i) in enumerate(self._into)])
+        self._gather = compile_transfers([(self.y, j, sl.y, sl.output_index[v])
+                                          for j, (_, sl, v) in enumerate(outs)])
         self._stepping = algorithm(stepping)
         self._off = feedthrough is False
         self._pairs = frozenset() if self._off else self._reach()
@@ -113,16 +119,6 @@ class Block(Slave):
         compile_transfers([tr for n in self.system.order for tr in moves[n]])()
         self._publish_in, self._step_in = self._stepping.plan(self.system, Where())
         self._gather()
-
-    def _scatter(self) -> None:
-        u = self.u
-        for j, (dst, i) in enumerate(self._into):
-            dst[i] = u[j]
-
-    def _gather(self) -> None:
-        y = self.y
-        for j, (src, i) in enumerate(self._from):
-            y[j] = src[i]
 
     def _publish(self, t: float) -> None:
         self._scatter()

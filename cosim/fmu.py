@@ -79,6 +79,8 @@ class _Group:
         self.boolean = kind == "Boolean"
         self.get: Any = None
         self.set: Any = None
+        #: the calls' names in an error message (formatted once, not at every call)
+        self.get_what = self.set_what = ""
 
 
 def _groups(kinds: dict[str, tuple[str, Any]], variables: list[Any]) -> list[_Group]:
@@ -334,6 +336,8 @@ class FMUSlave(Slave):
         for g in (*self._in_groups, *self._out_groups):
             g.get = fmi.array(f[f"{prefix}Get{g.kind}"], comp)
             g.set = fmi.array(f[f"{prefix}Set{g.kind}"], comp)
+            g.get_what, g.set_what = f"{prefix}Get{g.kind}(outputs)", f"{prefix}Set{g.kind}(inputs)"
+        self._get_what = f"{prefix}Get(outputs)"
 
     def _call(self, what: str, fn: Callable[..., int], *args: Any) -> None:
         """One FMI call of the inner loop: a status above ``Warning`` is an
@@ -412,15 +416,14 @@ class FMUSlave(Slave):
             return
         n = len(self.outputs)
         if n:
-            self._call(f"{self._prefix}Get(outputs)", self._get, self._out_vr, n,
-                       self._out_val)
+            self._call(self._get_what, self._get, self._out_vr, n, self._out_val)
             self.y[:] = self._out_val[:n]
 
     def _read_typed(self) -> None:
         """Every output group through its own call (Float32, integers, Booleans)."""
         y = self.y
         for g in self._out_groups:
-            self._call(f"{self._prefix}Get{g.kind}(outputs)", g.get, g.vr, g.n, g.val)
+            self._call(g.get_what, g.get, g.vr, g.n, g.val)
             val = g.val
             for j, i in enumerate(g.idx):
                 x = val[j]
@@ -440,7 +443,7 @@ class FMUSlave(Slave):
                     val[j] = round(x)
                 else:
                     val[j] = x
-            self._call(f"{self._prefix}Set{g.kind}(inputs)", g.set, g.vr, g.n, g.val)
+            self._call(g.set_what, g.set, g.vr, g.n, g.val)
 
     def _write_inputs(self) -> None:
         if self._typed:
@@ -464,8 +467,7 @@ class FMUSlave(Slave):
             return
         nft = len(self._ft_idx)
         if nft:
-            self._call(f"{self._prefix}Get(outputs)", self._get, self._ft_vr, nft,
-                       self._ft_val)
+            self._call(self._get_what, self._get, self._ft_vr, nft, self._ft_val)
             y, val = self.y, self._ft_val
             for j, i in enumerate(self._ft_idx):
                 y[i] = val[j]

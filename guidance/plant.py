@@ -155,7 +155,7 @@ class ShipPlant(Slave):
     def feedthrough_pairs(self) -> frozenset[tuple[str, str]]:
         """Every logical force that reaches the FMU's feedthrough inputs, to every logical
         output read from its feedthrough outputs (the allocation and the frames mix them)."""
-        return frozenset(product(self._ft_in, self._ft_out)) if self._ft_in else frozenset()
+        return frozenset(product(self._ft_in, self._ft_out))
 
     @property
     def needs_publish(self) -> bool:
