@@ -165,10 +165,7 @@ class ColregNominal:
             idx = np.ascontiguousarray(idx, dtype=np.intp)
             out = np.empty(idx.size)
             k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, *self._uvw,
-                            float(q[0]), float(q[1]), float(psi_los), _kernel_circles(near),
-                            float(tu.horizon), float(tu.margin),
-                            math.nan if u is None else float(u), self.a_max,
-                            *(port_of or (math.nan, math.nan)))
+                            *self._situation(q, psi_los, near, u, port_of))
             return out
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
@@ -205,6 +202,17 @@ class ColregNominal:
             worst = np.where(to_port, np.minimum(worst, -1.0), worst)
         return worst
 
+    def _situation(self, q: tuple[float, float], psi_los: float,
+                   near: list[tuple[float, float, float, float, float, str, float]],
+                   u: float | None, port_of: tuple[float, float] | None) -> tuple[Any, ...]:
+        """What both kernels take after the candidates: the VS's position, the LOS course,
+        the circles, the horizon and margin, its speed and ``a_max``, the course whose port
+        side is closed (NaN for none given)."""
+        tu = self.t
+        return (float(q[0]), float(q[1]), float(psi_los), _kernel_circles(near),
+                float(tu.horizon), float(tu.margin), math.nan if u is None else float(u),
+                self.a_max, *(port_of or (math.nan, math.nan)))
+
     def _pick(self, overtaking: bool, held: int | None, q: tuple[float, float],
               psi_los: float, near: list[tuple[float, float, float, float, float, str, float]],
               u: float | None = None, port_of: tuple[float, float] | None = None) -> int:
@@ -219,9 +227,8 @@ class ColregNominal:
             order_at, cost_at = self._ranked[overtaking]
             return int(kern.colreg_pick(
                 order_at, self._chunks, -1 if held is None else held, tu.hysteresis,
-                cost_at, self.U.size, *self._uvw, q[0], q[1], psi_los, _kernel_circles(near),
-                tu.horizon, tu.margin, math.nan if u is None else float(u), self.a_max,
-                *(port_of or (math.nan, math.nan))))
+                cost_at, self.U.size, *self._uvw, *self._situation(q, psi_los, near, u,
+                                                                   port_of)))
         every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
                              (self.cost, self._order))
         for a, b in self._chunks:
