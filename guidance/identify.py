@@ -81,19 +81,55 @@ class Fit:
 
 
 def fit(u: Array, v: Array, r: Array, ud: Array, vd: Array, rd: Array, X: Array, Y: Array,
-        N: Array, keep: Array | None = None) -> Fit:
-    """The stacked least-squares fit (each equation weighted by the inverse of its force's
-    RMS, each column scaled to unit norm); ``keep`` selects the samples used."""
-    sel = np.ones(len(u), dtype=bool) if keep is None else keep
+        N: Array, keep: NDArray[np.bool_] | None = None) -> Fit:
+    """The stacked least-squares fit of one record (:func:`solve`); ``keep`` selects the
+    samples used."""
+    sel: NDArray[np.bool_] = np.ones(len(u), dtype=bool) if keep is None else keep
     blocks = regressors(u[sel], v[sel], r[sel], ud[sel], vd[sel], rd[sel])
-    rhs = (X[sel], Y[sel], N[sel])
+    return solve(blocks, (X[sel], Y[sel], N[sel]))
+
+
+def lowpass(blocks: tuple[Array, Array, Array], rhs: tuple[Array, Array, Array],
+            cutoff: float, h: float) -> tuple[tuple[Array, Array, Array],
+                                              tuple[Array, Array, Array], NDArray[np.bool_]]:
+    """Every regressor column and every force of one record through the same zero-phase
+    low-pass filter (a 4th-order Butterworth run forwards and backwards, ``cutoff`` Hz): the
+    model is linear in its parameters, so the filtered equations hold with the same
+    parameters, and what the ship does faster than its own dynamics (a sea state, an
+    allocator's ripple) leaves the regressors.  Returns the filtered rows and the samples
+    clear of the filter's start and end transients (``1 / cutoff`` seconds at each end)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(4, min(cutoff * 2 * h, 0.5), output="sos")
+    fb = tuple(sosfiltfilt(sos, b, axis=0) for b in blocks)
+    fr = tuple(sosfiltfilt(sos, y) for y in rhs)
+    n = len(rhs[0])
+    keep = np.ones(n, dtype=bool)
+    edge = min(int(math.ceil(1.0 / (cutoff * h))), n // 4)
+    keep[:edge] = False
+    keep[n - edge:] = False
+    return fb, fr, keep
+
+
+#: the parameters that cannot be negative: masses and damping (a negative one makes the
+#: model unstable where the ship is not)
+PHYSICAL = frozenset(NAMES[:9])
+
+
+def solve(blocks: tuple[Array, Array, Array], rhs: tuple[Array, Array, Array]) -> Fit:
+    """The stacked least-squares fit (each equation weighted by the inverse of its force's
+    RMS, each column scaled to unit norm), masses and damping bounded below by 0
+    (:data:`PHYSICAL`, scipy's bounded linear least squares)."""
+    from scipy.optimize import lsq_linear
+
     w = [1.0 / max(float(np.sqrt(np.mean(b * b))), 1e-300) for b in rhs]
     A = np.vstack([a * wi for a, wi in zip(blocks, w)])
     b = np.concatenate([y * wi for y, wi in zip(rhs, w)])
     scale = np.linalg.norm(A, axis=0)
     scale[scale == 0] = 1.0
     As = A / scale
-    sol, *_ = np.linalg.lstsq(As, b, rcond=None)
+    lo = np.array([0.0 if n in PHYSICAL else -np.inf for n in NAMES])
+    sol = lsq_linear(As, b, bounds=(lo, np.inf), method="bvls").x
     theta = sol / scale
     res = b - As @ sol
     dof = max(len(b) - len(theta), 1)
@@ -102,7 +138,7 @@ def fit(u: Array, v: Array, r: Array, ud: Array, vd: Array, rd: Array, X: Array,
     se = np.sqrt(np.maximum(np.diag(cov), 0.0)) / scale
     sv = np.linalg.svd(As, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
-    n = int(sel.sum())
+    n = len(rhs[0])
     rms = tuple(float(np.sqrt(np.mean((res[k * n:(k + 1) * n] / w[k]) ** 2))) for k in range(3))
     return Fit(dict(zip(NAMES, map(float, theta))), dict(zip(NAMES, map(float, se))), cond,
                rms, n)  # type: ignore[arg-type]

@@ -95,6 +95,10 @@ class ShipPlant(Slave):
                   | (pm.current_start(*current) if current else {}) | dict(start or {}))
         wanted = {p.name for p in pm.pose.values()}
         wanted |= {p.name for p in (pm.velocity or {}).values()}
+        wanted |= {p.name for p in (pm.applied or {}).values()}
+        # [applied]: the force the ship reports applying, as X_applied, Y_applied, N_applied
+        applied = tuple(f"{k}_applied" for k in FORCES) if pm.applied else ()
+        extra = tuple(k for k in extra if k not in applied)
         outs = {v.name for v in md.modelVariables if v.causality == "output"}
         for k in extra:
             if k not in outs or k in _OUT.names:
@@ -108,6 +112,8 @@ class ShipPlant(Slave):
                                 model_description=md)  # what the map uses
         super().__init__(name, _IN.variables()
                          + [Variable(k, "output", UNITS[k], None) for k in _OUT.names]
+                         + [Variable(f"{k}_applied", "output", UNITS[k], 0.0)
+                            for k in FORCES if applied]
                          + [Variable(k, "output", "", 0.0) for k in extra])
         self._bind(pm, initial_velocity)
         self._extra = tuple((self.output_index[k], self.fmu.output_index[k]) for k in extra)
@@ -128,6 +134,11 @@ class ShipPlant(Slave):
         self._fin_fast = tuple((i, p.scale, p.offset) for i, p in self._fin)
         self._pose_fast = tuple((i, p.scale, p.offset) for i, p in self._pose)
         self._vel_fast = tuple((i, p.scale, p.offset) for i, p in (self._vel or ()))
+        self._applied = (tuple((f.output_index[pm.applied[k].name], pm.applied[k].scale,
+                                pm.applied[k].offset) for k in FORCES)
+                         if pm.applied else None)
+        self._applied_at = self.output_index.get("X_applied", 0)
+        self._ned_applied = pm.applied_frame == "ned"
         self._ned_forces = pm.forces_frame == "ned"
         self._ned_vel = pm.velocity_frame == "ned"
         self._v0 = tuple(float(x) for x in initial_velocity)
@@ -183,6 +194,8 @@ class ShipPlant(Slave):
         (ix, sx, ox), (iy, sy, oy), (ip, sp, op) = self._pose_fast
         x, y, psi = fy[ix] * sx + ox, fy[iy] * sy + oy, fy[ip] * sp + op
         out = self.y
+        if self._applied is not None:
+            self._read_applied(psi)
         if self._vel is not None:
             (iu, su, ou), (iv, sv, ov), (ir, sr, o_r) = self._vel_fast
             a, b, r = fy[iu] * su + ou, fy[iv] * sv + ov, fy[ir] * sr + o_r
@@ -196,6 +209,9 @@ class ShipPlant(Slave):
             out[_OUT.x], out[_OUT.y], out[_OUT.psi] = x, y, psi
             return
         elif self._obs is not None:
+            if self._applied is not None:  # the force the ship reports applying
+                k = self._applied_at
+                self._tau = (out[k], out[k + 1], out[k + 2])
             a, b, r = self._obs.update((x, y, psi), self._tau, self._h)
         else:
             a, b, r = velocity_from_pose(self._prev, (x, y, psi), self._h)
@@ -204,6 +220,16 @@ class ShipPlant(Slave):
         out[o.x], out[o.y], out[o.psi], out[o.u], out[o.v], out[o.r] = x, y, psi, a, b, r
         for i, j in self._extra:
             out[i] = fy[j]
+
+    def _read_applied(self, psi: float) -> None:
+        """``X_applied, Y_applied, N_applied`` in {b} from the FMU outputs of ``[applied]``."""
+        fy, out = self.fmu.y, self.y
+        (iX, sX, oX), (iY, sY, oY), (iN, sN, oN) = self._applied  # type: ignore[misc]
+        X, Y = fy[iX] * sX + oX, fy[iY] * sY + oY
+        if self._ned_applied:
+            X, Y = ned_to_body(X, Y, psi)
+        k = self._applied_at
+        out[k], out[k + 1], out[k + 2] = X, Y, fy[iN] * sN + oN
 
     def _setup(self, t0: float) -> None:
         self.fmu.setup(t0)
@@ -221,7 +247,7 @@ class ShipPlant(Slave):
         self._forces_to_fmu()
         self._fmu_step(t, h)
         self._h = h
-        if self._obs is not None:  # the force applied over this step
+        if self._obs is not None and self._applied is None:  # the force over this step
             u = self.u
             self._tau = (u[_IN.X], u[_IN.Y], u[_IN.N])
         before = self._prev
@@ -244,6 +270,7 @@ class ShipPlant(Slave):
         raw = fast() if k is not None and fast is not None else None
         if (k is None or raw is None or self._alloc is not None or self._ned_forces
                 or self._ned_vel or self._vel is None or self._obs is not None
+                or self._applied is not None
                 or self.needs_publish):
             return publish, step
         io = (MAX_SPEED, MAX_RATE, MAX_DISTANCE,

@@ -91,6 +91,10 @@ class PortMap:
     #: ``[observer]``: how a ship without ``[velocity]`` gets its velocity from the pose
     #: (:class:`~guidance.observer.ObserverSpec`; the backward difference without one)
     observer: ObserverSpec | None = None
+    #: ``[applied]``: the FMU outputs of the force the ship actually applies (after its
+    #: allocator's rate and magnitude limits), if it reports one; its frame
+    applied: dict[str, Port] | None = None
+    applied_frame: str = "body"
 
     def current_start(self, speed: float, direction: float) -> dict[str, float]:
         """The FMU start values of the scenario's current (``speed`` m/s flowing towards
@@ -109,6 +113,16 @@ class PortMap:
                      ("current_east", speed * math.sin(direction))):
             if k in env:
                 out[env[k].name] = (v - env[k].offset) / env[k].scale
+        return out
+
+    def calm_start(self) -> dict[str, float]:
+        """The FMU start values of calm water through ``[environment]``: no current and, where
+        the map names the ship's ``wave_height``, no waves (``identify``'s conditions)."""
+        out = self.current_start(0.0, 0.0)
+        env = self.environment or {}
+        if "wave_height" in env:
+            p = env["wave_height"]
+            out[p.name] = -p.offset / p.scale
         return out
 
     def initial_start(self, x: float, y: float, psi: float, u: float) -> dict[str, float]:
@@ -147,7 +161,7 @@ class PortMap:
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
         known = {"forces", "pose", "velocity", "start", "options", "initial", "plant",
-                 "environment", "allocation", "design", "observer"}
+                 "environment", "allocation", "design", "observer", "applied"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
@@ -162,6 +176,7 @@ class PortMap:
         pose, _ = _section(data, source, "pose", POSE, False)
         vel, vf = (_section(data, source, "velocity", VELOCITY, True) if "velocity" in data
                    else (None, "body"))
+        applied, af = _applied(data, source, ff)
         plant = data.get("plant")
         if plant is not None and not isinstance(plant, Mapping):
             raise PortMapError(f"{source}: [plant] must be a table (keys: instances, "
@@ -169,12 +184,23 @@ class PortMap:
         env, conv = _environment(data, source)
         init = _initial(data, source)
         _distinct(source, [("forces", forces)], alloc)
-        _distinct(source, [("pose", pose), ("velocity", vel or {})])
+        _distinct(source, [("pose", pose), ("velocity", vel or {}), ("applied", applied or {})])
         _distinct(source, [("initial", init or {}), ("environment", env or {})])
         design = _design(data, source)
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
                    source, init, plant, env, conv, design, alloc,
-                   _observer(data, source, vel is not None, design))
+                   _observer(data, source, vel is not None, design), applied, af)
+
+
+def _applied(data: Mapping[str, Any], source: str, forces_frame: str
+             ) -> tuple[dict[str, Port] | None, str]:
+    """``[applied]``: ``X, Y, N`` name the FMU outputs of the force the ship applies, in
+    ``frame`` (by default the frame of ``[forces]``)."""
+    if "applied" not in data:
+        return None, "body"
+    sec = data["applied"]
+    ports_, fr = _section(data, source, "applied", FORCES, True)
+    return ports_, fr if "frame" in sec else forces_frame
 
 
 def _distinct(source: str, sections: list[tuple[str, Mapping[str, Port]]],
@@ -295,12 +321,15 @@ def _deviations(sec: Mapping[str, Any], key: str, default: tuple[float, float, f
     return float(v[0]), float(v[1]), float(v[2])
 
 
-ENVIRONMENT = ("current_speed", "current_direction", "current_north", "current_east")
+ENVIRONMENT = ("current_speed", "current_direction", "current_north", "current_east",
+               "wave_height")
 
 
 def _environment(data: Mapping[str, Any], source: str) -> tuple[dict[str, Port] | None, str]:
-    """``[environment]``: ``current_speed`` and ``current_direction``, each a variable's name
-    or ``{ name, unit, scale, offset }``, and ``convention = "towards" | "from"``."""
+    """``[environment]``: ``current_speed`` and ``current_direction`` (or ``current_north``
+    and ``current_east``), ``wave_height`` (the significant wave height, which only
+    ``identify`` sets: to 0), each a variable's name or ``{ name, unit, scale, offset }``,
+    and ``convention = "towards" | "from"``."""
     sec = data.get("environment")
     if sec is None:
         return None, "towards"
@@ -439,7 +468,8 @@ def check_map(pm: PortMap, md: Any, fname: str, starts: Mapping[str, float]) -> 
         if name not in ins:
             raise PortMapError(f"{pm.source}: {where}: FMU {fname} has no Real input {name!r} "
                                f"(inputs: {', '.join(ins) or 'none'})")
-    for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {})):
+    for sec, ports_ in (("pose", pm.pose), ("velocity", pm.velocity or {}),
+                        ("applied", pm.applied or {})):
         for k, p in ports_.items():
             if p.name not in outs:
                 raise PortMapError(f"{pm.source}: [{sec}] {k} = {p.name!r}: FMU {fname} "
@@ -479,9 +509,10 @@ def with_units(pm: PortMap, md: Any, fmu_path: str | Path,
 
     same = {k: k for k in (*FORCES, *POSE, *VELOCITY)}
     env_kinds = {"current_speed": "u", "current_direction": "psi", "current_north": "u",
-                 "current_east": "u"}
+                 "current_east": "u", "wave_height": "x"}
     return replace(pm, forces=fix("forces", pm.forces, same), pose=fix("pose", pm.pose, same),
                    velocity=fix("velocity", pm.velocity, same) if pm.velocity else None,
+                   applied=fix("applied", pm.applied, same) if pm.applied else None,
                    initial=fix("initial", pm.initial, same) if pm.initial else None,
                    environment=(fix("environment", pm.environment, env_kinds)
                                 if pm.environment else None))

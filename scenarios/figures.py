@@ -311,10 +311,14 @@ class _Figures:
         fig, axs = self.subplots("forces", 3, (8, 7.7))
         for a, k, unit in zip(axs, ("X", "Y", "N"), ("N", "N", "N·m")):
             a.semilogy(t, np.maximum(df[f"tau_{k}"].abs(), 1e-3), label=f"|{k}| requested")
-            if f"tau_{k}_applied" in df and getattr(pl, f"{k}_max") > 0:
+            limit = getattr(pl, f"{k}_max")
+            # what the ship applied: the project's plant under a limit, or a ship whose
+            # port map reports it ([applied]: an allocator's lag and limits)
+            if f"tau_{k}_applied" in df and (limit > 0 or "saturated" not in df):
                 a.semilogy(t, np.maximum(df[f"tau_{k}_applied"].abs(), 1e-3), ls="--",
                            label=f"|{k}| applied")
-                a.axhline(getattr(pl, f"{k}_max"), color="k", ls=":", label="actuator limit")
+            if f"tau_{k}_applied" in df and limit > 0:
+                a.axhline(limit, color="k", ls=":", label="actuator limit")
             a.axhline(PLAIN_TRANSIT[k], color="tab:green", ls="--", lw=0.8,
                       label="plain transit")
             a.set_ylabel(f"|{k}| [{unit}]")

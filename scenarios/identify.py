@@ -38,6 +38,8 @@ H = 0.1
 MAX_CONDITION = 1e5
 #: a held-out NRMSE above this is a poor model
 MAX_NRMSE = 0.1
+#: the low-pass filter's cutoff in corner frequencies of the ship's fastest axis
+CUTOFF_FACTOR = 10.0
 #: the shortest ``--duration`` [s]
 MIN_DURATION = 200.0
 #: the heading of the zig-zag's switches [rad]
@@ -68,7 +70,8 @@ class Excitation(PythonSlave):
 
 @dataclass(frozen=True)
 class ShipUnderTest:
-    """The ship: its FMU, port map and start values (current off)."""
+    """The ship: its FMU, port map and start values (in calm water: the current off and,
+    where the map names the wave height, no waves)."""
 
     fmu: str
     ports: Any
@@ -84,8 +87,8 @@ class ShipUnderTest:
         from cosim.system import SystemBuilder
         from guidance.plant import ShipPlant
 
-        plant = ShipPlant(self.fmu, self.ports, "plant", self.start, (0.0, 0.0, 0.0),
-                          current=(0.0, 0.0))
+        plant = ShipPlant(self.fmu, self.ports, "plant",
+                          self.ports.calm_start() | dict(self.start), (0.0, 0.0, 0.0))
         b = SystemBuilder()
         b.add(plant)
         b.add(Excitation(program))
@@ -94,6 +97,8 @@ class ShipUnderTest:
         b.connect("plant.psi", "excite.psi")
         rec = {k: f"plant.{k}" for k in ("x", "y", "psi", "u", "v", "r")}
         rec |= {f"tau_{f}": f"excite.{f}" for f in ("X", "Y", "N")}
+        if self.ports.applied:  # what the ship reports applying ([applied])
+            rec |= {f"tau_{f}_applied": f"plant.{f}_applied" for f in ("X", "Y", "N")}
         try:
             df = Execution(b.build(), H, record=rec).run(T).df
         except SimulationError as e:  # a plant that stops the run: it cannot be identified
@@ -271,7 +276,12 @@ def _signals(df: pd.DataFrame, from_pose: bool) -> dict[str, np.ndarray]:
     for k in ("u", "v", "r"):
         out[f"{k}d"] = derivative(t, out[k])[1]
     for f in ("X", "Y", "N"):
-        out[f] = df[f"tau_{f}"].to_numpy()
+        if f"tau_{f}_applied" in df:
+            # the force the ship applied over [t_k, t_k+1) is reported at t_k+1
+            a = df[f"tau_{f}_applied"].to_numpy()
+            out[f] = np.append(a[1:], a[-1])
+        else:
+            out[f] = df[f"tau_{f}"].to_numpy()
     # the samples within a second of a force switch (and of the start) are left out
     tau = np.column_stack([out["X"], out["Y"], out["N"]])
     span = np.maximum(np.ptp(tau, axis=0), 1e-300)
@@ -293,8 +303,6 @@ def identify(ship: str | None = None, ports: str | None = None, speed: float = 2
     holds it, with the zig-zag's measured and predicted velocities under ``"zigzag"``.
     ``duration``: the four manoeuvres' simulated time together [s] (``--duration``; by
     default what the probes ask for)."""
-    from guidance.identify import fit, nrmse, simulate
-
     say = log or (lambda m: None)
     if not (speed > 0 and math.isfinite(speed)):
         raise UserError(f"--speed {speed!r}: must be a positive number (m/s)")
@@ -303,6 +311,16 @@ def identify(ship: str | None = None, ports: str | None = None, speed: float = 2
                         "four manoeuvres together)")
     sut = _ship(ship, ports)
     from_pose = sut.ports.velocity is None
+    probes, plan, raw = manoeuvres(sut, speed, duration, say)
+    return {**fit_manoeuvres(raw, from_pose, cutoff_of(probes)), "plan": plan, "probes": probes,
+            "from_pose": from_pose, "ports": sut.ports, "raw": raw,
+            "forces": "applied" if sut.ports.applied else "commanded"}
+
+
+def manoeuvres(sut: ShipUnderTest, speed: float, duration: float | None,
+               say: Callable[[str], None]) -> tuple[list[Probe], Plan, dict[str, pd.DataFrame]]:
+    """The probes, the plan they give and each manoeuvre's recorded run (module
+    docstring)."""
     drift = sut.run(lambda t, psi: (0.0, 0.0, 0.0), 120.0)  # the ship left alone
     pu = probe(sut, 0, 0.02 * speed, 120.0, drift)
     pv = probe(sut, 1, 0.005 * speed, 60.0, drift)
@@ -310,21 +328,48 @@ def identify(ship: str | None = None, ports: str | None = None, speed: float = 2
     plan = Plan.from_probes(pu, pv, pr, speed, duration)
     say(f"probes: surge tau {pu.tau:.3g} s, sway {pv.tau:.3g} s, yaw {pr.tau:.3g} s; "
         f"the manoeuvres {plan.total():.0f} s")
-    runs = {}
+    raw = {}
     for name in ("surge", "multisine", "turn", "zigzag"):
         prog, T = getattr(plan, name)()
-        runs[name] = _signals(sut.run(prog, T), from_pose)
+        raw[name] = sut.run(prog, T)
         say(f"{name}: {T:.0f} s")
-    used = ("surge", "multisine", "turn")
-    cat = {k: np.concatenate([runs[n][k] for n in used]) for k in runs["surge"]}
-    f = fit(cat["u"], cat["v"], cat["r"], cat["ud"], cat["vd"], cat["rd"], cat["X"], cat["Y"],
-            cat["N"], keep=cat["keep"])
+    return [pu, pv, pr], plan, raw
+
+
+def cutoff_of(probes: list[Probe]) -> float:
+    """The low-pass filter's cutoff [Hz]: :data:`CUTOFF_FACTOR` times the corner frequency of
+    the ship's fastest axis, as its probe found it (capped at a quarter of the sampling
+    rate)."""
+    tau = min(p.tau for p in probes)
+    return min(CUTOFF_FACTOR / (2 * math.pi * tau), 0.25 / H)
+
+
+def fit_manoeuvres(raw: dict[str, pd.DataFrame], from_pose: bool,
+                   cutoff: float | None = None) -> dict[str, Any]:
+    """The fit on the surge steps, multisines and turn, and the fitted model's simulation of
+    the held-out zig-zag with its NRMSE per velocity.  With ``cutoff`` [Hz] each record's
+    equations are low-pass filtered first (:func:`guidance.identify.lowpass`), else the
+    samples near a force switch are left out."""
+    from guidance.identify import lowpass, nrmse, regressors, simulate, solve
+
+    runs = {name: _signals(df, from_pose) for name, df in raw.items()}
+    rows: list[tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = []
+    for n in ("surge", "multisine", "turn"):
+        g = runs[n]
+        blocks = regressors(g["u"], g["v"], g["r"], g["ud"], g["vd"], g["rd"])
+        rhs = (g["X"], g["Y"], g["N"])
+        if cutoff is None:
+            keep = g["keep"]
+        else:
+            blocks, rhs, keep = lowpass(blocks, rhs, cutoff, H)
+        rows.append((tuple(b[keep] for b in blocks), tuple(y[keep] for y in rhs)))
+    f = solve(tuple(np.concatenate([r[0][i] for r in rows]) for i in range(3)),  # type: ignore[arg-type]
+              tuple(np.concatenate([r[1][i] for r in rows]) for i in range(3)))  # type: ignore[arg-type]
     z = runs["zigzag"]
     tau = np.column_stack([z["X"], z["Y"], z["N"]])
     pred = simulate(f.theta, z["t"], tau, np.array([z["u"][0], z["v"][0], z["r"][0]]))
     scores = {k: nrmse(z[k], pred[:, i]) for i, k in enumerate(("u", "v", "r"))}
-    return {"fit": f, "nrmse": scores, "plan": plan, "probes": [pu, pv, pr],
-            "from_pose": from_pose, "zigzag": (z, pred), "ports": sut.ports,
+    return {"fit": f, "nrmse": scores, "zigzag": (z, pred), "cutoff_hz": cutoff,
             "durations": {n: float(runs[n]["t"][-1]) for n in runs}}
 
 
@@ -387,7 +432,8 @@ def write_outputs(result: dict[str, Any], out: Any, label: str,
            "stderr": f.stderr, "condition": f.condition, "samples": f.samples,
            "residual_rms": dict(zip(("X", "Y", "N"), f.rms)),
            "design": {"M": f.design()[0], "D": f.design()[1]},
-           "refused": refused,
+           "refused": refused, "forces": result.get("forces", "commanded"),
+           "lowpass_hz": result.get("cutoff_hz"),
            "zigzag_nrmse": {k: v if math.isfinite(v) else None
                             for k, v in result["nrmse"].items()},
            "probes": [asdict(p) for p in result["probes"]],
@@ -395,6 +441,12 @@ def write_outputs(result: dict[str, Any], out: Any, label: str,
                           "fit": ["surge", "multisine", "turn"], "held_out": "zigzag"}}
     atomic_write(root / "identify.json", lambda p: p.write_text(json.dumps(doc, indent=2)
                                                                 + "\n"))
+    if "raw" in result:  # every manoeuvre's time series, to look at or to fit again
+        import pandas as pd
+
+        frames = [df.assign(manoeuvre=name) for name, df in result["raw"].items()]
+        atomic_write(root / "manoeuvres.parquet",
+                     lambda p: pd.concat(frames, ignore_index=True).to_parquet(p, index=False))
     _figure(result, Path(root) / "identify.png", label)
 
 

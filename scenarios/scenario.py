@@ -147,7 +147,8 @@ def record_of(sc: Scenario, system: System | None = None) -> dict[str, str]:
     ``_y``, ``_course``, ``_speed`` and, for the modified obstacle, ``vs_l_<name>`` (its
     logic ``l``); with the project's plant in ``system``, the applied forces
     ``tau_X_applied, tau_Y_applied, tau_N_applied`` and ``saturated``
-    (docs/equations.md §11); with a ship-level filter, its columns (docs/equations.md §12)."""
+    (docs/equations.md §11), with another ship's ``[applied]`` the first three; with a
+    ship-level filter, its columns (docs/equations.md §12)."""
     rec = dict(RECORD)
     if system is not None and "ship_filter" in system.slaves:
         # tau_* are the filter's force (the plant's input); ctrl_* what the controller asked
@@ -157,7 +158,9 @@ def record_of(sc: Scenario, system: System | None = None) -> dict[str, str]:
     plant = system.slaves.get("plant") if system is not None else None
     if plant is not None and "X_applied" in plant.output_index:
         rec |= {"tau_X_applied": "plant.X_applied", "tau_Y_applied": "plant.Y_applied",
-                "tau_N_applied": "plant.N_applied", "saturated": "plant.saturated"}
+                "tau_N_applied": "plant.N_applied"}
+        if "saturated" in plant.output_index:
+            rec["saturated"] = "plant.saturated"
     first = 0 if sc.obstacle is None else 1
     for j, t in enumerate(sc.targets):
         for col, out in TARGET_RECORD.items():
@@ -484,12 +487,13 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
         error = res.error
     df, reason = res.df, res.stop_reason
     df = add_columns(sc, df)
-    if "saturated" in df:
+    if "tau_X_applied" in df:
         # the plant reports the force of the step it has just taken: moved up a row, row k
         # holds the force applied over [t_k, t_k+1) like the requested tau_* (none after
         # the last row)
         for c in ("tau_X_applied", "tau_Y_applied", "tau_N_applied", "saturated"):
-            df[c] = df[c].shift(-1)
+            if c in df:
+                df[c] = df[c].shift(-1)
     enc = encounter_rows(sc, df, sc.case.classes)
     wall = time.perf_counter() - t0
     m = metrics(sc, df, reason, vs.jumps, wall, res.wall_s)

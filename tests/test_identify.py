@@ -290,3 +290,76 @@ def test_a_model_whose_prediction_diverges_is_refused_naming_it() -> None:
                           "[7.5e+04, 5e+05, 2.727e+08]) cannot predict the held-out zig-zag: its "
                           "motion diverges ")
     assert msg.endswith(" s into it; nothing written")
+
+
+LAGGING = ("[start]\nX_rate_max = 2000.0\nY_rate_max = 10000.0\nN_rate_max = 500000.0\n")
+APPLIED = '[applied]\nX = "X_applied"\nY = "Y_applied"\nN = "N_applied"\n'
+
+
+def test_a_ship_whose_thrusters_lag_is_identified_from_the_force_it_applied(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """The project's FMU with rate limits on its forces (the command reaches the hull late,
+    as through an allocator): fitted to the command, the lag goes into the masses (M22 and
+    M33 more than 10 % off); with ``[applied]`` naming the force the plant applied, M and D
+    come out within 1 % and the manoeuvres are kept with both forces."""
+    import json
+
+    import pandas as pd
+
+    from fmus.build import cached_fmu
+    from scenarios.identify import identify
+
+    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    late = tmp_path / "late.toml"
+    late.write_text(src.read_text() + LAGGING)
+    res = identify(str(cached_fmu()), str(late), speed=2.0)
+    assert res["forces"] == "commanded"
+    off = [abs(res["fit"].theta[k] / TRUE[k] - 1) for k in ("m22", "m33")]
+    assert min(off) > 0.10, off
+    told = tmp_path / "told.toml"
+    told.write_text(src.read_text() + LAGGING + APPLIED)
+    code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports",
+                             str(told), "--out", str(tmp_path / "o"))
+    assert code == 0, err
+    doc = json.loads((tmp_path / "o" / "identify.json").read_text())
+    assert doc["forces"] == "applied"
+    for k in ("m11", "m22", "m33", "d11", "d22", "d33"):
+        assert doc["estimates"][k] == pytest.approx(TRUE[k], rel=0.01), k
+    df = pd.read_parquet(tmp_path / "o" / "manoeuvres.parquet")
+    assert set(df["manoeuvre"]) == {"surge", "multisine", "turn", "zigzag"}
+    z = df[df["manoeuvre"] == "zigzag"]
+    # the rate limit shows: the applied yaw moment lags the switched command
+    assert (z["tau_N"] - z["tau_N_applied"]).abs().max() > 0.5 * z["tau_N"].abs().max()
+
+
+@pytest.mark.parametrize(("section", "message"), [
+    ('[applied]\nX = "X_applied"\nY = "Y_applied"\nN = "tau_N"\n',
+     "[applied] N = 'tau_N': FMU ShipPlant.fmu has no Real output 'tau_N'"),
+    ('[applied]\nX = "X_applied"\nY = "Y_applied"\nN = "psi"\n',
+     "[applied] N = 'psi': [pose] psi already maps that FMU variable"),
+    ('[applied]\nX = "X_applied"\nY = "Y_applied"\n', "[applied] is missing 'N'"),
+])
+def test_a_bad_applied_section_is_one_line_naming_it(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture,
+                                                    section: str, message: str) -> None:
+    """``[applied]`` names outputs of the ship, each once; else one line naming the map."""
+    from fmus.build import cached_fmu
+
+    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    pm = tmp_path / "ship.toml"
+    pm.write_text(src.read_text() + section)
+    code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports",
+                             str(pm))
+    assert code == 2
+    assert message in one_error_line(err)
+    assert str(pm) in err
+
+
+def test_identify_sets_calm_water_through_the_map() -> None:
+    """``[environment]``: identify's conditions are no current and, where the map names the
+    wave height, no waves, in the FMU's own units (``FMU = (SI - offset) / scale``)."""
+    pm = PortMap.from_dict({
+        "forces": {"X": "a", "Y": "b", "N": "c"}, "pose": {"x": "x", "y": "y", "psi": "p"},
+        "environment": {"current_north": "vn", "current_east": "ve",
+                        "wave_height": {"name": "Hs_ft", "scale": 0.3048, "offset": 0.5}}})
+    assert pm.calm_start() == {"vn": 0.0, "ve": 0.0, "Hs_ft": pytest.approx(-0.5 / 0.3048)}
