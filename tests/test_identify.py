@@ -363,3 +363,30 @@ def test_identify_sets_calm_water_through_the_map() -> None:
         "environment": {"current_north": "vn", "current_east": "ve",
                         "wave_height": {"name": "Hs_ft", "scale": 0.3048, "offset": 0.5}}})
     assert pm.calm_start() == {"vn": 0.0, "ve": 0.0, "Hs_ft": pytest.approx(-0.5 / 0.3048)}
+
+
+def test_a_run_records_the_force_a_ship_reports_applying(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    """A ship whose map has ``[applied]`` (the project's FMU under a yaw-rate limit, through
+    a port map): each case records ``tau_*_applied``, row k the force over [t_k, t_k+1),
+    which is what the plant's own limit makes of the request: never faster than its rate."""
+    import pandas as pd
+
+    from fmus.build import cached_fmu
+
+    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    pm = tmp_path / "ship.toml"
+    pm.write_text(src.read_text() + "[start]\nN_rate_max = 20000.0\n" + APPLIED)
+    # the path runs east, the ship starts heading north: it has to turn
+    (tmp_path / "s.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
+                                    .replace(",600,", ",60,"))
+    code, _, err = run_cli(capsys, "run", str(tmp_path / "s.csv"), "--ship", str(cached_fmu()),
+                           "--ports", str(pm), "--out", str(tmp_path / "o"), "--no-progress",
+                           "--outputs", "parquet")
+    assert code == 0, err
+    ts = pd.read_parquet(tmp_path / "o" / "a" / "timeseries.parquet")
+    assert "saturated" not in ts
+    a, req = ts["tau_N_applied"].to_numpy()[:-1], ts["tau_N"].to_numpy()[:-1]
+    assert np.max(np.abs(np.diff(a))) <= 20000.0 * 0.1 * (1 + 1e-9)
+    assert np.max(np.abs(req - a)) > 1e5  # the request jumps further than the limit allows
+    assert ts["tau_X_applied"].to_numpy()[:-1] == pytest.approx(ts["tau_X"].to_numpy()[:-1])
