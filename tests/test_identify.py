@@ -312,14 +312,14 @@ def test_a_ship_whose_thrusters_lag_is_identified_from_the_force_it_applied(
     src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
     late = tmp_path / "late.toml"
     late.write_text(src.read_text() + LAGGING)
-    res = identify(str(cached_fmu()), str(late), speed=2.0)
+    res = identify(str(cached_fmu()), str(late), speed=2.0, duration=1500.0)
     assert res["forces"] == "commanded"
     off = [abs(res["fit"].theta[k] / TRUE[k] - 1) for k in ("m22", "m33")]
     assert min(off) > 0.10, off
     told = tmp_path / "told.toml"
     told.write_text(src.read_text() + LAGGING + APPLIED)
     code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports",
-                             str(told), "--out", str(tmp_path / "o"))
+                             str(told), "--out", str(tmp_path / "o"), "--duration", "1500")
     assert code == 0, err
     doc = json.loads((tmp_path / "o" / "identify.json").read_text())
     assert doc["forces"] == "applied"
