@@ -185,8 +185,8 @@ def test_velocity_estimated_from_pose_when_the_map_has_none(fmu2: Path) -> None:
     (PORTS.replace("scale = 1000.0 }\nY", "scale = 0.0 }\nY"),
      "[forces] X: scale must not be zero"),
     (PORTS + "[extra]\n",
-     "unknown section [extra] (sections: allocation, design, environment, forces, initial, "
-     "observer, options, plant, pose, start, velocity)"),
+     "unknown section [extra] (sections: allocation, applied, design, environment, forces, "
+     "initial, observer, options, plant, pose, start, velocity)"),
     (PORTS.replace('x = "x_start"\n', ''), "[initial] is missing 'x'"),
     (PORTS.replace('u = "u_start"', 'w = "u_start"'),
      "[initial] unknown key 'w' (keys: x, y, psi, u)"),
