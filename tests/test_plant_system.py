@@ -395,7 +395,9 @@ def test_a_signal_during_a_run_removes_the_unpacked_archive(plant: Path, tmp_pat
 
     tmpdir = tmp_path / "tmpdir"
     tmpdir.mkdir()
-    (tmp_path / "s.csv").write_text(HEADER + ROW.replace(",300", ",3000"))
+    # long enough that the signal comes while it simulates, however fast this machine is
+    (tmp_path / "s.csv").write_text(HEADER + ROW.replace(",2500,", ",250000,")
+                                    .replace(",300", ",100000"))
     p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(tmp_path / "s.csv"),
                           "--ship", str(plant / "plant.ssp"), "--ports",
                           str(plant / "system.toml"), "--out", str(tmp_path / "o"),
