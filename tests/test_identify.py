@@ -390,3 +390,30 @@ def test_a_run_records_the_force_a_ship_reports_applying(tmp_path: Path,
     assert np.max(np.abs(np.diff(a))) <= 20000.0 * 0.1 * (1 + 1e-9)
     assert np.max(np.abs(req - a)) > 1e5  # the request jumps further than the limit allows
     assert ts["tau_X_applied"].to_numpy()[:-1] == pytest.approx(ts["tau_X"].to_numpy()[:-1])
+
+
+def test_an_applied_force_in_ned_is_rotated_into_the_body_frame(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``[applied] frame = "ned"``: the reported force is taken as north/east and rotated into
+    {b} by the heading reported after the step, ``R(psi)^T [F_n, F_e]``.  Our FMU reports its
+    body force; declared as north/east, it comes back rotated by exactly that."""
+    import pandas as pd
+
+    from fmus.build import cached_fmu
+
+    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    pm = tmp_path / "ship.toml"
+    pm.write_text(src.read_text() + APPLIED.replace("[applied]\n", '[applied]\nframe = "ned"\n'))
+    (tmp_path / "s.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
+                                    .replace(",600,", ",30,"))
+    code, _, err = run_cli(capsys, "run", str(tmp_path / "s.csv"), "--ship", str(cached_fmu()),
+                           "--ports", str(pm), "--out", str(tmp_path / "o"), "--no-progress",
+                           "--outputs", "parquet")
+    assert code == 0, err
+    ts = pd.read_parquet(tmp_path / "o" / "a" / "timeseries.parquet")
+    X, Y = ts["tau_X"].to_numpy()[:-1], ts["tau_Y"].to_numpy()[:-1]
+    psi = ts["os_psi"].to_numpy()[1:]  # the heading after the step, where it was read
+    assert np.ptp(psi) > 0.05  # the ship turns: the rotation is not the identity
+    c, s = np.cos(psi), np.sin(psi)
+    assert ts["tau_X_applied"].to_numpy()[:-1] == pytest.approx(c * X + s * Y, abs=1e-6)
+    assert ts["tau_Y_applied"].to_numpy()[:-1] == pytest.approx(-s * X + c * Y, abs=1e-6)
