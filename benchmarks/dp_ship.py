@@ -6,12 +6,13 @@
    part of this repository) into a work folder, beside the OSP structure and the port map
    of docs/ports.md (without its ``[design]``);
 2. ``shipcosim identify --speed 1.5 --duration 1800 --write``: its wall time and what it found;
-3. ``shipcosim run`` on case 7.6.1 of ``scenarios/thesis.csv`` and on the same case at
-   ``u_d = 1.5`` m/s: whether the ship reaches the path's end, its largest cross-track and
+3. ``shipcosim run`` on case 7.6.1 of ``scenarios/thesis.csv``, on the same case at
+   ``u_d = 1.5`` m/s, and on its path at 1.5 m/s with the obstacle moved 900 m off it (plain
+   path following): whether the ship reaches the path's end, its largest cross-track and
    along-track errors to the virtual vessel (``max_abs_y_e``, ``max_abs_x_e``), and the
    largest forces requested against what the thrusters applied.
 
-Run: ``python benchmarks/dp_ship.py DEMO_CASES [--work DIR]`` (about 50 minutes here: ThMPC
+Run: ``python benchmarks/dp_ship.py DEMO_CASES [--work DIR]`` (about 75 minutes here: ThMPC
 steps at about 25 co-simulation steps per second in closed loop).
 """
 
@@ -93,6 +94,9 @@ def main() -> None:
         w.writeheader()
         w.writerow(case | {"u_d": ""})
         w.writerow(case | {"id": "7.6.1-1.5", "u_d": "1.5"})
+        # path following at 1.5 m/s: the same path, its obstacle 900 m off it
+        w.writerow(case | {"id": "path-1.5", "u_d": "1.5", "obstacle_x": "1250",
+                           "obstacle_y": "1000"})
     ship = ["--ship", str(work / "OspSystemStructure.xml"), "--ports", str(work / "dp.toml")]
     code, wall = shipcosim("identify", *ship, "--speed", "1.5", "--duration", "1800",
                            "--out", str(work / "identify"), "--write")
