@@ -7,11 +7,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from fmus import model
 from guidance.identify import NAMES, body_velocity, derivative, fit
@@ -365,26 +369,32 @@ def test_identify_sets_calm_water_through_the_map() -> None:
     assert pm.calm_start() == {"vn": 0.0, "ve": 0.0, "Hs_ft": pytest.approx(-0.5 / 0.3048)}
 
 
-def test_a_run_records_the_force_a_ship_reports_applying(tmp_path: Path,
-                                                         capsys: pytest.CaptureFixture) -> None:
-    """A ship whose map has ``[applied]`` (the project's FMU under a yaw-rate limit, through
-    a port map): each case records ``tau_*_applied``, row k the force over [t_k, t_k+1),
-    which is what the plant's own limit makes of the request: never faster than its rate."""
+def _turning_run(tmp: Path, capsys: pytest.CaptureFixture, extra: str,
+                 t_end: int) -> pd.DataFrame:
+    """Our FMU through its port map plus ``extra``, on a path east while the ship starts
+    heading north (it has to turn), for ``t_end`` seconds: the case's time series."""
     import pandas as pd
 
     from fmus.build import cached_fmu
 
     src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
-    pm = tmp_path / "ship.toml"
-    pm.write_text(src.read_text() + "[start]\nN_rate_max = 20000.0\n" + APPLIED)
-    # the path runs east, the ship starts heading north: it has to turn
-    (tmp_path / "s.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
-                                    .replace(",600,", ",60,"))
-    code, _, err = run_cli(capsys, "run", str(tmp_path / "s.csv"), "--ship", str(cached_fmu()),
-                           "--ports", str(pm), "--out", str(tmp_path / "o"), "--no-progress",
+    pm = tmp / "ship.toml"
+    pm.write_text(src.read_text() + extra)
+    (tmp / "s.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
+                               .replace(",600,", f",{t_end},"))
+    code, _, err = run_cli(capsys, "run", str(tmp / "s.csv"), "--ship", str(cached_fmu()),
+                           "--ports", str(pm), "--out", str(tmp / "o"), "--no-progress",
                            "--outputs", "parquet")
     assert code == 0, err
-    ts = pd.read_parquet(tmp_path / "o" / "a" / "timeseries.parquet")
+    return pd.read_parquet(tmp / "o" / "a" / "timeseries.parquet")
+
+
+def test_a_run_records_the_force_a_ship_reports_applying(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    """A ship whose map has ``[applied]`` (the project's FMU under a yaw-rate limit, through
+    a port map): each case records ``tau_*_applied``, row k the force over [t_k, t_k+1),
+    which is what the plant's own limit makes of the request: never faster than its rate."""
+    ts = _turning_run(tmp_path, capsys, "[start]\nN_rate_max = 20000.0\n" + APPLIED, 60)
     assert "saturated" not in ts
     a, req = ts["tau_N_applied"].to_numpy()[:-1], ts["tau_N"].to_numpy()[:-1]
     assert np.max(np.abs(np.diff(a))) <= 20000.0 * 0.1 * (1 + 1e-9)
@@ -397,20 +407,8 @@ def test_an_applied_force_in_ned_is_rotated_into_the_body_frame(
     """``[applied] frame = "ned"``: the reported force is taken as north/east and rotated into
     {b} by the heading reported after the step, ``R(psi)^T [F_n, F_e]``.  Our FMU reports its
     body force; declared as north/east, it comes back rotated by exactly that."""
-    import pandas as pd
-
-    from fmus.build import cached_fmu
-
-    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
-    pm = tmp_path / "ship.toml"
-    pm.write_text(src.read_text() + APPLIED.replace("[applied]\n", '[applied]\nframe = "ned"\n'))
-    (tmp_path / "s.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
-                                    .replace(",600,", ",30,"))
-    code, _, err = run_cli(capsys, "run", str(tmp_path / "s.csv"), "--ship", str(cached_fmu()),
-                           "--ports", str(pm), "--out", str(tmp_path / "o"), "--no-progress",
-                           "--outputs", "parquet")
-    assert code == 0, err
-    ts = pd.read_parquet(tmp_path / "o" / "a" / "timeseries.parquet")
+    ts = _turning_run(tmp_path, capsys,
+                      APPLIED.replace("[applied]\n", '[applied]\nframe = "ned"\n'), 30)
     X, Y = ts["tau_X"].to_numpy()[:-1], ts["tau_Y"].to_numpy()[:-1]
     psi = ts["os_psi"].to_numpy()[1:]  # the heading after the step, where it was read
     assert np.ptp(psi) > 0.05  # the ship turns: the rotation is not the identity
