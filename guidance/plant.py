@@ -55,7 +55,9 @@ class ShipPlant(Slave):
     ``start`` adds FMU start values to the port map's ``[start]`` (scenario settings such as
     the current or the initial state).  ``extra`` names further FMU outputs passed through
     unchanged as outputs of the same name (the project's plant: the applied forces and the
-    saturation flag, docs/equations.md §11).
+    saturation flag, docs/equations.md §11).  A port map with ``[applied]`` adds the outputs
+    ``X_applied, Y_applied, N_applied``: the force the ship reports applying, in {b} and SI
+    (docs/ports.md, "The force the ship applied").
     """
 
     def __init__(self, fmu_path: str | Path, ports: PortMap | str | Path | None = None,
