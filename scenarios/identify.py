@@ -15,8 +15,9 @@ The manoeuvres, all with the current off, in the order they run:
 
 The velocities are the ship's outputs where its port map has ``[velocity]``, else a
 Savitzky–Golay differentiation of the pose (:func:`guidance.identify.body_velocity`); the
-accelerations are always differentiated so.  Samples within a second of a force switch are left
-out of the fit (the smoother cannot follow a jump of the acceleration).
+accelerations are always differentiated so.  Each record's equations then pass through one
+zero-phase low-pass (:func:`guidance.identify.lowpass`, cutoff :func:`cutoff_of`), which
+also smooths a force switch and the acceleration's jump alike.
 """
 
 from __future__ import annotations
@@ -282,17 +283,6 @@ def _signals(df: pd.DataFrame, from_pose: bool) -> dict[str, np.ndarray]:
             out[f] = np.append(a[1:], a[-1])
         else:
             out[f] = df[f"tau_{f}"].to_numpy()
-    # the samples within a second of a force switch (and of the start) are left out
-    tau = np.column_stack([out["X"], out["Y"], out["N"]])
-    span = np.maximum(np.ptp(tau, axis=0), 1e-300)
-    jump = np.any(np.abs(np.diff(tau, axis=0)) > 0.01 * span, axis=1)
-    bad = np.zeros(len(t), dtype=bool)
-    w = int(round(1.0 / H))
-    for j in np.nonzero(jump)[0]:
-        bad[max(0, j - w):j + w + 2] = True
-    bad[: w + 1] = True
-    bad[-(w + 1):] = True
-    out["keep"] = ~bad
     return out
 
 
@@ -345,26 +335,22 @@ def cutoff_of(probes: list[Probe]) -> float:
 
 
 def fit_manoeuvres(raw: dict[str, pd.DataFrame], from_pose: bool,
-                   cutoff: float | None = None) -> dict[str, Any]:
-    """The fit on the surge steps, multisines and turn, and the fitted model's simulation of
-    the held-out zig-zag with its NRMSE per velocity.  With ``cutoff`` [Hz] each record's
-    equations are low-pass filtered first (:func:`guidance.identify.lowpass`), else the
-    samples near a force switch are left out."""
+                   cutoff: float) -> dict[str, Any]:
+    """The fit on the surge steps, multisines and turn, each record's equations low-pass
+    filtered at ``cutoff`` Hz first (:func:`guidance.identify.lowpass`), and the fitted
+    model's simulation of the held-out zig-zag with its NRMSE per velocity."""
     from guidance.identify import lowpass, nrmse, regressors, simulate, solve
 
     runs = {name: _signals(df, from_pose) for name, df in raw.items()}
-    rows: list[tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = []
+    cols: list[list[np.ndarray]] = [[] for _ in range(6)]  # the X, Y, N rows, then forces
     for n in ("surge", "multisine", "turn"):
         g = runs[n]
-        blocks = regressors(g["u"], g["v"], g["r"], g["ud"], g["vd"], g["rd"])
-        rhs = (g["X"], g["Y"], g["N"])
-        if cutoff is None:
-            keep = g["keep"]
-        else:
-            blocks, rhs, keep = lowpass(blocks, rhs, cutoff, H)
-        rows.append((tuple(b[keep] for b in blocks), tuple(y[keep] for y in rhs)))
-    f = solve(tuple(np.concatenate([r[0][i] for r in rows]) for i in range(3)),  # type: ignore[arg-type]
-              tuple(np.concatenate([r[1][i] for r in rows]) for i in range(3)))  # type: ignore[arg-type]
+        blocks, rhs, keep = lowpass(regressors(g["u"], g["v"], g["r"], g["ud"], g["vd"],
+                                               g["rd"]), (g["X"], g["Y"], g["N"]), cutoff, H)
+        for i, a in enumerate((*blocks, *rhs)):
+            cols[i].append(a[keep])
+    A = [np.concatenate(c) for c in cols]
+    f = solve((A[0], A[1], A[2]), (A[3], A[4], A[5]))
     z = runs["zigzag"]
     tau = np.column_stack([z["X"], z["Y"], z["N"]])
     pred = simulate(f.theta, z["t"], tau, np.array([z["u"][0], z["v"][0], z["r"][0]]))
