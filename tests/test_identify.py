@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 from fmus import model
 from guidance.identify import NAMES, body_velocity, derivative, fit
-from guidance.ports import PortMap
+from guidance.ports import DEFAULT_PORTS, PortMap
 from scenarios.cli import main
 from scenarios.identify import IdentifyError, check_result
 from tests.test_guards import MAP
@@ -88,7 +88,7 @@ def test_the_projects_plant_is_identified_from_its_pose(tmp_path: Path,
     (NRMSE); --write puts [design] into the map, every other line kept, and it reads back."""
     from fmus.build import cached_fmu
 
-    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    src = DEFAULT_PORTS
     text = src.read_text().split("[velocity]")[0] + "# pose only\n[options]\nfeedthrough = false\n"
     pm = tmp_path / "ship.toml"
     pm.write_text(text)
@@ -313,7 +313,7 @@ def test_a_ship_whose_thrusters_lag_is_identified_from_the_force_it_applied(
     from fmus.build import cached_fmu
     from scenarios.identify import identify
 
-    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    src = DEFAULT_PORTS
     late = tmp_path / "late.toml"
     late.write_text(src.read_text() + LAGGING)
     res = identify(str(cached_fmu()), str(late), speed=2.0, duration=1500.0)
@@ -349,7 +349,7 @@ def test_a_bad_applied_section_is_one_line_naming_it(tmp_path: Path,
     """``[applied]`` names outputs of the ship, each once; else one line naming the map."""
     from fmus.build import cached_fmu
 
-    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    src = DEFAULT_PORTS
     pm = tmp_path / "ship.toml"
     pm.write_text(src.read_text() + section)
     code, out, err = run_cli(capsys, "identify", "--ship", str(cached_fmu()), "--ports",
@@ -377,7 +377,7 @@ def _turning_run(tmp: Path, capsys: pytest.CaptureFixture, extra: str,
 
     from fmus.build import cached_fmu
 
-    src = (Path(__file__).resolve().parents[1] / "guidance" / "ports" / "shipplant.toml")
+    src = DEFAULT_PORTS
     pm = tmp / "ship.toml"
     pm.write_text(src.read_text() + extra)
     (tmp / "s.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
