@@ -259,20 +259,24 @@ class ColregNominal:
 
     def choose(self, t: float, q: tuple[float, float], u: float, Z: tuple[float, float],
                psi_los: float, circles: list[tuple[float, float, float, float, float, str, float]],
-               velocity: tuple[float, float] | None = None) -> tuple[float, float]:
+               velocity: tuple[float, float] | None = None,
+               ships: list[tuple[float, float]] | None = None) -> tuple[float, float]:
         """The desired heading and speed at ``t``.  ``circles``: per obstacle and target the
         modified (or plain) circle's centre and radius, its velocity, its class and the
         distance between centres.  Between updates the last choice is held (as an absolute
         heading).  The candidates are tried in order of cost, a chunk at a time (the
         cheapest admissible one is in the first chunk that has one), the held one always
         with the first: the answer is the same as trying them all at once.  ``velocity`` is
-        the VS's velocity in {n} (default ``u Z``)."""
+        the VS's velocity in {n} (default ``u Z``); ``ships`` the position of the ship or
+        obstacle of each circle (default the circles' centres: a modified circle's is shifted
+        off the ship), which the side a give-way ship is on is judged from."""
         if self.choice is not None and t < self.next_t:
             return self.held
         tu = self.t
         self.next_t = t + tu.update
-        near = [cr for cr in circles
+        seen = [i for i, cr in enumerate(circles)
                 if cr[6] <= (tu.stand_on_range if cr[5] in STAND_ON else tu.range)]
+        near = [circles[i] for i in seen]
         held = None
         if self.choice is not None:  # the candidate nearest the held heading and speed
             off = math.remainder(self.held[0] - psi_los, 2.0 * math.pi)
@@ -281,7 +285,8 @@ class ColregNominal:
             held = dev.index(min(dev)) * self._n + j  # np.argmin: the first least
         overtaking = bool(near) and all(cr[5] in ("overtaking", "static") for cr in near)
         qd = velocity if velocity is not None else (u * Z[0], u * Z[1])
-        port_of = no_port_of(q, qd, Z, near)
+        port_of = no_port_of(q, qd, Z, near,
+                             None if ships is None else [ships[i] for i in seen])
         # nothing to keep clear of: the path's LOS course at full speed
         k = (self._pick(overtaking, held, q, psi_los, near, u, port_of) if near
              else int(self._order[0]))
@@ -295,16 +300,24 @@ class ColregNominal:
 
 
 def no_port_of(q: tuple[float, float], qd: tuple[float, float], Z: tuple[float, float],
-               near: list[tuple[float, float, float, float, float, str, float]]
-               ) -> tuple[float, float] | None:
+               near: list[tuple[float, float, float, float, float, str, float]],
+               ships: list[tuple[float, float]] | None = None) -> tuple[float, float] | None:
     """The VS's course ``Z`` when a crossing give-way ship among ``near`` is on its
-    starboard side and closing (``(p - q) . (v - qd) < 0``): no candidate may then head to
-    port of it (rule 15: the give-way ship avoids crossing ahead of the other, which a turn
-    to port towards a ship on the starboard side leads to; docs/equations.md §10b); else
-    ``None``."""
-    for px, py, _, vx, vy, cls, _ in near:
-        rx, ry = px - q[0], py - q[1]
-        if (cls == "crossing_give_way" and ry * Z[0] - rx * Z[1] > 0.0
+    starboard side forward of its beam and closing (``(p - q) . (v - qd) < 0``): no candidate
+    may then head to port of it (rule 15: the give-way ship avoids crossing ahead of the
+    other, which a turn to port towards a ship on the starboard side leads to;
+    docs/equations.md §10b); else
+    ``None``.  The side and the closing are the ship's (``ships``, its position for each
+    circle; default the circle's centre): a modified circle's centre is shifted off the ship
+    and may lie on the other side of the VS's course while the ship is still to starboard
+    (DNV situation 07, docs/dnv.md).  Abeam or abaft, a turn to port is a turn away from
+    the ship, and the one to starboard the rule would leave is the one that crosses ahead
+    of it."""
+    for k, (px, py, _, vx, vy, cls, _) in enumerate(near):
+        sx, sy = (px, py) if ships is None else ships[k]
+        rx, ry = sx - q[0], sy - q[1]
+        starboard, ahead = ry * Z[0] - rx * Z[1] > 0.0, rx * Z[0] + ry * Z[1] > 0.0
+        if (cls == "crossing_give_way" and starboard and ahead
                 and rx * (vx - qd[0]) + ry * (vy - qd[1]) < 0.0):
             return (float(Z[0]), float(Z[1]))
     return None

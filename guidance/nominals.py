@@ -66,7 +66,8 @@ class Colreg(Nominal):
                    for o in s.static]
         circles += [(*t.keep_out, t.x_dot, t.y_dot, t.encounter,
                      math.hypot(vs.x - t.x, vs.y - t.y)) for t in s.targets]
+        ships = [(o.x, o.y) for o in s.static] + [(t.x, t.y) for t in s.targets]
         Z = (math.cos(vs.course), math.sin(vs.course))
         psi, speed = self.chooser.choose(s.t, (vs.x, vs.y), vs.speed, Z, s.path.los_course,
-                                         circles, velocity=(vs.x_dot, vs.y_dot))
+                                         circles, velocity=(vs.x_dot, vs.y_dot), ships=ships)
         return Command(psi, speed)

@@ -221,6 +221,37 @@ def test_a_give_way_ship_closing_from_starboard_forbids_a_turn_to_port() -> None
     assert no_port_of(q, qd, Z, [(1200.0, 1400.0, 280.0, 0.0, U_D, *gw[5:])]) is None
 
 
+
+def test_the_side_of_a_give_way_ship_is_the_ships_not_its_modified_circles() -> None:
+    """The rule against a turn to port reads where the ship is, not the centre of the circle
+    the VS steers around: a modified circle is shifted off the ship (docs/equations.md §9c)
+    and its centre may lie to port of the VS's course while the ship is on the starboard bow
+    (DNV situation 07, docs/dnv.md).  And it holds only while the ship is forward of the VS's
+    beam: once it is abeam or abaft, a turn to port is a turn away from it, and a turn to
+    starboard would cross ahead of it."""
+    from guidance.colreg import no_port_of
+
+    c = math.radians(263.5)
+    v = (4.1 * math.cos(c), 4.1 * math.sin(c))
+    q, Z, qd = (0.0, 0.0), (math.cos(0.2), math.sin(0.2)), (U_D * math.cos(0.2),
+                                                           U_D * math.sin(0.2))
+    ship = (805.0, 250.0)  # 7 deg to starboard of the course, closing
+    shifted = (805.0, 90.0, 260.0, *v, "crossing_give_way", 820.0)  # its centre to port
+    assert shifted[1] * Z[0] - shifted[0] * Z[1] < 0.0 < ship[1] * Z[0] - ship[0] * Z[1]
+    assert no_port_of(q, qd, Z, [shifted]) is None  # judged from the centre: wrongly free
+    assert no_port_of(q, qd, Z, [shifted], [ship]) == Z
+    # the same ship abaft the beam, still closing (it comes up from the starboard quarter)
+    behind = (-300.0, 400.0)
+    fast = (-300.0, 90.0, 260.0, 3.0, -12.0, "crossing_give_way", 500.0)
+    assert behind[0] * (fast[3] - qd[0]) + behind[1] * (fast[4] - qd[1]) < 0.0  # closing
+    assert no_port_of(q, qd, Z, [fast], [behind]) is None
+    # the nominal passes the ships' positions through: a choice with them differs
+    nom = ColregNominal(U_D, 0.2 * U_D, a_max=0.01)
+    with_ship = nom.choose(0.0, q, U_D, Z, -0.6, [shifted], velocity=qd, ships=[ship])
+    nom2 = ColregNominal(U_D, 0.2 * U_D, a_max=0.01)
+    without = nom2.choose(0.0, q, U_D, Z, -0.6, [shifted], velocity=qd)
+    assert math.sin(0.2 - with_ship[0]) <= 0.0 < math.sin(0.2 - without[0])  # port without
+
 def test_the_overtaking_weight_applies_only_when_every_ship_near_is_overtaken() -> None:
     """With a head-on ship near as well, the choice is the ordinary weights' whatever the
     overtaking weight (the give-way action may be to slow down); the overtaking weight's own
