@@ -4,7 +4,7 @@
 1. the two FMUs and their sidecars are copied from a checkout of
    ``open-simulation-platform/demo-cases`` (folder ``dp-ship``; fetched by the user, never
    part of this repository) into a work folder, beside the OSP structure and the port map
-   of docs/ports.md (without its ``[design]``);
+   of docs/ports.md (without its ``[design]``; its ``[limits]`` are ThMPC's thrusters');
 2. ``shipcosim identify --speed 1.5 --duration 1800 --write``: its wall time and what it found;
 3. ``shipcosim run`` on case 7.6.1 of ``scenarios/thesis.csv``, on the same case at
    ``u_d = 1.5`` m/s, and on its path at 1.5 m/s with the obstacle moved 900 m off it (plain
@@ -64,6 +64,13 @@ psi = "osom.q[3]"
 current_north = "osom.Current.vcN"
 current_east = "osom.Current.vcE"
 wave_height = "osom.Waves.H"
+[limits]
+X_max = 2e7
+Y_max = 3e7
+N_max = 1.44e9
+X_rate_max = 4000.0
+Y_rate_max = 6000.0
+N_rate_max = 314000.0
 [options]
 feedthrough = false
 """

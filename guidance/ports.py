@@ -34,6 +34,9 @@ from guidance.observer import ACCELERATION_NOISE, KINDS, POSE_NOISE, ObserverSpe
 DEFAULT_PORTS = Path(__file__).parent / "ports" / "shipplant.toml"
 FORCES = ("X", "Y", "N")
 POSE = ("x", "y", "psi")
+#: ``[limits]``: what the ship's actuators deliver at most, in {b}: |X|, |Y| [N], |N| [N.m]
+#: and their rates [N/s, N.m/s] (the project's plant takes the same names as columns)
+LIMIT_KEYS = ("X_max", "Y_max", "N_max", "X_rate_max", "Y_rate_max", "N_rate_max")
 VELOCITY = ("u", "v", "r")
 #: the optional ``[initial]`` section: the FMU parameters that set the initial pose and surge
 INITIAL = ("x", "y", "psi", "u")
@@ -95,6 +98,9 @@ class PortMap:
     #: allocator's rate and magnitude limits), if it reports one; its frame
     applied: dict[str, Port] | None = None
     applied_frame: str = "body"
+    #: ``[limits]``: the ship's actuator limits as its maker states them (:data:`LIMIT_KEYS`,
+    #: each given one > 0); the ship enforces them, the project draws and reports against them
+    limits: dict[str, float] | None = None
 
     def current_start(self, speed: float, direction: float) -> dict[str, float]:
         """The FMU start values of the scenario's current (``speed`` m/s flowing towards
@@ -161,7 +167,7 @@ class PortMap:
     def from_dict(cls, data: Mapping[str, Any], source: str = "<port map>") -> PortMap:
         """Build from the TOML structure; every problem names ``source``, section and key."""
         known = {"forces", "pose", "velocity", "start", "options", "initial", "plant",
-                 "environment", "allocation", "design", "observer", "applied"}
+                 "environment", "allocation", "design", "observer", "applied", "limits"}
         for k in data:
             if k not in known:
                 raise PortMapError(f"{source}: unknown section [{k}] (sections: "
@@ -189,7 +195,27 @@ class PortMap:
         design = _design(data, source)
         return cls(forces, ff, pose, vel, vf, _start(data, source), _feedthrough(data, source),
                    source, init, plant, env, conv, design, alloc,
-                   _observer(data, source, vel is not None, design), applied, af)
+                   _observer(data, source, vel is not None, design), applied, af,
+                   _limits(data, source))
+
+
+def _limits(data: Mapping[str, Any], source: str) -> dict[str, float] | None:
+    """``[limits]``: any of :data:`LIMIT_KEYS`, each a finite number > 0 in SI units, {b}."""
+    sec = data.get("limits")
+    if sec is None:
+        return None
+    if not isinstance(sec, Mapping):
+        raise PortMapError(f"{source}: [limits] must be a table (keys: {', '.join(LIMIT_KEYS)})")
+    out: dict[str, float] = {}
+    for k, v in sec.items():
+        if k not in LIMIT_KEYS:
+            raise PortMapError(f"{source}: [limits] unknown key {k!r} (keys: "
+                               f"{', '.join(LIMIT_KEYS)})")
+        if not _finite(v) or not v > 0:
+            unit = ("N.m" if k[0] == "N" else "N") + ("/s" if "rate" in k else "")
+            raise PortMapError(f"{source}: [limits] {k} = {v!r}: a number > 0 in {unit}")
+        out[k] = float(v)
+    return out
 
 
 def _applied(data: Mapping[str, Any], source: str, forces_frame: str

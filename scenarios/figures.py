@@ -306,24 +306,48 @@ class _Figures:
 
     def forces(self) -> None:
         """|tau| per axis on a log scale, with the order of plain transit and any actuator
-        limit drawn: whether the ship can deliver it reads off the plot (Ch. 8)."""
-        t, df, pl = self.t, self.df, self.sc.config.plant
-        fig, axs = self.subplots("forces", 3, (8, 7.7))
+        limit drawn: whether the ship can deliver it reads off the plot (Ch. 8).  Where a
+        rate limit is known (the plant's columns, a port map's ``[limits]``), three more
+        panels draw how fast the requested and the applied force change against it."""
+        t, df, lim = self.t, self.df, self.res.ship_limits
+        rates = any(f"{k}_rate_max" in lim for k in ("X", "Y", "N"))
+        fig, axs = self.subplots("forces", 6 if rates else 3, (8, 13.5 if rates else 7.7))
         for a, k, unit in zip(axs, ("X", "Y", "N"), ("N", "N", "N·m")):
             a.semilogy(t, np.maximum(df[f"tau_{k}"].abs(), 1e-3), label=f"|{k}| requested")
-            limit = getattr(pl, f"{k}_max")
+            limit = lim.get(f"{k}_max", 0.0)
             # what the ship applied: the project's plant under a limit, or a ship whose
             # port map reports it ([applied]: an allocator's lag and limits)
             if f"tau_{k}_applied" in df and (limit > 0 or "saturated" not in df):
                 a.semilogy(t, np.maximum(df[f"tau_{k}_applied"].abs(), 1e-3), ls="--",
                            label=f"|{k}| applied")
-            if f"tau_{k}_applied" in df and limit > 0:
+            if limit > 0:
                 a.axhline(limit, color="k", ls=":", label="actuator limit")
             a.axhline(PLAIN_TRANSIT[k], color="tab:green", ls="--", lw=0.8,
                       label="plain transit")
             a.set_ylabel(f"|{k}| [{unit}]")
             plain_log_ticks(a.yaxis)
-        self.finish(fig, axs, "forces", "OS control forces (log scale)")
+        if rates:
+            self._rates(axs[3:])
+        self.finish(fig, axs, "forces", "OS control forces" + (" and their rates" if rates
+                                                                else "") + " (log scale)")
+
+    def _rates(self, axs: Any) -> None:
+        """|d tau / dt| requested and applied, from every row (a thinned series would
+        steepen them), against each rate limit that is set."""
+        full, lim = self.full, self.res.ship_limits
+        dt = np.diff(full.index.to_numpy())
+        for a, k, unit in zip(axs, ("X", "Y", "N"), ("N/s", "N/s", "N·m/s")):
+            cols = [c for c in (f"tau_{k}", f"tau_{k}_applied") if c in full]
+            rate = pd.DataFrame({c: np.abs(np.diff(full[c].to_numpy())) / dt for c in cols},
+                                index=full.index[1:])
+            rate = thin(rate)
+            for c, ls, what in zip(cols, ("-", "--"), ("requested", "applied")):
+                a.semilogy(rate.index, np.maximum(rate[c].to_numpy(), 1e-3), ls=ls,
+                           label=f"|d{k}/dt| {what}")
+            if f"{k}_rate_max" in lim:
+                a.axhline(lim[f"{k}_rate_max"], color="k", ls=":", label="rate limit")
+            a.set_ylabel(f"|d{k}/dt| [{unit}]")
+            plain_log_ticks(a.yaxis)
 
     def velocities(self) -> None:
         t, df = self.t, self.df

@@ -29,7 +29,7 @@ from guidance.margin import premise
 from guidance.modified import ModifiedObstacleVS, SpeedUnicycleVS
 from guidance.params import TrackingParams, VSParams
 from guidance.plant import ShipPlant
-from guidance.ports import DEFAULT_PORTS, PortMap
+from guidance.ports import PortMap
 from guidance.potential import PotentialVS
 from guidance.shipfilter import ShipFilter
 from guidance.stops import stop_conditions
@@ -63,6 +63,9 @@ from scenarios.format import optional_columns as optional_columns
 from scenarios.format import read_cases
 from scenarios.format import select as select
 from scenarios.nominal import nominal_of
+from scenarios.ship import dropped_current as dropped_current
+from scenarios.ship import other_ship as other_ship
+from scenarios.ship import ship_limits as ship_limits
 from scenarios.targets import companion, load_targets
 
 
@@ -107,6 +110,9 @@ class Result:
     encounters: list[dict[str, object]] = field(default_factory=list)
     #: what the plant FMUs logged (capped), for the case's ``fmu.log``
     log: list[str] = field(default_factory=list)
+    #: the ship's actuator limits that are set (:data:`~guidance.ports.LIMIT_KEYS`): the
+    #: project's plant's columns, another ship's ``[limits]`` (docs/ports.md)
+    ship_limits: dict[str, float] = field(default_factory=dict)
 
 
 SUMMARY_COLUMNS = ("id", "stop_reason", "t_end", "steps", "min_clearance_vs",
@@ -190,7 +196,7 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
         raise ScenarioError(f"{sc.where}: {_gain_columns(str(e))}: {e}") from None
     try:
         system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
-                           BacksteppingController(params), ship_filter(sc, fmu))
+                           BacksteppingController(params), ship_filter(sc, fmu, ports))
         if sc.targets:
             system = _with_targets(sc, system, vs, fmu, ports, own_fmu, params)
     except AlgebraicLoopError:
@@ -203,17 +209,19 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
     return system, vs
 
 
-def ship_filter(sc: Scenario, fmu: str | FsPath | None = None) -> ShipFilter | None:
+def ship_filter(sc: Scenario, fmu: str | FsPath | None = None,
+                ports: str | FsPath | PortMap | None = None) -> ShipFilter | None:
     """The ship-level filter of a case (docs/equations.md §12), or ``None`` (``ship_filter =
     off``, the default).  Its design model is the project's plant with the case's current
-    and actuator limits (for another ship: the project's plant's parameters, no limits)."""
+    and actuator limits (for another ship: the project's plant's parameters and the limits of
+    its port map's ``[limits]``, docs/ports.md)."""
     cfg = sc.config
     if cfg.tracking.ship_filter == "off":
         return None
     pl = cfg.plant
     own = fmu is None and "ship_fmu" not in sc.opts
     params = {"U_c": pl.current_speed, "beta_c": pl.current_direction} if own else {}
-    limits = {k: getattr(pl, k) for k in LIMITS} if own else {}
+    limits = ship_limits(sc, fmu, ports)
     return ShipFilter(_statics_xyr(sc), [(t.name, t.r) for t in sc.targets],
                       cfg.tracking.ship_T_h, params, limits)
 
@@ -246,19 +254,6 @@ def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPat
                 b.connect(f"{n}.{port}", f"ship_filter.tgt_{t.name}_{port}")
     return b.build()
 
-
-def other_ship(sc: Scenario, fmu: str | FsPath | None,
-               ports: str | FsPath | PortMap | None) -> tuple[str | FsPath, PortMap] | None:
-    """Another ship than the project's, if the case has one (``--ship``, else the row's
-    ``ship_fmu``), with its port map (``--ports``, else the row's ``ports``, else the
-    default map); ``None`` for the project's own plant."""
-    ship = fmu if fmu is not None else (sc.file_column("ship_fmu") if "ship_fmu" in sc.opts
-                                        else None)
-    if ship is None:
-        return None
-    pm = ports if ports is not None else (sc.file_column("ports") if "ports" in sc.opts
-                                          else None)
-    return ship, pm if isinstance(pm, PortMap) else PortMap.load(pm or DEFAULT_PORTS)
 
 
 def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
@@ -408,22 +403,6 @@ def default_design_warning(sc: Scenario, ship: str | FsPath | None,
             "(docs/ports.md)")
 
 
-def dropped_current(sc: Scenario, ship: str | FsPath | None,
-                    ports: str | FsPath | PortMap | None) -> str | None:
-    """The warning that another ship (``--ship`` or the row's ``ship_fmu``) does not get the
-    scenario's current: its port map has no ``[environment]`` (docs/ports.md)."""
-    pl = sc.config.plant
-    other = other_ship(sc, ship, ports) if pl.current_speed != 0.0 else None
-    if other is None:
-        return None
-    ship, pmap = other
-    if pmap.environment:
-        return None
-    return (f"{sc.where}: the scenario's current ({pl.current_speed:g} m/s towards "
-            f"{math.degrees(pl.current_direction):g} deg) is dropped: the port map "
-            f"{pmap.source} of the ship {FsPath(ship).name} has no [environment] section "
-            "(docs/ports.md)")
-
 
 def prerun_warnings(sc: Scenario) -> list[str]:
     """What makes the discrete-time safety filter unable to keep its promise for ``sc``
@@ -512,7 +491,8 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
                 else run.own_length / 10.0)
     log, m["fmu_messages"] = _fmu_log(system)
     return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims,
-                  enc, log)
+                  enc, log, ship_limits(sc, fmu, ports))
+
 
 
 def _fmu_log(system: System) -> tuple[list[str], int]:
