@@ -186,7 +186,7 @@ def test_velocity_estimated_from_pose_when_the_map_has_none(fmu2: Path) -> None:
      "[forces] X: scale must not be zero"),
     (PORTS + "[extra]\n",
      "unknown section [extra] (sections: allocation, applied, design, environment, forces, "
-     "initial, observer, options, plant, pose, start, velocity)"),
+     "initial, limits, observer, options, plant, pose, start, velocity)"),
     (PORTS.replace('x = "x_start"\n', ''), "[initial] is missing 'x'"),
     (PORTS.replace('u = "u_start"', 'w = "u_start"'),
      "[initial] unknown key 'w' (keys: x, y, psi, u)"),
