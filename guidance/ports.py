@@ -199,18 +199,28 @@ class PortMap:
                    _limits(data, source))
 
 
-def _limits(data: Mapping[str, Any], source: str) -> dict[str, float] | None:
-    """``[limits]``: any of :data:`LIMIT_KEYS`, each a finite number > 0 in SI units, {b}."""
-    sec = data.get("limits")
+def _keyed(data: Mapping[str, Any], source: str, name: str, keys: tuple[str, ...]
+           ) -> Mapping[str, Any] | None:
+    """The section ``[name]`` if there is one, checked to be a table of ``keys`` only."""
+    sec = data.get(name)
     if sec is None:
         return None
     if not isinstance(sec, Mapping):
-        raise PortMapError(f"{source}: [limits] must be a table (keys: {', '.join(LIMIT_KEYS)})")
+        raise PortMapError(f"{source}: [{name}] must be a table (keys: {', '.join(keys)})")
+    for k in sec:
+        if k not in keys:
+            raise PortMapError(f"{source}: [{name}] unknown key {k!r} (keys: "
+                               f"{', '.join(keys)})")
+    return sec
+
+
+def _limits(data: Mapping[str, Any], source: str) -> dict[str, float] | None:
+    """``[limits]``: any of :data:`LIMIT_KEYS`, each a finite number > 0 in SI units, {b}."""
+    sec = _keyed(data, source, "limits", LIMIT_KEYS)
+    if sec is None:
+        return None
     out: dict[str, float] = {}
     for k, v in sec.items():
-        if k not in LIMIT_KEYS:
-            raise PortMapError(f"{source}: [limits] unknown key {k!r} (keys: "
-                               f"{', '.join(LIMIT_KEYS)})")
         if not _finite(v) or not v > 0:
             unit = ("N.m" if k[0] == "N" else "N") + ("/s" if "rate" in k else "")
             raise PortMapError(f"{source}: [limits] {k} = {v!r}: a number > 0 in {unit}")
@@ -314,14 +324,8 @@ def _observer(data: Mapping[str, Any], source: str, has_velocity: bool,
     if has_velocity:
         raise PortMapError(f"{source}: [observer] estimates the velocity of a ship without "
                            "[velocity]; this port map has one (keep one)")
-    sec = data["observer"]
-    keys = ("kind", "pose_noise", "acceleration_noise", "use_design")
-    if not isinstance(sec, Mapping):
-        raise PortMapError(f"{source}: [observer] must be a table (keys: {', '.join(keys)})")
-    for k in sec:
-        if k not in keys:
-            raise PortMapError(f"{source}: [observer] unknown key {k!r} (keys: "
-                               f"{', '.join(keys)})")
+    sec = _keyed(data, source, "observer",
+                 ("kind", "pose_noise", "acceleration_noise", "use_design")) or {}
     kind = sec.get("kind", "backward")
     if kind not in KINDS:
         raise PortMapError(f"{source}: [observer] kind = {kind!r}: one of "
@@ -381,16 +385,11 @@ def _environment(data: Mapping[str, Any], source: str) -> tuple[dict[str, Port] 
 def _initial(data: Mapping[str, Any], source: str) -> dict[str, Port] | None:
     """``[initial]``: ``x, y, psi`` required, ``u`` optional, each a parameter's name or
     ``{ name, scale, offset }``."""
-    sec = data.get("initial")
+    sec = _keyed(data, source, "initial", INITIAL)
     if sec is None:
         return None
-    if not isinstance(sec, Mapping):
-        raise PortMapError(f"{source}: [initial] must be a table (keys: {', '.join(INITIAL)})")
     out: dict[str, Port] = {}
     for k, v in sec.items():
-        if k not in INITIAL:
-            raise PortMapError(f"{source}: [initial] unknown key {k!r} (keys: "
-                               f"{', '.join(INITIAL)})")
         out[k] = _port(source, "initial", k, v)
     for k in ("x", "y", "psi"):
         if k not in out:
