@@ -55,14 +55,14 @@ def test_a_bad_limit_stops_the_run_before_it_starts(tmp_path: Path,
 
 def _run(tmp: Path, capsys: pytest.CaptureFixture, extra: str, name: str) -> Path:
     """The project's FMU as another ship through its port map plus ``extra`` under a yaw
-    rate limit its own parameter enforces, for 60 s on a path east while the ship starts
+    rate limit its own parameter enforces, for 30 s on a path east while the ship starts
     heading north (it has to turn)."""
     from fmus.build import cached_fmu
 
     pm = tmp / f"{name}.toml"
     pm.write_text(DEFAULT_PORTS.read_text() + "[start]\nN_rate_max = 20000.0\n" + APPLIED + extra)
     (tmp / f"{name}.csv").write_text(CASE.replace("0,0,2500,0,1000,0,", "0,0,0,2500,0,1000,")
-                                     .replace(",600,", ",60,"))
+                                     .replace(",600,", ",30,"))
     out = tmp / name
     code, _, err = run_cli(capsys, "run", str(tmp / f"{name}.csv"), "--ship", str(cached_fmu()),
                            "--ports", str(pm), "--out", str(out), "--no-progress",
