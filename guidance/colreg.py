@@ -306,13 +306,12 @@ def no_port_of(q: tuple[float, float], qd: tuple[float, float], Z: tuple[float, 
     starboard side forward of its beam and closing (``(p - q) . (v - qd) < 0``): no candidate
     may then head to port of it (rule 15: the give-way ship avoids crossing ahead of the
     other, which a turn to port towards a ship on the starboard side leads to;
-    docs/equations.md §10b); else
-    ``None``.  The side and the closing are the ship's (``ships``, its position for each
-    circle; default the circle's centre): a modified circle's centre is shifted off the ship
-    and may lie on the other side of the VS's course while the ship is still to starboard
-    (DNV situation 07, docs/dnv.md).  Abeam or abaft, a turn to port is a turn away from
-    the ship, and the one to starboard the rule would leave is the one that crosses ahead
-    of it."""
+    docs/equations.md §10b); else ``None``.  The side and the closing are the ship's
+    (``ships``, its position for each circle; default the circle's centre): a modified
+    circle's centre is shifted off the ship and may lie on the other side of the VS's course
+    while the ship is still to starboard (DNV situation 07, docs/dnv.md).  Abeam or abaft, a
+    turn to port is a turn away from the ship, and the one to starboard the rule would leave
+    is the one that crosses ahead of it."""
     for k, (px, py, _, vx, vy, cls, _) in enumerate(near):
         sx, sy = (px, py) if ships is None else ships[k]
         rx, ry = sx - q[0], sy - q[1]

@@ -196,7 +196,7 @@ def build(sc: Scenario, fmu: str | FsPath | None = None,
         raise ScenarioError(f"{sc.where}: {_gain_columns(str(e))}: {e}") from None
     try:
         system = ship_loop(vs, plant, LOSGuidance(cfg.tracking.os_lookahead),
-                           BacksteppingController(params), ship_filter(sc, fmu, ports))
+                           BacksteppingController(params), ship_filter(sc, fmu, plant.ports))
         if sc.targets:
             system = _with_targets(sc, system, vs, fmu, ports, own_fmu, params)
     except AlgebraicLoopError:
@@ -253,7 +253,6 @@ def _with_targets(sc: Scenario, own: System, vs: VirtualVessel, fmu: str | FsPat
             if "ship_filter" in own.slaves:
                 b.connect(f"{n}.{port}", f"ship_filter.tgt_{t.name}_{port}")
     return b.build()
-
 
 
 def _target_plant(sc: Scenario, t: Target, where: str, fmu: str | FsPath | None,
@@ -403,7 +402,6 @@ def default_design_warning(sc: Scenario, ship: str | FsPath | None,
             "(docs/ports.md)")
 
 
-
 def prerun_warnings(sc: Scenario) -> list[str]:
     """What makes the discrete-time safety filter unable to keep its promise for ``sc``
     (``docs/outputs.md``): the VS moves ``u_d dt`` per step with its input held, so the
@@ -491,8 +489,7 @@ def run_scenario(sc: Scenario, fmu: str | FsPath | None = None,
                 else run.own_length / 10.0)
     log, m["fmu_messages"] = _fmu_log(system)
     return Result(sc, df, m, reason, error, list(vs.jump_times), vs.modified_circles(), dims,
-                  enc, log, ship_limits(sc, fmu, ports))
-
+                  enc, log, ship_limits(sc, fmu, getattr(plant, "ports", ports)))
 
 
 def _fmu_log(system: System) -> tuple[list[str], int]:
