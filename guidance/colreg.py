@@ -89,6 +89,9 @@ class ColregTuning:
     range: float = 3000.0  #: m: targets nearer than this are considered
     horizon: float = 1200.0  #: s: how far ahead straight-line relative motion is checked
     margin: float = 50.0  #: m: kept beyond every (modified) circle
+    #: when no candidate keeps ``margin`` and the rules, the share of ``margin`` tried next:
+    #: a candidate that keeps it and the rules is taken before one that breaks a rule
+    least_margin: float = 0.5
     stand_on_range: float = 2000.0  #: m: a stand-on target is acted on only within this
     heading_step: float = 1.0  #: deg: the candidate headings, all round
     speeds: tuple[float, ...] = (1.0, 0.75, 0.5, 0.2)  #: candidate speeds, fractions of u_d
@@ -148,8 +151,8 @@ class ColregNominal:
 
     def _scores(self, idx: NDArray[np.intp], q: tuple[float, float], psi_los: float,
                 near: list[tuple[float, float, float, float, float, str, float]],
-                u: float | None = None, port_of: tuple[float, float] | None = None
-                ) -> NDArray[np.float64]:
+                u: float | None = None, port_of: tuple[float, float] | None = None,
+                margin: float | None = None) -> NDArray[np.float64]:
         """The worst clearance score of the candidates ``idx`` over the ``near`` circles:
         the least distance of the relative motion over the horizon minus the circle's radius
         and the margin, the VS at its speed ``u`` (``None``: at each candidate's own) turned to
@@ -157,7 +160,8 @@ class ColregNominal:
         legs, docs/equations.md §10b); ``-1`` at most for a head-on or give-way target that
         would pass on our starboard side while closing, and for a heading to port of the
         course ``port_of`` (when a give-way ship closes from starboard, :func:`no_port_of`).
-        Through the compiled kernel when the kernels are on (docs/native.md), element by
+        ``margin``: another than the tuning's.  Through the compiled kernel when the kernels
+        are on (docs/native.md), element by
         element the same."""
         tu = self.t
         k = native.kernels()
@@ -165,7 +169,7 @@ class ColregNominal:
             idx = np.ascontiguousarray(idx, dtype=np.intp)
             out = np.empty(idx.size)
             k.colreg_scores(out.ctypes.data, idx.ctypes.data, idx.size, *self._uvw,
-                            *self._situation(q, psi_los, near, u, port_of))
+                            *self._situation(q, psi_los, near, u, port_of, margin))
             return out
         c, s = math.cos(psi_los), math.sin(psi_los)
         U, co, si = self.U[idx], self._cos[idx], self._sin[idx]
@@ -188,7 +192,8 @@ class ColregNominal:
         fg = fx * gx + fy * gy
         d2 = _least(fx, fy, gx, gy, fg, tu.horizon - tau)
         d = np.minimum(d1, d2)
-        score = np.sqrt(np.maximum(d, 0.0)) - (arr[:, 2] + tu.margin)[:, None]
+        m = tu.margin if margin is None else margin
+        score = np.sqrt(np.maximum(d, 0.0)) - (arr[:, 2] + m)[:, None]
         port = np.array([cr[5] in PASS_PORT for cr in near])
         if port.any():  # closing: the target must pass on our port side, (S w)^T e > 0,
             # on the first leg that lasts (the second when the speed is the candidate's)
@@ -204,18 +209,21 @@ class ColregNominal:
 
     def _situation(self, q: tuple[float, float], psi_los: float,
                    near: list[tuple[float, float, float, float, float, str, float]],
-                   u: float | None, port_of: tuple[float, float] | None) -> tuple[Any, ...]:
+                   u: float | None, port_of: tuple[float, float] | None,
+                   margin: float | None = None) -> tuple[Any, ...]:
         """What both kernels take after the candidates: the VS's position, the LOS course,
         the circles, the horizon and margin, its speed and ``a_max``, the course whose port
         side is closed (NaN for none given)."""
         tu = self.t
         return (float(q[0]), float(q[1]), float(psi_los), _kernel_circles(near),
-                float(tu.horizon), float(tu.margin), math.nan if u is None else float(u),
+                float(tu.horizon), float(tu.margin if margin is None else margin),
+                math.nan if u is None else float(u),
                 self.a_max, *(port_of or (math.nan, math.nan)))
 
     def _pick(self, overtaking: bool, held: int | None, q: tuple[float, float],
               psi_los: float, near: list[tuple[float, float, float, float, float, str, float]],
-              u: float | None = None, port_of: tuple[float, float] | None = None) -> int:
+              u: float | None = None, port_of: tuple[float, float] | None = None,
+              margin: float | None = None) -> int:
         """The cheapest candidate (by the overtaking costs when ``overtaking``) whose worst
         score is not negative, tried in order of cost a chunk at a time with the held
         candidate (its cost less the hysteresis); if none clears everything, the cheapest of
@@ -227,13 +235,13 @@ class ColregNominal:
             order_at, cost_at = self._ranked[overtaking]
             return int(kern.colreg_pick(
                 order_at, self._chunks, -1 if held is None else held, tu.hysteresis,
-                cost_at, self.U.size, *self._uvw, *self._situation(q, psi_los, near, u,
-                                                                   port_of)))
+                cost_at, self.U.size, *self._uvw,
+                *self._situation(q, psi_los, near, u, port_of, margin)))
         every_cost, order = ((self._overtake_cost, self._overtake_order) if overtaking else
                              (self.cost, self._order))
         for a, b in self._chunks:
             idx = order[a:b] if held is None else np.append(order[a:b], held)
-            worst = self._scores(idx, q, psi_los, near, u, port_of)
+            worst = self._scores(idx, q, psi_los, near, u, port_of, margin)
             cost = every_cost[idx]
             if held is not None:
                 cost[-1] -= tu.hysteresis
@@ -241,8 +249,24 @@ class ColregNominal:
             if ok.any():
                 return int(idx[int(np.argmin(np.where(ok, cost, np.inf)))])
         idx = np.arange(self.U.size)
-        worst = self._scores(idx, q, psi_los, near, u, port_of)
+        worst = self._scores(idx, q, psi_los, near, u, port_of, margin)
         return int(np.argmin(np.where(worst >= worst.max() - 1e-9, every_cost, np.inf)))
+
+    def _pick_ruled(self, overtaking: bool, held: int | None, q: tuple[float, float],
+                    psi_los: float,
+                    near: list[tuple[float, float, float, float, float, str, float]],
+                    u: float, port_of: tuple[float, float] | None) -> int:
+        """:meth:`_pick`; when no candidate keeps the margin and the rules, the cheapest that
+        keeps ``least_margin`` of the margin and the rules, if there is one
+        (docs/equations.md §10b): a narrower pass is taken before a rule is broken."""
+        k = self._pick(overtaking, held, q, psi_los, near, u, port_of)
+        least = self.t.least_margin * self.t.margin
+        one = np.array([k], dtype=np.intp)
+        if least >= self.t.margin or self._scores(one, q, psi_los, near, u, port_of)[0] >= 0.0:
+            return k
+        k2 = self._pick(overtaking, held, q, psi_los, near, u, port_of, least)
+        one[0] = k2
+        return k2 if self._scores(one, q, psi_los, near, u, port_of, least)[0] >= 0.0 else k
 
     def _escorting(self, t: float, q: tuple[float, float], qd: tuple[float, float],
                    near: list[tuple[float, float, float, float, float, str, float]]) -> bool:
@@ -288,7 +312,7 @@ class ColregNominal:
         port_of = no_port_of(q, qd, Z, near,
                              None if ships is None else [ships[i] for i in seen])
         # nothing to keep clear of: the path's LOS course at full speed
-        k = (self._pick(overtaking, held, q, psi_los, near, u, port_of) if near
+        k = (self._pick_ruled(overtaking, held, q, psi_los, near, u, port_of) if near
              else int(self._order[0]))
         self.choice = k
         speed = float(self.U[k])

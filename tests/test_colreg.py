@@ -221,7 +221,6 @@ def test_a_give_way_ship_closing_from_starboard_forbids_a_turn_to_port() -> None
     assert no_port_of(q, qd, Z, [(1200.0, 1400.0, 280.0, 0.0, U_D, *gw[5:])]) is None
 
 
-
 def test_the_side_of_a_give_way_ship_is_the_ships_not_its_modified_circles() -> None:
     """The rule against a turn to port reads where the ship is, not the centre of the circle
     the VS steers around: a modified circle is shifted off the ship (docs/equations.md §9c)
@@ -251,6 +250,40 @@ def test_the_side_of_a_give_way_ship_is_the_ships_not_its_modified_circles() -> 
     nom2 = ColregNominal(U_D, 0.2 * U_D, a_max=0.01)
     without = nom2.choose(0.0, q, U_D, Z, -0.6, [shifted], velocity=qd)
     assert math.sin(0.2 - with_ship[0]) <= 0.0 < math.sin(0.2 - without[0])  # port without
+
+
+def test_a_narrower_pass_is_taken_before_a_rule_is_broken() -> None:
+    """A give-way ship closes from the starboard bow and the margin is wider than any pass
+    astern of it leaves: no candidate keeps the margin and the rules.  The nominal then takes
+    the cheapest candidate that keeps the rules and half the margin (``least_margin``), not
+    one that crosses ahead of the ship or turns to port of the course (DNV situation 13,
+    docs/dnv.md); with ``least_margin = 1`` it falls back to a rule breaker, as before."""
+    c = math.radians(270.0)
+    gw = (1200.0, 1400.0, 280.0, U_D * math.cos(c), U_D * math.sin(c), "crossing_give_way",
+          math.hypot(1200.0, 1400.0))
+    q, Z, qd = (0.0, 0.0), (1.0, 0.0), (U_D, 0.0)
+    probe = ColregNominal(U_D, 0.2 * U_D, a_max=0.01)
+    every = np.arange(probe.U.size)
+    # a rule broken scores -1 whatever the margin: a margin of -1e6 m leaves only the rules
+    keeps_rules = probe._scores(every, q, 0.0, [gw], U_D, Z, -1e6) > -1.0
+    clear = probe._scores(every, q, 0.0, [gw], U_D, Z, 0.0)  # clearance beyond the circle
+    best = float(clear[keeps_rules].max())
+    assert best > 100.0 and (~keeps_rules).any()
+    margin = best / 0.75  # kept by no rule-keeping candidate; half of it by some
+    choices = {}
+    for share in (0.5, 1.0):
+        nom = ColregNominal(U_D, 0.2 * U_D, ColregTuning(margin=margin, least_margin=share),
+                            a_max=0.01)
+        psi, speed = nom.choose(0.0, q, U_D, Z, 0.0, [gw], velocity=qd)
+        choices[share] = k = int(nom.choice)  # type: ignore[arg-type]
+        assert nom.dpsi[k] == pytest.approx(psi) and nom.U[k] == speed
+    narrow, before = choices[0.5], choices[1.0]
+    assert keeps_rules[narrow] and clear[narrow] >= 0.5 * margin
+    assert not keeps_rules[before]
+    # the narrow pass is the cheapest that keeps the rules and half the margin
+    ok = keeps_rules & (clear >= 0.5 * margin)
+    assert probe.cost[narrow] == probe.cost[ok].min()
+
 
 def test_the_overtaking_weight_applies_only_when_every_ship_near_is_overtaken() -> None:
     """With a head-on ship near as well, the choice is the ordinary weights' whatever the

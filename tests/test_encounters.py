@@ -214,6 +214,7 @@ _row2 = st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-2, 2))
 @example(0.0, [(-2.75, 0.78125), (2.0625, 0.25)])
 @example(-0.0625, [(-0.5, 0.0), (1.0, 0.0)])
 @example(0.0, [(1.0, 0.0), (-1.0, -7.892754292008807e-218)])
+@example(0.0, [(1.0, 0.0), (-1.0, -1.1660222223886647e-12)])
 def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     from guidance.qp import SolverError
 
@@ -231,8 +232,11 @@ def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     if abs(lo - hi) > 1e-9:  # (where the interval is a point, tolerances decide)
         assert fast.feasible == (lo <= hi)
     if fast.feasible:
-        assert max(a * w - b for a, b in rows) <= 1e-12
-        assert w == pytest.approx(min(max(V, lo), hi), abs=1e-12)
+        # an interval empty by less than the solver's tolerance (1e-10 relative, qp.solve_1d)
+        # is taken as the point it nearly is: a row may then be off by that much
+        tol = 1e-10 * (1.0 + abs(lo) + abs(hi))
+        assert max(a * w - b for a, b in rows) <= 1e-12 + max(abs(a) for a, _ in rows) * tol
+        assert w == pytest.approx(min(max(V, lo), hi), abs=1e-12 + tol)
     try:
         ref = clarabel(1, len(rows), [[1.0]], [-ws], [ws]).solve(
             (V,), [[a] for a, _ in rows], [b for _, b in rows])
