@@ -5,7 +5,10 @@ an own-ship collision is rare (about 2 % of the box: T1 from starboard, T2 from 
 same budget; printed: the runs each needed to the first own-ship collision (objective
 ``min_clearance_os`` < 0), the failures found, and the medians with their ratio (the target:
 ``cem`` finds one within 150 runs for at least 4 of 5 seeds, at most half of ``random``'s
-median). A method that finds none within the budget counts as budget + 1.
+median). A method that finds none within the budget counts as budget + 1. With ``--seeds N``
+above 5 the figures are printed for seeds 1-5 and for all ``N``: with a collision in about 2 %
+of the box, the median of ``random``'s first collision over five seeds is mostly luck (the
+geometric distribution's median is about 38 runs; seeds 1-5 give 22, seeds 1-20 give 50).
 
 ``--overhead N`` instead measures the cost of searching: a random search of ``N`` runs on the
 embedded cluster with two workers against the same ``N`` cases run by two plain processes
@@ -16,7 +19,7 @@ own CPU time per run (the study's database and the Dask client: on two cores it 
 the workers).  ``--dt STEP`` runs the case at another time step (0.5 s by default; the thesis
 cases step at 0.1 s, five times the steps per run).
 
-Run: ``python benchmarks/search.py [--seeds 5] [--budget 150] [--workers 2]`` or
+Run: ``python benchmarks/search.py [--seeds 5|20] [--budget 150] [--workers 2]`` or
 ``python benchmarks/search.py --overhead 400 [--dt 0.1]``.
 """
 
@@ -116,11 +119,13 @@ def main() -> None:
             print(f"{seed:4d} {c[0]:11d} {c[1]:9d} {r[0]:14d} {r[1]:9d}", flush=True)
         if methods != ["cem", "random"]:
             return
-    med = {m: statistics.median(x[0] for x in v) for m, v in res.items()}
-    found = sum(x[0] <= args.budget for x in res["cem"])
-    print(f"\ncem found a collision within {args.budget} runs for {found} of {args.seeds} seeds")
-    print(f"median runs to the first collision: cem {med['cem']:g}, random {med['random']:g}, "
-          f"ratio {med['cem'] / med['random']:.3f} (target <= 0.5)")
+    print()
+    for n in sorted({min(5, args.seeds), args.seeds}):
+        med = {m: statistics.median(x[0] for x in v[:n]) for m, v in res.items()}
+        found = sum(x[0] <= args.budget for x in res["cem"][:n])
+        print(f"seeds 1-{n}: cem found a collision within {args.budget} runs for {found} of {n}; "
+              f"median runs to the first: cem {med['cem']:g}, random {med['random']:g}, "
+              f"ratio {med['cem'] / med['random']:.3f} (target <= 0.5)")
     walls = [x[2] for v in res.values() for x in v]
     print(f"wall per search: {statistics.mean(walls):.1f} s ({args.budget} runs, "
           f"{args.workers} workers)")
