@@ -14,6 +14,7 @@ the search's database, so that a search resumes where it stopped.
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Sequence
 
@@ -61,7 +62,17 @@ class Random(Method):
 
 
 class CEM(Method):
-    """The cross-entropy method with a Gaussian mixture (module docstring)."""
+    """The cross-entropy method with a Gaussian mixture (module docstring).  scikit-learn
+    takes seconds to import: it is imported in the background from the start, while the
+    first (uniform) batch runs, not between the first batch and the second with the workers
+    idle."""
+
+    def __init__(self, dim: int, seed: int, batch: int) -> None:
+        super().__init__(dim, seed, batch)
+        import threading
+
+        threading.Thread(target=importlib.import_module, args=("sklearn.mixture",),
+                         name="import sklearn").start()
 
     def ask(self, numbers: Sequence[int],
             history: Sequence[tuple[int, NDArray[np.float64], float]]) -> list[NDArray[np.float64]]:
