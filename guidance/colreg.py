@@ -161,8 +161,7 @@ class ColregNominal:
         would pass on our starboard side while closing, and for a heading to port of the
         course ``port_of`` (when a give-way ship closes from starboard, :func:`no_port_of`).
         ``margin``: another than the tuning's.  Through the compiled kernel when the kernels
-        are on (docs/native.md), element by
-        element the same."""
+        are on (docs/native.md), element by element the same."""
         tu = self.t
         k = native.kernels()
         if k is not None and 0 < len(near) <= 64:

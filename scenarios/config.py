@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 
 from cosim.params import Spec, param, specs
 from guidance.params import TrackingParams, VSParams
+from guidance.ports import LIMIT_KEYS
 from guidance.sbmpc import SBMPCParams
 
 
@@ -76,8 +77,9 @@ class RunOptions:
 OWN_PLANT = ("current_speed", "current_direction", "os_x0", "os_y0", "os_psi0", "os_u0",
              "os_v0", "os_r0", "integrator", "h_int", "X_max", "Y_max", "N_max", "X_rate_max",
              "Y_rate_max", "N_rate_max")
-#: the actuator-limit columns, named as the plant FMU's parameters
-LIMITS = ("X_max", "Y_max", "N_max", "X_rate_max", "Y_rate_max", "N_rate_max")
+#: the actuator-limit columns, named as the plant FMU's parameters (and as a port map's
+#: ``[limits]``, docs/ports.md)
+LIMITS = LIMIT_KEYS
 
 
 class Column(NamedTuple):
