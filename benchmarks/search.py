@@ -19,20 +19,25 @@ own CPU time per run (the study's database and the Dask client: on two cores it 
 the workers).  ``--dt STEP`` runs the case at another time step (0.5 s by default; the thesis
 cases step at 0.1 s, five times the steps per run).
 
+``--against REV`` also measures an earlier commit's tree (``git archive``) the same way, both
+trees run by this script in turns (each in a child process whose packages are that tree's),
+and prints their figures side by side with the ratio.
+
 Run: ``python benchmarks/search.py [--seeds 5|20] [--budget 150] [--workers 2]`` or
-``python benchmarks/search.py --overhead 400 [--dt 0.1]``.
+``python benchmarks/search.py --overhead 400 [--dt 0.1]``, either with ``[--against REV]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
-
-from scenarios.search import check_search
-from scenarios.searchrun import run_search
 
 CASE = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
         "obstacle_r,dt,t_end\ncross,unicycle,modified_obstacle,los,0,0,3000,0,,,,0.5,1600\n")
@@ -40,12 +45,18 @@ TARGETS = """id,target,x,y,course,speed,r,model,t_start
 cross,T1,1000,1500,4.71238898038469,2.0,150,kinematic,0
 cross,T2,1000,-1500,1.5707963267948966,2.0,150,kinematic,0
 """
+ROOT = Path(__file__).resolve().parent.parent
 PARAMS = ["T1.tcpa=300:1200", "T1.dcpa=-1000:1000", "T2.tcpa=300:1200", "T2.dcpa=-1000:1000"]
+
+
 
 
 def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path
                   ) -> tuple[int, int, float]:
     """Runs to the first failure (budget + 1 if none), failures found, wall time [s]."""
+    from scenarios.search import check_search
+    from scenarios.searchrun import run_search
+
     out = tmp / f"{method}-{seed}"
     s = check_search(tmp / "cross.csv", "cross", PARAMS, "min_clearance_os", budget, method,
                      out, seed=seed, batch=8, keep=0)
@@ -65,13 +76,17 @@ def _run_plain(sc: object) -> float:
     return time.perf_counter() - t0
 
 
-def overhead(n: int, workers: int, tmp: Path) -> None:
+def overhead(n: int, workers: int, tmp: Path) -> dict[str, float]:
+    """The search's and the plain processes' wall times [s] on the same ``n`` cases, the mean
+    plain run and the mean run on a worker [s], the client's CPU [s]."""
     import multiprocessing
 
+    from scenarios.search import check_search
+    from scenarios.searchrun import run_search
     from scenarios.searchspace import apply
 
     s = check_search(tmp / "cross.csv", "cross", PARAMS, "min_clearance_os", n, "random",
-                     tmp / "overhead", seed=7, batch=16, keep=0)
+                     tmp / f"overhead-{time.monotonic_ns()}", seed=7, batch=16, keep=0)
     t0, c0 = time.perf_counter(), time.process_time()
     t = run_search(s, workers=workers)
     w_search, client = time.perf_counter() - t0, time.process_time() - c0
@@ -80,18 +95,119 @@ def overhead(n: int, workers: int, tmp: Path) -> None:
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
         runs = pool.map(_run_plain, scs, chunksize=1)
-    w_plain = time.perf_counter() - t0
-    mean = statistics.mean(runs)
-    per = w_search * workers / n - mean
-    print(f"{n} runs, {workers} workers: search {w_search:.1f} s, plain processes "
-          f"{w_plain:.1f} s, plain / search = {w_plain / w_search:.3f} (target >= 0.95)")
-    print(f"mean run {mean * 1e3:.0f} ms; the search's cost per run beyond it {per * 1e3:.0f} ms "
-          f"= {per / mean:.1%} of a run (target < 5 %)")
-    print(f"a run on a worker {t['wall_s'].mean() * 1e3:.0f} ms; the "
-          f"client's CPU {client / n * 1e3:.0f} ms per run (its database and Dask client)")
+    return {"search": w_search, "plain": time.perf_counter() - t0,
+            "mean": statistics.mean(runs), "worker": float(t["wall_s"].mean()),
+            "client": client}
 
 
-def main() -> None:
+def _print_overhead(m: dict[str, float], n: int, workers: int) -> None:
+    per = m["search"] * workers / n - m["mean"]
+    print(f"{n} runs, {workers} workers: search {m['search']:.1f} s, plain processes "
+          f"{m['plain']:.1f} s, plain / search = {m['plain'] / m['search']:.3f} "
+          "(target >= 0.95)")
+    print(f"mean run {m['mean'] * 1e3:.0f} ms; the search's cost per run beyond it "
+          f"{per * 1e3:.0f} ms = {per / m['mean']:.1%} of a run (target < 5 %)")
+    print(f"a run on a worker {m['worker'] * 1e3:.0f} ms; the client's CPU "
+          f"{m['client'] / n * 1e3:.0f} ms per run (its database and Dask client)")
+
+
+def seeds(args: argparse.Namespace, tmp: Path, echo: bool = True
+          ) -> dict[str, list[tuple[int, int, float]]]:
+    """Each method's (first failure, failures, wall) for seeds 1 to ``args.seeds``."""
+    methods = args.methods.split(",")
+    res: dict[str, list[tuple[int, int, float]]] = {m: [] for m in methods}
+    if echo:
+        print(f"{'seed':>4} {'cem: first':>11} {'failures':>9} {'random: first':>14} "
+              f"{'failures':>9}")
+    for seed in range(1, args.seeds + 1):
+        for m in methods:
+            res[m].append(first_failure(m, seed, args.budget, args.workers, tmp))
+        c, r = (res[m][-1] if m in res else (0, 0, 0.0) for m in ("cem", "random"))
+        if echo:
+            print(f"{seed:4d} {c[0]:11d} {c[1]:9d} {r[0]:14d} {r[1]:9d}", flush=True)
+    return res
+
+
+def medians(res: dict[str, list[tuple[int, int, float]]], n: int, budget: int
+            ) -> tuple[int, float, float]:
+    """Over seeds 1 to ``n``: the seeds on which cem found a failure, both medians."""
+    med = {m: statistics.median(x[0] for x in v[:n]) for m, v in res.items()}
+    return sum(x[0] <= budget for x in res["cem"][:n]), med["cem"], med["random"]
+
+
+def _print_seeds(res: dict[str, list[tuple[int, int, float]]], args: argparse.Namespace
+                 ) -> None:
+    if set(res) != {"cem", "random"}:
+        return
+    print()
+    for n in sorted({min(5, args.seeds), args.seeds}):
+        found, c, r = medians(res, n, args.budget)
+        print(f"seeds 1-{n}: cem found a collision within {args.budget} runs for {found} of "
+              f"{n}; median runs to the first: cem {c:g}, random {r:g}, ratio {c / r:.3f} "
+              "(target <= 0.5)")
+    walls = [x[2] for v in res.values() for x in v]
+    print(f"wall per search: {statistics.mean(walls):.1f} s ({args.budget} runs, "
+          f"{args.workers} workers)")
+
+
+def _measure(args: argparse.Namespace, tmp: Path, echo: bool) -> dict:
+    (tmp / "cross.csv").write_text(CASE.replace(",0.5,1600", f",{args.dt!r},1600"))
+    (tmp / "cross.targets.csv").write_text(TARGETS)
+    if args.overhead:
+        return overhead(args.overhead, args.workers, tmp)
+    return seeds(args, tmp, echo)
+
+
+def _in_tree(tree: Path, argv: list[str], cache: Path) -> dict:
+    """This script's measurement with ``tree``'s packages, in a child process (started in
+    ``tree``, so that its packages come before the installed ones)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree), str(ROOT / "benchmarks")]),
+               SHIPCOSIM_CACHE=str(cache))
+    code = "import sys, search; search.main(sys.argv[1:])"
+    out = subprocess.run([sys.executable, "-c", code, *argv, "--json"], env=env, cwd=tree,
+                         check=True, stdout=subprocess.PIPE, text=True)
+    return dict(json.loads(out.stdout.splitlines()[-1]))
+
+
+def against(args: argparse.Namespace, argv: list[str], tmp: Path) -> None:
+    """Both trees measured in turns (``--repeats`` times each for ``--overhead``, the best
+    kept), each with a cache of its own made before the first measurement, printed side by
+    side."""
+    old = tmp / "tree"
+    old.mkdir()
+    arc = subprocess.run(["git", "-C", str(ROOT), "archive", args.against], check=True,
+                         capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(old)], input=arc, check=True)
+    argv = [a for i, a in enumerate(argv) if a != "--against" and argv[i - 1] != "--against"
+            and not a.startswith("--against=")]
+    trees = {"this": ROOT, args.against[:10]: old}
+    got: dict[str, list[dict]] = {k: [] for k in trees}
+    for i, tree in enumerate(trees.values()):  # each cache made first: the FMU, the kernels
+        _in_tree(tree, ["--overhead", "2", "--workers", "1"], tmp / f"cache-{i}")
+    for _ in range(args.repeats if args.overhead else 1):
+        for i, (name, tree) in enumerate(trees.items()):
+            got[name].append(_in_tree(tree, argv, tmp / f"cache-{i}"))
+    a, b = trees
+    if args.overhead:
+        best = {k: min(v, key=lambda m: m["search"]) for k, v in got.items()}
+        print(f"{'tree':12s} {'search s':>9s} {'plain s':>8s} {'plain/search':>13s} "
+              f"{'client ms/run':>14s}   ({args.overhead} runs, best of {args.repeats})")
+        for k, m in best.items():
+            print(f"{k:12s} {m['search']:9.2f} {m['plain']:8.2f} "
+                  f"{m['plain'] / m['search']:13.3f} {m['client'] / args.overhead * 1e3:14.1f}")
+        print(f"search wall ratio ({b} over this): {best[b]['search'] / best[a]['search']:.3f}")
+        return
+    print(f"{'tree':12s} {'seeds':>6s} {'cem found':>10s} {'cem median':>11s} "
+          f"{'random median':>14s} {'ratio':>7s}")
+    for k, v in got.items():
+        res = {m: [tuple(x) for x in r] for m, r in v[0].items()}
+        for n in sorted({min(5, args.seeds), args.seeds}):
+            found, c, r = medians(res, n, args.budget)
+            print(f"{k:12s} {f'1-{n}':>6s} {found:10d} {c:11g} {r:14g} {c / r:7.3f}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--budget", type=int, default=150)
@@ -100,35 +216,23 @@ def main() -> None:
     ap.add_argument("--overhead", type=int, metavar="N", help="measure the search's overhead "
                     "on N runs instead")
     ap.add_argument("--dt", type=float, default=0.5, help="the case's time step [s]")
-    args = ap.parse_args()
+    ap.add_argument("--against", metavar="REV", help="also measure this git revision")
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="with --against and --overhead: best of N searches per tree")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        (tmp / "cross.csv").write_text(CASE.replace(",0.5,1600", f",{args.dt!r},1600"))
-        (tmp / "cross.targets.csv").write_text(TARGETS)
-        if args.overhead:
-            overhead(args.overhead, args.workers, tmp)
+        if args.against:
+            against(args, argv, tmp)
             return
-        methods = args.methods.split(",")
-        res: dict[str, list[tuple[int, int, float]]] = {m: [] for m in methods}
-        print(f"{'seed':>4} {'cem: first':>11} {'failures':>9} {'random: first':>14} "
-              f"{'failures':>9}")
-        for seed in range(1, args.seeds + 1):
-            for m in methods:
-                res[m].append(first_failure(m, seed, args.budget, args.workers, tmp))
-            c, r = (res[m][-1] if m in res else (0, 0, 0.0) for m in ("cem", "random"))
-            print(f"{seed:4d} {c[0]:11d} {c[1]:9d} {r[0]:14d} {r[1]:9d}", flush=True)
-        if methods != ["cem", "random"]:
-            return
-    print()
-    for n in sorted({min(5, args.seeds), args.seeds}):
-        med = {m: statistics.median(x[0] for x in v[:n]) for m, v in res.items()}
-        found = sum(x[0] <= args.budget for x in res["cem"][:n])
-        print(f"seeds 1-{n}: cem found a collision within {args.budget} runs for {found} of {n}; "
-              f"median runs to the first: cem {med['cem']:g}, random {med['random']:g}, "
-              f"ratio {med['cem'] / med['random']:.3f} (target <= 0.5)")
-    walls = [x[2] for v in res.values() for x in v]
-    print(f"wall per search: {statistics.mean(walls):.1f} s ({args.budget} runs, "
-          f"{args.workers} workers)")
+        m = _measure(args, tmp, echo=not args.json)
+    if args.json:
+        print(json.dumps(m))
+    elif args.overhead:
+        _print_overhead(m, args.overhead, args.workers)
+    else:
+        _print_seeds(m, args)
 
 
 if __name__ == "__main__":
