@@ -442,21 +442,27 @@ def _search(args: argparse.Namespace) -> int:
 
     from scenarios.search import check_search
     from scenarios.searchrun import compare_of, run_search
+    from scenarios.searchspace import SearchError
     from scenarios.sweep import check_options
 
     check_options(args.workers, args.timeout)
     s = check_search(args.scenarios, args.case, args.param, args.objective, args.budget,
                      args.method, args.out, args.seed, args.batch, args.storage, args.keep,
                      args.threshold, args.plugin or [], args.targets, args.study)
+    if args.compare and s.method == "random":
+        raise SearchError("--compare random: the search's own --method is random already "
+                          "(the baseline would be the same runs again)")
     s = dataclasses.replace(s, argv=list(args.argv))
     t = run_search(s, args.workers, args.scheduler, not args.no_progress, args.timeout,
                    compare_of(s) if args.compare else None,
                    warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
     fails = int((t["objective"] < 0).sum())
     best = t["objective"].min() if len(t) else float("nan")
+    # time_lost's objective is the threshold less the seconds lost, not the seconds lost
+    least = (f"least objective {best:.4g} (time_lost: {s.threshold:g} s less the seconds "
+             "lost)" if s.objective == "time_lost" else f"least {s.objective} {best:.4g}")
     print(f"{len(t)} runs in {args.out}/search.parquet; {fails} failures (objective < 0); "
-          f"least {args.objective} {best:.4g}; the worst {min(args.keep, len(t))} in "
-          f"{args.out}/worst.csv")
+          f"{least}; the worst {min(args.keep, len(t))} in {args.out}/worst.csv")
     return EXIT_OK
 
 

@@ -34,6 +34,11 @@ TIME_LOST = 600.0
 #: where a search folder remembers the client that last wrote it (its trials in flight are
 #: failed when the next one starts)
 CLIENT_FILE = ".search-client"
+#: the files a search writes in ``--out`` (``worst`` is a folder), and its default database
+#: with the files SQLite keeps beside it
+OUR_FILES = ("search.parquet", "search_random.parquet", "search.json", "progress.png",
+             "worst.csv", "worst.targets.csv", "worst")
+DB_FILES = ("search.db", "search.db-wal", "search.db-shm", "search.db-journal")
 
 
 def objective(name: str, row: dict[str, Any], encounters: Sequence[dict[str, Any]],
@@ -112,6 +117,9 @@ def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: 
         raise SearchError(f"--method {meth!r}: choose one of {', '.join(METHODS)}")
     if threshold is not None and obj != "time_lost":
         raise SearchError(f"--threshold: only --objective time_lost takes one, not {obj}")
+    if threshold is not None and not (math.isfinite(threshold) and threshold > 0):
+        raise SearchError(f"--threshold {threshold!r}: must be a positive, finite number of "
+                          "seconds")
     srcs = sources(plugins)
     if not case:
         raise SearchError("search needs --case ID (one case of the file)")
@@ -121,11 +129,35 @@ def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: 
     root = Path(out).resolve()
     if root.exists() and not root.is_dir():
         raise SearchError(f"--out {out}: exists and is not a directory")
+    check_out(root, out, storage is None)
     url = storage or f"sqlite:///{root / 'search.db'}"
     key = json.dumps([sc.id, obj, meth, [(p.name, p.lo, p.hi) for p in params]])
     name = study or f"{sc.id}-{obj}-{meth}-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
     return Search(sc, params, obj, TIME_LOST if threshold is None else float(threshold),
                   budget, meth, seed, batch or 8, root, url, name, keep, srcs)
+
+
+def check_out(root: Path, out: str | Path, own_db: bool) -> None:
+    """Nothing a search writes in ``root`` goes through a symbolic link or over something of
+    another kind, and a folder holding any of its outputs is a search's (it has
+    :data:`CLIENT_FILE`) before it is written again (docs/search.md, Outputs).  ``own_db``:
+    the database is ``search.db`` here (the default ``--storage``)."""
+    names = (*OUR_FILES, CLIENT_FILE, *(DB_FILES if own_db else ()))
+    for name in names:
+        f = root / name
+        if f.is_symlink():
+            raise SearchError(f"--out {out}: {f} is a symbolic link; shipcosim never writes "
+                              "through one (remove it, or choose another --out)")
+        if f.exists() and (name == "worst") != f.is_dir():
+            kind = "a directory" if name == "worst" else "a regular file"
+            raise SearchError(f"--out {out}: {f} exists and is not {kind}")
+    if (root / CLIENT_FILE).is_file():
+        return
+    for name in OUR_FILES:  # (a database without the marker: a first client killed early)
+        if (root / name).exists():
+            raise SearchError(f"--out {out}: {root / name} exists and was not written by a "
+                              f"shipcosim search (no {CLIENT_FILE}); move it away or choose "
+                              "another --out")
 
 
 # ============================================================================ the database

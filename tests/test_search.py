@@ -143,6 +143,12 @@ def test_each_method_finds_the_minimum_of_a_synthetic_objective(tmp_path: Path,
     (["--method", "annealing"], "--method 'annealing': choose one of random, cem, cmaes, tpe"),
     (["--objective", "beauty"], "--objective 'beauty': choose one of"),
     (["--threshold", "5"], "--threshold: only --objective time_lost takes one"),
+    (["--objective", "time_lost", "--threshold", "-5"],
+     "--threshold -5.0: must be a positive, finite number of seconds"),
+    (["--objective", "time_lost", "--threshold", "0"], "--threshold 0.0: must be a positive"),
+    (["--objective", "time_lost", "--threshold", "nan"], "--threshold nan: must be a positive"),
+    (["--method", "random", "--compare", "random"],
+     "--compare random: the search's own --method is random already"),
 ])
 def test_a_bad_search_is_one_line_and_writes_nothing(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture,
@@ -158,7 +164,78 @@ def test_a_bad_search_is_one_line_and_writes_nothing(tmp_path: Path,
     assert tree(tmp_path) == before
 
 
+LINK = ("is a symbolic link; shipcosim never writes through one (remove it, or choose "
+        "another --out)")
+
+
+@pytest.mark.parametrize("name", ["search.db", "search.db-wal", "worst", "progress.png",
+                                  "search.parquet", ".search-client"])
+def test_a_search_never_writes_through_a_link_in_its_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture, name: str) -> None:
+    """A name the search writes in ``--out`` that is a symbolic link (to a folder outside, or
+    to a file not there yet, which SQLite or a write would make) is one line before anything
+    runs: nothing is made outside, nothing is written in ``--out``."""
+    csv = _case(tmp_path)
+    out, outside = tmp_path / "o", tmp_path / "outside"
+    out.mkdir()
+    outside.mkdir()
+    (out / name).symlink_to(outside if name == "worst" else outside / "x")
+    code, _, err = run_cli(capsys, "search", str(csv), "--case", "cross", *PARAMS, "--budget",
+                           "2", "--workers", "1", "--no-progress", "--out", str(out))
+    assert code == 2
+    assert one_error_line(err) == f"--out {out}: {out.resolve() / name} {LINK}"
+    assert list(outside.iterdir()) == [] and [p.name for p in out.iterdir()] == [name]
+
+
+@pytest.mark.parametrize(("name", "kind", "says"), [
+    ("worst", "file", "exists and is not a directory"),
+    ("search.parquet", "dir", "exists and is not a regular file"),
+    ("progress.png", "file", "exists and was not written by a shipcosim search (no "
+     ".search-client); move it away or choose another --out"),
+    ("worst", "dir", "exists and was not written by a shipcosim search"),
+])
+def test_a_search_never_replaces_what_it_did_not_write(
+        tmp_path: Path, capsys: pytest.CaptureFixture, name: str, kind: str,
+        says: str) -> None:
+    """A file of another kind where an output goes, or one of its outputs in a folder that no
+    search wrote (no ``.search-client``): one line, and the user's file is kept as it was."""
+    csv = _case(tmp_path)
+    out = tmp_path / "o"
+    out.mkdir()
+    if kind == "dir":
+        (out / name).mkdir()
+        (out / name / "mine.txt").write_text("my own")
+    else:
+        (out / name).write_text("my own")
+    before = tree(tmp_path)
+    code, _, err = run_cli(capsys, "search", str(csv), "--case", "cross", *PARAMS, "--budget",
+                           "2", "--workers", "1", "--no-progress", "--out", str(out))
+    assert code == 2
+    assert one_error_line(err).startswith(f"--out {out}: {out.resolve() / name} {says}"), err
+    assert tree(tmp_path) == before
+
+
 # ================================================================ end to end on a cluster
+def test_time_lost_is_the_threshold_less_the_seconds_lost(
+        tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
+    """``--objective time_lost --threshold S``: each run's objective is ``S - time_lost``
+    (the summary's column), a failure when it is below 0, and the closing line says that the
+    least objective is not the seconds lost."""
+    out = tmp_path / "o"
+    code, text, err = run_cli(capsys, "search", str(_case(tmp_path, 1400.0)), "--case",
+                              "cross", *PARAMS, "--objective", "time_lost", "--threshold",
+                              "30", "--budget", "4", "--batch", "4", "--method", "random",
+                              "--keep", "0", "--scheduler", cluster["address"], "--out",
+                              str(out), "--no-progress")
+    assert code == 0, err
+    t = pd.read_parquet(out / "search.parquet")
+    assert t["time_lost"].notna().all()
+    np.testing.assert_allclose(t["objective"], 30.0 - t["time_lost"], rtol=0, atol=1e-9)
+    assert f"; {int((t['objective'] < 0).sum())} failures (objective < 0); " in text
+    assert (f"least objective {t['objective'].min():.4g} (time_lost: 30 s less the seconds "
+            "lost)") in text
+
+
 def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dict,
                                                     capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "o"
