@@ -461,8 +461,10 @@ def _search(args: argparse.Namespace) -> int:
     # time_lost's objective is the threshold less the seconds lost, not the seconds lost
     least = (f"least objective {best:.4g} (time_lost: {s.threshold:g} s less the seconds "
              "lost)" if s.objective == "time_lost" else f"least {s.objective} {best:.4g}")
+    kept = min(args.keep, int(t["objective"].notna().sum()))
+    worst = f"the worst {kept} in {args.out}/worst.csv" if kept else "no worst suite kept"
     print(f"{len(t)} runs in {args.out}/search.parquet; {fails} failures (objective < 0); "
-          f"{least}; the worst {min(args.keep, len(t))} in {args.out}/worst.csv")
+          f"{least}; {worst}")
     return EXIT_OK
 
 

@@ -213,6 +213,9 @@ def _outputs(s: Search, t: pd.DataFrame, base: pd.DataFrame | None,
         csv, tg = suite_text(scs)
         atomic_write(root / "worst.csv", lambda p: p.write_text(csv))
         atomic_write(root / "worst.targets.csv", lambda p: p.write_text(tg))
+    else:  # an earlier search's worst suite is not this one's
+        for name in ("worst.csv", "worst.targets.csv"):
+            (root / name).unlink(missing_ok=True)
     meta = {"command": ["shipcosim", *s.argv], "version": version(),
             "python": sys.version.split()[0], "seed": s.seed, "method": s.method,
             "objective": s.objective, "budget": s.budget, "batch": s.batch,
@@ -220,10 +223,28 @@ def _outputs(s: Search, t: pd.DataFrame, base: pd.DataFrame | None,
             "params": [[p.name, p.lo, p.hi] for p in s.params], "packages": _versions()}
     atomic_write(root / "search.json", lambda p: p.write_text(json.dumps(meta, indent=2) + "\n"))
     _progress_figure(t, base, root / "progress.png", s)
-    if scs:
-        from scenarios.study import run_file
+    _worst_run(root, bool(scs), warn)
 
-        run_file(root / "worst.csv", out=root / "worst", warn=warn)
+
+def _worst_run(root: Path, have: bool, warn: Callable[[str], None] | None) -> None:
+    """``worst/``, the run of ``worst.csv``, made aside and put in place whole
+    (docs/search.md, Outputs): it holds exactly this search's worst cases (not also an earlier
+    search's with a larger ``--keep``), and an interrupted one leaves the last whole one."""
+    import tempfile
+
+    from cosim.interrupt import remove_tree
+    from scenarios.study import run_file
+
+    stage = Path(tempfile.mkdtemp(prefix=".worst.", dir=root))
+    try:
+        if have:
+            run_file(root / "worst.csv", out=stage / "worst", warn=warn)
+        if (root / "worst").is_dir():
+            (root / "worst").rename(stage / "old")
+        if have:
+            (stage / "worst").rename(root / "worst")
+    finally:
+        remove_tree(stage)
 
 
 def _worst_case(s: Search, row: pd.Series, rank: int) -> Scenario:

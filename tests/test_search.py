@@ -262,6 +262,22 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
         assert abs(a["min_clearance_os"] - b["min_clearance_os"]) <= 1e-9
         assert a["steps"] == b["steps"]
     assert f"8 runs in {out}/search.parquet" in text
+    # the same search again with a smaller --keep: worst/ holds that suite only, no stale case
+    def keep(k: str) -> tuple[int, str, str]:
+        return run_cli(capsys, "search", str(tmp_path / "c.csv"), "--case", "cross", *PARAMS,
+                       "--budget", "8", "--batch", "4", "--method", "cem", "--keep", k,
+                       "--scheduler", cluster["address"], "--out", str(out), "--no-progress")
+
+    code, text, err = keep("1")
+    assert code == 0, err
+    assert pd.read_csv(out / "worst" / "summary.csv")["id"].tolist() == ["cross_worst1"]
+    assert not (out / "worst" / "cross_worst2").exists()
+    assert len(pd.read_csv(out / "worst.csv")) == 1
+    code, text, err = keep("0")
+    assert code == 0, err
+    assert text.rstrip().endswith("; no worst suite kept")
+    assert not any((out / n).exists() for n in ("worst", "worst.csv", "worst.targets.csv"))
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [".search-client"]
 
 
 def test_a_random_search_asks_for_more_before_its_batch_ends(
