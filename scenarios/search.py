@@ -191,14 +191,30 @@ def open_study(s: Search) -> Any:
                if s.method == "tpe" else optuna.samplers.RandomSampler(seed=s.seed))
     study = optuna.create_study(study_name=s.study, storage=storage, sampler=sampler,
                                 direction="minimize", load_if_exists=True)
-    box = [[p.name, p.lo, p.hi] for p in s.params]
-    if study.user_attrs.get("box") is None:
-        study.set_user_attr("box", box)
-        study.set_user_attr("objective", s.objective)
-    elif study.user_attrs["box"] != box:
-        raise SearchError(f"--storage {s.storage}: study {s.study} searches "
-                          f"{study.user_attrs['box']}, not {box}")
+    _same_search(s, study)
     return study
+
+
+def _same_search(s: Search, study: Any) -> None:
+    """A study is continued only by the search that made it: the same box, and the same
+    objective (with ``time_lost``, the same threshold), or its values would not compare."""
+    box = [[p.name, p.lo, p.hi] for p in s.params]
+    want: dict[str, Any] = {"box": box, "objective": s.objective}
+    if s.objective == "time_lost":
+        want["threshold"] = s.threshold
+    have = study.user_attrs
+    if have.get("box") is None:
+        for k, v in want.items():
+            study.set_user_attr(k, v)
+        return
+    for k, v in want.items():
+        if k in have and have[k] != v:
+            what = {"box": "", "objective": "the objective ", "threshold": "time_lost with the "
+                    "threshold "}[k]
+            raise SearchError(f"--storage {s.storage}: study {s.study} searches {what}"
+                              f"{have[k]}, not {v}")
+        if k not in have:  # a study made before the threshold was kept
+            study.set_user_attr(k, v)
 
 
 def _write_ahead(engine: Any) -> None:

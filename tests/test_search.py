@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -401,6 +402,36 @@ def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
     b = pd.read_parquet(tmp_path / "o2" / "search.parquet")
     assert set(a["client"]) == set(b["client"]) and len(set(a["client"])) == 2
     assert a["trial"].is_unique
+
+
+def test_a_study_is_continued_only_by_the_search_that_made_it(tmp_path: Path) -> None:
+    """One ``--study`` on one storage: the same box and objective continue it; another box,
+    another objective, or ``time_lost`` with another threshold is refused (their values
+    would be mixed in one study, its best and its worst suite)."""
+    from scenarios.searchspace import SearchError
+
+    db = f"sqlite:///{tmp_path / 's.db'}"
+
+    def search(obj: str, specs: list[str], threshold: float | None = None,
+               study: str = "S") -> Any:
+        return check_search(_case(tmp_path), "cross", specs, obj, 4, "random", tmp_path / "o",
+                            storage=db, study=study, threshold=threshold)
+
+    both, one = PARAMS[1::2], PARAMS[1:2]
+    open_study(search("min_clearance_os", both))
+    open_study(search("min_clearance_os", both))  # the same search: continued
+    open_study(search("time_lost", both, 300.0, "T"))
+    for s, says in [
+        (search("time_lost", both), "study S searches the objective min_clearance_os, not "
+         "time_lost"),
+        (search("min_clearance_os", one), "study S searches [['T1.tcpa', 200.0, 500.0], "
+         "['T1.dcpa', -300.0, 300.0]], not [['T1.tcpa', 200.0, 500.0]]"),
+        (search("time_lost", both, 600.0, "T"), "study T searches time_lost with the "
+         "threshold 300.0, not 600.0"),
+    ]:
+        with pytest.raises(SearchError) as e:
+            open_study(s)
+        assert str(e.value) == f"--storage {db}: {says}"
 
 
 def test_fail_stale_fails_only_this_folders_previous_client(tmp_path: Path) -> None:
