@@ -535,6 +535,11 @@ def _interrupted(e: KeyboardInterrupt) -> int:
             print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} runs "
                   f"of the search; search.parquet{where} lists them, its database keeps them; "
                   "rerun the same command to continue", file=sys.stderr)
+        elif e.what == "outputs":
+            print(f"shipcosim: interrupted by {name} while writing the search's outputs; its "
+                  f"{e.total} runs are in search.parquet{where} and its database, worst/ is "
+                  "as it was; rerun the same command to write the rest (the search's runs are "
+                  "not run again)", file=sys.stderr)
         elif e.what == "runs":
             print(f"shipcosim: interrupted by {name} after {len(e.completed)} of {e.total} runs "
                   f"of the sweep; sweep.parquet{where} lists the complete ones; rerun the same "

@@ -74,7 +74,14 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
             tb = table(compare, base)
             atomic_write(root / "search_random.parquet",
                          lambda p: tb.to_parquet(p, index=False))
-    _outputs(s, t, tb, warn)
+    try:
+        _outputs(s, t, tb, warn)
+    except KeyboardInterrupt as e:  # the runs are kept: only the outputs after them are not
+        from cosim.interrupt import requested
+        from scenarios.study import RunInterrupted
+
+        raise RunInterrupted(requested() or str(e) or "SIGINT", [], len(t), root,
+                             "outputs") from None
     return t
 
 

@@ -477,6 +477,40 @@ def test_ctrl_c_leaves_a_consistent_database_and_table(tmp_path: Path,
     assert len(t) == n["COMPLETE"] + n.get("FAIL", 0)
 
 
+def test_ctrl_c_while_the_worst_suite_runs_keeps_the_search(tmp_path: Path,
+                                                          cluster: dict) -> None:
+    """SIGINT once every run has finished, while the worst suite runs: exit 130 with one line
+    that says the runs are kept (not "nothing was written", not a staging folder that is
+    gone), search.parquet with every run, no staging folder left, no worst/ half made."""
+    out = tmp_path / "o"
+    argv = _cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS, "--budget",
+                "4", "--batch", "4", "--method", "random", "--scheduler", cluster["address"],
+                "--keep", "2", "--out", str(out), "--no-progress")
+    p = subprocess.Popen(argv, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120 and not list(out.glob(".worst.*/worst")):
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert one_line(err) == (
+        f"shipcosim: interrupted by SIGINT while writing the search's outputs; its 4 runs are "
+        f"in search.parquet in {out} and its database, worst/ is as it was; rerun the same "
+        "command to write the rest (the search's runs are not run again)")
+    assert len(pd.read_parquet(out / "search.parquet")) == 4
+    assert _count(out / "search.db") == {"COMPLETE": 4}
+    assert sorted(q.name for q in out.iterdir() if q.name.startswith(".")) == [
+        ".search-client"]
+    assert not (out / "worst").exists()
+
+
+def one_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
 def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
     """Its own scheduler and two workers (no nanny): one is SIGKILLed mid-search; the
     scheduler gives its runs to the other, and the study ends with every run finished once."""
