@@ -52,7 +52,24 @@ def parse_params(specs: Sequence[str], sc: Scenario) -> list[Param]:
         if any(p.name == name for p in out):
             raise SearchError(f"--param {name}: given twice")
         out.append(_param(name, lo, hi, sc))
+    _moving_at_cpa(out, sc)
     return out
+
+
+def _moving_at_cpa(params: Sequence[Param], sc: Scenario) -> None:
+    """A target placed by ``tcpa`` must be moving at its closest approach: the box's least
+    ``tcpa`` not before its latest ``t_start`` (docs/equations.md §14: before ``t_start`` it
+    waits at its start, so the straight-line approach would not happen)."""
+    for p in params:
+        if p.field != "tcpa":
+            continue
+        t = next(t for t in sc.targets if t.name == p.target)
+        start = next((q.hi for q in params if q.target == p.target and q.field == "t_start"),
+                     float(t.t_start))
+        if p.lo < start:
+            raise SearchError(f"--param {p.name}: lo = {p.lo:g} is before {p.target}'s "
+                              f"t_start (up to {start:g} s): the target would still wait at "
+                              "its start at the closest approach")
 
 
 def _param(name: str, lo: float, hi: float, sc: Scenario) -> Param:
