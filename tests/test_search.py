@@ -220,6 +220,34 @@ def test_a_search_never_replaces_what_it_did_not_write(
 
 
 # ================================================================ end to end on a cluster
+def test_a_design_that_fails_is_an_error_not_a_pass(tmp_path: Path, cluster: dict,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    """A plug-in design that raises stops each run on an error: the search says how many,
+    exits 1 as a sweep does, and does not print a least objective it does not have."""
+    (tmp_path / "boom.py").write_text(
+        "from guidance.plugin import Command, Nominal\n"
+        "class Boom(Nominal):\n"
+        "    name = 'boom_search'\n"
+        "    def command(self, s):\n"
+        "        if s.t > 10:\n"
+        "            raise RuntimeError('kaboom')\n"
+        "        return Command(course=s.path.course, speed=s.u_d)\n")
+    csv = _case(tmp_path, 100.0)
+    csv.write_text(csv.read_text().replace(",los,", ",boom_search,"))
+    out = tmp_path / "o"
+    code, text, err = run_cli(capsys, "search", str(csv), "--case", "cross", *PARAMS,
+                              "--budget", "2", "--batch", "2", "--method", "random", "--keep",
+                              "2", "--plugin", str(tmp_path / "boom.py"), "--scheduler",
+                              cluster["address"], "--out", str(out), "--no-progress")
+    assert code == 1, err
+    t = pd.read_parquet(out / "search.parquet")
+    assert (t["stop_reason"] == "error").all() and t["objective"].isna().all()
+    assert t["error"].str.contains("kaboom").all()
+    assert text.strip() == (f"2 runs in {out}/search.parquet; 0 failures (objective < 0); 2 "
+                            "stopped on an error (search.parquet, column error); no objective "
+                            "(no run finished without an error); no worst suite kept")
+
+
 def test_time_lost_is_the_threshold_less_the_seconds_lost(
         tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
     """``--objective time_lost --threshold S``: each run's objective is ``S - time_lost``
