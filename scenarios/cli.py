@@ -428,6 +428,10 @@ def _add_search(sub: Any) -> None:
                    "worst.csv and their folders (default 5)")
     s.add_argument("--compare", choices=("random",), help="also run the random baseline on "
                    "the same budget and draw it beside")
+    s.add_argument("--resume", action="store_true", help="continue the study where it "
+                   "stopped (the default)")
+    s.add_argument("--force", action="store_true", help="start the study afresh: its earlier "
+                   "runs are deleted from the storage")
     s.add_argument("--targets", metavar="FILE.csv", help="the targets file")
     s.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to reach --scheduler")
@@ -452,7 +456,7 @@ def _search(args: argparse.Namespace) -> int:
     if args.compare and s.method == "random":
         raise SearchError("--compare random: the search's own --method is random already "
                           "(the baseline would be the same runs again)")
-    s = dataclasses.replace(s, argv=list(args.argv))
+    s = dataclasses.replace(s, argv=list(args.argv), force=args.force)
     t = run_search(s, args.workers, args.scheduler, not args.no_progress, args.timeout,
                    compare_of(s) if args.compare else None,
                    warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))

@@ -78,6 +78,8 @@ class Search:
     keep: int
     plugins: tuple[tuple[str, str | None], ...] = ()
     argv: list[str] = field(default_factory=list)
+    #: ``--force``: the study is started afresh, its earlier trials deleted
+    force: bool = False
 
     def values(self, x: np.ndarray) -> dict[str, float]:
         """A point of the unit box as parameter values."""
@@ -189,6 +191,11 @@ def open_study(s: Search) -> Any:
             time.sleep(0.2 * (attempt + 1))
     sampler = (optuna.samplers.TPESampler(seed=s.seed, n_startup_trials=min(10, s.budget))
                if s.method == "tpe" else optuna.samplers.RandomSampler(seed=s.seed))
+    if s.force:
+        try:
+            optuna.delete_study(study_name=s.study, storage=storage)
+        except KeyError:  # no such study yet
+            pass
     study = optuna.create_study(study_name=s.study, storage=storage, sampler=sampler,
                                 direction="minimize", load_if_exists=True)
     _same_search(s, study)

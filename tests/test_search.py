@@ -465,6 +465,28 @@ def test_a_study_is_continued_only_by_the_search_that_made_it(tmp_path: Path) ->
         assert str(e.value) == f"--storage {db}: {says}"
 
 
+def test_force_starts_the_study_afresh_and_resume_is_the_default(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``--force`` deletes the study's earlier trials (another study in the same storage is
+    kept); ``--resume``, the default as in a sweep, is taken and keeps them."""
+    import dataclasses
+
+    db = f"sqlite:///{tmp_path / 's.db'}"
+    s = check_search(_case(tmp_path), "cross", PARAMS[1::2], "min_clearance_os", 4, "random",
+                     tmp_path / "o", storage=db, study="S")
+    other = dataclasses.replace(s, study="other")
+    for x in (s, other):
+        study = open_study(x)
+        for t in ask(x, study, method("random", 2, 0, 2), 3, new_client(), 0):
+            tell(x, study, t, 5.0)
+    assert finished(open_study(s)) == (3, 0)
+    assert finished(open_study(dataclasses.replace(s, force=True))) == (0, 0)
+    assert finished(open_study(other)) == (3, 0)
+    code, _, err = run_cli(capsys, "search", str(_case(tmp_path)), "--case", "cross",
+                           "--param", "T1.tcpa=5:1", "--resume", "--out", str(tmp_path / "p"))
+    assert code == 2 and one_error_line(err).startswith("--param T1.tcpa: lo = 5 must be")
+
+
 def test_fail_stale_fails_only_this_folders_previous_client(tmp_path: Path) -> None:
     """``tpe``'s candidates are trials running in the study while they run: the ones this
     folder's previous client left are failed, another client's are left alone.  The other
