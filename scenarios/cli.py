@@ -445,7 +445,7 @@ def _search(args: argparse.Namespace) -> int:
     import dataclasses
 
     from scenarios.search import check_search
-    from scenarios.searchrun import compare_of, run_search
+    from scenarios.searchrun import closing_line, compare_of, run_search
     from scenarios.searchspace import SearchError
     from scenarios.sweep import check_options
 
@@ -460,20 +460,8 @@ def _search(args: argparse.Namespace) -> int:
     t = run_search(s, args.workers, args.scheduler, not args.no_progress, args.timeout,
                    compare_of(s) if args.compare else None,
                    warn=lambda m: print(f"shipcosim: warning: {m}", file=sys.stderr))
-    fails = int((t["objective"] < 0).sum())
-    errors = int((t["stop_reason"] == "error").sum()) if "stop_reason" in t else 0
-    best = t["objective"].min() if len(t) else float("nan")
-    # time_lost's objective is the threshold less the seconds lost, not the seconds lost
-    least = (f"least objective {best:.4g} (time_lost: {s.threshold:g} s less the seconds "
-             "lost)" if s.objective == "time_lost" else f"least {s.objective} {best:.4g}")
-    if best != best:
-        least = "no objective (no run finished without an error)"
-    kept = min(args.keep, int(t["objective"].notna().sum()))
-    worst = f"the worst {kept} in {args.out}/worst.csv" if kept else "no worst suite kept"
-    stopped = f"{errors} stopped on an error" + (" (search.parquet, column error)"
-                                                  if errors else "")
-    print(f"{len(t)} runs in {args.out}/search.parquet; {fails} failures (objective < 0); "
-          f"{stopped}; {least}; {worst}")
+    line, errors = closing_line(s, t, args.out)
+    print(line)
     return EXIT_CASE_ERROR if errors else EXIT_OK
 
 

@@ -348,6 +348,25 @@ def _progress_figure(t: pd.DataFrame, base: pd.DataFrame | None, path: Path,
     plt.close(fig)
 
 
+def closing_line(s: Search, t: pd.DataFrame, out: str) -> tuple[str, int]:
+    """The line a search ends with (docs/search.md) and its runs that stopped on an error:
+    the failures, those runs, the least objective (for ``time_lost``, said to be the threshold
+    less the seconds lost) and the worst suite kept."""
+    fails = int((t["objective"] < 0).sum())
+    errors = int((t["stop_reason"] == "error").sum()) if "stop_reason" in t else 0
+    best = t["objective"].min() if len(t) else float("nan")
+    least = (f"least objective {best:.4g} (time_lost: {s.threshold:g} s less the seconds "
+             "lost)" if s.objective == "time_lost" else f"least {s.objective} {best:.4g}")
+    if best != best:
+        least = "no objective (no run finished without an error)"
+    kept = min(s.keep, int(t["objective"].notna().sum()))
+    worst = f"the worst {kept} in {out}/worst.csv" if kept else "no worst suite kept"
+    stopped = f"{errors} stopped on an error" + (" (search.parquet, column error)"
+                                                  if errors else "")
+    return (f"{len(t)} runs in {out}/search.parquet; {fails} failures (objective < 0); "
+            f"{stopped}; {least}; {worst}"), errors
+
+
 def compare_of(s: Search) -> Search:
     """The random baseline of ``s``: the same box, budget and seed, its own study."""
     import dataclasses
