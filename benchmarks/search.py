@@ -3,7 +3,10 @@ two-target crossing from both bows with the thesis design (unicycle, modified ob
 an own-ship collision is rare (about 2 % of the box: T1 from starboard, T2 from port, each with
 ``tcpa`` in 300–1200 s and ``dcpa`` in ±1000 m). For each seed, ``cem`` and ``random`` get the
 same budget; printed: the runs each needed to the first own-ship collision (objective
-``min_clearance_os`` < 0), the failures found, and the medians with their ratio (the target:
+``min_clearance_os`` < 0), counted in the order the runs finished and, in brackets, in the
+order the method proposed them (``search.parquet``'s ``candidate``: within a batch the
+finishing order changes from one measurement to the next, the proposed order does not), the
+failures found, and the medians with their ratio (the target:
 ``cem`` finds one within 150 runs for at least 4 of 5 seeds, at most half of ``random``'s
 median). A method that finds none within the budget counts as budget + 1. With ``--seeds N``
 above 5 the figures are printed for seeds 1-5 and for all ``N``: with a collision in about 2 %
@@ -52,8 +55,10 @@ PARAMS = ["T1.tcpa=300:1200", "T1.dcpa=-1000:1000", "T2.tcpa=300:1200", "T2.dcpa
 
 
 def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path
-                  ) -> tuple[int, int, float]:
-    """Runs to the first failure (budget + 1 if none), failures found, wall time [s]."""
+                  ) -> tuple[int, int, float, int]:
+    """Runs to the first failure counted in the order the runs finished (budget + 1 if none),
+    failures found, wall time [s], and runs to the first failure counted in the order the
+    method proposed them (its ``candidate`` numbers: the same for every measurement)."""
     from scenarios.search import check_search
     from scenarios.searchrun import run_search
 
@@ -63,9 +68,12 @@ def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path
     t0 = time.perf_counter()
     t = run_search(s, workers=workers)
     wall = time.perf_counter() - t0
-    v = t.sort_values("trial")["objective"].to_numpy()
-    fails = [i for i, x in enumerate(v, start=1) if x < 0]
-    return (fails[0] if fails else budget + 1), len(fails), wall
+    firsts = []
+    for order in ("trial", "candidate"):  # (a tree from before the candidate column: trial)
+        v = t.sort_values(order if order in t else "trial")["objective"].to_numpy()
+        fails = [i for i, x in enumerate(v, start=1) if x < 0]
+        firsts.append(fails[0] if fails else budget + 1)
+    return firsts[0], len(fails), wall, firsts[1]
 
 
 def _run_plain(sc: object) -> float:
@@ -112,39 +120,43 @@ def _print_overhead(m: dict[str, float], n: int, workers: int) -> None:
 
 
 def seeds(args: argparse.Namespace, tmp: Path, echo: bool = True
-          ) -> dict[str, list[tuple[int, int, float]]]:
+          ) -> dict[str, list[tuple[int, int, float, int]]]:
     """Each method's (first failure, failures, wall) for seeds 1 to ``args.seeds``."""
     methods = args.methods.split(",")
-    res: dict[str, list[tuple[int, int, float]]] = {m: [] for m in methods}
+    res: dict[str, list[tuple[int, int, float, int]]] = {m: [] for m in methods}
     if echo:
-        print(f"{'seed':>4} {'cem: first':>11} {'failures':>9} {'random: first':>14} "
-              f"{'failures':>9}")
+        print(f"{'seed':>4} {'cem: first':>11} {'(asked)':>8} {'failures':>9} "
+              f"{'random: first':>14} {'(asked)':>8} {'failures':>9}")
     for seed in range(1, args.seeds + 1):
         for m in methods:
             res[m].append(first_failure(m, seed, args.budget, args.workers, tmp))
-        c, r = (res[m][-1] if m in res else (0, 0, 0.0) for m in ("cem", "random"))
+        c, r = (res[m][-1] if m in res else (0, 0, 0.0, 0) for m in ("cem", "random"))
         if echo:
-            print(f"{seed:4d} {c[0]:11d} {c[1]:9d} {r[0]:14d} {r[1]:9d}", flush=True)
+            print(f"{seed:4d} {c[0]:11d} {c[3]:8d} {c[1]:9d} {r[0]:14d} {r[3]:8d} {r[1]:9d}",
+                  flush=True)
     return res
 
 
-def medians(res: dict[str, list[tuple[int, int, float]]], n: int, budget: int
-            ) -> tuple[int, float, float]:
-    """Over seeds 1 to ``n``: the seeds on which cem found a failure, both medians."""
-    med = {m: statistics.median(x[0] for x in v[:n]) for m, v in res.items()}
+def medians(res: dict[str, list[tuple[int, int, float, int]]], n: int, budget: int,
+            order: int = 0) -> tuple[int, float, float]:
+    """Over seeds 1 to ``n``: the seeds on which cem found a failure, both medians (of the
+    runs counted in the order they finished, or with ``order=3`` proposed)."""
+    med = {m: statistics.median(x[order] for x in v[:n]) for m, v in res.items()}
     return sum(x[0] <= budget for x in res["cem"][:n]), med["cem"], med["random"]
 
 
-def _print_seeds(res: dict[str, list[tuple[int, int, float]]], args: argparse.Namespace
+def _print_seeds(res: dict[str, list[tuple[int, int, float, int]]], args: argparse.Namespace
                  ) -> None:
     if set(res) != {"cem", "random"}:
         return
     print()
     for n in sorted({min(5, args.seeds), args.seeds}):
         found, c, r = medians(res, n, args.budget)
+        _, ca, ra = medians(res, n, args.budget, order=3)
         print(f"seeds 1-{n}: cem found a collision within {args.budget} runs for {found} of "
               f"{n}; median runs to the first: cem {c:g}, random {r:g}, ratio {c / r:.3f} "
-              "(target <= 0.5)")
+              f"(target <= 0.5); counted as proposed: cem {ca:g}, random {ra:g}, ratio "
+              f"{ca / ra:.3f}")
     walls = [x[2] for v in res.values() for x in v]
     print(f"wall per search: {statistics.mean(walls):.1f} s ({args.budget} runs, "
           f"{args.workers} workers)")
@@ -198,7 +210,7 @@ def against(args: argparse.Namespace, argv: list[str], tmp: Path) -> None:
         print(f"search wall ratio ({b} over this): {best[b]['search'] / best[a]['search']:.3f}")
         return
     print(f"{'tree':12s} {'seeds':>6s} {'cem found':>10s} {'cem median':>11s} "
-          f"{'random median':>14s} {'ratio':>7s}")
+          f"{'random median':>14s} {'ratio':>7s}   (runs counted as they finished)")
     for k, v in got.items():
         res = {m: [tuple(x) for x in r] for m, r in v[0].items()}
         for n in sorted({min(5, args.seeds), args.seeds}):

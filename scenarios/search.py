@@ -303,14 +303,16 @@ def ask(s: Search, study: Any, meth: Method | None, n: int, client: str,
         out = []
         for _ in range(n):
             t = study.ask(distributions(s))
-            t.set_user_attr("meta", m)
-            out.append(Pending({k: float(v) for k, v in t.params.items()}, m, t))
+            mt = m | {"candidate": t.number}
+            t.set_user_attr("meta", mt)
+            out.append(Pending({k: float(v) for k, v in t.params.items()}, mt, t))
         return out
     if trials is None:
         trials = study.get_trials(deepcopy=False)
     base = len(trials) + offset
-    return [Pending(s.values(np.clip(x, 0.0, 1.0)), m)
-            for x in meth.ask(list(range(base, base + n)), history(s, study, trials))]
+    nums = list(range(base, base + n))
+    return [Pending(s.values(np.clip(x, 0.0, 1.0)), m | {"candidate": k})
+            for k, x in zip(nums, meth.ask(nums, history(s, study, trials)))]
 
 
 def tell(s: Search, study: Any, p: Pending, value: float,
@@ -337,7 +339,8 @@ def tell(s: Search, study: Any, p: Pending, value: float,
 
 
 def meta(t: Any) -> dict[str, Any]:
-    """A trial's ``client``, ``batch`` and ``method`` (set when it was asked for)."""
+    """A trial's ``client``, ``batch``, ``method`` and ``candidate`` (the number the method
+    gave it when it proposed it; set when it was asked for)."""
     m = t.user_attrs.get("meta")
     return m if isinstance(m, dict) else {}
 
@@ -382,11 +385,13 @@ def table(s: Search, study: Any) -> pd.DataFrame:
                                                     for p in s.params}}
         r |= {"objective": t.value if t.state == TrialState.COMPLETE else math.nan,
               "method": m.get("method", ""), "batch": m.get("batch", 0),
+              "candidate": int(m.get("candidate", t.number)),
               "client": m.get("client", ""), "run_wall_s": run.get("wall_s"),
               "rule_broken": run.get("rule_broken", "")}
         r |= {c: summ.get(c) for c in SUMMARY_ALL}
         rows.append(r)
-    cols = ["trial", *[p.name for p in s.params], "objective", "method", "batch", "client",
+    cols = ["trial", *[p.name for p in s.params], "objective", "method", "batch", "candidate",
+            "client",
             "run_wall_s", "rule_broken", *SUMMARY_ALL]
     return pd.DataFrame(rows, columns=cols)
 

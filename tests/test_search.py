@@ -316,8 +316,8 @@ def test_a_random_search_asks_for_more_before_its_batch_ends(
         tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
     """``random`` keeps the cluster fed: half a batch in flight, half a batch more is asked
     for (batches of 4, 2, 2, 2 for a budget of 10), and still every seeded point is run once:
-    the ``n``-th uniform draw of ``(seed, n)`` for n = 0..9, none twice, none skipped; the
-    database is in write-ahead-log mode."""
+    the ``n``-th uniform draw of ``(seed, n)`` for n = 0..9, none twice, none skipped, its
+    ``candidate`` column ``n``; the database is in write-ahead-log mode."""
     out = tmp_path / "o"
     code, _, err = run_cli(capsys, "search", str(_case(tmp_path, 200.0)), "--case", "cross",
                            *PARAMS, "--budget", "10", "--batch", "4", "--method", "random",
@@ -330,6 +330,12 @@ def test_a_random_search_asks_for_more_before_its_batch_ends(
         np.random.default_rng([3, n]).uniform(size=2) for n in range(10))}
     got = {(round(a, 9), round(b, 9)) for a, b in zip(t["T1.tcpa"], t["T1.dcpa"])}
     assert got == want
+    # each run's `candidate` is the number the method drew it with, whatever order it finished
+    for _, row in t.iterrows():
+        x = np.random.default_rng([3, int(row["candidate"])]).uniform(size=2)
+        assert (row["T1.tcpa"], row["T1.dcpa"]) == pytest.approx(
+            (200.0 + 300.0 * x[0], -300.0 + 600.0 * x[1]), abs=1e-9)
+    assert sorted(t["candidate"]) == list(range(10))
     with sqlite3.connect(out / "search.db") as db:
         assert db.execute("PRAGMA journal_mode").fetchone() == ("wal",)
 
