@@ -193,9 +193,11 @@ class SystemBuilder:
         an input of B with direct feedthrough.
         """
         edges: dict[str, list[Connection]] = {n: [] for n in self._slaves}
+        # each slave's sets once, not once per connection: a slave's are made from all its
+        # (input, output) pairs, and a ship with many targets has hundreds of each
+        sets = {n: s.feedthrough_sets() for n, s in self._slaves.items()}
         for c in self._connections:
-            a, b = self._slaves[c.src_slave], self._slaves[c.dst_slave]
-            if c.src in a.feedthrough_outputs and c.dst in b.feedthrough_inputs:
+            if c.src in sets[c.src_slave][1] and c.dst in sets[c.dst_slave][0]:
                 edges[c.src_slave].append(c)
         order: list[str] = []
         mark: dict[str, int] = {}

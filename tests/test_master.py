@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -567,3 +568,68 @@ def test_hot_calls_are_refused_outside_the_ready_state() -> None:
     c.terminate()
     with pytest.raises(SlaveStateError, match="called while terminated"):
         c.hot_calls()
+
+
+class _Legacy(PythonSlave):
+    """A slave that declares its feedthrough outputs the old way, not as pairs."""
+
+    def __init__(self) -> None:
+        super().__init__("legacy", [Variable("a", "input", "m", 0.0),
+                                    Variable("b", "input", "m", 0.0),
+                                    Variable("y", "output", "m", 0.0),
+                                    Variable("z", "output", "m", 0.0)])
+
+    @property
+    def feedthrough_outputs(self) -> frozenset[str]:
+        return frozenset({"y"})
+
+    def _do_step(self, t: float, h: float) -> None:
+        pass
+
+
+class _Sink(PythonSlave):
+    """Inputs and no output: no pair, so no feedthrough input either."""
+
+    def __init__(self) -> None:
+        super().__init__("sink", [Variable("u", "input", "m", 0.0)])
+
+    def _do_step(self, t: float, h: float) -> None:
+        pass
+
+
+class _Lag(Gain):
+    """An input and an output, and no feedthrough declared."""
+
+    feedthrough = False
+
+
+def test_the_feedthrough_sets_the_order_uses_are_those_of_the_pairs(fmu2: Path) -> None:
+    """The publish order reads each slave's ``feedthrough_sets()``, made without listing
+    every (input, output) pair: for every slave of the project's own cases (a thesis case, the
+    ship-level filter, an Imazu case with targets, a case with 40 targets), the raw FMU, the
+    plant behind its port map, a block, slaves without feedthrough, with inputs only and one
+    that declares its outputs the old way, they are the inputs and outputs of
+    ``feedthrough_pairs`` (those ``feedthrough_inputs`` and ``feedthrough_outputs`` give)."""
+    from scenarios.scenario import build, load
+
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+    slaves = [FMUSlave(fmu2, "plant"), ShipPlant(fmu2), Ctrl(), Src(), Gain("g"), _Legacy(),
+              _Sink(), _Lag("lag"), _loop_block(fmu2).as_slave("ship")]
+    cases = [s for s in load(root / "thesis.csv") if s.id in ("7.3.1", "7.3.1-ship")]
+    cases += [s for s in load(root / "imazu.csv") if s.id == "imazu_21"]
+    (many,) = [s for s in load(root / "imazu.csv") if s.id == "imazu_1"]
+    t0 = many.targets[0]
+    cases.append(replace(many, targets=tuple(replace(t0, name=f"T{i}", y=t0.y + 400.0 * i)
+                                             for i in range(40))))
+    for sc in cases:
+        system, _ = build(sc)
+        slaves += system.slaves.values()
+    for s in slaves:
+        ins, outs = s.feedthrough_sets()
+        assert (ins, outs) == (s.feedthrough_inputs, s.feedthrough_outputs), s.name
+        if not isinstance(s, _Legacy) and type(s).__name__ != "Block":
+            assert ins == {i for i, _ in s.feedthrough_pairs}, s.name
+            assert outs == {o for _, o in s.feedthrough_pairs}, s.name
+    assert _Legacy().feedthrough_sets() == (frozenset({"a", "b"}), frozenset({"y"}))
+    vs = [s for s in slaves if s.name == "vs"][-1]
+    assert len(vs.feedthrough_sets()[0]) >= 40 * 4  # the VS reads every target's state
