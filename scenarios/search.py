@@ -42,11 +42,13 @@ DB_FILES = ("search.db", "search.db-wal", "search.db-shm", "search.db-journal")
 
 
 def objective(name: str, row: dict[str, Any], encounters: Sequence[dict[str, Any]],
-              threshold: float = TIME_LOST) -> float:
+              threshold: float = TIME_LOST, horizon: float | None = None) -> float:
     """The objective of one run (docs/search.md): the least clearance [m]; ``colreg``, the
     least over the targets of ``cpa_os`` where the rule held and ``-1 - max(0, -cpa_os)``
-    where it was broken [m]; ``time_lost``, ``threshold - time_lost`` [s] (``-threshold`` for
-    a run that did not reach its path's end).  ``nan`` for a run that stopped on an error."""
+    where it was broken [m]; ``time_lost``, ``threshold - time_lost`` [s], and for a run that
+    did not reach its path's end ``min(-threshold, threshold - horizon)`` (``horizon`` the
+    case's ``t_end``: below every run that arrived, whose time lost is less than it).  ``nan``
+    for a run that stopped on an error."""
     if row.get("stop_reason") == "error":
         return math.nan
     if name in ("min_clearance_os", "min_clearance_vs"):
@@ -54,7 +56,9 @@ def objective(name: str, row: dict[str, Any], encounters: Sequence[dict[str, Any
     if name == "time_lost":
         lost = row.get("time_lost")
         ok = isinstance(lost, int | float) and math.isfinite(float(lost))
-        return threshold - float(lost) if ok else -threshold  # type: ignore[arg-type]
+        if ok:
+            return threshold - float(lost)  # type: ignore[arg-type]
+        return -threshold if horizon is None else min(-threshold, threshold - horizon)
     scores = [float(e["cpa_os"]) if e["colreg_ok"] else -1.0 - max(0.0, -float(e["cpa_os"]))
               for e in encounters]
     return min(scores) if scores else float(row["min_clearance_os"])
@@ -363,12 +367,25 @@ def record(s: Search, study: Any, p: Pending, result: dict[str, Any], wall: floa
     from scenarios.sweepout import jsonable
 
     row = result["row"]
-    value = objective(s.objective, row, result.get("encounters", ()), s.threshold)
+    value = objective(s.objective, row, result.get("encounters", ()), s.threshold,
+                      horizon(s, p.params))
     broken = ",".join(f"{e['target']}:{e['encounter']}" for e in result.get("encounters", ())
                       if not e.get("colreg_ok", True))
     tell(s, study, p, value,
          {"run": {"row": jsonable(row), "wall_s": wall, "rule_broken": broken}})
     return value
+
+
+def horizon(s: Search, params: dict[str, float]) -> float:
+    """The simulated time [s] of the search's case at ``params`` (its ``t_end``, or the
+    default made from the path and ``u_d``, either of which a search may set)."""
+    import dataclasses
+
+    from scenarios.scenario import t_end_of
+
+    over = {k: float(params[k]) for k in ("t_end", "u_d") if k in params}
+    sc = s.scenario
+    return t_end_of(dataclasses.replace(sc, opts=sc.opts | over) if over else sc)
 
 
 def table(s: Search, study: Any) -> pd.DataFrame:

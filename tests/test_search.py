@@ -99,7 +99,31 @@ def test_the_colreg_objective_is_the_least_target_score() -> None:
     assert objective("colreg", row, [ok, {"cpa_os": -30.0, "colreg_ok": False}]) == -31.0
     assert objective("time_lost", row | {"time_lost": 200.0}, [], 600.0) == 400.0
     assert objective("time_lost", row | {"time_lost": math.nan}, [], 600.0) == -600.0
+    # a run that never arrived ranks below every run that did, however late: with t_end
+    # 2400 s an arrival loses less than 2400 s (objective above -1800), so it scores -1800
+    never = objective("time_lost", row | {"time_lost": math.nan}, [], 600.0, 2400.0)
+    assert never == -1800.0
+    assert never < objective("time_lost", row | {"time_lost": 2399.0}, [], 600.0, 2400.0)
+    assert objective("time_lost", row | {"time_lost": math.nan}, [], 600.0, 900.0) == -600.0
     assert math.isnan(objective("min_clearance_os", {"stop_reason": "error"}, []))
+
+
+def test_the_horizon_is_the_cases_t_end_at_the_searched_values(tmp_path: Path) -> None:
+    """A run that never arrived scores against the case's simulated time: its ``t_end``, the
+    searched ``t_end``, or without one 3 path lengths at the searched ``u_d`` plus 100 s."""
+    from scenarios.search import horizon
+
+    def search(csv: Path, specs: list[str]) -> Any:
+        return check_search(csv, "cross", specs, "time_lost", 4, "random", tmp_path / "o")
+
+    s = search(_case(tmp_path, 700.0), PARAMS[1::2])
+    assert horizon(s, {"T1.tcpa": 300.0, "T1.dcpa": 0.0}) == 700.0
+    s = search(_case(tmp_path, 700.0), ["t_end=400:900"])
+    assert horizon(s, {"t_end": 812.5}) == 812.5
+    csv = _case(tmp_path)
+    csv.write_text(csv.read_text().replace(",t_end\n", "\n").replace(",500.0\n", "\n"))
+    s = search(csv, ["u_d=1:4"])
+    assert horizon(s, {"u_d": 2.5}) == pytest.approx(3.0 * 2000.0 / 2.5 + 100.0)
 
 
 # ================================================================ the methods, synthetic
