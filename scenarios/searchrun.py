@@ -242,6 +242,9 @@ def _worst_run(root: Path, have: bool, warn: Callable[[str], None] | None) -> No
     from cosim.interrupt import remove_tree
     from scenarios.study import run_file
 
+    for old in root.glob(".worst.*"):  # what a search killed while it swapped left behind
+        if old.is_dir() and not old.is_symlink():
+            remove_tree(old)
     stage = Path(tempfile.mkdtemp(prefix=".worst.", dir=root))
     try:
         if have:

@@ -324,8 +324,11 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
                        "--budget", "8", "--batch", "4", "--method", "cem", "--keep", k,
                        "--scheduler", cluster["address"], "--out", str(out), "--no-progress")
 
+    (out / ".worst.left").mkdir()  # as a search killed while it swapped worst/ leaves it
+    (out / ".worst.left" / "old").mkdir()
     code, text, err = keep("1")
     assert code == 0, err
+    assert not (out / ".worst.left").exists()
     assert pd.read_csv(out / "worst" / "summary.csv")["id"].tolist() == ["cross_worst1"]
     assert not (out / "worst" / "cross_worst2").exists()
     assert len(pd.read_csv(out / "worst.csv")) == 1
