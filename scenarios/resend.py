@@ -13,6 +13,8 @@ from typing import Any
 
 #: how many times a run the cluster lost is sent again before it counts as failed
 RESUBMITS = 3
+#: the longest a wait for a run goes without looking for a first SIGINT or SIGTERM [s]
+POLL = 0.1
 
 
 class Submitter:
@@ -57,3 +59,24 @@ class Submitter:
             return f"lost by the cluster {self.sent[name]} times ({e})"
         except KilledWorker as e:
             return f"KilledWorker: {e}"
+
+
+def next_done(ac: Any, futs: dict[Any, Any]) -> Any:
+    """The next finished future of ``ac`` (a Dask ``as_completed`` over the futures ``futs``
+    in flight), ``None`` when none is left.  While it waits, a first SIGINT or SIGTERM is acted
+    on within :data:`POLL` seconds (:func:`cosim.interrupt.check`), not only once a run comes
+    back: a run that never ends (a plug-in whose call never returns, on a worker) would
+    otherwise hold a sweep or a search for ever (docs/sweeps.md)."""
+    from dask.distributed import wait
+
+    from cosim.interrupt import check
+
+    while not ac.has_ready():
+        check()
+        if ac.is_empty():
+            return None
+        try:
+            wait(list(futs), timeout=POLL, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            pass
+    return next(ac)

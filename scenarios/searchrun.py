@@ -17,7 +17,7 @@ import pandas as pd
 from cosim.files import atomic_write, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
-from scenarios.resend import Submitter
+from scenarios.resend import Submitter, next_done
 from scenarios.search import (
     Pending,
     Search,
@@ -121,7 +121,7 @@ def _loop(s: Search, study: Any, cl: Any, client: str, progress: bool) -> None:
                     ac.add(sub.submit((t, r, time.perf_counter()), r, spec))
                 if not sub.futs:
                     break
-            f = next(ac)
+            f = next_done(ac, sub.futs)
             t, r, t0 = sub.futs.pop(f)
             result = _result(sub, f, r)
             if result is None:  # lost by the cluster: sent again (scenarios.resend)

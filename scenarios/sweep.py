@@ -35,7 +35,7 @@ from cosim.errors import BudgetError
 from cosim.files import atomic_write, read_regular, writable_dir
 from cosim.units import osp_sidecar
 from scenarios import version
-from scenarios.resend import Submitter
+from scenarios.resend import Submitter, next_done
 from scenarios.scenario import (
     SUMMARY_ALL,
     load,
@@ -494,21 +494,20 @@ def _compute(cl: Cluster, todo: list[Run], specs: dict[str, ShipSpec],
             sub.submit(x, x, specs[x.run_id])
         bar = _bar(len(sub.futs)) if progress else None
         ac = as_completed(list(sub.futs))
-        while not ac.is_empty():
-            # blocks until a run is back: a first SIGINT/SIGTERM only records itself and is
-            # acted on here, at the latest one run later (cosim.interrupt)
-            for f in ac.next_batch(block=True):
-                x = sub.futs.pop(f)
-                result = sub.outcome(f, x.run_id)
-                if result is None:  # lost by the cluster: its inputs again, and the run
-                    ac.add(sub.submit(x, x, specs[x.run_id]))
-                    continue
-                if isinstance(result, str):
-                    result = failed(x, result)
-                write_run(root, x, result)
-                done[x.run_id] = result["row"]
-                if bar is not None:
-                    bar.update(1)
+        # waits until a run is back, and acts on a first SIGINT/SIGTERM meanwhile (within
+        # scenarios.resend.POLL) or between two runs (cosim.interrupt)
+        while (f := next_done(ac, sub.futs)) is not None:
+            x = sub.futs.pop(f)
+            result = sub.outcome(f, x.run_id)
+            if result is None:  # lost by the cluster: its inputs again, and the run
+                ac.add(sub.submit(x, x, specs[x.run_id]))
+                continue
+            if isinstance(result, str):
+                result = failed(x, result)
+            write_run(root, x, result)
+            done[x.run_id] = result["row"]
+            if bar is not None:
+                bar.update(1)
             check()
     except KeyboardInterrupt:
         for f in list(sub.futs):

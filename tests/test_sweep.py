@@ -385,3 +385,34 @@ def test_a_heat_map_of_a_metric_the_grid_does_not_change_draws_without_a_warning
             warnings.simplefilter("error")
             write_heatmap(table, ["T_B", "t_end"], tmp_path)
         assert (tmp_path / "heatmap.png").stat().st_size > 1000
+
+
+def test_a_first_signal_ends_a_wait_for_a_run_that_does_not_come_back(cluster: dict) -> None:
+    """A sweep and a search wait for their runs with ``scenarios.resend.next_done``: a first
+    SIGINT (which only records itself, cosim.interrupt) ends the wait within a poll, not once
+    the run comes back, so a run that never ends (a plug-in whose call never returns) cannot
+    hold a Ctrl-C for ever.  Here the run takes 2 s and the signal comes after 0.2 s."""
+    import os
+    import threading
+
+    from dask.distributed import Client, as_completed, wait
+
+    from cosim import interrupt
+    from scenarios.resend import POLL, next_done
+
+    with Client(cluster["address"], timeout="20s") as c:
+        g = c.submit(time.sleep, 0.01, pure=False)
+        assert next_done(as_completed([g]), {g: None}) is g  # no signal: the run back
+        f = c.submit(time.sleep, 2.0, pure=False)
+        restore = interrupt.install()
+        try:
+            threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()
+            t0 = time.monotonic()
+            with pytest.raises(KeyboardInterrupt, match="SIGINT"):
+                next_done(as_completed([f]), {f: None})
+            waited = time.monotonic() - t0
+        finally:
+            restore()
+            interrupt.install()()  # the signal forgotten, the handlers as they were
+        assert 0.2 <= waited < 0.2 + POLL + 0.5 < 2.0
+        wait(f)  # (the worker is free again for the next test)
