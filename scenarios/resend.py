@@ -8,6 +8,7 @@ with the files scattered again under a new key, up to :data:`RESUBMITS` times.""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -67,6 +68,8 @@ def next_done(ac: Any, futs: dict[Any, Any]) -> Any:
     on within :data:`POLL` seconds (:func:`cosim.interrupt.check`), not only once a run comes
     back: a run that never ends (a plug-in whose call never returns, on a worker) would
     otherwise hold a sweep or a search for ever (docs/sweeps.md)."""
+    from concurrent.futures import CancelledError
+
     from dask.distributed import wait
 
     from cosim.interrupt import check
@@ -79,4 +82,6 @@ def next_done(ac: Any, futs: dict[Any, Any]) -> Any:
             wait(list(futs), timeout=POLL, return_when="FIRST_COMPLETED")
         except TimeoutError:
             pass
+        except CancelledError:  # a run the cluster lost: as_completed hands it over next
+            time.sleep(0.001)
     return next(ac)
