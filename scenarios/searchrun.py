@@ -44,12 +44,18 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
     and write its outputs; returns ``search.parquet``'s table."""
     from scenarios.sweep import Cluster
 
-    root = writable_dir(s.out, "--out", SearchError)
-    study = open_study(s)
-    base = open_study(compare) if compare is not None else None
-    client = new_client()
-    fail_stale(s, study, client)
+    # the cluster first: a scheduler that cannot be reached, or has no workers, is one line
+    # before anything is written
     cl = Cluster(workers, scheduler, timeout)
+    try:
+        root = writable_dir(s.out, "--out", SearchError)
+        study = open_study(s)
+        base = open_study(compare) if compare is not None else None
+        client = new_client()
+        fail_stale(s, study, client)
+    except BaseException:
+        cl.close()
+        raise
     tb = None
     try:
         _loop(s, study, cl, client, progress)

@@ -310,6 +310,13 @@ class Cluster:
                 raise SweepError(f"--scheduler {scheduler}: cannot reach a Dask scheduler "
                                  f"within {timeout:g} s ({' '.join(str(e).split())[:200]})"
                                  ) from None
+            try:  # a scheduler without workers would take the runs and never run them
+                self.client.wait_for_workers(1, timeout=timeout)
+            except TimeoutError:
+                self.client.close()
+                raise SweepError(f"--scheduler {scheduler}: the scheduler has no workers (none "
+                                 f"joined within {timeout:g} s; start some with: dask worker "
+                                 f"{scheduler})") from None
         else:
             import dask
 

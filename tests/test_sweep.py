@@ -416,3 +416,38 @@ def test_a_first_signal_ends_a_wait_for_a_run_that_does_not_come_back(cluster: d
             interrupt.install()()  # the signal forgotten, the handlers as they were
         assert 0.2 <= waited < 0.2 + POLL + 0.5 < 2.0
         wait(f)  # (the worker is free again for the next test)
+
+
+def test_a_scheduler_without_workers_is_one_line_and_writes_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A real scheduler that no worker has joined: a sweep and a search each say so in one
+    line naming it, exit 2, and make no ``--out`` (the search used to fail on an internal
+    error once Dask gave up scattering the ship's files, with its database written)."""
+    from dask.distributed import Client
+
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--no-dashboard"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env=DASK_ENV)
+    try:
+        Client(address, timeout="30s").close()  # up
+        (tmp_path / "c.csv").write_text(
+            "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
+            "obstacle_r,dt,t_end\ncross,unicycle,modified_obstacle,los,0,0,2000,0,,,,0.5,100\n")
+        (tmp_path / "c.targets.csv").write_text(
+            "id,target,x,y,course,speed,r,model,t_start\n"
+            "cross,T1,800,1200,4.71238898038469,2.0,120,kinematic,0\n")
+        for verb, extra in (("sweep", ["--grid", "T_B=30"]),
+                            ("search", ["--param", "T1.tcpa=200:500", "--budget", "2"])):
+            out = tmp_path / verb
+            code = main([verb, str(tmp_path / "c.csv"), "--case", "cross", *extra, "--out",
+                         str(out), "--scheduler", address, "--timeout", "1", "--no-progress"])
+            err = capsys.readouterr().err.strip().splitlines()
+            assert code == 2 and err == [
+                f"shipcosim: error: --scheduler {address}: the scheduler has no workers (none "
+                f"joined within 1 s; start some with: dask worker {address})"], (verb, err)
+            assert not out.exists(), verb
+    finally:
+        sched.kill()
+        sched.wait()
