@@ -53,7 +53,18 @@ def parse_params(specs: Sequence[str], sc: Scenario) -> list[Param]:
             raise SearchError(f"--param {name}: given twice")
         out.append(_param(name, lo, hi, sc))
     _moving_at_cpa(out, sc)
+    _placed_or_set(out)
     return out
+
+
+def _placed_or_set(params: Sequence[Param]) -> None:
+    """A target placed by ``tcpa``/``dcpa`` has its start (``x``, ``y``) set by the placement
+    (docs/equations.md §14): searching its start as well would record values it never had."""
+    placed = {p.target for p in params if p.field in GEOMETRY}
+    for p in params:
+        if p.target in placed and p.field in ("x", "y"):
+            raise SearchError(f"--param {p.name}: {p.target} is placed by its tcpa and dcpa, "
+                              "which set its x and y; search one or the other")
 
 
 def _moving_at_cpa(params: Sequence[Param], sc: Scenario) -> None:

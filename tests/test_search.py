@@ -167,6 +167,9 @@ def test_each_method_finds_the_minimum_of_a_synthetic_objective(tmp_path: Path,
     (["--param", "T1.t_start=100:200", "--param", "T1.tcpa=50:300"],
      "--param T1.tcpa: lo = 50 is before T1's t_start (up to 200 s): the target would still "
      "wait at its start at the closest approach"),
+    (["--param", "T1.x=0:100", "--param", "T1.dcpa=-300:300"],
+     "--param T1.x: T1 is placed by its tcpa and dcpa, which set its x and y; search one or "
+     "the other"),
     (["--budget", "0"], "--budget 0: must be a whole number >= 1"),
     (["--method", "annealing"], "--method 'annealing': choose one of random, cem, cmaes, tpe"),
     (["--objective", "beauty"], "--objective 'beauty': choose one of"),
