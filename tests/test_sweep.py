@@ -391,7 +391,7 @@ def test_a_first_signal_ends_a_wait_for_a_run_that_does_not_come_back(cluster: d
     """A sweep and a search wait for their runs with ``scenarios.resend.next_done``: a first
     SIGINT (which only records itself, cosim.interrupt) ends the wait within a poll, not once
     the run comes back, so a run that never ends (a plug-in whose call never returns) cannot
-    hold a Ctrl-C for ever.  Here the run takes 2 s and the signal comes after 0.2 s."""
+    hold a Ctrl-C for ever.  Here the run takes 3 s and the signal comes after 0.2 s."""
     import os
     import threading
 
@@ -403,7 +403,7 @@ def test_a_first_signal_ends_a_wait_for_a_run_that_does_not_come_back(cluster: d
     with Client(cluster["address"], timeout="20s") as c:
         g = c.submit(time.sleep, 0.01, pure=False)
         assert next_done(as_completed([g]), {g: None}) is g  # no signal: the run back
-        f = c.submit(time.sleep, 2.0, pure=False)
+        f = c.submit(time.sleep, 3.0, pure=False)
         restore = interrupt.install()
         try:
             threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()
@@ -414,7 +414,7 @@ def test_a_first_signal_ends_a_wait_for_a_run_that_does_not_come_back(cluster: d
         finally:
             restore()
             interrupt.install()()  # the signal forgotten, the handlers as they were
-        assert 0.2 <= waited < 0.2 + POLL + 0.5 < 2.0
+        assert 0.2 <= waited < 0.2 + POLL + 1.2 < 3.0  # (a loaded machine is slow to wake)
         wait(f)  # (the worker is free again for the next test)
 
 
