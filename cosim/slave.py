@@ -161,8 +161,8 @@ class Slave(ABC):
 
     def feedthrough_sets(self) -> tuple[frozenset[str], frozenset[str]]:
         """:attr:`feedthrough_inputs` and :attr:`feedthrough_outputs` at once, from the pairs
-        made once (a slave with every pair, such as a VS with many targets, has hundreds of
-        thousands of them)."""
+        made once, or without them where they are every pair (a VS with many targets has
+        hundreds of thousands; docs/master.md)."""
         cls = type(self)
         if (cls.feedthrough_inputs is not Slave.feedthrough_inputs
                 or cls.feedthrough_outputs is not Slave.feedthrough_outputs):
