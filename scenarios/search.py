@@ -208,7 +208,8 @@ def open_study(s: Search) -> Any:
 
 def _same_search(s: Search, study: Any) -> None:
     """A study is continued only by the search that made it: the same box, and the same
-    objective (with ``time_lost``, the same threshold), or its values would not compare."""
+    objective (with ``time_lost``, the same threshold), or its values would not compare
+    (docs/search.md, The database)."""
     box = [[p.name, p.lo, p.hi] for p in s.params]
     want: dict[str, Any] = {"box": box, "objective": s.objective}
     if s.objective == "time_lost":
@@ -378,7 +379,8 @@ def record(s: Search, study: Any, p: Pending, result: dict[str, Any], wall: floa
 
 def horizon(s: Search, params: dict[str, float]) -> float:
     """The simulated time [s] of the search's case at ``params`` (its ``t_end``, or the
-    default made from the path and ``u_d``, either of which a search may set)."""
+    default made from the path and ``u_d``, either of which a search may set): what
+    ``time_lost`` scores a run that never arrived against (docs/search.md, Objectives)."""
     import dataclasses
 
     from scenarios.scenario import t_end_of
