@@ -92,9 +92,9 @@ class Block(Slave):
         their readers after the block."""
         if self._off:
             return frozenset()
-        sl = self.system.slaves
-        return frozenset(p for p, (s, o) in self.system.exports["output"].items()
-                         if o in sl[s].feedthrough_outputs)
+        exports = self.system.exports["output"]
+        outs = {s: self.system.slaves[s].feedthrough_sets()[1] for s, _ in exports.values()}
+        return frozenset(p for p, (s, o) in exports.items() if o in outs[s])
 
     @property
     def needs_publish(self) -> bool:

@@ -167,10 +167,15 @@ class Slave(ABC):
         if (cls.feedthrough_inputs is not Slave.feedthrough_inputs
                 or cls.feedthrough_outputs is not Slave.feedthrough_outputs):
             return self.feedthrough_inputs, self.feedthrough_outputs
-        if cls.feedthrough_pairs is Slave.feedthrough_pairs:  # every pair: no need to make them
-            return _every_pair(self)
+        if self._every_pair():  # no need to make them
+            ins, outs = frozenset(self.input_index), frozenset(self.output_index)
+            return (ins, outs) if ins and outs else (frozenset(), frozenset())
         pairs = self.feedthrough_pairs
         return frozenset(i for i, _ in pairs), frozenset(o for _, o in pairs)
+
+    def _every_pair(self) -> bool:
+        """Whether :attr:`feedthrough_pairs` is every input with every output, undeclared."""
+        return type(self).feedthrough_pairs is Slave.feedthrough_pairs
 
     @property
     def feedthrough_inputs(self) -> frozenset[str]:
@@ -299,19 +304,8 @@ class PythonSlave(Slave):
     def feedthrough_pairs(self) -> frozenset[tuple[str, str]]:
         return super().feedthrough_pairs if self.feedthrough else frozenset()
 
-    def feedthrough_sets(self) -> tuple[frozenset[str], frozenset[str]]:
-        cls = type(self)
-        if (cls.feedthrough_pairs is PythonSlave.feedthrough_pairs
-                and cls.feedthrough_inputs is Slave.feedthrough_inputs
-                and cls.feedthrough_outputs is Slave.feedthrough_outputs):
-            return _every_pair(self) if self.feedthrough else (frozenset(), frozenset())
-        return super().feedthrough_sets()
+    def _every_pair(self) -> bool:
+        return type(self).feedthrough_pairs is PythonSlave.feedthrough_pairs and self.feedthrough
 
     def _setup(self, t0: float) -> None:
         """Default: nothing to initialize."""
-
-
-def _every_pair(s: Slave) -> tuple[frozenset[str], frozenset[str]]:
-    """The inputs and outputs of the pairs of every input with every output."""
-    ins, outs = frozenset(s.input_index), frozenset(s.output_index)
-    return (ins, outs) if ins and outs else (frozenset(), frozenset())
