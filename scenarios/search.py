@@ -369,7 +369,7 @@ def record(s: Search, study: Any, p: Pending, result: dict[str, Any], wall: floa
 
     row = result["row"]
     value = objective(s.objective, row, result.get("encounters", ()), s.threshold,
-                      horizon(s, p.params))
+                      horizon(s, p.params) if s.objective == "time_lost" else None)
     broken = ",".join(f"{e['target']}:{e['encounter']}" for e in result.get("encounters", ())
                       if not e.get("colreg_ok", True))
     tell(s, study, p, value,
