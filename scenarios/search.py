@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cosim.files import atomic_write
+from cosim.files import atomic_write, no_links
 from scenarios.format import Scenario, select
 from scenarios.searchmethods import METHODS, Method
 from scenarios.searchspace import Param, SearchError, apply, parse_params
@@ -148,15 +148,8 @@ def check_out(root: Path, out: str | Path, own_db: bool) -> None:
     another kind, and a folder holding any of its outputs is a search's (it has
     :data:`CLIENT_FILE`) before it is written again (docs/search.md, Outputs).  ``own_db``:
     the database is ``search.db`` here (the default ``--storage``)."""
-    names = (*OUR_FILES, CLIENT_FILE, *(DB_FILES if own_db else ()))
-    for name in names:
-        f = root / name
-        if f.is_symlink():
-            raise SearchError(f"--out {out}: {f} is a symbolic link; shipcosim never writes "
-                              "through one (remove it, or choose another --out)")
-        if f.exists() and (name == "worst") != f.is_dir():
-            kind = "a directory" if name == "worst" else "a regular file"
-            raise SearchError(f"--out {out}: {f} exists and is not {kind}")
+    no_links(f"--out {out}", root, (*OUR_FILES, CLIENT_FILE, *(DB_FILES if own_db else ())),
+             "worst", SearchError)
     if (root / CLIENT_FILE).is_file():
         return
     for name in OUR_FILES:  # (a database without the marker: a first client killed early)

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import OutputError
-from cosim.files import NotRegularFileError, atomic_write, read_regular
+from cosim.files import NotRegularFileError, atomic_write, no_links, read_regular
 from scenarios import version
 from scenarios.config import COLUMNS
 from scenarios.outputs import from_json, jsonable
@@ -223,19 +223,11 @@ def is_own_definition(root: Path, definition: str | Path | None) -> bool:
 def _no_links(root: Path, out: str | Path) -> None:
     """No name a sweep writes in ``root`` (``runs/`` and each run's folder and files
     included) is a symbolic link, and each is of its kind."""
-    links = [root / n for n in OUR_NAMES]
+    runs: list[Path] = []
     if (root / RUNS).is_dir() and not (root / RUNS).is_symlink():
-        links += [f for d in (root / RUNS).iterdir()
-                  for f in (d, d / "row.json", d / "timeseries.parquet")]
-    for f in links:
-        if f.is_symlink():
-            raise OutputError(f"--out {out}: {f} is a symbolic link; shipcosim never writes "
-                              "through one (remove it, or choose another --out)")
-    for name in OUR_NAMES:
-        f = root / name
-        if f.exists() and (name == RUNS) != f.is_dir():
-            kind = "a directory" if name == RUNS else "a regular file"
-            raise OutputError(f"--out {out}: {f} exists and is not {kind}")
+        runs = [f for d in (root / RUNS).iterdir()
+                for f in (d, d / "row.json", d / "timeseries.parquet")]
+    no_links(f"--out {out}", root, OUR_NAMES, RUNS, OutputError, runs)
 
 
 def _ours(root: Path) -> bool:
