@@ -41,6 +41,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 CASE = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
         "obstacle_r,dt,t_end\ncross,unicycle,modified_obstacle,los,0,0,3000,0,,,,0.5,1600\n")
@@ -52,13 +53,20 @@ ROOT = Path(__file__).resolve().parent.parent
 PARAMS = ["T1.tcpa=300:1200", "T1.dcpa=-1000:1000", "T2.tcpa=300:1200", "T2.dcpa=-1000:1000"]
 
 
+class First(NamedTuple):
+    """One search: the runs to its first failure counted in the order the runs finished
+    (budget + 1 if none), the failures found, its wall time [s], and the runs to the first
+    failure counted in the order the method proposed them (its ``candidate`` numbers: the same
+    for every measurement)."""
+
+    finished: int
+    failures: int
+    wall: float
+    asked: int
 
 
-def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path
-                  ) -> tuple[int, int, float, int]:
-    """Runs to the first failure counted in the order the runs finished (budget + 1 if none),
-    failures found, wall time [s], and runs to the first failure counted in the order the
-    method proposed them (its ``candidate`` numbers: the same for every measurement)."""
+def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path) -> First:
+    """The :class:`First` of one search of ``method`` with ``seed``."""
     from scenarios.search import check_search
     from scenarios.searchrun import run_search
 
@@ -73,7 +81,7 @@ def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path
         v = t.sort_values(order if order in t else "trial")["objective"].to_numpy()
         fails = [i for i, x in enumerate(v, start=1) if x < 0]
         firsts.append(fails[0] if fails else budget + 1)
-    return firsts[0], len(fails), wall, firsts[1]
+    return First(firsts[0], len(fails), wall, firsts[1])
 
 
 def _run_plain(sc: object) -> float:
@@ -119,45 +127,43 @@ def _print_overhead(m: dict[str, float], n: int, workers: int) -> None:
           f"{m['client'] / n * 1e3:.0f} ms per run (its database and Dask client)")
 
 
-def seeds(args: argparse.Namespace, tmp: Path, echo: bool = True
-          ) -> dict[str, list[tuple[int, int, float, int]]]:
-    """Each method's (first failure, failures, wall) for seeds 1 to ``args.seeds``."""
+def seeds(args: argparse.Namespace, tmp: Path, echo: bool = True) -> dict[str, list[First]]:
+    """Each method's :class:`First` for seeds 1 to ``args.seeds``."""
     methods = args.methods.split(",")
-    res: dict[str, list[tuple[int, int, float, int]]] = {m: [] for m in methods}
+    res: dict[str, list[First]] = {m: [] for m in methods}
     if echo:
         print(f"{'seed':>4} {'cem: first':>11} {'(asked)':>8} {'failures':>9} "
               f"{'random: first':>14} {'(asked)':>8} {'failures':>9}")
     for seed in range(1, args.seeds + 1):
         for m in methods:
             res[m].append(first_failure(m, seed, args.budget, args.workers, tmp))
-        c, r = (res[m][-1] if m in res else (0, 0, 0.0, 0) for m in ("cem", "random"))
+        c, r = (res[m][-1] if m in res else First(0, 0, 0.0, 0) for m in ("cem", "random"))
         if echo:
-            print(f"{seed:4d} {c[0]:11d} {c[3]:8d} {c[1]:9d} {r[0]:14d} {r[3]:8d} {r[1]:9d}",
-                  flush=True)
+            print(f"{seed:4d} {c.finished:11d} {c.asked:8d} {c.failures:9d} {r.finished:14d} "
+                  f"{r.asked:8d} {r.failures:9d}", flush=True)
     return res
 
 
-def medians(res: dict[str, list[tuple[int, int, float, int]]], n: int, budget: int,
-            order: int = 0) -> tuple[int, float, float]:
+def medians(res: dict[str, list[First]], n: int, budget: int, order: str = "finished"
+            ) -> tuple[int, float, float]:
     """Over seeds 1 to ``n``: the seeds on which cem found a failure, both medians (of the
-    runs counted in the order they finished, or with ``order=3`` proposed)."""
-    med = {m: statistics.median(x[order] for x in v[:n]) for m, v in res.items()}
-    return sum(x[0] <= budget for x in res["cem"][:n]), med["cem"], med["random"]
+    runs counted in the order they finished, or with ``order="asked"`` proposed)."""
+    med = {m: statistics.median(getattr(x, order) for x in v[:n]) for m, v in res.items()}
+    return sum(x.finished <= budget for x in res["cem"][:n]), med["cem"], med["random"]
 
 
-def _print_seeds(res: dict[str, list[tuple[int, int, float, int]]], args: argparse.Namespace
-                 ) -> None:
+def _print_seeds(res: dict[str, list[First]], args: argparse.Namespace) -> None:
     if set(res) != {"cem", "random"}:
         return
     print()
     for n in sorted({min(5, args.seeds), args.seeds}):
         found, c, r = medians(res, n, args.budget)
-        _, ca, ra = medians(res, n, args.budget, order=3)
+        _, ca, ra = medians(res, n, args.budget, order="asked")
         print(f"seeds 1-{n}: cem found a collision within {args.budget} runs for {found} of "
               f"{n}; median runs to the first: cem {c:g}, random {r:g}, ratio {c / r:.3f} "
               f"(target <= 0.5); counted as proposed: cem {ca:g}, random {ra:g}, ratio "
               f"{ca / ra:.3f}")
-    walls = [x[2] for v in res.values() for x in v]
+    walls = [x.wall for v in res.values() for x in v]
     print(f"wall per search: {statistics.mean(walls):.1f} s ({args.budget} runs, "
           f"{args.workers} workers)")
 
@@ -212,7 +218,7 @@ def against(args: argparse.Namespace, argv: list[str], tmp: Path) -> None:
     print(f"{'tree':12s} {'seeds':>6s} {'cem found':>10s} {'cem median':>11s} "
           f"{'random median':>14s} {'ratio':>7s}   (runs counted as they finished)")
     for k, v in got.items():
-        res = {m: [tuple(x) for x in r] for m, r in v[0].items()}
+        res = {m: [First(*x) for x in r] for m, r in v[0].items()}
         for n in sorted({min(5, args.seeds), args.seeds}):
             found, c, r = medians(res, n, args.budget)
             print(f"{k:12s} {f'1-{n}':>6s} {found:10d} {c:11g} {r:14g} {c / r:7.3f}")
