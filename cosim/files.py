@@ -9,7 +9,7 @@ import os
 import stat
 import tempfile
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from cosim.errors import ShipCosimError
@@ -29,24 +29,6 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
     if not os.access(o, os.W_OK | os.X_OK):
         raise error(f"{label} {path}: the directory is not writable")
     return o.resolve()
-
-
-def no_links(label: str, root: Path, names: Iterable[str], folder: str | None,
-             error: type[Exception], more: Iterable[Path] = ()) -> None:
-    """None of the ``names`` a command writes in ``root`` (nor the paths ``more``) is a
-    symbolic link, even a dangling one, and each that exists is of its kind (``folder`` the
-    one that is a directory, the others regular files); else ``error`` with one line that
-    names it, ``label`` first (``--out sw: …`` , docs/outputs.md)."""
-    names = tuple(names)
-    for f in (*(root / n for n in names), *more):
-        if f.is_symlink():
-            raise error(f"{label}: {f} is a symbolic link; shipcosim never writes through one "
-                        "(remove it, or choose another --out)")
-    for n in names:
-        f = root / n
-        if f.exists() and (n == folder) != f.is_dir():
-            kind = "a directory" if n == folder else "a regular file"
-            raise error(f"{label}: {f} exists and is not {kind}")
 
 
 class NotRegularFileError(ShipCosimError, OSError):

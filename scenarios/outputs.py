@@ -301,3 +301,21 @@ def write_summary_file(root: Path, columns: Sequence[str], order: Sequence[str],
     df = pd.DataFrame([{c: rows[i].get(c) for c in columns} for i in _ordered(rows, order)],
                       columns=columns)
     return _write_table(root / SUMMARY, df, "the summary")
+
+
+def no_links(label: str, root: Path, names: Iterable[str], folder: str | None,
+             error: type[Exception], more: Iterable[Path] = ()) -> None:
+    """None of the ``names`` a command writes in ``root`` (nor the paths ``more``) is a
+    symbolic link, even a dangling one, and each that exists is of its kind (``folder`` the
+    one that is a directory, the others regular files); else ``error`` with one line that
+    names it, ``label`` first (``--out sw: …`` , docs/outputs.md)."""
+    names = tuple(names)
+    for f in (*(root / n for n in names), *more):
+        if f.is_symlink():
+            raise error(f"{label}: {f} is a symbolic link; shipcosim never writes through one "
+                        "(remove it, or choose another --out)")
+    for n in names:
+        f = root / n
+        if f.exists() and (n == folder) != f.is_dir():
+            kind = "a directory" if n == folder else "a regular file"
+            raise error(f"{label}: {f} exists and is not {kind}")

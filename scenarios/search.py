@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cosim.files import atomic_write, no_links
+from cosim.files import atomic_write
 from scenarios.format import Scenario, select
+from scenarios.outputs import no_links
 from scenarios.searchmethods import METHODS, Method
 from scenarios.searchspace import Param, SearchError, apply, parse_params
 

@@ -16,10 +16,10 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import OutputError
-from cosim.files import NotRegularFileError, atomic_write, no_links, read_regular
+from cosim.files import NotRegularFileError, atomic_write, read_regular
 from scenarios import version
 from scenarios.config import COLUMNS
-from scenarios.outputs import from_json, jsonable
+from scenarios.outputs import from_json, jsonable, no_links
 from scenarios.scenario import (
     SUMMARY_ALL,
 )
