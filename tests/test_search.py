@@ -5,6 +5,7 @@ workers on loopback)."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -446,19 +447,58 @@ def test_a_killed_search_resumes_losing_at_most_its_batch(tmp_path: Path,
     assert len(t) == 24 and t["trial"].is_unique
 
 
+GATE = """
+import os, time
+from guidance.plugin import Command, Nominal
+class Gate(Nominal):
+    name = "gate_shared_storage"
+    def reset(self):  # a run starts once the test has seen both clients in the study
+        t0 = time.monotonic()
+        while not os.path.exists({release!r}) and time.monotonic() - t0 < 120:
+            time.sleep(0.05)
+    def command(self, s):
+        return Command(course=s.path.los_course, speed=s.u_d)
+"""
+
+
+def _clients_running(db: Path) -> set[str]:
+    """The clients that have a running trial in the study's database (``meta.client``)."""
+    con = sqlite3.connect(db)
+    try:
+        rows = con.execute("select a.value_json from trial_user_attributes a join trials t "
+                           "on a.trial_id = t.trial_id where a.key = 'meta' and "
+                           "t.state = 'RUNNING'").fetchall()
+    except sqlite3.OperationalError:  # the first client has not made the schema yet
+        return set()
+    finally:
+        con.close()
+    return {json.loads(v)["client"] for (v,) in rows}
+
+
 def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
                                                cluster: dict) -> None:
     """Two clients on one study in one SQLite file, at the same time: the budget is the
-    study's, every trial finished once, the database intact."""
-    db = tmp_path / "shared.db"
-    procs = [subprocess.Popen(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross",
+    study's, every trial finished once, the database intact.  The runs wait (in a plug-in's
+    ``reset``) until both clients have trials running in the study, so that they overlap
+    however slow the machine: the first cannot finish the budget before the second starts."""
+    db, release = tmp_path / "shared.db", tmp_path / "release"
+    (tmp_path / "gate.py").write_text(GATE.format(release=str(release)))
+    csv = _case(tmp_path, 300.0)
+    csv.write_text(csv.read_text().replace(",los,", ",gate_shared_storage,"))
+    procs = [subprocess.Popen(_cli("search", str(csv), "--case", "cross",
                                    *PARAMS, "--budget", "16", "--batch", "4", "--method",
                                    "tpe", "--seed", str(k), "--scheduler", cluster["address"],
+                                   "--plugin", str(tmp_path / "gate.py"),
                                    "--storage", f"sqlite:///{db}", "--study", "shared",
                                    "--keep", "0", "--out", str(tmp_path / f"o{k}"),
                                    "--no-progress"),
                               env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               text=True) for k in (1, 2)]
+    t0 = time.monotonic()
+    while len(_clients_running(db)) < 2 and time.monotonic() - t0 < 120:
+        assert all(p.poll() is None for p in procs), [p.communicate()[1] for p in procs]
+        time.sleep(0.1)
+    release.touch()
     for p in procs:
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
