@@ -65,14 +65,15 @@ class First(NamedTuple):
     asked: int
 
 
-def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path) -> First:
-    """The :class:`First` of one search of ``method`` with ``seed``."""
+def first_failure(method: str, seed: int, budget: int, workers: int, tmp: Path,
+                  batch: int = 8) -> First:
+    """The :class:`First` of one search of ``method`` with ``seed`` in batches of ``batch``."""
     from scenarios.search import check_search
     from scenarios.searchrun import run_search
 
     out = tmp / f"{method}-{seed}"
     s = check_search(tmp / "cross.csv", "cross", PARAMS, "min_clearance_os", budget, method,
-                     out, seed=seed, batch=8, keep=0)
+                     out, seed=seed, batch=batch, keep=0)
     t0 = time.perf_counter()
     t = run_search(s, workers=workers)
     wall = time.perf_counter() - t0
@@ -136,7 +137,7 @@ def seeds(args: argparse.Namespace, tmp: Path, echo: bool = True) -> dict[str, l
               f"{'random: first':>14} {'(asked)':>8} {'failures':>9}")
     for seed in range(1, args.seeds + 1):
         for m in methods:
-            res[m].append(first_failure(m, seed, args.budget, args.workers, tmp))
+            res[m].append(first_failure(m, seed, args.budget, args.workers, tmp, args.batch))
         c, r = (res[m][-1] if m in res else First(0, 0, 0.0, 0) for m in ("cem", "random"))
         if echo:
             print(f"{seed:4d} {c.finished:11d} {c.asked:8d} {c.failures:9d} {r.finished:14d} "
@@ -230,6 +231,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--budget", type=int, default=150)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=8, help="candidates per batch (default 8)")
     ap.add_argument("--methods", default="cem,random", help="which to run (default both)")
     ap.add_argument("--overhead", type=int, metavar="N", help="measure the search's overhead "
                     "on N runs instead")
