@@ -7,7 +7,8 @@ the search's database, so that a search resumes where it stopped.
   Muniraj 2022): the first batch uniform, then each point from a mixture fitted
   (scikit-learn's ``GaussianMixture``) to the elite of all runs so far (the lowest
   :data:`ELITE` fraction, and every failure), one point in ten uniform (to find other failure
-  regions);
+  regions), a batch's points in order of their density under the mixture (the most likely
+  run first);
 * ``cmaes`` — CMA-ES (``cma``, Hansen's pycma), one generation per batch;
 * ``tpe`` — Optuna's tree-structured Parzen estimator (its own sampler on the database).
 """
@@ -85,6 +86,11 @@ class CEM(Method):
                 out.append(rng.uniform(size=self.dim))
             else:
                 out.append(_draw(gmm, rng))
+        if gmm is not None and len(out) > 1:
+            # most likely first: with fewer workers than candidates, those nearest the elite
+            # start first (the batch's points are the same, only their order changes)
+            dens = np.asarray(gmm.score_samples(np.array(out)))  # type: ignore[attr-defined]
+            out = [out[i] for i in np.argsort(-dens, kind="stable")]
         return out
 
     def _fit(self, done: list[tuple[NDArray[np.float64], float]]) -> object | None:

@@ -158,6 +158,24 @@ def test_each_method_finds_the_minimum_of_a_synthetic_objective(tmp_path: Path,
     assert err < (0.15 if name == "random" else 0.06), (name, best)
 
 
+def test_cem_starts_a_batch_with_the_candidates_nearest_its_elite() -> None:
+    """With fewer workers than candidates, the first of a ``cem`` batch run first: they come
+    in order of their density under the mixture fitted to the elite, the most likely first,
+    so that a batch's first runs are those nearest the failures found so far."""
+    meth = method("cem", 2, 7, 8)
+    rng = np.random.default_rng(1)
+    xs = rng.uniform(size=(24, 2))
+    # the objective is lowest near (0.2, 0.8): the elite lies there
+    hist = [(i // 8, x, float(np.hypot(x[0] - 0.2, x[1] - 0.8))) for i, x in enumerate(xs)]
+    pts = meth.ask(list(range(24, 32)), hist)
+    assert len(pts) == 8 and all(np.all((p >= 0.0) & (p <= 1.0)) for p in pts)
+    gmm = meth._fit([(x, v) for _, x, v in hist])  # type: ignore[attr-defined]
+    dens = gmm.score_samples(np.array(pts))
+    assert np.all(np.diff(dens) <= 0.0), dens
+    near = [float(np.hypot(p[0] - 0.2, p[1] - 0.8)) for p in pts]
+    assert near[0] < np.median(near) <= max(near[-2:])
+
+
 # ================================================================ bad specs
 @pytest.mark.parametrize(("extra", "says"), [
     (["--param", "T9.speed=1:2"], "--param T9.speed: case cross has no target T9 (it has: T1)"),
