@@ -93,7 +93,7 @@ class Block(Slave):
         if self._off:
             return frozenset()
         exports = self.system.exports["output"]
-        outs = {s: self.system.slaves[s].feedthrough_sets()[1] for s, _ in exports.values()}
+        outs = {s: self.system.slaves[s].feedthrough_outputs for s, _ in exports.values()}
         return frozenset(p for p, (s, o) in exports.items() if o in outs[s])
 
     @property

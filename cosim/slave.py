@@ -159,32 +159,25 @@ class Slave(ABC):
                                else self.output_index)
         return frozenset(product(ins, outs))
 
-    def feedthrough_sets(self) -> tuple[frozenset[str], frozenset[str]]:
-        """:attr:`feedthrough_inputs` and :attr:`feedthrough_outputs` at once, from the pairs
-        made once, or without them where they are every pair (a VS with many targets has
-        hundreds of thousands; docs/master.md)."""
-        cls = type(self)
-        if (cls.feedthrough_inputs is not Slave.feedthrough_inputs
-                or cls.feedthrough_outputs is not Slave.feedthrough_outputs):
-            return self.feedthrough_inputs, self.feedthrough_outputs
-        if self._every_pair():  # no need to make them
-            ins, outs = frozenset(self.input_index), frozenset(self.output_index)
-            return (ins, outs) if ins and outs else (frozenset(), frozenset())
-        pairs = self.feedthrough_pairs
-        return frozenset(i for i, _ in pairs), frozenset(o for _, o in pairs)
-
     def _every_pair(self) -> bool:
-        """Whether :attr:`feedthrough_pairs` is every input with every output, undeclared."""
-        return type(self).feedthrough_pairs is Slave.feedthrough_pairs
+        """Whether :attr:`feedthrough_pairs` is every input with every output, nothing
+        declared: then the sets below are made without listing the pairs (a VS with many
+        targets has hundreds of thousands; docs/master.md)."""
+        cls = type(self)
+        return cls.feedthrough_pairs is Slave.feedthrough_pairs and not _declares_sets(cls)
 
     @property
     def feedthrough_inputs(self) -> frozenset[str]:
         """Inputs that act on an output within the same instant (of the pairs)."""
+        if self._every_pair():
+            return frozenset(self.input_index) if self.output_index else frozenset()
         return frozenset(i for i, _ in self.feedthrough_pairs)
 
     @property
     def feedthrough_outputs(self) -> frozenset[str]:
         """Outputs that depend on an input within the same instant (of the pairs)."""
+        if self._every_pair():
+            return frozenset(self.output_index) if self.input_index else frozenset()
         return frozenset(o for _, o in self.feedthrough_pairs)
 
     @property
@@ -305,7 +298,16 @@ class PythonSlave(Slave):
         return super().feedthrough_pairs if self.feedthrough else frozenset()
 
     def _every_pair(self) -> bool:
-        return type(self).feedthrough_pairs is PythonSlave.feedthrough_pairs and self.feedthrough
+        cls = type(self)
+        return (self.feedthrough and cls.feedthrough_pairs is PythonSlave.feedthrough_pairs
+                and not _declares_sets(cls))
 
     def _setup(self, t0: float) -> None:
         """Default: nothing to initialize."""
+
+
+def _declares_sets(cls: type[Slave]) -> bool:
+    """Whether a slave class still declares :attr:`Slave.feedthrough_inputs` or
+    :attr:`Slave.feedthrough_outputs` itself, not as pairs (docs/master.md)."""
+    return (cls.feedthrough_inputs is not Slave.feedthrough_inputs
+            or cls.feedthrough_outputs is not Slave.feedthrough_outputs)

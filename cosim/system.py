@@ -193,9 +193,10 @@ class SystemBuilder:
         an input of B with direct feedthrough.
         """
         edges: dict[str, list[Connection]] = {n: [] for n in self._slaves}
-        # each slave's sets once, not once per connection: a slave's are made from all its
-        # (input, output) pairs, and a ship with many targets has hundreds of each
-        sets = {n: s.feedthrough_sets() for n, s in self._slaves.items()}
+        # each slave's sets once, not once per connection: a ship with many targets has
+        # hundreds of connections, and a slave that declares pairs makes its sets from them
+        sets = {n: (s.feedthrough_inputs, s.feedthrough_outputs)
+                for n, s in self._slaves.items()}
         for c in self._connections:
             if c.src in sets[c.src_slave][1] and c.dst in sets[c.dst_slave][0]:
                 edges[c.src_slave].append(c)

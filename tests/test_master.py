@@ -604,12 +604,12 @@ class _Lag(Gain):
 
 
 def test_the_feedthrough_sets_the_order_uses_are_those_of_the_pairs(fmu2: Path) -> None:
-    """The publish order reads each slave's ``feedthrough_sets()``, made without listing
-    every (input, output) pair: for every slave of the project's own cases (a thesis case, the
-    ship-level filter, an Imazu case with targets, a case with 40 targets), the raw FMU, the
-    plant behind its port map, a block, slaves without feedthrough, with inputs only and one
-    that declares its outputs the old way, they are the inputs and outputs of
-    ``feedthrough_pairs`` (those ``feedthrough_inputs`` and ``feedthrough_outputs`` give)."""
+    """The publish order reads each slave's ``feedthrough_inputs`` and
+    ``feedthrough_outputs``, made without listing every (input, output) pair where the pairs
+    are every pair: for every slave of the project's own cases (a thesis case, the ship-level
+    filter, an Imazu case with targets, a case with 40 targets), the raw FMU, the plant behind
+    its port map, a block, slaves without feedthrough, with inputs only and one that declares
+    its outputs the old way, they are the inputs and outputs of ``feedthrough_pairs``."""
     from scenarios.scenario import build, load
 
     root = Path(__file__).resolve().parent.parent / "scenarios"
@@ -625,11 +625,13 @@ def test_the_feedthrough_sets_the_order_uses_are_those_of_the_pairs(fmu2: Path) 
         system, _ = build(sc)
         slaves += system.slaves.values()
     for s in slaves:
-        ins, outs = s.feedthrough_sets()
-        assert (ins, outs) == (s.feedthrough_inputs, s.feedthrough_outputs), s.name
+        ins, outs = s.feedthrough_inputs, s.feedthrough_outputs
         if not isinstance(s, _Legacy) and type(s).__name__ != "Block":
             assert ins == {i for i, _ in s.feedthrough_pairs}, s.name
             assert outs == {o for _, o in s.feedthrough_pairs}, s.name
-    assert _Legacy().feedthrough_sets() == (frozenset({"a", "b"}), frozenset({"y"}))
+    legacy = _Legacy()
+    assert (legacy.feedthrough_inputs, legacy.feedthrough_outputs) == (frozenset({"a", "b"}),
+                                                                       frozenset({"y"}))
+    assert legacy.feedthrough_pairs == {("a", "y"), ("b", "y")}
     vs = [s for s in slaves if s.name == "vs"][-1]
-    assert len(vs.feedthrough_sets()[0]) >= 40 * 4  # the VS reads every target's state
+    assert len(vs.feedthrough_inputs) >= 40 * 4  # the VS reads every target's state
