@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 from _fmpy_raw import open_fmu2
+from _tree import export
 
 from fmus.build import cached_fmu
 from guidance import native
@@ -155,11 +156,7 @@ def main() -> None:
                ("kernels", "reference"))
         return
     with tempfile.TemporaryDirectory(prefix="bench-old-") as tmp:
-        tree = Path(tmp) / "tree"
-        tree.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
-                                 check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+        tree = export(args.against, Path(tmp) / "tree")
         rows = []
         for sc in _cases():
             old = _old_rate(tree, Path(sc.source), sc.id, args.repeats, Path(tmp) / "cache")

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+from _tree import export
 
 ROOT = Path(__file__).resolve().parent.parent
 BAR = 2.0
@@ -65,12 +66,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"this": ROOT}
         if args.against:
-            old = Path(tmp) / "old"
-            old.mkdir()
-            arc = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
-                                 check=True, capture_output=True).stdout
-            subprocess.run(["tar", "-x", "-C", str(old)], input=arc, check=True)
-            trees[args.against[:12]] = old
+            trees[args.against[:12]] = export(args.against, Path(tmp) / "old")
         # the first run of a fresh clone: an empty cache, so the plant FMU and (where the tree
         # has them) the compiled kernels are built inside the measured time
         cold = {name: run(tree, Path(tmp) / f"cache-{i}") for i, (name, tree)

@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _tree import export
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -64,11 +66,7 @@ def main() -> None:
         t = Path(tmp)
         old = None
         if args.against:
-            old = t / "tree"
-            old.mkdir()
-            archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.against],
-                                     check=True, capture_output=True).stdout
-            subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+            old = export(args.against, t / "tree")
             print(f"{'targets':>8s} {'this [s]':>9s} {'x N_min':>8s} "
                   f"{args.against[:10] + ' [s]':>15s} {'x N_min':>8s} {'ratio':>7s}")
         else:

@@ -43,6 +43,8 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+from _tree import export
+
 CASE = ("id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
         "obstacle_r,dt,t_end\ncross,unicycle,modified_obstacle,los,0,0,3000,0,,,,0.5,1600\n")
 TARGETS = """id,target,x,y,course,speed,r,model,t_start
@@ -192,11 +194,7 @@ def against(args: argparse.Namespace, argv: list[str], tmp: Path) -> None:
     """Both trees measured in turns (``--repeats`` times each for ``--overhead``, the best
     kept), each with a cache of its own made before the first measurement, printed side by
     side."""
-    old = tmp / "tree"
-    old.mkdir()
-    arc = subprocess.run(["git", "-C", str(ROOT), "archive", args.against], check=True,
-                         capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(old)], input=arc, check=True)
+    old = export(args.against, tmp / "tree")
     argv = [a for i, a in enumerate(argv) if a != "--against" and argv[i - 1] != "--against"
             and not a.startswith("--against=")]
     trees = {"this": ROOT, args.against[:10]: old}
