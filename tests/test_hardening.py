@@ -47,11 +47,18 @@ def run_cli(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str, str]:
     return code, cap.out, cap.err
 
 
-def one_error_line(err: str) -> str:
+def one_line(err: str) -> str:
+    """The one line that ``err`` holds (blank lines aside); fails if it holds more or none."""
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1, err
-    assert lines[0].startswith("shipcosim: error: "), err
-    return lines[0][len("shipcosim: error: "):]
+    return lines[0]
+
+
+def one_error_line(err: str) -> str:
+    """:func:`one_line`, an error, without its ``shipcosim: error: `` prefix."""
+    line = one_line(err)
+    assert line.startswith("shipcosim: error: "), err
+    return line[len("shipcosim: error: "):]
 
 
 # =============================================================== case ids are names, not paths

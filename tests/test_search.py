@@ -36,7 +36,7 @@ from scenarios.search import (
 )
 from scenarios.searchmethods import method
 from scenarios.searchspace import cpa_of, place
-from tests.test_hardening import one_error_line, run_cli, tree
+from tests.test_hardening import one_error_line, one_line, run_cli, tree
 
 HEAD = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,obstacle_r,dt"
 PARAMS = ["--param", "T1.tcpa=200:500", "--param", "T1.dcpa=-300:300"]
@@ -650,12 +650,6 @@ def test_ctrl_c_while_the_worst_suite_runs_keeps_the_search(tmp_path: Path,
     assert sorted(q.name for q in out.iterdir() if q.name.startswith(".")) == [
         ".search-client"]
     assert not (out / "worst").exists()
-
-
-def one_line(err: str) -> str:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    return lines[0]
 
 
 def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
