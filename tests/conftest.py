@@ -185,10 +185,12 @@ def free_port() -> int:
 
 
 def wait_for_workers(address: str, n: int, timeout: float = 60.0) -> None:
+    """Once the scheduler at ``address`` is up and ``n`` workers (0: none) have joined it."""
     from dask.distributed import Client
 
     with Client(address, timeout="20s") as c:
-        c.wait_for_workers(n, timeout=timeout)
+        if n:
+            c.wait_for_workers(n, timeout=timeout)
 
 
 def compiled_kernels() -> list[Path]:

@@ -84,9 +84,10 @@ def test_a_sweep_on_a_real_cluster_equals_the_serial_run(cluster: dict, serial: 
 
 
 @contextlib.contextmanager
-def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
-    """A scheduler and two workers (no nanny: a killed worker stays dead) of one test's own,
-    for a test that kills one (it would spoil the shared one); all killed at the end."""
+def own_cluster(workers: int = 2) -> Iterator[tuple[str, list[subprocess.Popen]]]:
+    """A scheduler and ``workers`` workers (no nanny: a killed worker stays dead) of one
+    test's own, for a test that kills one (it would spoil the shared one) or wants none; all
+    killed at the end."""
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
@@ -95,9 +96,9 @@ def own_cluster() -> Iterator[tuple[str, list[subprocess.Popen]]]:
     ws = [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
                             "--no-dashboard", "--host", "127.0.0.1"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=DASK_ENV)
-          for _ in range(2)]
+          for _ in range(workers)]
     try:
-        wait_for_workers(address, 2)
+        wait_for_workers(address, workers)
         yield address, ws
     finally:
         for q in (*ws, sched):
@@ -423,15 +424,7 @@ def test_a_scheduler_without_workers_is_one_line_and_writes_nothing(
     """A real scheduler that no worker has joined: a sweep and a search each say so in one
     line naming it, exit 2, and make no ``--out`` (the search used to fail on an internal
     error once Dask gave up scattering the ship's files, with its database written)."""
-    from dask.distributed import Client
-
-    port = free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    sched = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                              "--no-dashboard"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, env=DASK_ENV)
-    try:
-        Client(address, timeout="30s").close()  # up
+    with own_cluster(0) as (address, _):
         (tmp_path / "c.csv").write_text(
             "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,"
             "obstacle_r,dt,t_end\ncross,unicycle,modified_obstacle,los,0,0,2000,0,,,,0.5,100\n")
@@ -448,6 +441,3 @@ def test_a_scheduler_without_workers_is_one_line_and_writes_nothing(
                 f"shipcosim: error: --scheduler {address}: the scheduler has no workers (none "
                 f"joined within 1 s; start some with: dask worker {address})"], (verb, err)
             assert not out.exists(), verb
-    finally:
-        sched.kill()
-        sched.wait()
