@@ -404,8 +404,7 @@ def table(s: Search, study: Any) -> pd.DataFrame:
         r |= {c: summ.get(c) for c in SUMMARY_ALL}
         rows.append(r)
     cols = ["trial", *[p.name for p in s.params], "objective", "method", "batch", "candidate",
-            "client",
-            "run_wall_s", "rule_broken", *SUMMARY_ALL]
+            "client", "run_wall_s", "rule_broken", *SUMMARY_ALL]
     return pd.DataFrame(rows, columns=cols)
 
 

@@ -366,7 +366,7 @@ def closing_line(s: Search, t: pd.DataFrame, out: str) -> tuple[str, int]:
     best = t["objective"].min() if len(t) else float("nan")
     least = (f"least objective {best:.4g} (time_lost: {s.threshold:g} s less the seconds "
              "lost)" if s.objective == "time_lost" else f"least {s.objective} {best:.4g}")
-    if best != best:
+    if pd.isna(best):
         least = "no objective (no run finished without an error)"
     kept = min(s.keep, int(t["objective"].notna().sum()))
     worst = f"the worst {kept} in {out}/worst.csv" if kept else "no worst suite kept"
