@@ -19,15 +19,24 @@ embedded cluster with two workers against the same ``N`` cases run by two plain 
 wall times, their ratio (the target: the search reaches at least 0.95 of the plain processes),
 and the scheduling overhead per run against the mean run (target below 5 %), and the client's
 own CPU time per run (the study's database and the Dask client: on two cores it is taken from
-the workers).  ``--dt STEP`` runs the case at another time step (0.5 s by default; the thesis
-cases step at 0.1 s, five times the steps per run).
+the workers).  It also measures the overhead per run as ``benchmarks/sweep.py`` measures a
+sweep's: the same search on a cluster of one worker, started and warmed up first (the client
+and the scheduler then have a core of their own), against the same cases run one after the
+other in this process; the search's wall time less the serial loop's, per run, against the
+mean serial run.  ``--dt STEP`` runs the case at another time step (0.5 s by default; the
+thesis cases step at 0.1 s, five times the steps per run).
+
+``--storage memory`` runs those searches without a database.  ``--trial-cost N`` instead
+times what writing one finished run costs the client in CPU: ``N`` trials written as the search
+writes them, into the search's SQLite database, Optuna's journal file and memory.
 
 ``--against REV`` also measures an earlier commit's tree (``git archive``) the same way, both
 trees run by this script in turns (each in a child process whose packages are that tree's),
 and prints their figures side by side with the ratio.
 
 Run: ``python benchmarks/search.py [--seeds 5|20] [--budget 150] [--workers 2]`` or
-``python benchmarks/search.py --overhead 400 [--dt 0.1]``, either with ``[--against REV]``.
+``python benchmarks/search.py --overhead 400 [--dt 0.1] [--storage memory]``, either with
+``[--against REV]``; ``python benchmarks/search.py --trial-cost 300``.
 """
 
 from __future__ import annotations
@@ -95,9 +104,11 @@ def _run_plain(sc: object) -> float:
     return time.perf_counter() - t0
 
 
-def overhead(n: int, workers: int, tmp: Path) -> dict[str, float]:
-    """The search's and the plain processes' wall times [s] on the same ``n`` cases, the mean
-    plain run and the mean run on a worker [s], the client's CPU [s]."""
+def overhead(n: int, workers: int, tmp: Path, storage: str | None = None
+             ) -> dict[str, float]:
+    """The search's (on ``storage``, ``DIR/search.db`` by default) and the plain processes'
+    wall times [s] on the same ``n`` cases, the mean plain run and the mean run on a worker
+    [s], the client's CPU [s], and :func:`one_worker`'s figures."""
     import multiprocessing
 
     from scenarios.search import check_search
@@ -105,7 +116,8 @@ def overhead(n: int, workers: int, tmp: Path) -> dict[str, float]:
     from scenarios.searchspace import apply
 
     s = check_search(tmp / "cross.csv", "cross", PARAMS, "min_clearance_os", n, "random",
-                     tmp / f"overhead-{time.monotonic_ns()}", seed=7, batch=16, keep=0)
+                     tmp / f"overhead-{time.monotonic_ns()}", seed=7, batch=16, keep=0,
+                     storage=storage)
     t0, c0 = time.perf_counter(), time.process_time()
     t = run_search(s, workers=workers)
     w_search, client = time.perf_counter() - t0, time.process_time() - c0
@@ -114,9 +126,86 @@ def overhead(n: int, workers: int, tmp: Path) -> dict[str, float]:
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
         runs = pool.map(_run_plain, scs, chunksize=1)
-    return {"search": w_search, "plain": time.perf_counter() - t0,
-            "mean": statistics.mean(runs), "worker": float(t["wall_s"].mean()),
-            "client": client}
+    m = {"search": w_search, "plain": time.perf_counter() - t0,
+         "mean": statistics.mean(runs), "worker": float(t["wall_s"].mean()),
+         "client": client}
+    return m | one_worker(s, scs)
+
+
+def one_worker(s: object, scs: list) -> dict[str, float]:
+    """The search ``s`` again as ``benchmarks/sweep.py`` times a sweep: on a cluster of one
+    worker, started and warmed up by a search of two runs before the clock starts, and the
+    same cases ``scs`` (``s``'s, its seed and box unchanged) one after the other in this
+    process (warmed up by one run): both wall times, and the sum of the runs' own times on
+    the worker [s]."""
+    import dataclasses
+    import logging
+
+    import dask
+    from dask.distributed import LocalCluster
+
+    from scenarios.scenario import run_scenario
+    from scenarios.searchrun import run_search
+    from scenarios.sweep import WORKER_CONFIG
+
+    out = s.out  # type: ignore[attr-defined]
+    with dask.config.set(WORKER_CONFIG):
+        lc = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                          dashboard_address=":0", scheduler_kwargs={"dashboard": False},
+                          silence_logs=logging.ERROR)
+    try:
+        def at(name: str, budget: int) -> object:  # its own folder and database
+            o = out.with_name(f"{out.name}-{name}")
+            mem = s.storage == "memory"  # type: ignore[attr-defined]
+            return dataclasses.replace(s, budget=budget, out=o, storage="memory" if mem
+                                       else f"sqlite:///{o / 'search.db'}")
+
+        run_search(at("warm", 2), scheduler=lc.scheduler_address)  # type: ignore[arg-type]
+        again = at("one", s.budget)  # type: ignore[attr-defined]
+        t0 = time.perf_counter()
+        t = run_search(again, scheduler=lc.scheduler_address)  # type: ignore[arg-type]
+        w_one = time.perf_counter() - t0
+    finally:
+        lc.close()
+    run_scenario(scs[0])
+    t0 = time.perf_counter()
+    for sc in scs:
+        run_scenario(sc)
+    return {"one": w_one, "serial": time.perf_counter() - t0,
+            "one_runs": float(t["wall_s"].sum())}
+
+
+def trial_cost(n: int, tmp: Path) -> dict[str, float]:
+    """The client's CPU [ms] per finished run written as the search writes it (``add_trial``
+    with this box's four parameters, the objective and a summary row), ``n`` trials into the
+    search's own SQLite database (``open_study``: WAL, as ``DIR/search.db``), into Optuna's
+    journal file storage and into memory."""
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    from scenarios.scenario import SUMMARY_ALL
+    from scenarios.search import Pending, check_search, open_study, tell
+
+    s = check_search(tmp / "cross.csv", "cross", PARAMS, "min_clearance_os", n, "random",
+                     tmp / "cost", keep=0)
+    s.out.mkdir()
+    p = Pending({q.name: 0.5 * (q.lo + q.hi) for q in s.params},
+                {"client": "c" * 32, "batch": 0, "method": "random", "candidate": 0})
+    attrs = {"run": {"row": {c: 1.25 for c in SUMMARY_ALL}, "wall_s": 0.15, "rule_broken": ""}}
+    out = {}
+    for kind in ("sqlite", "journal", "memory"):
+        if kind == "sqlite":
+            study = open_study(s)
+        else:
+            st = (JournalStorage(JournalFileBackend(str(tmp / "cost" / "journal.log")))
+                  if kind == "journal" else optuna.storages.InMemoryStorage())
+            study = optuna.create_study(storage=st, direction="minimize")
+        c0 = time.process_time()
+        for _ in range(n):
+            tell(s, study, p, 1.0, attrs)
+        out[kind] = (time.process_time() - c0) / n * 1e3
+    return out
 
 
 def _print_overhead(m: dict[str, float], n: int, workers: int) -> None:
@@ -124,10 +213,19 @@ def _print_overhead(m: dict[str, float], n: int, workers: int) -> None:
     print(f"{n} runs, {workers} workers: search {m['search']:.1f} s, plain processes "
           f"{m['plain']:.1f} s, plain / search = {m['plain'] / m['search']:.3f} "
           "(target >= 0.95)")
-    print(f"mean run {m['mean'] * 1e3:.0f} ms; the search's cost per run beyond it "
-          f"{per * 1e3:.0f} ms = {per / m['mean']:.1%} of a run (target < 5 %)")
+    print(f"mean run {m['mean'] * 1e3:.0f} ms; with two workers the search's cost per run "
+          f"beyond it {per * 1e3:.0f} ms = {per / m['mean']:.1%} of a run (target < 5 %)")
     print(f"a run on a worker {m['worker'] * 1e3:.0f} ms; the client's CPU "
           f"{m['client'] / n * 1e3:.0f} ms per run (its database and Dask client)")
+    one = (m["one"] - m["serial"]) / n
+    print(f"as benchmarks/sweep.py measures it (one warmed-up worker against a serial loop): "
+          f"search {m['one']:.1f} s, serial {m['serial']:.1f} s, overhead per run "
+          f"{one * 1e3:.1f} ms = {one / (m['serial'] / n):.1%} of a run (target < 5 %)")
+    idle = (m["one"] - m["one_runs"]) / n
+    print(f"  of which the worker is not running a case (the search's wall time less its runs' "
+          f"own): {idle * 1e3:.1f} ms = {idle / (m['serial'] / n):.1%} of a run; the rest: a "
+          f"run on the worker {m['one_runs'] / n * 1e3:.0f} ms, in the serial loop "
+          f"{m['serial'] / n * 1e3:.0f} ms")
 
 
 def seeds(args: argparse.Namespace, tmp: Path, echo: bool = True) -> dict[str, list[First]]:
@@ -174,8 +272,10 @@ def _print_seeds(res: dict[str, list[First]], args: argparse.Namespace) -> None:
 def _measure(args: argparse.Namespace, tmp: Path, echo: bool) -> dict:
     (tmp / "cross.csv").write_text(CASE.replace(",0.5,1600", f",{args.dt!r},1600"))
     (tmp / "cross.targets.csv").write_text(TARGETS)
+    if args.trial_cost:
+        return trial_cost(args.trial_cost, tmp)
     if args.overhead:
-        return overhead(args.overhead, args.workers, tmp)
+        return overhead(args.overhead, args.workers, tmp, args.storage)
     return seeds(args, tmp, echo)
 
 
@@ -208,10 +308,15 @@ def against(args: argparse.Namespace, argv: list[str], tmp: Path) -> None:
     if args.overhead:
         best = {k: min(v, key=lambda m: m["search"]) for k, v in got.items()}
         print(f"{'tree':12s} {'search s':>9s} {'plain s':>8s} {'plain/search':>13s} "
-              f"{'client ms/run':>14s}   ({args.overhead} runs, best of {args.repeats})")
+              f"{'client ms/run':>14s} {'1 worker %':>11s}   ({args.overhead} runs, best of "
+              f"{args.repeats}; 1 worker: the overhead per run as benchmarks/sweep.py "
+              "measures it)")
         for k, m in best.items():
+            one = (f"{(m['one'] - m['serial']) / m['serial']:11.1%}" if "one" in m
+                   else f"{'-':>11s}")
             print(f"{k:12s} {m['search']:9.2f} {m['plain']:8.2f} "
-                  f"{m['plain'] / m['search']:13.3f} {m['client'] / args.overhead * 1e3:14.1f}")
+                  f"{m['plain'] / m['search']:13.3f} {m['client'] / args.overhead * 1e3:14.1f} "
+                  f"{one}")
         print(f"search wall ratio ({b} over this): {best[b]['search'] / best[a]['search']:.3f}")
         return
     print(f"{'tree':12s} {'seeds':>6s} {'cem found':>10s} {'cem median':>11s} "
@@ -234,6 +339,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--overhead", type=int, metavar="N", help="measure the search's overhead "
                     "on N runs instead")
     ap.add_argument("--dt", type=float, default=0.5, help="the case's time step [s]")
+    ap.add_argument("--storage", help="with --overhead: the search's --storage (default "
+                    "DIR/search.db; 'memory': no database)")
+    ap.add_argument("--trial-cost", type=int, metavar="N", help="instead: the client's CPU "
+                    "per finished run written into each kind of Optuna storage, N trials each")
     ap.add_argument("--against", metavar="REV", help="also measure this git revision")
     ap.add_argument("--repeats", type=int, default=2,
                     help="with --against and --overhead: best of N searches per tree")
@@ -247,6 +356,9 @@ def main(argv: list[str] | None = None) -> None:
         m = _measure(args, tmp, echo=not args.json)
     if args.json:
         print(json.dumps(m))
+    elif args.trial_cost:
+        print(f"client CPU per finished run written, {args.trial_cost} trials each: "
+              + ", ".join(f"{k} {v:.2f} ms" for k, v in m.items()))
     elif args.overhead:
         _print_overhead(m, args.overhead, args.workers)
     else:
