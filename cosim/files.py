@@ -31,6 +31,23 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
     return o.resolve()
 
 
+def lock_dir(path: Path) -> int | None:
+    """An exclusive lock on the directory ``path`` (``flock``), held while the descriptor
+    returned stays open and dropped by the kernel when the process ends, however it ends;
+    ``None`` on a file system without such locks.  Another process holding it raises
+    :class:`BlockingIOError` at once: nothing waits for it (docs/outputs.md)."""
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise
+    except OSError:  # no locks here (some network file systems): the folder goes unguarded
+        os.close(fd)
+        return None
+    return fd
+
+
 class NotRegularFileError(ShipCosimError, OSError):
     """A path names a FIFO, a socket or a device: reading it could block for ever or never
     end, so it is refused before it is opened for good (``docs/outputs.md``)."""

@@ -6,6 +6,7 @@ folders with figures and ``report.html``, ``search.json`` and ``progress.png``."
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -14,7 +15,7 @@ from typing import Any
 
 import pandas as pd
 
-from cosim.files import atomic_write, writable_dir
+from cosim.files import atomic_write, lock_dir, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
 from scenarios.resend import Submitter, next_done
@@ -49,6 +50,32 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
     cl = Cluster(workers, scheduler, timeout)
     try:
         root = writable_dir(s.out, "--out", SearchError)
+        lock = _hold(root, s)
+    except BaseException:
+        cl.close()
+        raise
+    try:
+        return _search(s, cl, root, progress, compare, warn)
+    finally:
+        if lock is not None:
+            os.close(lock)
+
+
+def _hold(root: Path, s: Search) -> int | None:
+    """``--out`` held by this search until it ends (docs/search.md, The database): a second
+    client in the same folder would take the first's runs in flight for a killed client's."""
+    try:
+        return lock_dir(root)
+    except BlockingIOError:
+        raise SearchError(f"--out {s.out}: another shipcosim search is running in it; two "
+                          "searches of one study need an --out each (and the same "
+                          "--storage)") from None
+
+
+def _search(s: Search, cl: Any, root: Path, progress: bool, compare: Search | None,
+            warn: Callable[[str], None] | None) -> pd.DataFrame:
+    """:func:`run_search` once the cluster is up and ``--out`` is this search's."""
+    try:
         study = open_study(s)
         base = open_study(compare) if compare is not None else None
         client = new_client()

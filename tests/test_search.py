@@ -469,7 +469,7 @@ GATE = """
 import os, time
 from guidance.plugin import Command, Nominal
 class Gate(Nominal):
-    name = "gate_shared_storage"
+    name = {name!r}
     def reset(self):  # a run starts once the test has seen both clients in the study
         t0 = time.monotonic()
         while not os.path.exists({release!r}) and time.monotonic() - t0 < 120:
@@ -500,7 +500,8 @@ def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
     ``reset``) until both clients have trials running in the study, so that they overlap
     however slow the machine: the first cannot finish the budget before the second starts."""
     db, release = tmp_path / "shared.db", tmp_path / "release"
-    (tmp_path / "gate.py").write_text(GATE.format(release=str(release)))
+    (tmp_path / "gate.py").write_text(GATE.format(release=str(release),
+                                                  name="gate_shared_storage"))
     csv = _case(tmp_path, 300.0)
     csv.write_text(csv.read_text().replace(",los,", ",gate_shared_storage,"))
     procs = [subprocess.Popen(_cli("search", str(csv), "--case", "cross",
@@ -527,6 +528,44 @@ def test_two_searches_share_one_sqlite_storage(tmp_path: Path,
     b = pd.read_parquet(tmp_path / "o2" / "search.parquet")
     assert set(a["client"]) == set(b["client"]) and len(set(a["client"])) == 2
     assert a["trial"].is_unique
+
+
+def test_a_second_search_in_the_same_out_is_one_line_and_leaves_the_first_alone(
+        tmp_path: Path, cluster: dict) -> None:
+    """A second client started in a folder whose search is still running is refused at once
+    (it would otherwise fail the first's ``tpe`` trials in flight as a killed client's, and
+    the first's results would be lost); the first finishes every run it asked for."""
+    out, release = tmp_path / "o", tmp_path / "release"
+    # (a name of its own: the test cluster's workers keep the plug-ins earlier tests loaded)
+    (tmp_path / "gate.py").write_text(GATE.format(release=str(release), name="gate_same_out"))
+    csv = _case(tmp_path, 300.0)
+    csv.write_text(csv.read_text().replace(",los,", ",gate_same_out,"))
+    argv = _cli("search", str(csv), "--case", "cross", *PARAMS, "--budget", "4", "--batch",
+                "4", "--method", "tpe", "--scheduler", cluster["address"], "--plugin",
+                str(tmp_path / "gate.py"), "--keep", "0", "--out", str(out), "--no-progress")
+    first = subprocess.Popen(argv, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        t0 = time.monotonic()
+        db = out / "search.db"  # (not made by the test's look at it: only once it is there)
+        while not (db.is_file() and _clients_running(db)) and time.monotonic() - t0 < 120:
+            assert first.poll() is None, first.communicate()[1]
+            time.sleep(0.1)
+        marker = (out / ".search-client").read_text()
+        assert first.poll() is None, first.communicate()[1]
+        second = subprocess.run(argv, env=ENV, capture_output=True, text=True, timeout=120)
+        assert second.returncode == 2, second.stderr
+        assert one_error_line(second.stderr) == (
+            f"--out {out}: another shipcosim search is running in it; two searches of one "
+            "study need an --out each (and the same --storage)")
+        assert (out / ".search-client").read_text() == marker
+        assert _count(db) == {"RUNNING": 4}
+    finally:
+        release.touch()
+        _, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    assert _count(out / "search.db") == {"COMPLETE": 4}
+    assert len(pd.read_parquet(out / "search.parquet")) == 4
 
 
 def test_a_study_is_continued_only_by_the_search_that_made_it(tmp_path: Path) -> None:
