@@ -31,11 +31,28 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
     return o.resolve()
 
 
+#: the descriptors of the folders this process holds (:func:`lock_dir`)
+_HELD: set[int] = set()
+
+
+def _drop_held_in_child() -> None:
+    """A forked child (a drawing worker) closes its copies of the held folders' descriptors:
+    the lock stays the parent's, and dies with it, not with the last of its children."""
+    for fd in list(_HELD):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD.clear()
+
+
+os.register_at_fork(after_in_child=_drop_held_in_child)
+
+
 def lock_dir(path: Path) -> int | None:
-    """An exclusive lock on the directory ``path`` (``flock``), held while the descriptor
-    returned stays open and dropped by the kernel when the process ends, however it ends;
-    ``None`` on a file system without such locks.  Another process holding it raises
-    :class:`BlockingIOError` at once: nothing waits for it (docs/outputs.md)."""
+    """An exclusive lock on the directory ``path`` (``flock``), held until
+    :func:`unlock_dir` and dropped by the kernel when the process ends, however it ends (its
+    forked children hold no copy); ``None`` on a file system without such locks.  Another
+    process holding it raises :class:`BlockingIOError` at once: nothing waits for it
+    (docs/outputs.md)."""
     fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -45,7 +62,15 @@ def lock_dir(path: Path) -> int | None:
     except OSError:  # no locks here (some network file systems): the folder goes unguarded
         os.close(fd)
         return None
+    _HELD.add(fd)
     return fd
+
+
+def unlock_dir(fd: int | None) -> None:
+    """The folder of :func:`lock_dir`'s ``fd`` let go (``None``: nothing was held)."""
+    if fd is not None:
+        _HELD.discard(fd)
+        os.close(fd)
 
 
 class NotRegularFileError(ShipCosimError, OSError):

@@ -6,7 +6,6 @@ folders with figures and ``report.html``, ``search.json`` and ``progress.png``."
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -15,7 +14,7 @@ from typing import Any
 
 import pandas as pd
 
-from cosim.files import atomic_write, lock_dir, writable_dir
+from cosim.files import atomic_write, lock_dir, unlock_dir, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
 from scenarios.resend import Submitter, next_done
@@ -57,8 +56,7 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
     try:
         return _search(s, cl, root, progress, compare, warn)
     finally:
-        if lock is not None:
-            os.close(lock)
+        unlock_dir(lock)
 
 
 def _hold(root: Path, s: Search) -> int | None:

@@ -13,6 +13,7 @@ import re
 import shutil
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
 from functools import partial
@@ -283,11 +284,28 @@ def _worker_start(report: bool) -> None:
         os.nice(10)
     except (AttributeError, OSError):
         pass
+    _orphan_watch()
     if report:  # the replays' and the report's worker: Bokeh only
         import bokeh.embed
         import bokeh.plotting  # noqa: F401
     else:
         import matplotlib.figure  # noqa: F401
+
+
+def _orphan_watch(every: float = 0.5) -> None:
+    """A drawing worker ends itself within ``every`` seconds of its parent's end: a run
+    killed by SIGKILL cannot shut its pool down, and the workers, waiting for work that never
+    comes, would otherwise live on for ever (docs/outputs.md)."""
+    import threading
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="orphan-watch", daemon=True).start()
 
 
 #: a case's figures in two halves of about equal drawing time, one per worker process,

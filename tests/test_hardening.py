@@ -634,6 +634,45 @@ def _rows_match_folders(out: Path) -> None:
         assert row["steps"] == len(df) - 1
 
 
+def test_a_run_killed_outright_leaves_no_drawing_worker_alive(tmp_path: Path) -> None:
+    """SIGKILL cannot be caught, so a run killed by it cannot shut down the processes that
+    draw its figures; they end by themselves once their parent is gone, instead of waiting
+    for ever for work that never comes."""
+    import psutil
+
+    csv = tmp_path / "s.csv"
+    rows = [ROW.format(id=f"c{i}") + ",500" for i in range(3)]
+    csv.write_text(HEADER + ",t_end\n" + "\n".join(rows) + "\n")
+    err = tmp_path / "stderr"  # (not a pipe: the workers would hold it open)
+    with open(err, "w") as f:
+        p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out",
+                              str(tmp_path / "out"), "--no-progress"],
+                             stdout=subprocess.DEVNULL, stderr=f)
+    deadline = time.monotonic() + 120
+    kids: list = []
+    while len(kids) < 3 and time.monotonic() < deadline:  # two drawing, one for the report
+        assert p.poll() is None, err.read_text()
+        kids = psutil.Process(p.pid).children()
+        time.sleep(0.05)
+    assert len(kids) == 3, kids
+    p.kill()
+    p.wait(timeout=60)
+
+    def gone(k: psutil.Process) -> bool:
+        try:
+            return k.status() == psutil.STATUS_ZOMBIE  # ended, not yet reaped by init
+        except psutil.NoSuchProcess:
+            return True
+
+    deadline = time.monotonic() + 20
+    while not all(gone(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [k for k in kids if not gone(k)]
+    for k in left:  # (not left behind by the test either)
+        k.kill()
+    assert not left
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: int,
                                                          code: int) -> None:

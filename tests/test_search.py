@@ -568,6 +568,31 @@ def test_a_second_search_in_the_same_out_is_one_line_and_leaves_the_first_alone(
     assert len(pd.read_parquet(out / "search.parquet")) == 4
 
 
+def test_a_folder_lock_is_the_holders_alone_not_its_forked_childrens(tmp_path: Path) -> None:
+    """``lock_dir``: another process cannot take the folder while it is held, and can once
+    the holder lets it go, although a child forked while it was held (a drawing worker of the
+    worst suite) still lives: the child holds no copy of it."""
+    import multiprocessing as mp
+
+    from cosim.files import lock_dir, unlock_dir
+
+    probe = [sys.executable, "-c", "import sys; from cosim.files import lock_dir\n"
+             "try:\n    lock_dir(sys.argv[1])\nexcept BlockingIOError:\n    sys.exit(3)",
+             str(tmp_path)]
+    fd = lock_dir(tmp_path)
+    assert fd is not None
+    child = mp.get_context("fork").Process(target=time.sleep, args=(60,))
+    child.start()
+    try:
+        assert subprocess.run(probe, env=ENV, timeout=60).returncode == 3  # held
+        unlock_dir(fd)
+        assert child.is_alive()
+        assert subprocess.run(probe, env=ENV, timeout=60).returncode == 0  # free
+    finally:
+        child.kill()
+        child.join()
+
+
 def test_a_study_is_continued_only_by_the_search_that_made_it(tmp_path: Path) -> None:
     """One ``--study`` on one storage: the same box and objective continue it; another box,
     another objective, or ``time_lost`` with another threshold is refused (their values
