@@ -429,11 +429,12 @@ def _cli(*argv: str) -> list[str]:
 ENV = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
 
 
-def _start(argv: list[str], db: Path, complete: int, poll: float = 0.2) -> subprocess.Popen:
-    """A search started as a user starts it, once its database holds ``complete`` finished
-    runs (or after two minutes)."""
-    p = subprocess.Popen(argv, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                         text=True)
+def _start(argv: list[str], db: Path, complete: int, poll: float = 0.2,
+           env: dict[str, str] | None = None) -> subprocess.Popen:
+    """A search started as a user starts it (in ``env``, else :data:`ENV`), once its database
+    holds ``complete`` finished runs (or after two minutes)."""
+    p = subprocess.Popen(argv, env=env or ENV, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     while time.monotonic() - t0 < 120:
         if db.is_file() and _count(db).get("COMPLETE", 0) >= complete:
@@ -719,14 +720,14 @@ def test_ctrl_c_while_the_worst_suite_runs_keeps_the_search(tmp_path: Path,
 def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
     """Its own scheduler and two workers (no nanny): one is SIGKILLed mid-search; the
     scheduler gives its runs to the other, and the study ends with every run finished once."""
-    from tests.test_sweep import own_cluster
+    from tests.test_sweep import KILL_ENV, own_cluster
 
     out = tmp_path / "o"
     with own_cluster() as (address, ws):
         p = _start(_cli("search", str(_case(tmp_path, 300.0)), "--case", "cross", *PARAMS,
                         "--budget", "16", "--batch", "8", "--method", "cmaes", "--scheduler",
                         address, "--keep", "0", "--out", str(out), "--no-progress"),
-                   out / "search.db", 1, 0.05)
+                   out / "search.db", 1, 0.05, env=KILL_ENV | {"PYTHONPATH": ENV["PYTHONPATH"]})
         ws[1].send_signal(signal.SIGKILL)
         at_kill = _count(out / "search.db").get("COMPLETE", 0)
         _, err = p.communicate(timeout=300)

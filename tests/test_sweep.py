@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -83,6 +84,13 @@ def test_a_sweep_on_a_real_cluster_equals_the_serial_run(cluster: dict, serial: 
         assert (cluster["logs"] / f"cache{i}" / "fmus" / f"{sha}.fmu").is_file()
 
 
+#: the environment of a client whose worker a test kills: Dask retries a refused connection
+#: for 30 s by default (``distributed.comm.timeouts.connect``), so a client that connects to
+#: the worker just killed (to fetch a run it finished, say) before the scheduler has noticed
+#: waits that long (seen once: the search's test took 36 s instead of 8); 5 s on loopback
+KILL_ENV = dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="5s")
+
+
 @contextlib.contextmanager
 def own_cluster(workers: int = 2) -> Iterator[tuple[str, list[subprocess.Popen]]]:
     """A scheduler and ``workers`` workers (no nanny: a killed worker stays dead) of one
@@ -115,7 +123,8 @@ def test_a_killed_worker_loses_no_run_and_duplicates_none(tmp_path: Path) -> Non
                "--out", str(out), "--scheduler", address, "--no-progress"]
         for g in grid:
             cmd += ["--grid", g]
-        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=KILL_ENV)
         deadline = time.time() + 120
         while time.time() < deadline and not list((out / "runs").glob("*/row.json")):
             time.sleep(0.02)
