@@ -93,7 +93,9 @@ class Block(Slave):
         if self._off:
             return frozenset()
         exports = self.system.exports["output"]
-        outs = {s: self.system.slaves[s].feedthrough_outputs for s, _ in exports.values()}
+        # each inner slave's set once, not once per export it has
+        outs = {s: self.system.slaves[s].feedthrough_outputs
+                for s in {s for s, _ in exports.values()}}
         return frozenset(p for p, (s, o) in exports.items() if o in outs[s])
 
     @property
