@@ -139,20 +139,14 @@ def one_worker(s: object, scs: list) -> dict[str, float]:
     process (warmed up by one run): both wall times, and the sum of the runs' own times on
     the worker [s]."""
     import dataclasses
-    import logging
-
-    import dask
-    from dask.distributed import LocalCluster
 
     from scenarios.scenario import run_scenario
     from scenarios.searchrun import run_search
-    from scenarios.sweep import WORKER_CONFIG
+    from scenarios.sweep import Cluster
 
     out = s.out  # type: ignore[attr-defined]
-    with dask.config.set(WORKER_CONFIG):
-        lc = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                          dashboard_address=":0", scheduler_kwargs={"dashboard": False},
-                          silence_logs=logging.ERROR)
+    cl = Cluster(1, None, 10.0)  # the search's own embedded cluster, with one worker
+    lc = cl.cluster
     try:
         def at(name: str, budget: int) -> object:  # its own folder and database
             o = out.with_name(f"{out.name}-{name}")
@@ -166,7 +160,7 @@ def one_worker(s: object, scs: list) -> dict[str, float]:
         t = run_search(again, scheduler=lc.scheduler_address)  # type: ignore[arg-type]
         w_one = time.perf_counter() - t0
     finally:
-        lc.close()
+        cl.close()
     run_scenario(scs[0])
     t0 = time.perf_counter()
     for sc in scs:
