@@ -24,6 +24,9 @@ from cosim.files import atomic_write, umask, writable_dir
 from cosim.interrupt import deferred, remove_tree
 
 MARKER = ".shipcosim-case.json"
+#: the run's list of the files it writes beside the case folders (``summary.csv``, ...): a
+#: file of those names that it does not list is not the run's, and is never replaced
+RUN_MARKER = ".shipcosim-run.json"
 SUMMARY = "summary.csv"
 ENCOUNTERS = "encounters.csv"
 #: a case's replay for ``report.html`` (a Bokeh JSON item), beside its time series
@@ -47,14 +50,17 @@ def _mkdtemp(root: Path, prefix: str, suffix: str) -> Path:
 
 
 def prepare(out: str | os.PathLike[str], ids: Sequence[str],
-            inputs: Iterable[str | os.PathLike[str]]) -> Path:
-    """Check, before anything runs, that the cases ``ids`` can be written into ``out``:
-    ``out`` is (or can be made) a directory, no case folder or ``summary.csv`` there is
-    something the project did not write, and no input file lies where an output goes.
-    Creates ``out``; returns it resolved."""
+            inputs: Iterable[str | os.PathLike[str]],
+            run_wide: Sequence[str] = (SUMMARY, ENCOUNTERS)) -> Path:
+    """Check, before anything runs, that the cases ``ids`` and the files ``run_wide`` beside
+    them (``summary.csv``, ``encounters.csv``, ``comparison.png``, ``report.html``) can be
+    written into ``out``: ``out`` is (or can be made) a directory, no case folder or run-wide
+    file there is something the project did not write, and no input file lies where an output
+    goes.  Creates ``out``; returns it resolved."""
     root = writable_dir(out, "--out", OutputError)
     ins = [Path(p).resolve() for p in inputs]
-    targets = [root / i for i in ids] + [root / SUMMARY, root / ENCOUNTERS]
+    run_wide = tuple(dict.fromkeys((SUMMARY, ENCOUNTERS, *run_wide)))
+    targets = [root / i for i in ids] + [root / n for n in run_wide]
     for t in targets:
         if t.parent != root:  # ids are checked names; this is the last line of defence
             raise OutputError(f"--out {out}: {t} would lie outside the output directory")
@@ -67,10 +73,60 @@ def prepare(out: str | os.PathLike[str], ids: Sequence[str],
         if (f.exists() or f.is_symlink()) and not is_case_folder(f):
             raise OutputError(f"--out {out}: {f} exists and is not a case folder written by "
                               "shipcosim; move it away or choose another --out")
-    for s in (root / SUMMARY, root / ENCOUNTERS):
-        if s.is_symlink() or (s.exists() and not s.is_file()):
-            raise OutputError(f"--out {out}: {s} exists and is not a regular file")
+    _check_run_wide(root, out, run_wide)
     return root
+
+
+def _check_run_wide(root: Path, out: object, names: Iterable[str]) -> None:
+    """Each of ``names`` in ``root`` is absent, or a regular file the run wrote."""
+    ours = run_files(root)
+    for f in (root / n for n in names):
+        if f.is_symlink() or (f.exists() and not f.is_file()):
+            raise OutputError(f"--out {out}: {f} exists and is not a regular file")
+        if f.exists() and f.name not in ours:
+            raise OutputError(f"--out {out}: {f} exists and was not written by shipcosim run "
+                              f"(not listed in {RUN_MARKER}); move it away or choose another "
+                              "--out")
+
+
+def run_files(root: Path) -> set[str]:
+    """The files beside the case folders of ``root`` that a run wrote: those its marker
+    :data:`RUN_MARKER` lists; in a folder an older version wrote (no marker), those present
+    if its ``summary.csv`` is a run's (a regular file whose header starts as every version's
+    does, ``id,stop_reason,``: a run rewrites it after every case), else none
+    (docs/outputs.md)."""
+    from cosim.files import read_regular
+
+    try:
+        d = json.loads(read_regular(root / RUN_MARKER, 1 << 16))
+    except FileNotFoundError:
+        d = None
+    except (OSError, ValueError, RecursionError):
+        return set()
+    if d is not None:
+        files = d.get("files") if isinstance(d, dict) else None
+        return {f for f in files if isinstance(f, str)} if isinstance(files, list) else set()
+    try:
+        if (root / SUMMARY).is_symlink() or not read_regular(root / SUMMARY).startswith(
+                b"id,stop_reason,"):
+            return set()
+    except OSError:
+        return set()
+    return {p.name for p in root.iterdir() if p.is_file() and not p.name.startswith(".")}
+
+
+def claim_run_files(root: Path, names: Iterable[str]) -> None:
+    """Add ``names`` to the run's list of its files in ``root`` (:data:`RUN_MARKER`), before
+    they are written: a run that stops between the two leaves a name listed that it may not
+    have written, never one of its files unlisted."""
+    have = run_files(root)
+    want = have | set(names)
+    if want == have and (root / RUN_MARKER).is_file():
+        return
+    from scenarios import version
+
+    atomic_write(root / RUN_MARKER, lambda p: p.write_text(json.dumps(
+        {"written_by": f"shipcosim {version()}", "files": sorted(want)}) + "\n"))
 
 
 def is_case_folder(f: Path) -> bool:

@@ -18,10 +18,12 @@ from cosim.interrupt import deferred
 from scenarios.encounters import ENCOUNTER_COLUMNS
 from scenarios.figures import PLAIN_TRANSIT, plain_log_ticks, plot_case
 from scenarios.outputs import (
+    ENCOUNTERS,
     FIGURE_NAMES,
     REPLAY,
     SUMMARY,
     case_geometry,
+    claim_run_files,
     read_markers,
     write_case_folder,
     write_encounters_file,
@@ -167,14 +169,16 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
     cols = list(SUMMARY_ALL)
     order = [r.scenario.id for r in results]
     root = out.resolve()
-    markers = read_markers(root)  # one read of every marker for both files
-    path = write_summary_file(root, cols, order, markers)
-    write_encounters_file(root, ENCOUNTER_COLUMNS, order, markers)
     jobs: list[tuple[Callable[[Path], object], Any]] = []
     if report if comparison is None else comparison:
         jobs.append((write_comparison, pool))
     if report:
         jobs.append((write_report_file, report_pool or pool))
+    claim_run_files(root, [SUMMARY, ENCOUNTERS, *(
+        "comparison.png" if j is write_comparison else REPORT for j, _ in jobs)])
+    markers = read_markers(root)  # one read of every marker for both files
+    path = write_summary_file(root, cols, order, markers)
+    write_encounters_file(root, ENCOUNTER_COLUMNS, order, markers)
     # each job in its worker when it has one (side by side), else here
     futures = [(job, where.submit(job, root) if where is not None else None)
                for job, where in jobs]
@@ -235,6 +239,7 @@ def write_comparison(root: Path, fmt: str = "png") -> Path | None:
     fig.suptitle(f"{root.name}: clearance against force, every case")
     fig.subplots_adjust(left=0.06, bottom=0.11, right=0.99, top=0.87, wspace=0.06)
     path = root / f"comparison.{fmt}"
+    claim_run_files(root, [path.name])  # (listed already when write_summary calls this)
     with deferred():
         atomic_write(path, lambda p: fig.savefig(p, dpi=110, format=fmt))
     return path
@@ -254,6 +259,7 @@ def write_report_file(root: Path) -> Path:
         g[cid] = (tuple(obs) if isinstance(obs, list) else None,
                   dict(radii) if isinstance(radii, dict) else {},
                   tuple(dims) if isinstance(dims, list) else (100.0, 10.0))
+    claim_run_files(root, [REPORT])  # (listed already when write_summary calls this)
     with deferred():
         return write_report(root, summary, cases, g, root / REPORT)
 

@@ -28,9 +28,10 @@ from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
 from scenarios.figures import plot_case, replace_df, thin
 from scenarios.htmlreport import replay_frames
-from scenarios.outputs import prepare
+from scenarios.outputs import ENCOUNTERS, SUMMARY, prepare
 from scenarios.report import (
     OUTPUTS,
+    REPORT,
     format_summary,
     write_case,
     write_case_replay,
@@ -196,8 +197,13 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     scenarios = select(load(path, targets), cases, str(path))
     ship, pm = _ship_and_map(ship, ports)
     systems = _build_all(scenarios, ship, pm)
+    # --no-figures is the figures left out of the outputs: one flag below, not two
+    outs = tuple(o for o in outputs if figures or o != "figures")
+    figs = "figures" in outs
+    wide = (["comparison.png"] if figs else []) + ([REPORT] if "report" in outs else [])
     root = (prepare(out, [sc.id for sc in scenarios],
-                    _inputs(path, scenarios, ship, ports, targets)) if out is not None else None)
+                    _inputs(path, scenarios, ship, ports, targets), (SUMMARY, ENCOUNTERS, *wide))
+            if out is not None else None)
     _check_budgets(scenarios, systems, root, max_memory)
     for sc in scenarios:
         extra = [w for w in (dropped_current(sc, ship, pm),
@@ -205,9 +211,6 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
         for w in [*prerun_warnings(sc), *extra]:
             (warn or (lambda m: None))(w)
     results: list[Result] = []
-    # --no-figures is the figures left out of the outputs: one flag below, not two
-    outs = tuple(o for o in outputs if figures or o != "figures")
-    figs = "figures" in outs
     pool = (figs or "report" in outs) and len(scenarios) > 1
     pipe = _Writer(root, pool, fmt, outs, results) if root else None
     try:

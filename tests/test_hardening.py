@@ -5,6 +5,7 @@ half-written).  The rules are in docs/outputs.md."""
 from __future__ import annotations
 
 import ctypes
+import json
 import math
 import os
 import shutil
@@ -148,6 +149,54 @@ def test_a_folder_the_run_did_not_write_is_never_replaced(tmp_path: Path,
                                    "case folder written by shipcosim; move it away or choose "
                                    "another --out")
     assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("name", ["summary.csv", "encounters.csv", "comparison.png",
+                                  "report.html"])
+def test_a_file_beside_the_cases_that_the_run_did_not_write_is_never_replaced(
+        tmp_path: Path, capsys: pytest.CaptureFixture, name: str) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).write_text("months of work")
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
+    before = tree(tmp_path)
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == (
+        f"--out {out}: {out.resolve() / name} exists and was not written by shipcosim run (not "
+        "listed in .shipcosim-run.json); move it away or choose another --out")
+    assert tree(tmp_path) == before
+
+
+def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.html").write_text("my own report")
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
+    # a run that writes no report leaves the user's alone, and does not claim it
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress",
+                           "--outputs", "csv")
+    assert code == 0, err
+    assert (out / "report.html").read_text() == "my own report"
+    marker = json.loads((out / ".shipcosim-run.json").read_text())
+    assert marker["files"] == ["encounters.csv", "summary.csv"]
+    # its summary.csv is the run's now, and is rewritten; the report still is not the run's
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == EXIT_USER_ERROR and "report.html exists and was not written" in err
+    assert (out / "report.html").read_text() == "my own report"
+    (out / "report.html").unlink()
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == 0, err
+    assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")
+    # a folder an older version wrote (no list): its files are the run's, as before
+    (out / ".shipcosim-run.json").unlink()
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == 0, err
+    assert json.loads((out / ".shipcosim-run.json").read_text())["files"] == [
+        "comparison.png", "encounters.csv", "report.html", "summary.csv"]
 
 
 def test_a_symlinked_case_folder_is_not_followed(tmp_path: Path,
@@ -710,7 +759,8 @@ def test_an_interrupted_rerun_leaves_a_consistent_folder(tmp_path: Path, sig: in
     name = "SIGINT" if sig == signal.SIGINT else "SIGTERM"
     assert err.strip().splitlines()[-1].startswith(f"shipcosim: interrupted by {name} after ")
     assert "completed in " in err and "c0" in err
-    assert [q.name for q in out.iterdir() if q.name.startswith(".")] == []  # no .part
+    # no .part or .old: the run's list of its own files is the only hidden name
+    assert [q.name for q in out.iterdir() if q.name.startswith(".")] == [".shipcosim-run.json"]
     assert list(tmp.iterdir()) == []  # no unpacked FMUs left in the temporary directory
     _rows_match_folders(out)
     s = pd.read_csv(out / "summary.csv", dtype={"id": str}).set_index("id")

@@ -3,6 +3,7 @@ scenario input, and the CLI's files."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -214,7 +215,10 @@ def test_cli_run_of_one_case_writes_every_file(tmp_path: Path,
     assert list(summary.columns[:len(SUMMARY_COLUMNS)]) == list(SUMMARY_COLUMNS)
     assert summary["id"].astype(str).tolist() == ["7.5.1"]
     assert summary["jumps"].tolist() == [2]
-    assert not list(out.glob(".*"))  # no leftovers of the atomic writes
+    # no leftovers of the atomic writes; the run lists the files it wrote beside the cases
+    assert [p.name for p in out.glob(".*")] == [".shipcosim-run.json"]
+    assert json.loads((out / ".shipcosim-run.json").read_text())["files"] == [
+        "comparison.png", "encounters.csv", "report.html", "summary.csv"]
 
 
 def test_run_file_api_returns_results_and_reruns_replace_cases(tmp_path: Path) -> None:
