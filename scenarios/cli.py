@@ -486,6 +486,7 @@ def _add_identify(sub: Any) -> None:
 def _identify(args: argparse.Namespace) -> int:
     from scenarios.identify import (
         IdentifyError,
+        check_out,
         check_result,
         design_text,
         identify,
@@ -495,6 +496,8 @@ def _identify(args: argparse.Namespace) -> int:
 
     if args.write and not args.ports:
         raise UserError("--write needs --ports (the port map to write [design] into)")
+    if args.out:  # before the manoeuvres run, not after
+        check_out(args.out)
     label = args.ship or "the project's plant"
     try:
         res = identify(args.ship, args.ports, args.speed,

@@ -402,6 +402,37 @@ def _g(xs: Any) -> str:
     return "[" + ", ".join(f"{x:.4g}" for x in xs) + "]"
 
 
+#: what ``identify --out`` writes, in this order
+OUT_FILES = ("identify.json", "manoeuvres.parquet", "identify.png")
+
+
+def check_out(out: Any) -> Any:
+    """Before the manoeuvres run: ``out`` is (or is made) a writable folder, and none of
+    :data:`OUT_FILES` in it is a link, of another kind, or a file this command did not write
+    (docs/ports.md, Identify your ship): theirs when ``identify.json`` is an identification's
+    (its ``estimates``, ``design`` and ``manoeuvres``), which is written first.  Returns the
+    folder resolved."""
+    import json
+
+    from cosim.files import read_regular, writable_dir
+    from scenarios.outputs import no_links
+
+    root = writable_dir(out, "--out", UserError)
+    no_links(f"--out {out}", root, OUT_FILES, None, UserError)
+    present = [root / n for n in OUT_FILES if (root / n).exists()]
+    if not present:
+        return root
+    try:
+        doc = json.loads(read_regular(root / OUT_FILES[0], 1 << 24))
+        ours = isinstance(doc, dict) and {"estimates", "design", "manoeuvres"} <= doc.keys()
+    except (OSError, ValueError, RecursionError):
+        ours = False
+    if not ours:
+        raise UserError(f"--out {out}: {present[0]} exists and was not written by shipcosim "
+                        "identify; move it away or choose another --out")
+    return root
+
+
 def write_outputs(result: dict[str, Any], out: Any, label: str,
                   refused: str | None = None) -> None:
     """``identify.json`` and ``identify.png`` in ``out``; ``refused`` is why the model was
@@ -410,9 +441,9 @@ def write_outputs(result: dict[str, Any], out: Any, label: str,
     from dataclasses import asdict
     from pathlib import Path
 
-    from cosim.files import atomic_write, writable_dir
+    from cosim.files import atomic_write
 
-    root = writable_dir(out, "--out", UserError)
+    root = check_out(out)
     f = result["fit"]
     doc = {"ship": label, "from_pose": result["from_pose"], "estimates": f.theta,
            "stderr": f.stderr, "condition": f.condition, "samples": f.samples,

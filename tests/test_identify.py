@@ -190,6 +190,35 @@ def test_a_refused_fit_leaves_the_map_and_keeps_what_it_found(
     doc = json.loads((tmp_path / "o" / "identify.json").read_text())
     assert doc["refused"] == msg.split(" (what was found")[0]
     assert doc["estimates"]["m11"] == pytest.approx(TRUE["m11"], rel=0.03)
+    # the folder is identify's now: the next identification may write into it again
+    assert si.check_out(tmp_path / "o") == (tmp_path / "o").resolve()
+
+
+@pytest.mark.parametrize("name", ["identify.json", "identify.png", "manoeuvres.parquet"])
+def test_an_out_holding_files_identify_did_not_write_is_refused_before_the_manoeuvres(
+        tmp_path: Path, capsys: pytest.CaptureFixture, name: str) -> None:
+    """One line, exit 2, before the manoeuvres run (no progress line), the file as it was."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / name).write_text("months of work")
+    if name != "identify.json":  # beside a JSON of another tool's: still not identify's
+        (out / "identify.json").write_text('{"estimates": {}}')
+    code, printed, err = run_cli(capsys, "identify", "--out", str(out))
+    first = "identify.json" if name != "identify.json" else name
+    assert code == 2 and printed == ""
+    assert one_error_line(err) == (f"--out {out}: {out.resolve() / first} exists and was not "
+                                   "written by shipcosim identify; move it away or choose "
+                                   "another --out")
+    assert (out / name).read_text() == "months of work"
+    assert {p.name for p in out.iterdir()} <= {name, "identify.json"}
+
+
+def test_an_out_that_is_a_file_is_one_line_before_the_manoeuvres(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    (tmp_path / "o").write_text("months of work")
+    code, _, err = run_cli(capsys, "identify", "--out", str(tmp_path / "o"))
+    assert code == 2 and one_error_line(err).startswith(f"--out {tmp_path / 'o'}: ")
+    assert (tmp_path / "o").read_text() == "months of work"
 
 
 def test_an_ill_conditioned_fit_is_refused() -> None:
