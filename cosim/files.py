@@ -66,6 +66,23 @@ def lock_dir(path: Path) -> int | None:
     return fd
 
 
+def lock_holder(path: Path) -> int | None:
+    """The process that holds :func:`lock_dir`'s lock on ``path``, as Linux's ``/proc/locks``
+    tells it; ``None`` where there is no such file or it names none (the holder in another
+    process namespace, or on another machine of a network file system)."""
+    try:
+        st = os.stat(path)
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return None
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in lines:  # "1: FLOCK  ADVISORY  WRITE 4242 fe:00:260072 0 EOF" (a waiter: "->")
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[5] == where and f[4].isdigit():
+            return int(f[4]) or None
+    return None
+
+
 def unlock_dir(fd: int | None) -> None:
     """The folder of :func:`lock_dir`'s ``fd`` let go (``None``: nothing was held)."""
     if fd is not None:

@@ -14,7 +14,7 @@ from typing import Any
 
 import pandas as pd
 
-from cosim.files import atomic_write, lock_dir, unlock_dir, writable_dir
+from cosim.files import atomic_write, lock_dir, lock_holder, unlock_dir, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
 from scenarios.resend import Submitter, next_done
@@ -65,9 +65,10 @@ def _hold(root: Path, s: Search) -> int | None:
     try:
         return lock_dir(root)
     except BlockingIOError:
-        raise SearchError(f"--out {s.out}: another shipcosim search is running in it; two "
-                          "searches of one study need an --out each (and the same "
-                          "--storage)") from None
+        pid = lock_holder(root)
+        raise SearchError(f"--out {s.out}: another shipcosim search "
+                          f"{f'(pid {pid}) ' if pid else ''}is running in it; two searches of "
+                          "one study need an --out each (and the same --storage)") from None
 
 
 def _search(s: Search, cl: Any, root: Path, progress: bool, compare: Search | None,

@@ -557,8 +557,8 @@ def test_a_second_search_in_the_same_out_is_one_line_and_leaves_the_first_alone(
         second = subprocess.run(argv, env=ENV, capture_output=True, text=True, timeout=120)
         assert second.returncode == 2, second.stderr
         assert one_error_line(second.stderr) == (
-            f"--out {out}: another shipcosim search is running in it; two searches of one "
-            "study need an --out each (and the same --storage)")
+            f"--out {out}: another shipcosim search (pid {first.pid}) is running in it; two "
+            "searches of one study need an --out each (and the same --storage)")
         assert (out / ".search-client").read_text() == marker
         assert _count(db) == {"RUNNING": 4}
     finally:
@@ -575,7 +575,7 @@ def test_a_folder_lock_is_the_holders_alone_not_its_forked_childrens(tmp_path: P
     worst suite) still lives: the child holds no copy of it."""
     import multiprocessing as mp
 
-    from cosim.files import lock_dir, unlock_dir
+    from cosim.files import lock_dir, lock_holder, unlock_dir
 
     probe = [sys.executable, "-c", "import sys; from cosim.files import lock_dir\n"
              "try:\n    lock_dir(sys.argv[1])\nexcept BlockingIOError:\n    sys.exit(3)",
@@ -586,8 +586,9 @@ def test_a_folder_lock_is_the_holders_alone_not_its_forked_childrens(tmp_path: P
     child.start()
     try:
         assert subprocess.run(probe, env=ENV, timeout=60).returncode == 3  # held
+        assert lock_holder(tmp_path) == os.getpid()  # what the refused search names
         unlock_dir(fd)
-        assert child.is_alive()
+        assert child.is_alive() and lock_holder(tmp_path) is None
         assert subprocess.run(probe, env=ENV, timeout=60).returncode == 0  # free
     finally:
         child.kill()
