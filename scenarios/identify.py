@@ -407,17 +407,28 @@ OUT_FILES = ("identify.json", "manoeuvres.parquet", "identify.png")
 
 
 def check_out(out: Any) -> Any:
-    """Before the manoeuvres run: ``out`` is (or is made) a writable folder, and none of
-    :data:`OUT_FILES` in it is a link, of another kind, or a file this command did not write
-    (docs/ports.md, Identify your ship): theirs when ``identify.json`` is an identification's
-    (its ``estimates``, ``design`` and ``manoeuvres``), which is written first.  Returns the
-    folder resolved."""
+    """Before the manoeuvres run, creating nothing: ``out`` is a writable folder or can be
+    made one, and none of :data:`OUT_FILES` in it is a link, of another kind, or a file this
+    command did not write (docs/ports.md, Identify your ship): theirs when ``identify.json``
+    is an identification's (its ``estimates``, ``design`` and ``manoeuvres``), which is
+    written first.  Returns the folder resolved."""
     import json
+    import os
+    from pathlib import Path
 
-    from cosim.files import read_regular, writable_dir
+    from cosim.files import read_regular
     from scenarios.outputs import no_links
+    from scenarios.sweepout import existing_outputs
 
-    root = writable_dir(out, "--out", UserError)
+    root = Path(out).resolve()
+    if root.exists() and not root.is_dir():
+        raise UserError(f"--out {out}: exists and is not a directory")
+    where = existing_outputs(root)
+    if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
+        raise UserError(f"--out {out}: cannot create the directory ({where} is not a writable "
+                        "directory)")
+    if where != root:
+        return root
     no_links(f"--out {out}", root, OUT_FILES, None, UserError)
     present = [root / n for n in OUT_FILES if (root / n).exists()]
     if not present:
@@ -441,9 +452,9 @@ def write_outputs(result: dict[str, Any], out: Any, label: str,
     from dataclasses import asdict
     from pathlib import Path
 
-    from cosim.files import atomic_write
+    from cosim.files import atomic_write, writable_dir
 
-    root = check_out(out)
+    root = check_out(writable_dir(out, "--out", UserError))
     f = result["fit"]
     doc = {"ship": label, "from_pose": result["from_pose"], "estimates": f.theta,
            "stderr": f.stderr, "condition": f.condition, "samples": f.samples,
