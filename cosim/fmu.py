@@ -35,19 +35,21 @@ from cosim.interrupt import deferred, remove_tree
 from cosim.slave import Slave, Variable
 
 
-def _gil_held(fmu: Any) -> dict[str, Any]:
+def _gil_held(fmu: Any) -> tuple[dict[str, Any], ctypes.PyDLL | None]:
     """FMPy's bound FMI functions of ``fmu``, the same C functions called through
     :class:`ctypes.PyDLL` (which keeps the GIL during the call) where the library can be
     opened so; FMPy's own functions otherwise.  The FMU's callbacks into Python (the logger,
-    a PythonFMU) run in the calling thread, which holds the GIL already."""
+    a PythonFMU) run in the calling thread, which holds the GIL already.  Also returns that
+    second opening of the library, for :func:`_unload` once the instance is freed (it holds
+    the library loaded: each run would leave its unpacked copy mapped in the process)."""
     funcs = fmu._functions
     name = getattr(getattr(fmu, "dll", None), "_name", None)
     if not name:
-        return funcs
+        return funcs, None
     try:
         lib = ctypes.PyDLL(name)
     except OSError:
-        return funcs
+        return funcs, None
     out = dict(funcs)
     for k, fn in funcs.items():
         try:
@@ -56,7 +58,17 @@ def _gil_held(fmu: Any) -> dict[str, Any]:
             continue
         g.argtypes, g.restype = fn.argtypes, fn.restype
         out[k] = g
-    return out
+    return out, lib
+
+
+def _unload(lib: ctypes.PyDLL | None) -> None:
+    """Let go of :func:`_gil_held`'s opening of an FMU's library, after FMPy let go of its own
+    (its ``freeInstance``): the library is then unloaded, not left mapped from the unpacked
+    folder that is removed (a worker running thousands of cases held thousands of copies)."""
+    if lib is not None:
+        from fmpy import freeLibrary
+
+        freeLibrary(lib._handle)
 
 
 def settable(var: Any) -> bool:
@@ -185,6 +197,7 @@ class FMUSlave(Slave):
                  outputs: Sequence[str] | None = None,
                  model_description: Any = None) -> None:
         self.path = Path(path)
+        self._lib: ctypes.PyDLL | None = None  # (see _gil_held)
         self.md = model_description or read_description(self.path)
         #: the FMI version's calls (:mod:`cosim.fmiversions`)
         self.fmi = fmi_of(self.md.fmiVersion)
@@ -327,7 +340,8 @@ class FMUSlave(Slave):
         version's calls.  They are called holding the GIL (:func:`_gil_held`): a call that
         releases it lets any other Python thread in (a Dask worker's event loop), which made
         each run 5-17 % slower."""
-        f, fmi, prefix = _gil_held(self._fmu), self.fmi, self.fmi.prefix
+        _unload(self._lib)  # (bound once per instance; a second binding lets the first go)
+        (f, self._lib), fmi, prefix = _gil_held(self._fmu), self.fmi, self.fmi.prefix
         self._comp = comp = self._fmu.component
         self._get_f, self._set_f = f[f"{prefix}Get{fmi.real}"], f[f"{prefix}Set{fmi.real}"]
         self._step_f = f[f"{prefix}DoStep"]
@@ -491,6 +505,8 @@ class FMUSlave(Slave):
                     self._fmu.freeInstance()
                 finally:
                     self._fmu = None
+                    lib, self._lib = self._lib, None
+                    _unload(lib)
         finally:
             if self._dir:
                 remove_tree(self._dir)

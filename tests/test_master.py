@@ -245,6 +245,24 @@ def test_fmi1_fmu_loads_steps_and_records(fmu1: Path, fmu2: Path) -> None:
     assert s.fmi_version == 1 and s.feedthrough_outputs == frozenset()
 
 
+@pytest.mark.parametrize("version", [1, 2, 3])
+def test_a_finished_run_leaves_no_copy_of_the_fmus_library_loaded(
+        version: int, fmu1: Path, fmu2: Path, fmu3: Path, tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each run unpacks its FMU afresh and loads that copy; once the run ends the copy is
+    unloaded, not left mapped from its removed folder (a Dask worker running thousands of
+    cases held every one of them)."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where the runs unpack it
+    fmu = {1: fmu1, 2: fmu2, 3: fmu3}[version]
+    for _ in range(3):
+        assert closed_loop(ShipPlant(fmu), t_end=1.0).steps == 10
+    assert not list(tmp_path.iterdir())  # (the unpacked folders are gone, as before)
+    maps = Path("/proc/self/maps").read_text()
+    assert str(tmp_path) not in maps, [ln for ln in maps.splitlines() if str(tmp_path) in ln]
+
+
 def test_fmi1_errors_become_exceptions_with_the_logged_message(fmu1: Path) -> None:
     s = FMUSlave(fmu1, "ship1", start={"d11": -1.0})
     with pytest.raises(FMUError) as e:
