@@ -78,7 +78,11 @@ def prepare(out: str | os.PathLike[str], ids: Sequence[str],
 
 
 def _check_run_wide(root: Path, out: object, names: Iterable[str]) -> None:
-    """Each of ``names`` in ``root`` is absent, or a regular file the run wrote."""
+    """Each of ``names`` in ``root`` is absent, or a regular file the run wrote; the run's list
+    of them is absent or a regular file."""
+    m = root / RUN_MARKER
+    if m.is_symlink() or (m.exists() and not m.is_file()):
+        raise OutputError(f"--out {out}: {m} exists and is not a regular file")
     ours = run_files(root)
     for f in (root / n for n in names):
         if f.is_symlink() or (f.exists() and not f.is_file()):

@@ -169,6 +169,27 @@ def test_a_file_beside_the_cases_that_the_run_did_not_write_is_never_replaced(
     assert tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("kind", ["folder", "link"])
+def test_a_run_list_that_is_no_regular_file_is_one_line_before_anything_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture, kind: str) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    marker = out / ".shipcosim-run.json"
+    if kind == "folder":
+        marker.mkdir()
+    else:
+        (tmp_path / "elsewhere.json").write_text('{"files": []}')
+        marker.symlink_to(tmp_path / "elsewhere.json")
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
+    before = tree(tmp_path)
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    assert code == EXIT_USER_ERROR
+    assert one_error_line(err) == (f"--out {out}: {out.resolve() / marker.name} exists and is "
+                                   "not a regular file")
+    assert tree(tmp_path) == before
+
+
 def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
