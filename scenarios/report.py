@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Callable, Sequence
+from concurrent.futures import BrokenExecutor
 from pathlib import Path
 from typing import Any
 
@@ -186,7 +187,10 @@ def write_summary(results: Sequence[Result], out: Path, report: bool = True,
         if fut is None:
             job(root)
         else:
-            fut.result()
+            try:
+                fut.result()
+            except BrokenExecutor:  # its worker died (what it wrote is atomic): made here
+                job(root)
     return path
 
 

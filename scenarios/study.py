@@ -15,6 +15,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Collection, Iterable
+from concurrent.futures import BrokenExecutor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -212,7 +213,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
             (warn or (lambda m: None))(w)
     results: list[Result] = []
     pool = (figs or "report" in outs) and len(scenarios) > 1
-    pipe = _Writer(root, pool, fmt, outs, results) if root else None
+    pipe = _Writer(root, pool, fmt, outs, results, warn) if root else None
     try:
         for sc, built in zip(scenarios, systems):
             res = _case(sc, built, ship, pm, progress)
@@ -332,11 +333,13 @@ class _Writer:
     case's figures (two, a half each) and make its replay (a third, the only one that
     imports Bokeh); at most one case per drawing worker in flight beside the one simulating,
     each folder written whole and in order (``docs/outputs.md``).  ``results`` grows as the
-    folders land."""
+    folders land.  A worker that dies (the out-of-memory killer, a crash in a plotting
+    library) costs no case: ``warn`` is told once, and this process draws from then on."""
 
     def __init__(self, root: Path, pool: bool, fmt: str, outputs: tuple[str, ...],
-                 results: list[Result]) -> None:
+                 results: list[Result], warn: Callable[[str], None] | None = None) -> None:
         self.root, self.fmt, self.outputs, self.results = root, fmt, outputs, results
+        self.warn = warn
         self.pending: list[tuple[Result, list[Any], Path | None]] = []
         self.pool: Any = None
         self.replays: Any = None
@@ -372,13 +375,17 @@ class _Writer:
             # the workers get the rows they draw, not the whole series: a sixth of it to
             # pickle and send for the figures (thinned, every column's extremes kept), 600
             # rows for the replay
-            if self.pool is not None:
-                light = replace_df(res, thin(res.df))
-                fut += [self.pool.submit(_draw, light, str(stage), self.fmt, half, False)
-                        for half in _HALVES]
-            if self.replays is not None:
-                frames = replace_df(res, replay_frames(res.df))
-                fut.append(self.replays.submit(_draw, frames, str(stage), self.fmt, (), True))
+            try:
+                if self.pool is not None:
+                    light = replace_df(res, thin(res.df))
+                    fut += [self.pool.submit(_draw, light, str(stage), self.fmt, half, False)
+                            for half in _HALVES]
+                if self.replays is not None:
+                    frames = replace_df(res, replay_frames(res.df))
+                    fut.append(self.replays.submit(_draw, frames, str(stage), self.fmt, (),
+                                                   True))
+            except BrokenExecutor as e:  # (a worker died before this case was sent)
+                self._lost(e)
         self.pending.append((res, fut, stage))
         while len(self.pending) > self.depth:
             self._finish(*self.pending.pop(0))
@@ -389,14 +396,34 @@ class _Writer:
 
     def _finish(self, res: Result, fut: list[Any], stage: Path | None) -> None:
         try:
-            for f in fut:
-                f.result()
+            try:
+                for f in fut:
+                    f.result()
+            except BrokenExecutor as e:  # what the workers drew of it is not used: made here
+                self._lost(e)
+                if stage is not None:
+                    remove_tree(stage)
+                    stage = None
             write_case(res, self.root, done=partial(self.results.append, res), fmt=self.fmt,
                        outputs=self.outputs, figures_from=stage)
             write_summary(self.results, self.root, report=False)  # the report at the end
         finally:
             if stage is not None:
                 remove_tree(stage)
+
+    def _lost(self, e: BaseException) -> None:
+        """A drawing worker died: said once, and the pools let go (this process draws)."""
+        if self.pool is None and self.replays is None:
+            return
+        if self.warn is not None:
+            self.warn("a worker process drawing the figures ended abruptly (killed, or it "
+                      f"crashed: {' '.join(str(e).split())[:120]}); this run draws the rest "
+                      "itself, more slowly, and loses no case")
+        for p in (self.pool, self.replays):
+            if p is not None:
+                p.shutdown(wait=True, cancel_futures=True)
+        self.pool = self.replays = None
+        self.depth = 1
 
     def abort(self) -> None:
         """After a signal: write the cases already simulated (their figures are under way),

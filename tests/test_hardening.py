@@ -26,6 +26,7 @@ from fmus import generate, model
 from guidance.params import U_D
 from scenarios.cli import main
 from scenarios.outputs import MARKER
+from scenarios.report import FIGURES
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = ROOT / "scenarios" / "thesis.csv"
@@ -741,6 +742,40 @@ def test_a_run_killed_outright_leaves_no_drawing_worker_alive(tmp_path: Path) ->
     for k in left:  # (not left behind by the test either)
         k.kill()
     assert not left
+
+
+def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path) -> None:
+    """A process drawing the figures killed while the run goes on (as the out-of-memory killer
+    would): one warning, exit 0, every case whole with its figures and replay, the report, and
+    no staging folder left (it was an internal error, exit 3, with two staging folders left)."""
+    import psutil
+
+    csv = tmp_path / "s.csv"
+    rows = [ROW.format(id=f"c{i}") + ",500" for i in range(2)]
+    csv.write_text(HEADER + ",t_end\n" + "\n".join(rows) + "\n")
+    out, err = tmp_path / "out", tmp_path / "stderr"
+    with open(err, "w") as f:
+        p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out",
+                              str(out), "--no-progress"], stdout=subprocess.DEVNULL, stderr=f)
+    deadline = time.monotonic() + 120
+    kids: list = []
+    while len(kids) < 3 and time.monotonic() < deadline:  # two drawing, one for the report
+        assert p.poll() is None, err.read_text()
+        kids = psutil.Process(p.pid).children()
+        time.sleep(0.05)
+    kids[0].kill()
+    assert p.wait(timeout=300) == 0, err.read_text()
+    text = err.read_text()
+    assert text.count("shipcosim: warning: a worker process drawing the figures ended "
+                      "abruptly (") == 1, text
+    assert "this run draws the rest itself, more slowly, and loses no case" in text
+    s = pd.read_csv(out / "summary.csv")
+    assert s["id"].tolist() == ["c0", "c1"]
+    for cid in s["id"]:
+        assert sorted(q.stem for q in (out / cid / "figures").iterdir()) == sorted(FIGURES)
+        assert (out / cid / "replay.json").is_file()
+    assert (out / "report.html").is_file() and (out / "comparison.png").is_file()
+    assert [q.name for q in out.iterdir() if q.name.startswith(".")] == [".shipcosim-run.json"]
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
