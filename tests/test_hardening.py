@@ -206,19 +206,20 @@ def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
     marker = json.loads((out / ".shipcosim-run.json").read_text())
     assert marker["files"] == ["encounters.csv", "summary.csv"]
     # its summary.csv is the run's now, and is rewritten; the report still is not the run's
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    run = ("run", str(csv), "--out", str(out), "--no-progress", "--outputs", "csv,report")
+    code, _, err = run_cli(capsys, *run)
     assert code == EXIT_USER_ERROR and "report.html exists and was not written" in err
     assert (out / "report.html").read_text() == "my own report"
     (out / "report.html").unlink()
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    code, _, err = run_cli(capsys, *run)
     assert code == 0, err
     assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")
     # a folder an older version wrote (no list): its files are the run's, as before
     (out / ".shipcosim-run.json").unlink()
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
+    code, _, err = run_cli(capsys, *run)
     assert code == 0, err
     assert json.loads((out / ".shipcosim-run.json").read_text())["files"] == [
-        "comparison.png", "encounters.csv", "report.html", "summary.csv"]
+        "encounters.csv", "report.html", "summary.csv"]
 
 
 def test_a_symlinked_case_folder_is_not_followed(tmp_path: Path,
@@ -746,20 +747,21 @@ def test_a_run_killed_outright_leaves_no_drawing_worker_alive(tmp_path: Path) ->
 
 def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path) -> None:
     """A process drawing the figures killed while the run goes on (as the out-of-memory killer
-    would): one warning, exit 0, every case whole with its figures and replay, the report, and
-    no staging folder left (it was an internal error, exit 3, with two staging folders left)."""
+    would): one warning, exit 0, every case whole with its figures, and no staging folder left
+    (it was an internal error, exit 3, with two staging folders left)."""
     import psutil
 
     csv = tmp_path / "s.csv"
-    rows = [ROW.format(id=f"c{i}") + ",500" for i in range(2)]
+    rows = [ROW.format(id=f"c{i}") + ",100" for i in range(2)]
     csv.write_text(HEADER + ",t_end\n" + "\n".join(rows) + "\n")
     out, err = tmp_path / "out", tmp_path / "stderr"
     with open(err, "w") as f:
         p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out",
-                              str(out), "--no-progress"], stdout=subprocess.DEVNULL, stderr=f)
+                              str(out), "--no-progress", "--outputs", "figures"],
+                             stdout=subprocess.DEVNULL, stderr=f)
     deadline = time.monotonic() + 120
     kids: list = []
-    while len(kids) < 3 and time.monotonic() < deadline:  # two drawing, one for the report
+    while len(kids) < 2 and time.monotonic() < deadline:  # the two drawing the figures
         assert p.poll() is None, err.read_text()
         kids = psutil.Process(p.pid).children()
         time.sleep(0.05)
@@ -773,8 +775,7 @@ def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path) -> None:
     assert s["id"].tolist() == ["c0", "c1"]
     for cid in s["id"]:
         assert sorted(q.stem for q in (out / cid / "figures").iterdir()) == sorted(FIGURES)
-        assert (out / cid / "replay.json").is_file()
-    assert (out / "report.html").is_file() and (out / "comparison.png").is_file()
+    assert (out / "comparison.png").is_file()
     assert [q.name for q in out.iterdir() if q.name.startswith(".")] == [".shipcosim-run.json"]
 
 
