@@ -255,6 +255,8 @@ def test_the_exact_1d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(st.tuples(st.floats(-2, 2), st.floats(-2, 2)), st.lists(_row2, min_size=1, max_size=3))
+# found by the search: infeasible, so the soft fallback, with V on the row u2 <= 0
+@example(V=(0.0, 0.0), rows=[(0.0, 1.0, 0.0), (0.125, 0.0, -1.0)])
 def test_the_exact_2d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     rows = [r for r in rows if math.hypot(r[0], r[1]) > 1e-2]
     if not rows:
@@ -279,7 +281,12 @@ def test_the_exact_2d_qp_with_several_rows_equals_clarabel(V, rows) -> None:
     # the exact answer is at least as good as Clarabel's (whose argmin is only as precise as
     # its gap tolerance allows on degenerate problems) and close to it
     assert cost(fast.u) <= cost(ref.u) + 1e-8 * (1.0 + cost(ref.u))
-    np.testing.assert_allclose(fast.u, ref.u, atol=1e-3)
+    # how near Clarabel's argmin can be asserted: 1e-3 when feasible; on the soft fallback its
+    # cost is known only to its relative gap (1e-8) of an objective the weight makes large,
+    # and the argmin so only to about the root of that (curvature 1: V = 0 on the row u2 <= 0
+    # beside an infeasible row came back u2 = -1.1e-3, cost 8.8e5, against the exact 0)
+    tol = 1e-3 if fast.feasible else max(1e-3, math.sqrt(2e-8 * (1.0 + cost(ref.u))))
+    np.testing.assert_allclose(fast.u, ref.u, atol=tol)
 
 
 # ------------------------------------------------------------------ classes and metrics
