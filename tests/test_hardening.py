@@ -136,20 +136,26 @@ def test_out_dot_never_displaces_the_input_file(tmp_path: Path, capsys: pytest.C
     assert tree(tmp_path) == before
 
 
-def test_a_folder_the_run_did_not_write_is_never_replaced(tmp_path: Path,
-                                                          capsys: pytest.CaptureFixture) -> None:
-    out = tmp_path / "out"
-    (out / "a").mkdir(parents=True)
-    (out / "a" / "thesis.tex").write_text("months of work")
+def _refused_run(tmp_path: Path, capsys: pytest.CaptureFixture, out: Path) -> str:
+    """``shipcosim run`` of one short case ``a`` into ``out``: refused with exit 2 before it
+    touched anything under ``tmp_path``; returns its one error line."""
     csv = tmp_path / "s.csv"
     csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
     before = tree(tmp_path)
     code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
     assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"--out {out}: {out.resolve() / 'a'} exists and is not a "
-                                   "case folder written by shipcosim; move it away or choose "
-                                   "another --out")
     assert tree(tmp_path) == before
+    return one_error_line(err)
+
+
+def test_a_folder_the_run_did_not_write_is_never_replaced(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "out"
+    (out / "a").mkdir(parents=True)
+    (out / "a" / "thesis.tex").write_text("months of work")
+    assert _refused_run(tmp_path, capsys, out) == (
+        f"--out {out}: {out.resolve() / 'a'} exists and is not a case folder written by "
+        "shipcosim; move it away or choose another --out")
 
 
 @pytest.mark.parametrize("name", ["summary.csv", "encounters.csv", "comparison.png",
@@ -159,15 +165,9 @@ def test_a_file_beside_the_cases_that_the_run_did_not_write_is_never_replaced(
     out = tmp_path / "out"
     out.mkdir()
     (out / name).write_text("months of work")
-    csv = tmp_path / "s.csv"
-    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
-    before = tree(tmp_path)
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (
+    assert _refused_run(tmp_path, capsys, out) == (
         f"--out {out}: {out.resolve() / name} exists and was not written by shipcosim run (not "
         "listed in .shipcosim-run.json); move it away or choose another --out")
-    assert tree(tmp_path) == before
 
 
 @pytest.mark.parametrize("kind", ["folder", "link"])
@@ -181,14 +181,8 @@ def test_a_run_list_that_is_no_regular_file_is_one_line_before_anything_runs(
     else:
         (tmp_path / "elsewhere.json").write_text('{"files": []}')
         marker.symlink_to(tmp_path / "elsewhere.json")
-    csv = tmp_path / "s.csv"
-    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
-    before = tree(tmp_path)
-    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress")
-    assert code == EXIT_USER_ERROR
-    assert one_error_line(err) == (f"--out {out}: {out.resolve() / marker.name} exists and is "
-                                   "not a regular file")
-    assert tree(tmp_path) == before
+    assert _refused_run(tmp_path, capsys, out) == (
+        f"--out {out}: {out.resolve() / marker.name} exists and is not a regular file")
 
 
 def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
