@@ -31,6 +31,28 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
     return o.resolve()
 
 
+def existing_outputs(path: Path) -> Path:
+    """``path``, or its nearest folder that exists (``--out`` is made only later)."""
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def creatable_dir(path: str | os.PathLike[str], label: str, error: type[Exception]) -> Path:
+    """``path`` resolved, checked as :func:`writable_dir` checks it but creating nothing: a
+    directory, or a path whose nearest existing folder can be written; else ``error`` with one
+    line naming it (``--out x: exists and is not a directory``)."""
+    o = Path(path)
+    if o.exists() and not o.is_dir():
+        raise error(f"{label} {path}: exists and is not a directory")
+    root = o.resolve()
+    where = existing_outputs(root)
+    if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
+        raise error(f"{label} {path}: cannot create the directory ({where} is not a "
+                    "writable directory)")
+    return root
+
+
 #: the descriptors of the folders this process holds (:func:`lock_dir`)
 _HELD: set[int] = set()
 

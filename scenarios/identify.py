@@ -413,21 +413,12 @@ def check_out(out: Any) -> Any:
     is an identification's (its ``estimates``, ``design`` and ``manoeuvres``), which is
     written first.  Returns the folder resolved."""
     import json
-    import os
-    from pathlib import Path
 
-    from cosim.files import read_regular
+    from cosim.files import creatable_dir, read_regular
     from scenarios.outputs import no_links
-    from scenarios.sweepout import existing_outputs
 
-    root = Path(out).resolve()
-    if root.exists() and not root.is_dir():
-        raise UserError(f"--out {out}: exists and is not a directory")
-    where = existing_outputs(root)
-    if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
-        raise UserError(f"--out {out}: cannot create the directory ({where} is not a writable "
-                        "directory)")
-    if where != root:
+    root = creatable_dir(out, "--out", UserError)
+    if not root.is_dir():  # made only when it writes
         return root
     no_links(f"--out {out}", root, OUT_FILES, None, UserError)
     present = [root / n for n in OUT_FILES if (root / n).exists()]

@@ -32,7 +32,7 @@ from typing import Any
 import pandas as pd
 
 from cosim.errors import BudgetError
-from cosim.files import atomic_write, read_regular, writable_dir
+from cosim.files import atomic_write, existing_outputs, read_regular, writable_dir
 from cosim.units import osp_sidecar
 from scenarios import version
 from scenarios.resend import Submitter, next_done
@@ -48,7 +48,6 @@ from scenarios.sweepout import (
     SWEEP_DEF,
     SWEEP_MARKER,
     SWEEP_TABLE,
-    existing_outputs,
     is_own_definition,
     prepare_out,
     read_row,

@@ -16,7 +16,12 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import OutputError
-from cosim.files import NotRegularFileError, atomic_write, read_regular
+from cosim.files import (
+    NotRegularFileError,
+    atomic_write,
+    creatable_dir,
+    read_regular,
+)
 from scenarios import version
 from scenarios.config import COLUMNS
 from scenarios.outputs import from_json, jsonable, no_links
@@ -180,14 +185,7 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
     marker, or an older version's ``sweep.json``) or holds none of those names, and no input
     lies where an output goes (the ``--from`` definition may be the folder's own
     ``sweep.json``: it is kept as written).  Creates nothing; returns ``out`` resolved."""
-    o = Path(out)
-    if o.exists() and not o.is_dir():
-        raise SweepError(f"--out {out}: exists and is not a directory")
-    root = o.resolve()
-    where = existing_outputs(root)
-    if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
-        raise SweepError(f"--out {out}: cannot create the directory ({where} is not a "
-                         "writable directory)")
+    root = creatable_dir(out, "--out", SweepError)
     _no_links(root, out)
     own = is_own_definition(root, definition)
     present = [n for n in OUR_NAMES if (root / n).exists() and not (own and n == SWEEP_DEF)]
@@ -205,13 +203,6 @@ def prepare_out(out: str | Path, inputs: Iterable[str | Path],
                 raise OutputError(f"--out {out}: writing {n} there would displace the input "
                                   f"{q}; choose another --out")
     return root
-
-
-def existing_outputs(path: Path) -> Path:
-    """``path``, or its nearest folder that exists (``--out`` is made only later)."""
-    while not path.exists() and path != path.parent:
-        path = path.parent
-    return path
 
 
 def is_own_definition(root: Path, definition: str | Path | None) -> bool:
