@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Collection, Iterable
-from concurrent.futures import BrokenExecutor
+from concurrent.futures import BrokenExecutor, CancelledError
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -386,6 +386,9 @@ class _Writer:
                                                    True))
             except BrokenExecutor as e:  # (a worker died before this case was sent)
                 self._lost(e)
+                fut = []  # what the other pool drew of it is not used either: made here
+                remove_tree(stage)
+                stage = None
         self.pending.append((res, fut, stage))
         while len(self.pending) > self.depth:
             self._finish(*self.pending.pop(0))
@@ -399,8 +402,8 @@ class _Writer:
             try:
                 for f in fut:
                     f.result()
-            except BrokenExecutor as e:  # what the workers drew of it is not used: made here
-                self._lost(e)
+            except (BrokenExecutor, CancelledError) as e:  # a worker died, this or another
+                self._lost(e)  # pool's; what the workers drew of the case is not used
                 if stage is not None:
                     remove_tree(stage)
                     stage = None

@@ -739,7 +739,8 @@ def test_a_run_killed_outright_leaves_no_drawing_worker_alive(tmp_path: Path) ->
     assert not left
 
 
-def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path) -> None:
+@pytest.mark.parametrize("which", ["figures", "replays"])
+def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path, which: str) -> None:
     """A process drawing the figures killed while the run goes on (as the out-of-memory killer
     would): one warning, exit 0, every case whole with its figures, and no staging folder left
     (it was an internal error, exit 3, with two staging folders left)."""
@@ -751,15 +752,17 @@ def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path) -> None:
     out, err = tmp_path / "out", tmp_path / "stderr"
     with open(err, "w") as f:
         p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out",
-                              str(out), "--no-progress", "--outputs", "figures"],
+                              str(out), "--no-progress", "--outputs",
+                              "figures" if which == "figures" else "figures,report"],
                              stdout=subprocess.DEVNULL, stderr=f)
     deadline = time.monotonic() + 120
     kids: list = []
-    while len(kids) < 2 and time.monotonic() < deadline:  # the two drawing the figures
+    n = 2 if which == "figures" else 3  # two drawing the figures, one the replays (started last)
+    while len(kids) < n and time.monotonic() < deadline:
         assert p.poll() is None, err.read_text()
         kids = psutil.Process(p.pid).children()
         time.sleep(0.05)
-    kids[0].kill()
+    sorted(kids, key=lambda k: k.pid)[0 if which == "figures" else -1].kill()
     assert p.wait(timeout=300) == 0, err.read_text()
     text = err.read_text()
     assert text.count("shipcosim: warning: a worker process drawing the figures ended "
@@ -769,7 +772,10 @@ def test_a_drawing_worker_that_dies_costs_no_case(tmp_path: Path) -> None:
     assert s["id"].tolist() == ["c0", "c1"]
     for cid in s["id"]:
         assert sorted(q.stem for q in (out / cid / "figures").iterdir()) == sorted(FIGURES)
+        if which == "replays":
+            assert (out / cid / "replay.json").is_file()
     assert (out / "comparison.png").is_file()
+    assert (out / "report.html").is_file() == (which == "replays")
     assert [q.name for q in out.iterdir() if q.name.startswith(".")] == [".shipcosim-run.json"]
 
 
