@@ -21,8 +21,9 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from cosim.errors import BudgetError, UserError
+from cosim.errors import BudgetError, OutputError, UserError
 from cosim.execution import record_width
+from cosim.files import hold_dir, unlock_dir
 from cosim.interrupt import check, deferred, remove_tree, requested
 from cosim.system import System
 from guidance.ports import PortMap
@@ -205,12 +206,32 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     root = (prepare(out, [sc.id for sc in scenarios],
                     _inputs(path, scenarios, ship, ports, targets), (SUMMARY, ENCOUNTERS, *wide))
             if out is not None else None)
-    _check_budgets(scenarios, systems, root, max_memory)
+    # one command at a time writes into a folder: a second is one line, exit 2
+    lock = hold_dir(root, out, OutputError) if root is not None else None
+    try:
+        _check_budgets(scenarios, systems, root, max_memory)
+        _prerun_warnings(scenarios, ship, pm, warn or (lambda m: None))
+        return _run_cases(scenarios, systems, ship, pm, root, outs, fmt, progress, warn)
+    finally:
+        unlock_dir(lock)
+
+
+def _prerun_warnings(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None,
+                     warn: Callable[[str], None]) -> None:
     for sc in scenarios:
         extra = [w for w in (dropped_current(sc, ship, pm),
                              default_design_warning(sc, ship, pm)) if w]
         for w in [*prerun_warnings(sc), *extra]:
-            (warn or (lambda m: None))(w)
+            warn(w)
+
+
+def _run_cases(scenarios: list[Scenario], systems: list[tuple[System, VirtualVessel]],
+               ship: str | Path | None, pm: PortMap | None, root: Path | None,
+               outs: tuple[str, ...], fmt: str, progress: bool,
+               warn: Callable[[str], None] | None) -> list[Result]:
+    """:func:`run_file` once everything is checked: the cases one after the other, each
+    written as it ends (by the drawing workers), then the summary and the report."""
+    figs = "figures" in outs
     results: list[Result] = []
     pool = (figs or "report" in outs) and len(scenarios) > 1
     pipe = _Writer(root, pool, fmt, outs, results, warn) if root else None

@@ -32,7 +32,13 @@ from typing import Any
 import pandas as pd
 
 from cosim.errors import BudgetError
-from cosim.files import atomic_write, existing_outputs, read_regular, writable_dir
+from cosim.files import (
+    FolderHold,
+    atomic_write,
+    existing_outputs,
+    read_regular,
+    writable_dir,
+)
 from cosim.units import osp_sidecar
 from scenarios import version
 from scenarios.resend import Submitter, next_done
@@ -450,35 +456,50 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     root = prepare_out(out, inputs, definition)
     _check_budgets(runs, root, timeseries, max_memory or DEFAULT_MAX_MEMORY)
     specs, blobs = ship_specs(runs, ship, ports)
-    done = {} if force else runs_on_disk(root, runs, warn or (lambda m: None))
-    todo = [x for x in runs if x.run_id not in done]
-    meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
-                                     for rid, sp in specs.items()}
-    cl = Cluster(workers, scheduler, timeout) if todo else None  # reachable before any write
-    try:
-        root = writable_dir(out, "--out", SweepError)
-        write_marker(root)
-        if not is_own_definition(root, definition):
-            write_definition(root, path, cases, g, r, samples, seed, ship, ports)
+    # one command at a time writes into a folder (docs/outputs.md, One command per folder):
+    # held from here when it exists, else from when it is made
+    with FolderHold(root, out, SweepError) as hold:
+        done = {} if force else runs_on_disk(root, runs, warn or (lambda m: None))
+        todo = [x for x in runs if x.run_id not in done]
+        meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
+                                         for rid, sp in specs.items()}
+        cl = Cluster(workers, scheduler, timeout) if todo else None  # reachable before writes
         try:
-            if cl is not None:
-                _compute(cl, todo, specs, blobs, root, done, timeseries, progress, srcs)
-        except KeyboardInterrupt as e:
-            from cosim.interrupt import requested
-            from scenarios.study import RunInterrupted
-
-            raise RunInterrupted(requested() or str(e) or "SIGINT",
-                                 [x.run_id for x in runs if x.run_id in done], len(runs), root,
-                                 "runs") from None
+            root = writable_dir(out, "--out", SweepError)
+            hold.take()
+            write_marker(root)
+            if not is_own_definition(root, definition):
+                write_definition(root, path, cases, g, r, samples, seed, ship, ports)
+            table = _run_and_write(cl, todo, specs, blobs, root, done, runs, meta,
+                                   timeseries, progress, srcs)
         finally:
-            table = sweep_table(runs, done, meta)
-            write_table(root, table)
-    finally:
-        if cl is not None:
-            cl.close()
-    if len(g) == 2 and not r and len(table):
-        write_heatmap(table, list(g), root)
+            if cl is not None:
+                cl.close()
+        if len(g) == 2 and not r and len(table):
+            write_heatmap(table, list(g), root)
     table.attrs["computed"] = len(todo)
+    return table
+
+
+def _run_and_write(cl: Cluster | None, todo: list[Run], specs: dict[str, ShipSpec],
+                   blobs: dict[str, bytes], root: Path, done: dict[str, dict[str, Any]],
+                   runs: list[Run], meta: dict[str, str], timeseries: bool, progress: bool,
+                   plugins: tuple[tuple[str, str | None], ...]) -> pd.DataFrame:
+    """The runs ``todo`` computed (:func:`_compute`), then ``sweep.parquet`` written with every
+    run on disk, however the computing ends; Ctrl-C is :class:`RunInterrupted`."""
+    try:
+        if cl is not None:
+            _compute(cl, todo, specs, blobs, root, done, timeseries, progress, plugins)
+    except KeyboardInterrupt as e:
+        from cosim.interrupt import requested
+        from scenarios.study import RunInterrupted
+
+        raise RunInterrupted(requested() or str(e) or "SIGINT",
+                             [x.run_id for x in runs if x.run_id in done], len(runs), root,
+                             "runs") from None
+    finally:
+        table = sweep_table(runs, done, meta)
+        write_table(root, table)
     return table
 
 

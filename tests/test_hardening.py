@@ -185,6 +185,48 @@ def test_a_run_list_that_is_no_regular_file_is_one_line_before_anything_runs(
         f"--out {out}: {out.resolve() / marker.name} exists and is not a regular file")
 
 
+def test_a_second_command_into_a_folder_being_written_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Two commands writing into one folder at once would mix their files (two runs race for
+    ``summary.csv`` and the list of what they wrote, a sweep's rows land beside a run's): while
+    a real ``shipcosim run`` writes into ``--out``, a second run and a sweep are refused at
+    once, in one line naming the first's pid, exit 2, and make nothing there; once the first
+    has ended, the folder takes the next command."""
+    from cosim.files import lock_holder
+
+    csv = tmp_path / "s.csv"
+    far = "long,unicycle,modified_obstacle,los,0,0,200000,0,1000,0,100,0.5,20000"
+    csv.write_text(HEADER + SHORT + far + "\n" + ROW.format(id="b") + ",5\n")
+    out = tmp_path / "out"
+    first = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(csv), "--case",
+                              "long", "--out", str(out), "--no-progress", "--outputs", "csv"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while lock_holder(out) != first.pid:
+            assert first.poll() is None, first.communicate()[1]
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        line = (f"--out {out}: another shipcosim command (pid {first.pid}) is writing into it; "
+                "wait for it to end or choose another --out")
+        for argv in (["run", str(csv)], ["sweep", str(csv), "--grid", "u_d=1,2", "--workers",
+                                         "1"]):
+            code, _, err = run_cli(capsys, *argv, "--case", "b", "--out", str(out),
+                                   "--no-progress")
+            assert (code, one_error_line(err)) == (EXIT_USER_ERROR, line)
+        assert first.poll() is None  # (the refusals were made while it held the folder)
+        assert not any((out / n).exists() for n in ("b", "sweep.json", ".shipcosim-sweep.json",
+                                                    "runs"))
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=120)
+    assert lock_holder(out) is None
+    code, _, err = run_cli(capsys, "run", str(csv), "--case", "b", "--out", str(out),
+                           "--no-progress", "--outputs", "csv")
+    assert code == 0, err
+    assert (out / "b" / MARKER).is_file()
+
+
 def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
