@@ -105,31 +105,34 @@ def lock_holder(path: Path) -> int | None:
     return None
 
 
-def hold_dir(path: Path, shown: object, error: type[Exception]) -> int | None:
+def hold_dir(path: Path, label: str, shown: object, error: type[Exception]) -> int | None:
     """:func:`lock_dir` on the output folder ``path`` of a command that writes into it for
     a while (``run``, ``sweep``), or ``error`` in one line naming the process that holds it
-    (``shown`` is ``--out`` as the user gave it; docs/outputs.md, One command per folder)."""
+    (``label`` the flag, ``shown`` its value as the user gave it; docs/outputs.md, One
+    command per folder)."""
     try:
         return lock_dir(path)
     except BlockingIOError:
         pid = lock_holder(path)
-        raise error(f"--out {shown}: another shipcosim command {f'(pid {pid}) ' if pid else ''}"
-                    "is writing into it; wait for it to end or choose another --out") from None
+        raise error(f"{label} {shown}: another shipcosim command "
+                    f"{f'(pid {pid}) ' if pid else ''}is writing into it; wait for it to end "
+                    f"or choose another {label}") from None
 
 
 class FolderHold:
     """:func:`hold_dir` as a context: the folder held on entry when it exists, or from
     :meth:`take` once the command has made it; let go on exit."""
 
-    def __init__(self, path: Path, shown: object, error: type[Exception]) -> None:
-        self.path, self.shown, self.error = path, shown, error
+    def __init__(self, path: Path, label: str, shown: object, error: type[Exception]
+                 ) -> None:
+        self.path, self.label, self.shown, self.error = path, label, shown, error
         self.fd: int | None = None
         self.held = False
 
     def take(self) -> None:
         """The folder held from now (once: a second call does nothing)."""
         if not self.held:
-            self.fd = hold_dir(self.path, self.shown, self.error)
+            self.fd = hold_dir(self.path, self.label, self.shown, self.error)
             self.held = True
 
     def __enter__(self) -> FolderHold:

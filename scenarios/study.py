@@ -207,7 +207,7 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
                     _inputs(path, scenarios, ship, ports, targets), (SUMMARY, ENCOUNTERS, *wide))
             if out is not None else None)
     # one command at a time writes into a folder: a second is one line, exit 2
-    lock = hold_dir(root, out, OutputError) if root is not None else None
+    lock = hold_dir(root, "--out", out, OutputError) if root is not None else None
     try:
         _check_budgets(scenarios, systems, root, max_memory)
         _prerun_warnings(scenarios, ship, pm, warn or (lambda m: None))

@@ -458,7 +458,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     specs, blobs = ship_specs(runs, ship, ports)
     # one command at a time writes into a folder (docs/outputs.md, One command per folder):
     # held from here when it exists, else from when it is made
-    with FolderHold(root, out, SweepError) as hold:
+    with FolderHold(root, "--out", out, SweepError) as hold:
         done = {} if force else runs_on_disk(root, runs, warn or (lambda m: None))
         todo = [x for x in runs if x.run_id not in done]
         meta = {"version": version()} | {rid: (sp.sha or ",".join(sp.blobs))
