@@ -22,6 +22,24 @@ import pythonfmu.builder  # noqa: F401
 from fmus.build import build_fmu
 
 
+@pytest.fixture(autouse=True)
+def _plugins_stay_in_their_test() -> Iterator[None]:
+    """The nominals a test registers (``--plugin`` in-process) are gone after it, as they are
+    after a command ends: a plug-in of one test is not in another's list of known names,
+    whichever tests a pytest-xdist worker happens to run before it."""
+    from guidance import plugin
+
+    reg, loaded = dict(plugin._REGISTRY), dict(plugin._LOADED)
+    done = plugin._builtins_done, plugin._entry_points_done
+    yield
+    with plugin._lock:
+        plugin._REGISTRY.clear()
+        plugin._REGISTRY.update(reg)
+        plugin._LOADED.clear()
+        plugin._LOADED.update(loaded)
+        plugin._builtins_done, plugin._entry_points_done = done
+
+
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("fmu")
