@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from guidance.targets import Target
@@ -58,19 +58,25 @@ def _case(tmp: Path, t_end: float = 500.0) -> Path:
        course=st.floats(-math.pi, math.pi), speed=st.floats(0.2, 6.0),
        tcpa=st.floats(50.0, 2000.0), dcpa=st.floats(-800.0, 800.0),
        t_start=st.sampled_from([0.0, 0.0, 30.0]))
+# (found by hypothesis: a grid from t_start = 30 s with no sample at tcpa = 50.875 s missed
+# the CPA of a target overtaking along the path at 1 m/s by half a step, 5 mm)
+@example(heading=0.0, u_d=1.0, course=0.0, speed=2.0, tcpa=50.875, dcpa=0.0, t_start=30.0)
+@example(heading=0.0, u_d=1.0, course=0.0, speed=2.0, tcpa=50.875, dcpa=1.0, t_start=30.0)
 def test_a_placed_target_meets_the_own_ship_at_tcpa_with_miss_dcpa(
         heading: float, u_d: float, course: float, speed: float, tcpa: float, dcpa: float,
         t_start: float) -> None:
-    """The straight lines sampled every 0.01 s by hand: the least distance comes at ``tcpa``
-    and is ``|dcpa|``, the target ahead of the own ship (along its path) exactly when
-    ``dcpa > 0``; ``cpa_of`` gives both back."""
+    """The straight lines sampled by hand every 0.01 s on a grid through ``tcpa`` (40 s either
+    side, from the target's start): the least distance comes at ``tcpa`` and is ``|dcpa|``,
+    the target ahead of the own ship (along its path) exactly when ``dcpa > 0``; ``cpa_of``
+    gives both back."""
     T = (math.cos(heading), math.sin(heading))
     vx, vy = speed * math.cos(course), speed * math.sin(course)
     if math.hypot(vx - u_d * T[0], vy - u_d * T[1]) < 0.05:
         return  # no relative motion to speak of: refused (tested below)
     start = (120.0, -40.0)
     x, y = place(start, T, u_d, course, speed, tcpa, dcpa, t_start)
-    ts = np.arange(max(t_start, tcpa - 40.0), tcpa + 40.0, 0.01)
+    ts = tcpa + 0.01 * np.arange(-4000, 4001)
+    ts = ts[ts >= t_start]
     ox, oy = start[0] + u_d * T[0] * ts, start[1] + u_d * T[1] * ts
     tx, ty = x + vx * (ts - t_start), y + vy * (ts - t_start)
     d = np.hypot(tx - ox, ty - oy)
