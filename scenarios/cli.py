@@ -449,7 +449,7 @@ def _search(args: argparse.Namespace) -> int:
     from scenarios.searchspace import SearchError
     from scenarios.sweep import check_options
 
-    check_options(args.workers, args.timeout)
+    check_options(args.workers, args.timeout, scheduler=args.scheduler)
     s = check_search(args.scenarios, args.case, args.param, args.objective, args.budget,
                      args.method, args.out, args.seed, args.batch, args.storage, args.keep,
                      args.threshold, args.plugin or [], args.targets, args.study)

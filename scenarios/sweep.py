@@ -413,8 +413,13 @@ def _check_budgets(runs: Sequence[Run], root: Path, timeseries: bool,
 
 
 def check_options(workers: int | None, timeout: float, max_runs: int = MAX_RUNS,
-                  ship: str | Path | None = None, ports: str | Path | None = None) -> None:
-    """``--workers``, ``--timeout``, ``--max-runs`` and ``--ports`` as a sweep can use them."""
+                  ship: str | Path | None = None, ports: str | Path | None = None,
+                  scheduler: str | None = None) -> None:
+    """``--workers``, ``--timeout``, ``--max-runs`` and ``--ports`` as a sweep (and a search)
+    can use them; ``--workers`` with ``--scheduler`` would be ignored (docs/sweeps.md)."""
+    if workers is not None and scheduler:
+        raise SweepError(f"--workers {workers} with --scheduler {scheduler}: give one (--workers "
+                         "starts a cluster here, --scheduler uses a running one's workers)")
     if ports is not None and ship is None:
         raise SweepError("--ports needs --ship (the project's plant has its own map)")
     if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
@@ -445,7 +450,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
     from guidance.plugin import sources
     from scenarios.study import DEFAULT_MAX_MEMORY
 
-    check_options(workers, timeout, max_runs, ship, ports)
+    check_options(workers, timeout, max_runs, ship, ports, scheduler)
     srcs = sources(plugins)
     g = grid if isinstance(grid, dict) else parse_grid(grid)
     r = random if isinstance(random, dict) else parse_random(random)

@@ -205,6 +205,9 @@ def test_cem_starts_a_batch_with_the_candidates_nearest_its_elite() -> None:
     (["--objective", "time_lost", "--threshold", "nan"], "--threshold nan: must be a positive"),
     (["--method", "random", "--compare", "random"],
      "--compare random: the search's own --method is random already"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"],
+     "--workers 2 with --scheduler tcp://127.0.0.1:9: give one (--workers starts a cluster "
+     "here, --scheduler uses a running one's workers)"),
 ])
 def test_a_bad_search_is_one_line_and_writes_nothing(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture,

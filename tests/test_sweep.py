@@ -222,6 +222,9 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path: Path,
     (["--random", "current_speed=0:1"], "--samples 0: must be at least 1 with --random"),
     (["--scheduler", "tcp://127.0.0.1:9", "--timeout", "2", "--grid", "T_B=30"],
      "--scheduler tcp://127.0.0.1:9: cannot reach a Dask scheduler within 2 s"),
+    (["--workers", "4", "--scheduler", "tcp://127.0.0.1:9", "--grid", "T_B=30"],
+     "--workers 4 with --scheduler tcp://127.0.0.1:9: give one (--workers starts a cluster "
+     "here, --scheduler uses a running one's workers)"),
 ])
 def test_bad_sweep_input_is_one_line_and_writes_nothing(tmp_path: Path,
                                                         capsys: pytest.CaptureFixture,
