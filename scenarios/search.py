@@ -137,11 +137,38 @@ def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: 
     if root.exists() and not root.is_dir():
         raise SearchError(f"--out {out}: exists and is not a directory")
     check_out(root, out, storage is None)
+    check_storage(storage)
     url = storage or f"sqlite:///{root / 'search.db'}"
     key = json.dumps([sc.id, obj, meth, [(p.name, p.lo, p.hi) for p in params]])
     name = study or f"{sc.id}-{obj}-{meth}-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
     return Search(sc, params, obj, TIME_LOST if threshold is None else float(threshold),
                   budget, meth, seed, batch or 8, root, url, name, keep, srcs)
+
+
+def check_storage(url: str | None) -> None:
+    """What ``--storage URL`` can be told without connecting, before the cluster starts: an
+    SQLAlchemy URL whose database kind and driver are installed and, for an SQLite file, whose
+    folder exists and whose path is no folder (docs/search.md, The database).  A server that
+    cannot be reached is found when the study is opened.  ``None`` is ``search.db``."""
+    from sqlalchemy.engine import make_url
+
+    if url is None or url == "memory":  # search.db in --out, or no database
+        return
+
+    def refuse(why: str) -> SearchError:
+        return SearchError(f"--storage {url}: cannot be opened ({why})")
+
+    try:
+        u = make_url(url)
+        u.get_dialect().import_dbapi()
+    except Exception as e:  # ArgumentError, NoSuchModuleError, ImportError: the URL's fault
+        raise refuse(f"{type(e).__name__}: {' '.join(str(e).split())[:200]}") from None
+    if u.get_backend_name() == "sqlite" and u.database not in (None, "", ":memory:"):
+        db = Path(u.database)
+        if not db.parent.is_dir():
+            raise refuse(f"{db.parent} is not a folder")
+        if db.is_dir():
+            raise refuse(f"{db} is a folder, not a database file")
 
 
 def check_out(root: Path, out: str | Path, own_db: bool) -> None:

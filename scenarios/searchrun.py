@@ -5,6 +5,7 @@ folders with figures and ``report.html``, ``search.json`` and ``progress.png``."
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -47,6 +48,7 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
     # the cluster first: a scheduler that cannot be reached, or has no workers, is one line
     # before anything is written
     cl = Cluster(workers, scheduler, timeout)
+    made = not s.out.exists()
     try:
         root = writable_dir(s.out, "--out", SearchError)
         lock = _hold(root, s)
@@ -55,6 +57,11 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
         raise
     try:
         return _search(s, cl, root, progress, compare, warn)
+    except SearchError:  # (the study could not be opened): a folder made for it goes again
+        if made:
+            with contextlib.suppress(OSError):
+                root.rmdir()
+        raise
     finally:
         unlock_dir(lock)
 

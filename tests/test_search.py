@@ -205,6 +205,10 @@ def test_cem_starts_a_batch_with_the_candidates_nearest_its_elite() -> None:
     (["--objective", "time_lost", "--threshold", "nan"], "--threshold nan: must be a positive"),
     (["--method", "random", "--compare", "random"],
      "--compare random: the search's own --method is random already"),
+    (["--storage", "bogus://x"], "--storage bogus://x: cannot be opened (NoSuchModuleError: "
+     "Can't load plugin: sqlalchemy.dialects:bogus)"),
+    (["--storage", "not a url"], "--storage not a url: cannot be opened (ArgumentError: Could "
+     "not parse SQLAlchemy URL from given URL string)"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"],
      "--workers 2 with --scheduler tcp://127.0.0.1:9: give one (--workers starts a cluster "
      "here, --scheduler uses a running one's workers)"),
@@ -225,6 +229,29 @@ def test_a_bad_search_is_one_line_and_writes_nothing(tmp_path: Path,
 
 LINK = ("is a symbolic link; shipcosim never writes through one (remove it, or choose "
         "another --out)")
+
+
+def test_a_storage_that_cannot_be_opened_is_one_line_and_leaves_no_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """An SQLite ``--storage`` in a folder that does not exist, or at a folder, is refused
+    before the cluster starts; a file that is no database is found when the study is opened,
+    on the cluster: one line either way, exit 2, and no ``--out`` left behind (it was made,
+    empty, for the study)."""
+    csv = _case(tmp_path)
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "notes.db").write_text("months of work\n")
+    before = tree(tmp_path)
+    for db, why in ((tmp_path / "no" / "s.db", f"{tmp_path / 'no'} is not a folder"),
+                    (tmp_path / "adir", f"{tmp_path / 'adir'} is a folder, not a database file"),
+                    (tmp_path / "notes.db", "DatabaseError: (sqlite3.DatabaseError) file is not "
+                                            "a database")):
+        url = f"sqlite:///{db}"
+        code, _, err = run_cli(capsys, "search", str(csv), "--case", "cross", *PARAMS,
+                               "--storage", url, "--workers", "1", "--out",
+                               str(tmp_path / "o"), "--no-progress")
+        assert code == 2
+        assert one_error_line(err).startswith(f"--storage {url}: cannot be opened ({why}"), err
+        assert tree(tmp_path) == before
 
 
 @pytest.mark.parametrize("name", ["search.db", "search.db-wal", "worst", "progress.png",
