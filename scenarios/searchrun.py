@@ -265,7 +265,7 @@ def _outputs(s: Search, t: pd.DataFrame, base: pd.DataFrame | None,
     meta = {"command": ["shipcosim", *s.argv], "version": version(),
             "python": sys.version.split()[0], "seed": s.seed, "method": s.method,
             "objective": s.objective, "budget": s.budget, "batch": s.batch,
-            "storage": s.storage, "study": s.study, "fmu_sha256": _fmu_sha(),
+            "storage": s.storage, "study": s.study, **_ship(s),
             "params": [[p.name, p.lo, p.hi] for p in s.params], "packages": _versions()}
     atomic_write(root / "search.json", lambda p: p.write_text(json.dumps(meta, indent=2) + "\n"))
     _progress_figure(t, base, root / "progress.png", s)
@@ -337,12 +337,16 @@ def suite_text(scs: Sequence[Scenario]) -> tuple[str, str]:
     return "\n".join(lines) + "\n", "\n".join(tl) + "\n"
 
 
-def _fmu_sha() -> str:
-    import hashlib
+def _ship(s: Search) -> dict[str, str]:
+    """The ship the search's runs ran on, for ``search.json``: its label and SHA-256 (the
+    project's plant, or the case's ``ship_fmu``; of a plant of several FMUs, each member's,
+    joined by commas, as ``sweep.parquet`` gives them)."""
+    from scenarios.sweep import ship_specs
 
-    from fmus.build import cached_fmu
-
-    return hashlib.sha256(Path(cached_fmu()).read_bytes()).hexdigest()
+    centre = _centre(s)
+    spec = ship_specs([centre], None, None)[0][centre.run_id]
+    return {"fmu_sha256": spec.sha or ",".join(spec.blobs),
+            "ship": "the project's plant" if spec.kind == "own" else spec.label}
 
 
 def _versions() -> dict[str, str]:

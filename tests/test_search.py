@@ -775,6 +775,36 @@ def test_a_killed_worker_loses_no_run_of_the_search(tmp_path: Path) -> None:
     assert n == {"COMPLETE": 16}
 
 
+def test_search_json_names_the_ship_the_runs_ran_on(tmp_path: Path, cluster: dict,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    """A case whose row names its own ship FMU (``ship_fmu``): ``search.json`` gives that
+    file's SHA-256 and name, not the project's plant's (it gave the plant's whatever the
+    runs ran on)."""
+    import hashlib
+    import json
+    import zipfile
+
+    from fmus.build import cached_fmu
+
+    ship = tmp_path / "MyShip.fmu"  # the project's plant, with a note: other bytes, same ship
+    with zipfile.ZipFile(cached_fmu()) as src, zipfile.ZipFile(ship, "w") as dst:
+        for info in src.infolist():
+            dst.writestr(info, src.read(info))
+        dst.writestr("documentation/notes.txt", "trial hull 7\n")
+    csv = _case(tmp_path, 100.0)
+    head, row = csv.read_text().splitlines()
+    csv.write_text(f"{head},ship_fmu\n{row},MyShip.fmu\n")
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "search", str(csv), "--case", "cross", *PARAMS, "--budget",
+                           "2", "--batch", "2", "--method", "random", "--keep", "0",
+                           "--scheduler", cluster["address"], "--out", str(out), "--no-progress")
+    assert code == 0, err
+    meta = json.loads((out / "search.json").read_text())
+    want = hashlib.sha256(ship.read_bytes()).hexdigest()
+    assert want != hashlib.sha256(Path(cached_fmu()).read_bytes()).hexdigest()
+    assert (meta["fmu_sha256"], meta["ship"]) == (want, "MyShip.fmu")
+
+
 def test_compare_random_runs_the_baseline_on_the_same_budget(
         tmp_path: Path, cluster: dict, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "o"
@@ -791,4 +821,5 @@ def test_compare_random_runs_the_baseline_on_the_same_budget(
 
     meta = json.loads((out / "search.json").read_text())
     assert meta["budget"] == 4 and meta["method"] == "tpe" and len(meta["fmu_sha256"]) == 64
+    assert meta["ship"] == "the project's plant"
     assert meta["command"][:2] == ["shipcosim", "search"]
