@@ -43,6 +43,9 @@ MAX_NRMSE = 0.1
 CUTOFF_FACTOR = 10.0
 #: the shortest ``--duration`` [s]
 MIN_DURATION = 200.0
+#: the memory a simulated second of manoeuvres takes, their records and the fit's copies of
+#: them [B] (measured: 225 MB more at 18,000 s more; rounded up, docs/ports.md)
+BYTES_PER_S = 16_000
 #: the heading of the zig-zag's switches [rad]
 ZIGZAG = math.radians(10.0)
 
@@ -296,15 +299,30 @@ def identify(ship: str | None = None, ports: str | None = None, speed: float = 2
     say = log or (lambda m: None)
     if not (speed > 0 and math.isfinite(speed)):
         raise UserError(f"--speed {speed!r}: must be a positive number (m/s)")
-    if duration is not None and not (duration >= MIN_DURATION and math.isfinite(duration)):
-        raise UserError(f"--duration {duration!r}: must be at least {MIN_DURATION:g} s (the "
-                        "four manoeuvres together)")
+    _check_duration(duration)
     sut = _ship(ship, ports)
     from_pose = sut.ports.velocity is None
     probes, plan, raw = manoeuvres(sut, speed, duration, say)
     return {**fit_manoeuvres(raw, from_pose, cutoff_of(probes)), "plan": plan, "probes": probes,
             "from_pose": from_pose, "ports": sut.ports, "raw": raw,
             "forces": "applied" if sut.ports.applied else "commanded"}
+
+
+def _check_duration(duration: float | None) -> None:
+    """``--duration`` long enough to excite the ship, and short enough that its records fit
+    in the memory a run may use (``run``'s default ``--max-memory``; docs/ports.md)."""
+    from scenarios.study import DEFAULT_MAX_MEMORY, gib
+
+    if duration is None:
+        return
+    if not duration >= MIN_DURATION:  # (nan too)
+        raise UserError(f"--duration {duration!r}: must be at least {MIN_DURATION:g} s (the "
+                        "four manoeuvres together)")
+    if duration * BYTES_PER_S > DEFAULT_MAX_MEMORY:
+        raise UserError(f"--duration {duration!r}: the manoeuvres' records would need more "
+                        f"than the {gib(DEFAULT_MAX_MEMORY)} of memory a run may use (about "
+                        f"{BYTES_PER_S // 1000} kB per simulated second; at most "
+                        f"{DEFAULT_MAX_MEMORY // BYTES_PER_S:,} s)")
 
 
 def manoeuvres(sut: ShipUnderTest, speed: float, duration: float | None,

@@ -245,6 +245,18 @@ def test_a_duration_too_short_to_excite_is_refused(capsys: pytest.CaptureFixture
                                    "four manoeuvres together)")
 
 
+@pytest.mark.parametrize("value", ["1e12", "inf", "268436"])
+def test_a_duration_whose_records_would_not_fit_in_memory_is_refused(
+        capsys: pytest.CaptureFixture, value: str) -> None:
+    """(``--duration 1e12`` ran for ever, its records growing until the machine ran out of
+    memory; ``inf`` was said to be under 200 s.)  268,436 s is the first whole second over."""
+    code, _, err = run_cli(capsys, "identify", "--duration", value)
+    assert code == 2
+    assert one_error_line(err) == (f"--duration {float(value)!r}: the manoeuvres' records would "
+                                   "need more than the 4 GiB of memory a run may use (about 16 "
+                                   "kB per simulated second; at most 268,435 s)")
+
+
 def test_write_needs_a_port_map(capsys: pytest.CaptureFixture) -> None:
     code, _, err = run_cli(capsys, "identify", "--write")
     assert code == 2 and one_error_line(err) == ("--write needs --ports (the port map to write "
