@@ -77,6 +77,33 @@ def prepare(out: str | os.PathLike[str], ids: Sequence[str],
     return root
 
 
+def remove_stale(root: Path, ids: Iterable[str], names: Iterable[str]) -> list[str]:
+    """What a run killed outright (SIGKILL, the out-of-memory killer, a power cut) left in
+    ``root`` while it staged the cases ``ids`` or the files ``names`` beside them, which this
+    run writes again: their hidden folders ``.<id>.XXXXXXXX.part``, ``.old`` and ``.figs`` and
+    files ``.<name>.XXXXXXXX.part<suffix>``, removed; returns their names.  Called only while
+    this run holds ``root`` (no other command can be writing them; docs/outputs.md, One command
+    per folder).  A link of such a name is left alone, and so is what another case left."""
+    import re
+
+    tag = "[a-z0-9_]{8}"  # what the temporary-file module puts between prefix and suffix
+    folders = [re.compile(rf"\.{re.escape(i)}\.{tag}\.(part|old|figs)") for i in ids]
+    files = [re.compile(rf"\.{re.escape(n)}\.{tag}\.part{re.escape(Path(n).suffix)}")
+             for n in names]
+    gone = []
+    for p in sorted(root.iterdir()):
+        if not p.name.startswith(".") or p.is_symlink():
+            continue
+        if p.is_dir() and any(r.fullmatch(p.name) for r in folders):
+            remove_tree(p)
+        elif p.is_file() and any(r.fullmatch(p.name) for r in files):
+            p.unlink()
+        else:
+            continue
+        gone.append(p.name)
+    return gone
+
+
 def _check_run_wide(root: Path, out: object, names: Iterable[str]) -> None:
     """Each of ``names`` in ``root`` is absent, or a regular file the run wrote; the run's list
     of them is absent or a regular file."""

@@ -30,7 +30,7 @@ from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
 from scenarios.figures import plot_case, replace_df, thin
 from scenarios.htmlreport import replay_frames
-from scenarios.outputs import ENCOUNTERS, SUMMARY, prepare
+from scenarios.outputs import ENCOUNTERS, RUN_MARKER, SUMMARY, prepare, remove_stale
 from scenarios.report import (
     OUTPUTS,
     REPORT,
@@ -209,11 +209,24 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     # one command at a time writes into a folder: a second is one line, exit 2
     lock = hold_dir(root, "--out", out, OutputError) if root is not None else None
     try:
+        if lock is not None and root is not None:
+            _remove_stale(root, out, scenarios, (SUMMARY, ENCOUNTERS, RUN_MARKER, *wide), warn)
         _check_budgets(scenarios, systems, root, max_memory)
         _prerun_warnings(scenarios, ship, pm, warn or (lambda m: None))
         return _run_cases(scenarios, systems, ship, pm, root, outs, fmt, progress, warn)
     finally:
         unlock_dir(lock)
+
+
+def _remove_stale(root: Path, out: object, scenarios: list[Scenario], names: tuple[str, ...],
+                  warn: Callable[[str], None] | None) -> None:
+    """What a run killed outright left staged in ``root`` (``--out out``) for these cases and
+    files goes, with a warning naming it (docs/outputs.md, Atomic writes)."""
+    gone = remove_stale(root, [sc.id for sc in scenarios], names)
+    if gone and warn is not None:
+        more = f" and {len(gone) - 3} more" if len(gone) > 3 else ""
+        warn(f"--out {out}: removed what a run killed before it could clean up had left "
+             f"half-written: {', '.join(gone[:3])}{more}")
 
 
 def _prerun_warnings(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None,

@@ -227,6 +227,39 @@ def test_a_second_command_into_a_folder_being_written_is_one_line(
     assert (out / "b" / MARKER).is_file()
 
 
+def test_what_a_run_killed_outright_left_half_written_goes_with_the_next_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A run killed by SIGKILL (the out-of-memory killer, a batch system's time limit) while
+    it writes a case leaves that case's staging folder ``.<id>.XXXXXXXX.part`` in ``--out``,
+    with up to a whole case's time series in it; before, it stayed for ever. The next run
+    that writes the case removes it, once it holds the folder, and says so; what is staged
+    for a case it does not write, and a link of such a name, are left alone."""
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="c0") + ",100\n")
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(csv), "--out",
+                          str(out), "--no-progress"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not (out.is_dir() and list(out.glob(".c0.*.part"))):
+        assert p.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    p.kill()
+    p.wait(timeout=60)
+    (left,) = [q.name for q in out.glob(".c0.*.part")]
+    (out / ".c9.abcdefgh.part").mkdir()  # another case's, as a killed run of it left it
+    (tmp_path / "mine").mkdir()
+    (out / ".c0.zyxwvuts.part").symlink_to(tmp_path / "mine")
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress",
+                           "--outputs", "csv")
+    assert code == 0, err
+    assert (f"shipcosim: warning: --out {out}: removed what a run killed before it could "
+            f"clean up had left half-written: {left}") in err.splitlines()
+    assert not (out / left).exists() and (out / "c0" / MARKER).is_file()
+    assert (out / ".c9.abcdefgh.part").is_dir() and (out / ".c0.zyxwvuts.part").is_symlink()
+    assert (tmp_path / "mine").is_dir()
+
+
 def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
