@@ -57,6 +57,7 @@ from scenarios.sweepout import (
     is_own_definition,
     prepare_out,
     read_row,
+    remove_stale_writes,
     runs_on_disk,
     sweep_table,
     write_definition,
@@ -472,6 +473,8 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
         try:
             root = writable_dir(out, "--out", SweepError)
             hold.take()
+            if hold.fd is not None:  # held: what a killed sweep left half-written can go
+                _remove_stale(root, out, todo, warn)
             write_marker(root)
             if not is_own_definition(root, definition):
                 write_definition(root, path, cases, g, r, samples, seed, ship, ports)
@@ -484,6 +487,15 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
             write_heatmap(table, list(g), root)
     table.attrs["computed"] = len(todo)
     return table
+
+
+def _remove_stale(root: Path, out: str | Path, todo: list[Run],
+                  warn: Callable[[str], None] | None) -> None:
+    gone = remove_stale_writes(root, todo)
+    if gone and warn is not None:
+        more = f" and {len(gone) - 3} more" if len(gone) > 3 else ""
+        warn(f"--out {out}: removed what a sweep killed before it could clean up had left "
+             f"half-written: {', '.join(gone[:3])}{more}")
 
 
 def _run_and_write(cl: Cluster | None, todo: list[Run], specs: dict[str, ShipSpec],

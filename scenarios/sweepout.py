@@ -70,6 +70,23 @@ def write_run(root: Path, run: Run, out: dict[str, Any]) -> None:
     atomic_write(d / "row.json", lambda p: p.write_text(json.dumps(rec)))
 
 
+def remove_stale_writes(root: Path, todo: Sequence[Run]) -> list[str]:
+    """What a sweep killed outright (SIGKILL, the out-of-memory killer) left half-written in
+    ``root``: the hidden ``.<name>.XXXXXXXX.part<suffix>`` files of its own outputs, and of
+    ``timeseries.parquet`` and ``row.json`` in the folders of the runs ``todo`` (those not
+    written whole, computed again), removed; returns their paths inside ``root``.  Called only
+    while this sweep holds ``root`` (docs/outputs.md, One command per folder)."""
+    from scenarios.outputs import remove_stale
+
+    gone = remove_stale(root, (), [n for n in OUR_NAMES if n != RUNS])
+    for x in todo:
+        d = root / RUNS / x.run_id
+        if d.is_dir() and not d.is_symlink() and not (root / RUNS).is_symlink():
+            gone += [f"{RUNS}/{x.run_id}/{n}" for n in
+                     remove_stale(d, (), ("timeseries.parquet", "row.json"))]
+    return gone
+
+
 def _row_problem(rec: object, run: Run) -> str | None:
     """Why ``rec`` (a parsed ``row.json``) is not a complete row of ``run``, or ``None``."""
     if not isinstance(rec, dict):

@@ -187,11 +187,34 @@ def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path, cluster: dict) -
     assert 2 <= len(done) < 6
     table = pd.read_parquet(out / "sweep.parquet")
     assert set(table["run_id"]) == done  # only complete runs
-    assert not list(out.rglob("*.part"))
+    assert not list(out.rglob("*.part*"))
+    # then a sweep killed outright while it wrote a run's row and the table (SIGKILL: what
+    # it leaves is half-written hidden files, which the next sweep removes and names)
+    first = sorted(done)[0]
+    (out / "runs" / first / "row.json").unlink()
+    done.discard(first)
+    for f in (out / "runs" / first / "row.json", out / "sweep.parquet"):
+        _killed_while_writing(f)
+    (table_left,) = [q.name for q in out.glob(".sweep.parquet.*.part.parquet")]
+    (row_left,) = [f"runs/{first}/{q.name}" for q in (out / "runs" / first).glob(".row.json.*")]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert f"6 runs in {out}/sweep.parquet: {6 - len(done)} computed, {len(done)} already on " \
            "disk; 0 stopped on an error" in again.stdout
+    assert (f"shipcosim: warning: --out {out}: removed what a sweep killed before it could "
+            f"clean up had left half-written: {table_left}, {row_left}"
+            ) in again.stderr.splitlines(), again.stderr
+    assert not list(out.rglob("*.part*"))
+
+
+def _killed_while_writing(path: Path) -> None:
+    """A process killed by SIGKILL inside ``atomic_write(path)``, half-way through writing:
+    what it leaves beside ``path``."""
+    code = ("import os, signal, sys\nfrom cosim.files import atomic_write\n"
+            "atomic_write(sys.argv[1], lambda p: (p.write_bytes(b'half'), "
+            "os.kill(os.getpid(), signal.SIGKILL)))")
+    r = subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT)
+    assert r.returncode == -signal.SIGKILL
 
 
 def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path: Path,
