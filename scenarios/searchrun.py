@@ -56,7 +56,7 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
         cl.close()
         raise
     try:
-        return _search(s, cl, root, progress, compare, warn)
+        return _search(s, cl, root, progress, compare, warn, lock is not None)
     except SearchError:  # (the study could not be opened): a folder made for it goes again
         if made:
             with contextlib.suppress(OSError):
@@ -64,6 +64,17 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
         raise
     finally:
         unlock_dir(lock)
+
+
+def _remove_stale(root: Path, s: Search, warn: Callable[[str], None] | None) -> None:
+    """The half-written files of the search's outputs that a search killed outright left
+    (docs/outputs.md, Atomic writes); the database is SQLite's, never touched here."""
+    from scenarios.outputs import remove_stale, stale_warning
+    from scenarios.search import OUR_FILES
+
+    gone = remove_stale(root, (), [n for n in OUR_FILES if n != "worst"])
+    if gone and warn is not None:
+        warn(stale_warning(s.out, "search", gone))
 
 
 def _hold(root: Path, s: Search) -> int | None:
@@ -79,9 +90,12 @@ def _hold(root: Path, s: Search) -> int | None:
 
 
 def _search(s: Search, cl: Any, root: Path, progress: bool, compare: Search | None,
-            warn: Callable[[str], None] | None) -> pd.DataFrame:
-    """:func:`run_search` once the cluster is up and ``--out`` is this search's."""
+            warn: Callable[[str], None] | None, held: bool = True) -> pd.DataFrame:
+    """:func:`run_search` once the cluster is up and ``--out`` is this search's (``held``:
+    locked, so what a killed search left half-written there can go)."""
     try:
+        if held:
+            _remove_stale(root, s, warn)
         study = open_study(s)
         base = open_study(compare) if compare is not None else None
         client = new_client()

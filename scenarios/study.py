@@ -30,7 +30,14 @@ from guidance.ports import PortMap
 from guidance.vessels import VirtualVessel
 from scenarios.figures import plot_case, replace_df, thin
 from scenarios.htmlreport import replay_frames
-from scenarios.outputs import ENCOUNTERS, RUN_MARKER, SUMMARY, prepare, remove_stale
+from scenarios.outputs import (
+    ENCOUNTERS,
+    RUN_MARKER,
+    SUMMARY,
+    prepare,
+    remove_stale,
+    stale_warning,
+)
 from scenarios.report import (
     OUTPUTS,
     REPORT,
@@ -224,9 +231,7 @@ def _remove_stale(root: Path, out: object, scenarios: list[Scenario], names: tup
     files goes, with a warning naming it (docs/outputs.md, Atomic writes)."""
     gone = remove_stale(root, [sc.id for sc in scenarios], names)
     if gone and warn is not None:
-        more = f" and {len(gone) - 3} more" if len(gone) > 3 else ""
-        warn(f"--out {out}: removed what a run killed before it could clean up had left "
-             f"half-written: {', '.join(gone[:3])}{more}")
+        warn(stale_warning(out, "run", gone))
 
 
 def _prerun_warnings(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None,

@@ -491,11 +491,11 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
 
 def _remove_stale(root: Path, out: str | Path, todo: list[Run],
                   warn: Callable[[str], None] | None) -> None:
+    from scenarios.outputs import stale_warning
+
     gone = remove_stale_writes(root, todo)
     if gone and warn is not None:
-        more = f" and {len(gone) - 3} more" if len(gone) > 3 else ""
-        warn(f"--out {out}: removed what a sweep killed before it could clean up had left "
-             f"half-written: {', '.join(gone[:3])}{more}")
+        warn(stale_warning(out, "sweep", gone))
 
 
 def _run_and_write(cl: Cluster | None, todo: list[Run], specs: dict[str, ShipSpec],

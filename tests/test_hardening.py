@@ -148,6 +148,16 @@ def _refused_run(tmp_path: Path, capsys: pytest.CaptureFixture, out: Path) -> st
     return one_error_line(err)
 
 
+def killed_while_writing(path: Path) -> None:
+    """A process killed by SIGKILL inside ``atomic_write(path)``, half-way through writing:
+    what it leaves beside ``path``."""
+    code = ("import os, signal, sys\nfrom cosim.files import atomic_write\n"
+            "atomic_write(sys.argv[1], lambda p: (p.write_bytes(b'half'), "
+            "os.kill(os.getpid(), signal.SIGKILL)))")
+    r = subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT)
+    assert r.returncode == -signal.SIGKILL
+
+
 def test_a_folder_the_run_did_not_write_is_never_replaced(tmp_path: Path,
                                                           capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"

@@ -36,7 +36,7 @@ from scenarios.search import (
 )
 from scenarios.searchmethods import method
 from scenarios.searchspace import cpa_of, place
-from tests.test_hardening import one_error_line, one_line, run_cli, tree
+from tests.test_hardening import killed_while_writing, one_error_line, one_line, run_cli, tree
 
 HEAD = "id,vessel,barrier,nominal,start_x,start_y,end_x,end_y,obstacle_x,obstacle_y,obstacle_r,dt"
 PARAMS = ["--param", "T1.tcpa=200:500", "--param", "T1.dcpa=-300:300"]
@@ -384,9 +384,13 @@ def test_the_worst_suite_reruns_to_the_searchs_rows(tmp_path: Path, cluster: dic
 
     (out / ".worst.left").mkdir()  # as a search killed while it swapped worst/ leaves it
     (out / ".worst.left" / "old").mkdir()
+    killed_while_writing(out / "search.parquet")  # and one killed while it wrote its table
+    (left,) = [q.name for q in out.glob(".search.parquet.*")]
     code, text, err = keep("1")
     assert code == 0, err
-    assert not (out / ".worst.left").exists()
+    assert not (out / ".worst.left").exists() and not (out / left).exists()
+    assert (f"shipcosim: warning: --out {out}: removed what a search killed before it could "
+            f"clean up had left half-written: {left}") in err.splitlines()
     assert pd.read_csv(out / "worst" / "summary.csv")["id"].tolist() == ["cross_worst1"]
     assert not (out / "worst" / "cross_worst2").exists()
     assert len(pd.read_csv(out / "worst.csv")) == 1

@@ -22,6 +22,7 @@ from scenarios.cli import main
 from scenarios.scenario import load, run_scenario, select
 from scenarios.sweep import parse_grid, parse_random, plan, run_id
 from tests.conftest import DASK, DASK_ENV, free_port, wait_for_workers
+from tests.test_hardening import killed_while_writing
 from tests.test_plant_system import HEADER as PLANT_HEADER
 from tests.test_plant_system import ROW as PLANT_ROW
 from tests.test_plant_system import plant  # noqa: F401  (the two-FMU plant fixture)
@@ -194,7 +195,7 @@ def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path, cluster: dict) -
     (out / "runs" / first / "row.json").unlink()
     done.discard(first)
     for f in (out / "runs" / first / "row.json", out / "sweep.parquet"):
-        _killed_while_writing(f)
+        killed_while_writing(f)
     (table_left,) = [q.name for q in out.glob(".sweep.parquet.*.part.parquet")]
     (row_left,) = [f"runs/{first}/{q.name}" for q in (out / "runs" / first).glob(".row.json.*")]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -205,16 +206,6 @@ def test_a_rerun_computes_only_the_missing_runs(tmp_path: Path, cluster: dict) -
             f"clean up had left half-written: {table_left}, {row_left}"
             ) in again.stderr.splitlines(), again.stderr
     assert not list(out.rglob("*.part*"))
-
-
-def _killed_while_writing(path: Path) -> None:
-    """A process killed by SIGKILL inside ``atomic_write(path)``, half-way through writing:
-    what it leaves beside ``path``."""
-    code = ("import os, signal, sys\nfrom cosim.files import atomic_write\n"
-            "atomic_write(sys.argv[1], lambda p: (p.write_bytes(b'half'), "
-            "os.kill(os.getpid(), signal.SIGKILL)))")
-    r = subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT)
-    assert r.returncode == -signal.SIGKILL
 
 
 def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path: Path,
