@@ -193,12 +193,14 @@ DASK = str(Path(sys.executable).with_name("dask"))
 #: took 8.8 % of a core with the default, 3.0 % so, and a test process keeps its cluster the
 #: whole run.  The workers' memory monitor and the scheduler's work stealing every second too,
 #: not every 100 ms (no test's run comes near a memory limit, and the scheduler queues the
-#: runs to the workers as they free up): an idle scheduler then took 0.6 % of a core, not
-#: 2.0 %, and an idle worker 0.5 %, not 2.0 % (measured over 30 s on 2026-12-22)
+#: runs to the workers as they free up), and the system monitor every 5 s, not 0.5 s, as the
+#: embedded cluster has them (``scenarios.sweep.WORKER_CONFIG``): an idle scheduler then took
+#: 0.4 % of a core, not 2.0 %, and an idle worker 0.4 %, not 2.0 % (over 30 s, 2026-12-22)
 DASK_ENV = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False",
                 DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL="1s",
                 DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL="1s",
-                DASK_DISTRIBUTED__SCHEDULER__WORK_STEALING_INTERVAL="1s")
+                DASK_DISTRIBUTED__SCHEDULER__WORK_STEALING_INTERVAL="1s",
+                DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL="5s")
 
 
 def free_port() -> int:
