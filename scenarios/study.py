@@ -216,9 +216,9 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     # one command at a time writes into a folder: a second is one line, exit 2
     lock = hold_dir(root, "--out", out, OutputError) if root is not None else None
     try:
-        if lock is not None and root is not None:
-            _remove_stale(root, out, scenarios, (SUMMARY, ENCOUNTERS, RUN_MARKER, *wide), warn)
         _check_budgets(scenarios, systems, root, max_memory)
+        if lock is not None and root is not None:  # (a refused run touches nothing)
+            _remove_stale(root, out, scenarios, (SUMMARY, ENCOUNTERS, RUN_MARKER, *wide), warn)
         _prerun_warnings(scenarios, ship, pm, warn or (lambda m: None))
         return _run_cases(scenarios, systems, ship, pm, root, outs, fmt, progress, warn)
     finally:

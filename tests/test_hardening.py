@@ -260,6 +260,11 @@ def test_what_a_run_killed_outright_left_half_written_goes_with_the_next_run(
     (out / ".c9.abcdefgh.part").mkdir()  # another case's, as a killed run of it left it
     (tmp_path / "mine").mkdir()
     (out / ".c0.zyxwvuts.part").symlink_to(tmp_path / "mine")
+    # a run refused before it starts touches nothing, this either
+    before = tree(out)
+    code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress",
+                           "--max-memory", "1K")
+    assert code == EXIT_USER_ERROR and "--max-memory" in err and tree(out) == before
     code, _, err = run_cli(capsys, "run", str(csv), "--out", str(out), "--no-progress",
                            "--outputs", "csv")
     assert code == 0, err
