@@ -139,10 +139,22 @@ def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: 
     check_out(root, out, storage is None)
     check_storage(storage)
     url = storage or f"sqlite:///{root / 'search.db'}"
-    key = json.dumps([sc.id, obj, meth, [(p.name, p.lo, p.hi) for p in params]])
-    name = study or f"{sc.id}-{obj}-{meth}-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
+    name = _study_name(study, [sc.id, obj, meth, [(p.name, p.lo, p.hi) for p in params]])
     return Search(sc, params, obj, TIME_LOST if threshold is None else float(threshold),
                   budget, meth, seed, batch or 8, root, url, name, keep, srcs)
+
+
+def _study_name(study: str | None, what: list[Any]) -> str:
+    """``--study``, checked (Optuna's column holds 512 characters), or the name made from
+    ``what`` (the case, the objective, the method and the box) when it is left out."""
+    if study is None:
+        key = json.dumps(what)
+        return f"{what[0]}-{what[1]}-{what[2]}-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
+    if not 0 < len(study) <= 512:
+        raise SearchError(f"--study {study[:40]!r}{'...' if len(study) > 40 else ''}: a "
+                          "name of 1 to 512 characters (leave it out for one made from the "
+                          "case, the objective, the method and the box)")
+    return study
 
 
 def check_storage(url: str | None) -> None:

@@ -209,6 +209,9 @@ def test_cem_starts_a_batch_with_the_candidates_nearest_its_elite() -> None:
      "Can't load plugin: sqlalchemy.dialects:bogus)"),
     (["--storage", "not a url"], "--storage not a url: cannot be opened (ArgumentError: Could "
      "not parse SQLAlchemy URL from given URL string)"),
+    (["--study", ""], "--study '': a name of 1 to 512 characters (leave it out for one made "
+     "from the case, the objective, the method and the box)"),
+    (["--study", "s" * 513], f"--study '{'s' * 40}'...: a name of 1 to 512 characters"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"],
      "--workers 2 with --scheduler tcp://127.0.0.1:9: give one (--workers starts a cluster "
      "here, --scheduler uses a running one's workers)"),
