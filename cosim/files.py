@@ -28,7 +28,16 @@ def writable_dir(path: str | os.PathLike[str], label: str, error: type[Exception
         raise error(f"{label} {path}: cannot create the directory ({e.strerror})") from None
     if not os.access(o, os.W_OK | os.X_OK):
         raise error(f"{label} {path}: the directory is not writable")
+    _readable(o, label, path, error)
     return o.resolve()
+
+
+def _readable(o: Path, label: str, path: object, error: type[Exception]) -> None:
+    """An output folder can be listed: the commands read back what they wrote there (the
+    case folders a summary is made from, a sweep's rows, a search's files)."""
+    if not os.access(o, os.R_OK):
+        raise error(f"{label} {path}: the directory cannot be read (it is writable, but a "
+                    "command reads back what it wrote there: give it read permission)")
 
 
 def existing_outputs(path: Path) -> Path:
@@ -50,6 +59,8 @@ def creatable_dir(path: str | os.PathLike[str], label: str, error: type[Exceptio
     if not (where.is_dir() and os.access(where, os.W_OK | os.X_OK)):
         raise error(f"{label} {path}: cannot create the directory ({where} is not a "
                     "writable directory)")
+    if root.is_dir():
+        _readable(root, label, path, error)
     return root
 
 
@@ -72,10 +83,14 @@ os.register_at_fork(after_in_child=_drop_held_in_child)
 def lock_dir(path: Path) -> int | None:
     """An exclusive lock on the directory ``path`` (``flock``), held until
     :func:`unlock_dir` and dropped by the kernel when the process ends, however it ends (its
-    forked children hold no copy); ``None`` on a file system without such locks.  Another
+    forked children hold no copy); ``None`` on a file system without such locks, or for a
+    folder this user cannot open to read.  Another
     process holding it raises :class:`BlockingIOError` at once: nothing waits for it
     (docs/outputs.md)."""
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:  # a folder this user may write but not read (mode -wx): not guarded
+        return None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

@@ -90,8 +90,12 @@ def remove_stale(root: Path, ids: Iterable[str], names: Iterable[str]) -> list[s
     folders = [re.compile(rf"\.{re.escape(i)}\.{tag}\.(part|old|figs)") for i in ids]
     files = [re.compile(rf"\.{re.escape(n)}\.{tag}\.part{re.escape(Path(n).suffix)}")
              for n in names]
-    gone = []
-    for p in sorted(root.iterdir()):
+    gone: list[str] = []
+    try:
+        entries = sorted(root.iterdir())
+    except OSError:  # a folder this user may write but not read: nothing to be found
+        return gone
+    for p in entries:
         if not p.name.startswith(".") or p.is_symlink():
             continue
         if p.is_dir() and any(r.fullmatch(p.name) for r in folders):

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cosim.files import atomic_write
+from cosim.files import atomic_write, creatable_dir
 from scenarios.format import Scenario, select
 from scenarios.outputs import no_links
 from scenarios.searchmethods import METHODS, Method
@@ -133,9 +133,7 @@ def check_search(path: str | Path, case: str | None, specs: Sequence[str], obj: 
     (sc,) = select(load(path, targets), [case], str(path))
     params = parse_params(specs, sc)
     check_case(apply(sc, params, {p.name: 0.5 * (p.lo + p.hi) for p in params}))  # the centre
-    root = Path(out).resolve()
-    if root.exists() and not root.is_dir():
-        raise SearchError(f"--out {out}: exists and is not a directory")
+    root = creatable_dir(out, "--out", SearchError)
     check_out(root, out, storage is None)
     check_storage(storage)
     url = storage or f"sqlite:///{root / 'search.db'}"

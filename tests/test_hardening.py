@@ -275,6 +275,35 @@ def test_what_a_run_killed_outright_left_half_written_goes_with_the_next_run(
     assert (tmp_path / "mine").is_dir()
 
 
+@pytest.mark.parametrize("command", ["run", "sweep", "search", "identify"])
+def test_an_out_that_can_be_written_but_not_read_is_one_line(tmp_path: Path,
+                                                             command: str) -> None:
+    """``--out`` of mode ``-wx`` (written, never listed): each command reads back what it
+    wrote there, so it is one line, exit 2, before anything runs, and the folder stays empty
+    (it was an internal error, exit 3, with a traceback). Run as root, the command runs
+    without the two capabilities that let root read any folder (``setpriv``)."""
+    csv = tmp_path / "s.csv"
+    csv.write_text(HEADER + SHORT + ROW.format(id="a") + ",5\n")
+    (tmp_path / "s.targets.csv").write_text("id,target,x,y,course,speed,r,model,t_start\n"
+                                            "a,T1,800,1200,4.71238898038469,2.0,120,"
+                                            "kinematic,0\n")
+    argv = {"run": ["run", str(csv)], "identify": ["identify"],
+            "sweep": ["sweep", str(csv), "--grid", "u_d=1,2", "--workers", "1"],
+            "search": ["search", str(csv), "--case", "a", "--param", "T1.speed=1:2",
+                       "--workers", "1"]}[command]
+    out = tmp_path / "o"
+    out.mkdir(mode=0o300)
+    drop = (["setpriv", "--bounding-set=-dac_override,-dac_read_search"]
+            if os.geteuid() == 0 else [])
+    p = subprocess.run([*drop, sys.executable, "-m", "scenarios.cli", *argv, "--out", "o"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    out.chmod(0o700)
+    assert (p.returncode, one_line(p.stderr)) == (EXIT_USER_ERROR, (
+        "shipcosim: error: --out o: the directory cannot be read (it is writable, but a "
+        "command reads back what it wrote there: give it read permission)")), p.stderr
+    assert list(out.iterdir()) == []
+
+
 def test_a_run_lists_its_files_beside_the_cases_and_replaces_only_those(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
