@@ -120,18 +120,21 @@ def lock_holder(path: Path) -> int | None:
     return None
 
 
-def hold_dir(path: Path, label: str, shown: object, error: type[Exception]) -> int | None:
+def hold_dir(path: Path, label: str, shown: object, error: type[Exception],
+             busy: str | None = None) -> int | None:
     """:func:`lock_dir` on the output folder ``path`` of a command that writes into it for
-    a while (``run``, ``sweep``), or ``error`` in one line naming the process that holds it
-    (``label`` the flag, ``shown`` its value as the user gave it; docs/outputs.md, One
+    a while (``run``, ``sweep``, ``search``), or ``error`` in one line naming the process that
+    holds it (``label`` the flag, ``shown`` its value as the user gave it; ``busy`` the line's
+    text after it, ``{pid}`` standing for ``(pid N) `` or nothing; docs/outputs.md, One
     command per folder)."""
     try:
         return lock_dir(path)
     except BlockingIOError:
         pid = lock_holder(path)
-        raise error(f"{label} {shown}: another shipcosim command "
-                    f"{f'(pid {pid}) ' if pid else ''}is writing into it; wait for it to end "
-                    f"or choose another {label}") from None
+        says = busy or ("another shipcosim command {pid}is writing into it; wait for it to end "
+                        f"or choose another {label}")
+        raise error(f"{label} {shown}: " + says.format(pid=f"(pid {pid}) " if pid else "")
+                    ) from None
 
 
 class FolderHold:

@@ -15,7 +15,7 @@ from typing import Any
 
 import pandas as pd
 
-from cosim.files import atomic_write, lock_dir, lock_holder, unlock_dir, writable_dir
+from cosim.files import atomic_write, hold_dir, unlock_dir, writable_dir
 from scenarios import version
 from scenarios.format import Scenario
 from scenarios.resend import Submitter, next_done
@@ -80,13 +80,9 @@ def _remove_stale(root: Path, s: Search, warn: Callable[[str], None] | None) -> 
 def _hold(root: Path, s: Search) -> int | None:
     """``--out`` held by this search until it ends (docs/search.md, The database): a second
     client in the same folder would take the first's runs in flight for a killed client's."""
-    try:
-        return lock_dir(root)
-    except BlockingIOError:
-        pid = lock_holder(root)
-        raise SearchError(f"--out {s.out}: another shipcosim search "
-                          f"{f'(pid {pid}) ' if pid else ''}is running in it; two searches of "
-                          "one study need an --out each (and the same --storage)") from None
+    return hold_dir(root, "--out", s.out, SearchError, "another shipcosim search {pid}is "
+                    "running in it; two searches of one study need an --out each (and the "
+                    "same --storage)")
 
 
 def _search(s: Search, cl: Any, root: Path, progress: bool, compare: Search | None,
