@@ -108,12 +108,14 @@ def remove_stale(root: Path, ids: Iterable[str], names: Iterable[str]) -> list[s
     return gone
 
 
-def stale_warning(out: object, command: str, gone: Sequence[str]) -> str:
-    """The warning that :func:`remove_stale` removed ``gone`` from ``--out out``, left by a
-    ``command`` (run, sweep, search) killed outright."""
-    more = f" and {len(gone) - 3} more" if len(gone) > 3 else ""
-    return (f"--out {out}: removed what a {command} killed before it could clean up had left "
-            f"half-written: {', '.join(gone[:3])}{more}")
+def say_removed(gone: Sequence[str], out: object, command: str,
+                warn: Callable[[str], None] | None) -> None:
+    """``warn`` told once that :func:`remove_stale` removed ``gone`` (if anything) from
+    ``--out out``, left by a ``command`` (run, sweep, search) killed outright."""
+    if gone and warn is not None:
+        more = f" and {len(gone) - 3} more" if len(gone) > 3 else ""
+        warn(f"--out {out}: removed what a {command} killed before it could clean up had left "
+             f"half-written: {', '.join(gone[:3])}{more}")
 
 
 def _check_run_wide(root: Path, out: object, names: Iterable[str]) -> None:

@@ -66,17 +66,6 @@ def run_search(s: Search, workers: int | None = None, scheduler: str | None = No
         unlock_dir(lock)
 
 
-def _remove_stale(root: Path, s: Search, warn: Callable[[str], None] | None) -> None:
-    """The half-written files of the search's outputs that a search killed outright left
-    (docs/outputs.md, Atomic writes); the database is SQLite's, never touched here."""
-    from scenarios.outputs import remove_stale, stale_warning
-    from scenarios.search import OUR_FILES
-
-    gone = remove_stale(root, (), [n for n in OUR_FILES if n != "worst"])
-    if gone and warn is not None:
-        warn(stale_warning(s.out, "search", gone))
-
-
 def _hold(root: Path, s: Search) -> int | None:
     """``--out`` held by this search until it ends (docs/search.md, The database): a second
     client in the same folder would take the first's runs in flight for a killed client's."""
@@ -90,8 +79,12 @@ def _search(s: Search, cl: Any, root: Path, progress: bool, compare: Search | No
     """:func:`run_search` once the cluster is up and ``--out`` is this search's (``held``:
     locked, so what a killed search left half-written there can go)."""
     try:
-        if held:
-            _remove_stale(root, s, warn)
+        if held:  # the half-written files of its outputs (never the database: SQLite's)
+            from scenarios.outputs import remove_stale, say_removed
+            from scenarios.search import OUR_FILES
+
+            say_removed(remove_stale(root, (), [n for n in OUR_FILES if n != "worst"]),
+                        s.out, "search", warn)
         study = open_study(s)
         base = open_study(compare) if compare is not None else None
         client = new_client()

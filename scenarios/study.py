@@ -36,7 +36,7 @@ from scenarios.outputs import (
     SUMMARY,
     prepare,
     remove_stale,
-    stale_warning,
+    say_removed,
 )
 from scenarios.report import (
     OUTPUTS,
@@ -218,20 +218,12 @@ def run_file(path: str | Path, cases: Iterable[str] | None = None,
     try:
         _check_budgets(scenarios, systems, root, max_memory)
         if lock is not None and root is not None:  # (a refused run touches nothing)
-            _remove_stale(root, out, scenarios, (SUMMARY, ENCOUNTERS, RUN_MARKER, *wide), warn)
+            say_removed(remove_stale(root, [sc.id for sc in scenarios],
+                                     (SUMMARY, ENCOUNTERS, RUN_MARKER, *wide)), out, "run", warn)
         _prerun_warnings(scenarios, ship, pm, warn or (lambda m: None))
         return _run_cases(scenarios, systems, ship, pm, root, outs, fmt, progress, warn)
     finally:
         unlock_dir(lock)
-
-
-def _remove_stale(root: Path, out: object, scenarios: list[Scenario], names: tuple[str, ...],
-                  warn: Callable[[str], None] | None) -> None:
-    """What a run killed outright left staged in ``root`` (``--out out``) for these cases and
-    files goes, with a warning naming it (docs/outputs.md, Atomic writes)."""
-    gone = remove_stale(root, [sc.id for sc in scenarios], names)
-    if gone and warn is not None:
-        warn(stale_warning(out, "run", gone))
 
 
 def _prerun_warnings(scenarios: list[Scenario], ship: str | Path | None, pm: PortMap | None,

@@ -41,6 +41,7 @@ from cosim.files import (
 )
 from cosim.units import osp_sidecar
 from scenarios import version
+from scenarios.outputs import say_removed
 from scenarios.resend import Submitter, next_done
 from scenarios.scenario import (
     SUMMARY_ALL,
@@ -474,7 +475,7 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
             root = writable_dir(out, "--out", SweepError)
             hold.take()
             if hold.fd is not None:  # held: what a killed sweep left half-written can go
-                _remove_stale(root, out, todo, warn)
+                say_removed(remove_stale_writes(root, todo), out, "sweep", warn)
             write_marker(root)
             if not is_own_definition(root, definition):
                 write_definition(root, path, cases, g, r, samples, seed, ship, ports)
@@ -487,15 +488,6 @@ def sweep(path: str | Path, cases: Iterable[str] | None = None, out: str | Path 
             write_heatmap(table, list(g), root)
     table.attrs["computed"] = len(todo)
     return table
-
-
-def _remove_stale(root: Path, out: str | Path, todo: list[Run],
-                  warn: Callable[[str], None] | None) -> None:
-    from scenarios.outputs import stale_warning
-
-    gone = remove_stale_writes(root, todo)
-    if gone and warn is not None:
-        warn(stale_warning(out, "sweep", gone))
 
 
 def _run_and_write(cl: Cluster | None, todo: list[Run], specs: dict[str, ShipSpec],

@@ -79,9 +79,11 @@ def remove_stale_writes(root: Path, todo: Sequence[Run]) -> list[str]:
     from scenarios.outputs import remove_stale
 
     gone = remove_stale(root, (), [n for n in OUR_NAMES if n != RUNS])
+    if (root / RUNS).is_symlink():  # (refused before the sweep: never followed here either)
+        return gone
     for x in todo:
         d = root / RUNS / x.run_id
-        if d.is_dir() and not d.is_symlink() and not (root / RUNS).is_symlink():
+        if d.is_dir() and not d.is_symlink():
             gone += [f"{RUNS}/{x.run_id}/{n}" for n in
                      remove_stale(d, (), ("timeseries.parquet", "row.json"))]
     return gone
